@@ -1,0 +1,447 @@
+"""Scenario files: TOML in, validated immutable :class:`Scenario` out.
+
+The format is the project's outer contract (see README, "Scenario file"). Every key has a
+default except ``formation``, ``mission.start`` and ``mission.goal``; unknown keys, wrong
+types, non-finite numbers and physically meaningless values are errors that name the
+field and the rule (:class:`~formation_opt.errors.ScenarioError`).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import tomli_w
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    FiniteFloat,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from formation_opt.errors import ScenarioError
+
+Point = tuple[FiniteFloat, FiniteFloat]
+PositiveFloat = Annotated[FiniteFloat, Field(gt=0)]
+NonNegativeFloat = Annotated[FiniteFloat, Field(ge=0)]
+
+
+class _Section(BaseModel):
+    """Base of every scenario table: immutable, unknown keys rejected, no coercion of
+    strings to numbers."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class FormationSettings(_Section):
+    """``[formation]``: nominal shape, leaders and the directed sensing graph."""
+
+    nominal: list[Point] = Field(min_length=4)
+    """Nominal positions r_i (m), one ``[x, y]`` per robot; the first ``leaders`` lead."""
+    leaders: Annotated[int, Field(ge=3)] = 3
+    """Number of leaders; 3 or more affinely independent ones span the plane."""
+    edges: list[tuple[int, int]] = Field(min_length=1)
+    """Directed edges ``[i, j]``: follower i listens to robot j (0-based)."""
+    weights: list[FiniteFloat] | None = None
+    """Optional edge weights ω_ij, one per edge; default barycentric (min-norm)."""
+    robot_radius: PositiveFloat = 0.5
+    """Physical radius of every robot (m)."""
+
+    @model_validator(mode="after")
+    def _check_sizes(self) -> FormationSettings:
+        if self.leaders >= len(self.nominal):
+            raise ValueError(
+                f"leaders ({self.leaders}) must be fewer than the robots in nominal "
+                f"({len(self.nominal)})"
+            )
+        if self.weights is not None and len(self.weights) != len(self.edges):
+            raise ValueError(
+                f"weights has {len(self.weights)} entries but edges has {len(self.edges)}: "
+                "give one weight per edge"
+            )
+        return self
+
+
+class MissionSettings(_Section):
+    """``[mission]``: where the leader centroid starts and must arrive."""
+
+    start: Point
+    """Leader centroid at t = 0 (m)."""
+    goal: Point
+    """Goal of the leader centroid (m)."""
+    goal_tolerance: PositiveFloat = 0.5
+    """The goal counts as reached when the centroid is this close (m)."""
+    formation_tolerance: PositiveFloat = 0.05
+    """...and the formation error is below this (m)."""
+    followers_start: Literal["random"] | list[Point] = "random"
+    """``"random"`` (seeded) or explicit follower start positions (m)."""
+    followers_spread: NonNegativeFloat = 4.0
+    """Random follower starts: uniform offset in ±spread (m) around the nominal slot."""
+
+
+class Obstacle(_Section):
+    """``[[obstacles]]``: a static circular obstacle."""
+
+    center: Point
+    """Centre (m)."""
+    radius: PositiveFloat
+    """Radius (m)."""
+
+
+class ApfSettings(_Section):
+    """``[apf]``: artificial potential field path of the centroid (paper Eqs. 15–22)."""
+
+    k_att: PositiveFloat = 5.0
+    """Attraction gain k_att."""
+    k_obs: NonNegativeFloat = 100.0
+    """Repulsion gain k_obs."""
+    influence: PositiveFloat = 15.0
+    """Influence range μ of an obstacle, measured from its edge (m)."""
+    step: PositiveFloat = 0.5
+    """Fixed step length Δ of the path (m)."""
+    max_points: Annotated[int, Field(ge=10)] = 20000
+    """Hard cap on path points: the planner never loops forever."""
+    stall_window: Annotated[int, Field(ge=4)] = 40
+    """Steps over which net progress is measured to detect a local minimum/oscillation."""
+    stall_progress: PositiveFloat = 0.25
+    """Detected as stuck when the window's net displacement is below this × window × step."""
+    escape_attempts: Annotated[int, Field(ge=0)] = 8
+    """Number of escape manoeuvres (wall following) tried before 'goal unreachable'."""
+    inflate: NonNegativeFloat = 0.0
+    """Extra radius added to every obstacle for planning only (m)."""
+
+
+class ControlSettings(_Section):
+    """``[control]``: gains and integration (paper Sec. 4.1)."""
+
+    kp: FiniteFloat = 0.5
+    """Follower position gain k_p."""
+    kv: FiniteFloat = 3.0
+    """Follower velocity gain k_v."""
+    kj: FiniteFloat = 5.0
+    """Leader gain k_j (1/s)."""
+    ptar_min: PositiveFloat = 0.05
+    """Path index advances when the centroid is this close to the current point (m)."""
+    dt: PositiveFloat = 0.02
+    """Integration step h (s)."""
+    t_max: PositiveFloat = 400.0
+    """Simulation stops at this time if the goal is not reached (s)."""
+    follower_law: Literal["exact", "delayed", "no_feedforward"] = "exact"
+    """Follower law (algorithm.md §2)."""
+    d_gains: list[FiniteFloat] | None = None
+    """Diagonal D of the no-feedforward law, one per follower; default: constructed."""
+    log_every: Annotated[int, Field(ge=1)] = 1
+    """Log one sample every this many steps."""
+    divergence_limit: PositiveFloat = 1e4
+    """A robot farther than this from the start (m) stops the run as diverged."""
+
+
+class AffineSettings(_Section):
+    """``[affine]``: the affine parameters (θ, s) and the optimised controller."""
+
+    k_dmax: PositiveFloat | None = None
+    """Clearance threshold of the scale rule (m); default: leader centroid to farthest
+    nominal robot (12.69 for the paper's formation)."""
+    s_min: PositiveFloat = 0.6
+    """Lower scale bound (mpc; heuristic only with ``heuristic_bounds``)."""
+    s_max: PositiveFloat = 1.0
+    """Upper scale bound."""
+    theta_rate_max: PositiveFloat = 0.8
+    """Rotation rate limit (rad/s, mpc)."""
+    scaling: Literal["uniform", "nonuniform"] = "uniform"
+    """Uniform s or s_par ≠ s_perp in the formation's own axes (mpc)."""
+    horizon: Annotated[int, Field(ge=1, le=200)] = 10
+    """MPC horizon (steps)."""
+    margin: NonNegativeFloat = 0.5
+    """Clearance beyond robot_radius required of every target (m, mpc)."""
+    heuristic_bounds: bool = False
+    """Clip the paper's heuristic scale to [s_min, s_max] (the paper has no bound)."""
+
+    @model_validator(mode="after")
+    def _check_bounds(self) -> AffineSettings:
+        if self.s_min > self.s_max:
+            raise ValueError(f"s_min ({self.s_min}) must not exceed s_max ({self.s_max})")
+        return self
+
+
+class MetricsSettings(_Section):
+    """``[metrics]``."""
+
+    settle_time: NonNegativeFloat = 20.0
+    """The formation error is averaged over t ≥ settle_time (s)."""
+
+
+class Scenario(_Section):
+    """A complete, validated scenario. Build with :func:`load_scenario` or
+    :func:`scenario_from_dict`."""
+
+    name: str = "unnamed"
+    description: str = ""
+    seed: Annotated[int, Field(ge=0)] = 0
+    formation: FormationSettings
+    mission: MissionSettings
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    apf: ApfSettings = Field(default_factory=ApfSettings)
+    control: ControlSettings = Field(default_factory=ControlSettings)
+    affine: AffineSettings = Field(default_factory=AffineSettings)
+    metrics: MetricsSettings = Field(default_factory=MetricsSettings)
+
+    @field_validator("name")
+    @classmethod
+    def _name_is_safe(cls, value: str) -> str:
+        if not value or any(c in value for c in "/\\\n"):
+            raise ValueError("must be a non-empty name without slashes or newlines")
+        return value
+
+    @model_validator(mode="after")
+    def _check_mission(self) -> Scenario:
+        n_f = len(self.formation.nominal) - self.formation.leaders
+        fs = self.mission.followers_start
+        if not isinstance(fs, str) and len(fs) != n_f:
+            raise ValueError(
+                f"mission.followers_start lists {len(fs)} positions but there are {n_f} followers"
+            )
+        if self.control.d_gains is not None and len(self.control.d_gains) != n_f:
+            raise ValueError(
+                f"control.d_gains lists {len(self.control.d_gains)} gains but there are "
+                f"{n_f} followers"
+            )
+        for key in ("start", "goal"):
+            p = getattr(self.mission, key)
+            for k, ob in enumerate(self.obstacles):
+                if math.dist(p, ob.center) <= ob.radius:
+                    raise ValueError(
+                        f"mission.{key} {list(p)} lies inside obstacles[{k}] "
+                        f"(center {list(ob.center)}, radius {ob.radius})"
+                    )
+        return self
+
+    # -- derived values ------------------------------------------------------------
+    @property
+    def n_robots(self) -> int:
+        """Number of robots N."""
+        return len(self.formation.nominal)
+
+    @property
+    def n_leaders(self) -> int:
+        """Number of leaders N_l."""
+        return self.formation.leaders
+
+    @property
+    def k_dmax(self) -> float:
+        """The scale rule's threshold (m): given, or leader centroid to farthest robot."""
+        if self.affine.k_dmax is not None:
+            return self.affine.k_dmax
+        r = np.asarray(self.formation.nominal, dtype=float)
+        centre = r[: self.n_leaders].mean(axis=0)
+        return float(np.max(np.linalg.norm(r - centre, axis=1)))
+
+    def obstacle_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Obstacle centres ``(M, 2)`` and radii ``(M,)`` in metres."""
+        if not self.obstacles:
+            return np.zeros((0, 2)), np.zeros(0)
+        centres = np.array([o.center for o in self.obstacles], dtype=float)
+        radii = np.array([o.radius for o in self.obstacles], dtype=float)
+        return centres, radii
+
+    def resolved(self) -> Scenario:
+        """The same scenario with derived defaults written out (``affine.k_dmax``)."""
+        if self.affine.k_dmax is not None:
+            return self
+        affine = self.affine.model_copy(update={"k_dmax": self.k_dmax})
+        return self.model_copy(update={"affine": affine})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (TOML-ready, ``None`` values dropped)."""
+        return _drop_none(self.model_dump(mode="python"))
+
+    def to_toml(self) -> str:
+        """The fully resolved scenario as TOML text; loading it gives an equal scenario."""
+        return tomli_w.dumps(_tomlable(self.resolved().to_dict()))
+
+    def with_overrides(self, overrides: Iterable[str]) -> Scenario:
+        """A copy with ``KEY=VALUE`` overrides applied (see :func:`apply_overrides`)."""
+        data = apply_overrides(self.to_dict(), overrides)
+        return scenario_from_dict(data, source=self.name)
+
+
+# -- loading ---------------------------------------------------------------------
+def _drop_none(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list | tuple):
+        return [_drop_none(v) for v in value]
+    return value
+
+
+def _tomlable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _tomlable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_tomlable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _field_path(loc: tuple[Any, ...]) -> str:
+    parts: list[str] = []
+    for item in loc:
+        if isinstance(item, int):
+            parts[-1:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
+        elif item in ("tuple[float, float]", "list[tuple[float, float]]", "str", "int"):
+            continue  # pydantic's union-branch labels, not user fields
+        else:
+            parts.append(str(item))
+    return ".".join(parts)
+
+
+def _first_error(exc: ValidationError, source: str | None) -> ScenarioError:
+    errors = exc.errors(include_url=False)
+    # prefer the most specific message: unknown keys and value rules over union noise
+    err = sorted(errors, key=lambda e: e["type"].startswith("literal_error"))[0]
+    field = _field_path(tuple(err["loc"]))
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key (check the spelling; see the README's scenario format)"
+    elif err["type"] == "missing":
+        msg = "required key is missing"
+    elif err["type"] == "finite_number":
+        msg = "must be a finite number (NaN and inf are not allowed)"
+    elif msg.startswith("Value error, "):
+        msg = msg.removeprefix("Value error, ")
+    elif "input" in err and not isinstance(err["input"], dict | list):
+        msg = f"{msg} (got {err['input']!r})"
+    return ScenarioError(field, msg, source)
+
+
+def scenario_from_dict(data: Mapping[str, Any], source: str | None = None) -> Scenario:
+    """Validate plain data (as parsed from TOML) into a :class:`Scenario`.
+
+    Also checks the formation graph (:func:`formation_opt.formation.FormationGraph`), so a
+    scenario that loads is one the simulator can run.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first offending field and the rule it breaks.
+    """
+    from formation_opt.formation import FormationGraph  # local: formation imports scenario
+
+    try:
+        scenario = Scenario.model_validate(dict(data))
+    except ValidationError as exc:
+        raise _first_error(exc, source) from None
+    try:
+        FormationGraph.from_settings(scenario.formation)
+    except ScenarioError as exc:
+        raise ScenarioError(exc.field, exc.rule, source) from None
+    return scenario
+
+
+def builtin_dir() -> Path:
+    """Folder of the built-in scenario files."""
+    return Path(__file__).resolve().parent / "scenarios"
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios."""
+    return sorted(p.stem for p in builtin_dir().glob("*.toml"))
+
+
+def load_scenario(spec: str | Path, overrides: Iterable[str] = ()) -> Scenario:
+    """Load a built-in scenario by name, or a TOML file by path, and apply overrides.
+
+    Parameters
+    ----------
+    spec
+        A built-in name (``"paper"``; see :func:`builtin_names`) or a path to a TOML file.
+    overrides
+        ``KEY=VALUE`` strings, e.g. ``"affine.s_min=0.5"`` (TOML value syntax).
+
+    Raises
+    ------
+    ScenarioError
+        Unreadable file, TOML syntax error, unknown key or invalid value.
+    """
+    path = Path(spec)
+    if not path.suffix and str(spec) in builtin_names():
+        path = builtin_dir() / f"{spec}.toml"
+    source = str(spec)
+    if not path.is_file():
+        raise ScenarioError(
+            "",
+            f"no such scenario file or built-in name (built-ins: {', '.join(builtin_names())})",
+            source,
+        )
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError("", f"cannot read the file ({exc})", source) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("", f"not valid TOML ({exc})", source) from None
+    data = apply_overrides(data, overrides, source=source)
+    return scenario_from_dict(data, source=source)
+
+
+def parse_override(item: str, source: str | None = None) -> tuple[list[str], Any]:
+    """Split ``"a.b=VALUE"`` into the key path and the value (TOML syntax; a bare word
+    that is not TOML is taken as a string, so ``follower_law=delayed`` works)."""
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ScenarioError("--set", f"expected KEY=VALUE with a dotted key, got {item!r}", source)
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key.split("."), value
+
+
+def apply_overrides(
+    data: Mapping[str, Any], overrides: Iterable[str], source: str | None = None
+) -> dict[str, Any]:
+    """Return a deep copy of ``data`` with each ``KEY=VALUE`` override set.
+
+    Numeric parts index lists (``obstacles.0.radius=3``). Unknown keys are not created
+    silently: the validation that follows rejects them.
+    """
+    out = tomllib.loads(tomli_w.dumps(_tomlable(_drop_none(dict(data)))))
+    for item in overrides:
+        path, value = parse_override(item, source)
+        node: Any = out
+        for depth, part in enumerate(path[:-1]):
+            if isinstance(node, list):
+                node = _list_item(node, part, path[: depth + 1], source)
+            else:
+                node = node.setdefault(part, {})
+                if not isinstance(node, dict | list):
+                    raise ScenarioError(
+                        ".".join(path[: depth + 1]), "is a value, not a table", source
+                    )
+        last = path[-1]
+        if isinstance(node, list):
+            index = _list_index(node, last, path, source)
+            node[index] = value
+        else:
+            node[last] = value
+    return out
+
+
+def _list_index(node: list[Any], part: str, path: list[str], source: str | None) -> int:
+    if not part.isdigit() or int(part) >= len(node):
+        raise ScenarioError(
+            ".".join(path), f"index must be 0..{len(node) - 1} for a list of {len(node)}", source
+        )
+    return int(part)
+
+
+def _list_item(node: list[Any], part: str, path: list[str], source: str | None) -> Any:
+    return node[_list_index(node, part, path, source)]
