@@ -1,7 +1,7 @@
 """Leader controllers: each turns the measured state into leader targets through the
 affine parameters (θ, s_par, s_perp) and one shared interface, :class:`Controller`."""
 
-from formation_opt.controllers.base import Controller, ControlContext, LeaderCommand
+from formation_opt.controllers.base import ControlContext, Controller, LeaderCommand
 from formation_opt.controllers.heuristic import HeuristicController
 
 CONTROLLERS = ("heuristic", "mpc")

@@ -31,8 +31,10 @@ def heuristic_parameters(
     radii: np.ndarray,
     ptar_min: float,
     k_dmax: float,
+    advance: bool,
 ) -> tuple[int, float, float]:
-    """One step of the paper's rule: new path index, θ (rad) and unclipped scale s."""
+    """One step of the paper's rule: new path index, θ (rad) and unclipped scale s
+    (the index does not advance when ``advance`` is False: Eq. 24 at t = 0)."""
     cx = 0.0
     cy = 0.0
     for j in range(n_leaders):
@@ -41,7 +43,7 @@ def heuristic_parameters(
     cx /= n_leaders
     cy /= n_leaders
     last = path.shape[0] - 1
-    if index < last and math.hypot(path[index, 0] - cx, path[index, 1] - cy) < ptar_min:
+    if advance and index < last and math.hypot(path[index, 0] - cx, path[index, 1] - cy) < ptar_min:
         index += 1
     dx = path[index, 0] - cx
     dy = path[index, 1] - cy
@@ -79,7 +81,7 @@ class HeuristicController(Controller):
         """Leader targets from the paper's rule for the measured ``positions``."""
         index, theta, s = heuristic_parameters(
             positions, self._n_leaders, self._path, self._index, self._theta,
-            self._centres, self._radii, self._ptar_min, self._k_dmax,
+            self._centres, self._radii, self._ptar_min, self._k_dmax, t > 0.0,
         )  # fmt: skip
         if self._bounds is not None:
             s = min(max(s, self._bounds[0]), self._bounds[1])

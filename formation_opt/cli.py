@@ -1,0 +1,195 @@
+"""The ``formation-opt`` command line (contract: "Command line").
+
+Exit status: 0 success; 1 the run finished but the mission failed (collision, goal not
+reached, blocked); 2 bad input (one line naming the field and the rule, no traceback).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import click
+import typer
+
+from formation_opt.errors import FormationOptError, ScenarioError
+from formation_opt.metrics import exit_status
+from formation_opt.outputs import prepare_out_dir
+from formation_opt.scenario import Scenario, builtin_names, load_scenario
+
+app = typer.Typer(
+    name="formation-opt",
+    help="Obstacle avoidance of multi-robot affine formations (APF + affine heuristic, "
+    "and a receding-horizon QP variant).",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="Override one scenario value: KEY=VALUE, e.g. affine.s_min=0.5."),
+]
+OutOption = Annotated[Path | None, typer.Option("--out", help="Output folder.")]
+ForceOption = Annotated[bool, typer.Option("--force", help="Write into a non-empty --out.")]
+
+
+def _load(spec: str, sets: list[str] | None) -> Scenario:
+    return load_scenario(spec, sets or [])
+
+
+def _summary_line(m: dict) -> str:
+    status = "OK" if exit_status(m) == 0 else "FAILED"
+    ttg = f"{m['time_to_goal']:.2f} s" if m["time_to_goal"] is not None else "-"
+    err = m["mean_formation_error"]
+    clear = m["min_clearance"]
+    return (
+        f"{status}  {m['scenario']}/{m['controller']}: goal {'reached' if m['reached_goal'] else 'NOT reached'}"
+        f" in {ttg}, collision {m['collision']}, blocked {m['blocked']}, "
+        f"mean formation error {err if err is None else f'{err:.4f}'} m, "
+        f"min clearance {clear if clear is None else f'{clear:.3f}'} m, "
+        f"s in [{m['scale_min']:.3f}, {m['scale_max']:.3f}]"
+        + (f"  ({m['reason']})" if m["reason"] else "")
+    )
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="Built-in name or TOML file.")],
+    controller: Annotated[
+        str, typer.Option("--controller", help="heuristic | mpc")
+    ] = "heuristic",
+    out: OutOption = None,
+    sets: SetOption = None,
+    animate: Annotated[bool, typer.Option("--animate", help="Also write animation.gif.")] = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG figures.")] = False,
+    force: ForceOption = False,
+) -> None:
+    """Run one simulation and write its outputs."""
+    from formation_opt.controllers import CONTROLLERS
+    from formation_opt.runner import run_scenario
+
+    if controller not in CONTROLLERS:
+        raise ScenarioError("--controller", f"must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+    sc = _load(scenario, sets)
+    out_dir = prepare_out_dir(out, f"{sc.name}-{controller}", force)
+    outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)
+    typer.echo(_summary_line(outcome.metrics))
+    typer.echo(f"outputs in {out_dir}")
+    raise typer.Exit(exit_status(outcome.metrics))
+
+
+@app.command()
+def stability(
+    scenario: Annotated[str, typer.Argument(help="Built-in name or TOML file.")],
+    out: OutOption = None,
+    sets: SetOption = None,
+    force: ForceOption = False,
+) -> None:
+    """Eigenvalue / stability report of the closed loops (stability.json, stability.md)."""
+    from analysis.report import write_stability_report
+
+    sc = _load(scenario, sets)
+    out_dir = prepare_out_dir(out, f"{sc.name}-stability", force)
+    report = write_stability_report(sc, out_dir)
+    for loop in report["loops"]:
+        typer.echo(f"{'stable  ' if loop['stable'] else 'UNSTABLE'}  {loop['name']}")
+    typer.echo(f"overall: {'stable' if report['stable'] else 'UNSTABLE'}; report in {out_dir / 'stability.md'}")
+    raise typer.Exit(0)
+
+
+@app.command()
+def study(
+    random: Annotated[int, typer.Option("--random", help="Number of random scenarios.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the random scenario set.")] = 0,
+    scenarios: Annotated[
+        list[str] | None, typer.Option("--scenarios", help="Scenario files or built-in names.")
+    ] = None,
+    controllers: Annotated[
+        str, typer.Option("--controllers", help="Comma-separated controllers.")
+    ] = "heuristic,mpc",
+    workers: Annotated[
+        int | None, typer.Option("--workers", help="Local worker processes (default: cores).")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Dask scheduler address (tcp://host:port).")
+    ] = None,
+    out: OutOption = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Skip rows already in runs.csv.")] = False,
+    sets: SetOption = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress bar.")] = False,
+    force: ForceOption = False,
+) -> None:
+    """Comparative Monte-Carlo study: every scenario with every controller."""
+    from formation_opt.controllers import CONTROLLERS
+    from formation_opt.study import collect_scenarios, run_study
+
+    names = [c.strip() for c in controllers.split(",") if c.strip()]
+    bad = [c for c in names if c not in CONTROLLERS]
+    if not names or bad:
+        raise ScenarioError("--controllers", f"must list controllers from {', '.join(CONTROLLERS)}")
+    if workers is not None and workers < 1:
+        raise ScenarioError("--workers", "must be at least 1")
+    if random < 0:
+        raise ScenarioError("--random", "must be at least 0")
+    scs = collect_scenarios(random, seed, scenarios or [], sets or [])
+    out_dir = prepare_out_dir(out, "study", force or resume)
+    summary = run_study(
+        scs, names, out_dir, workers=workers, scheduler=scheduler, resume=resume,
+        progress=not no_progress,
+    )  # fmt: skip
+    typer.echo(summary.to_text())
+    typer.echo(f"study in {out_dir}")
+    raise typer.Exit(0)
+
+
+@app.command("scenarios")
+def list_scenarios() -> None:
+    """List the built-in scenarios."""
+    for name in builtin_names():
+        sc = load_scenario(name)
+        typer.echo(f"{name:12s} {sc.n_robots} robots, {len(sc.obstacles):2d} obstacles  {sc.description}")
+
+
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
+    study_size: Annotated[int, typer.Option("--study-size", help="Random scenarios in the demo study.")] = 12,
+    workers: Annotated[int | None, typer.Option("--workers")] = None,
+) -> None:
+    """The main job: paper scenario with both controllers, stability report and a small
+    study, all into reports/ (or --out)."""
+    from formation_opt.demo import run_demo
+
+    index = run_demo(Path(out), study_size=study_size, workers=workers, echo=typer.echo)
+    typer.echo(f"demo written; start at {index}")
+    raise typer.Exit(0)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point: maps errors to the contract's exit statuses."""
+    logging.basicConfig(level=os.environ.get("FORMATION_OPT_LOG", "WARNING"), format="%(levelname)s %(name)s: %(message)s")
+    try:
+        code = app(args=argv, prog_name="formation-opt", standalone_mode=False)
+    except click.UsageError as exc:
+        print(f"formation-opt: error: {exc.format_message()}", file=sys.stderr)
+        sys.exit(2)
+    except FormationOptError as exc:
+        print(f"formation-opt: error: {exc}", file=sys.stderr)
+        sys.exit(2 if isinstance(exc, ScenarioError) else 1)
+    except click.exceptions.Abort:
+        print("formation-opt: interrupted", file=sys.stderr)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        print("formation-opt: interrupted", file=sys.stderr)
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
+

@@ -1,0 +1,110 @@
+"""Run metrics, computed from the logged samples exactly as the contract defines them,
+so that a checker recomputing them from the CSVs gets the same numbers."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from formation_opt.simulator import SimResult
+
+
+def clearances(positions: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float) -> np.ndarray:
+    """``(K, N, M)`` clearance ‖p_i − c_o‖ − R_o − robot_radius (m)."""
+    return (
+        np.linalg.norm(positions[:, :, None, :] - centres[None, None], axis=-1)
+        - radii
+        - robot_radius
+    )
+
+
+def inter_robot_gaps(positions: np.ndarray, robot_radius: float) -> np.ndarray:
+    """``(K, P)`` gap ‖p_i − p_j‖ − 2·robot_radius over robot pairs i < j (m)."""
+    iu, ju = np.triu_indices(positions.shape[1], 1)
+    return np.linalg.norm(positions[:, iu] - positions[:, ju], axis=-1) - 2 * robot_radius
+
+
+def theta_rate(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """|dθ/dt| between samples (rad/s) of the unwrapped θ."""
+    dt = np.diff(t)
+    ok = dt > 0
+    return np.abs(np.diff(np.unwrap(theta))[ok] / dt[ok])
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def compute_metrics(result: SimResult) -> dict[str, Any]:
+    """The ``metrics.json`` dictionary of a run (contract keys first, then extras).
+
+    Definitions: clearance and inter-robot distance over all logged samples;
+    formation error = mean over followers of ‖δp_f,i‖, averaged (``mean_formation_error``)
+    and maximised (``max_formation_error``) over samples with t ≥ ``metrics.settle_time``;
+    ``path_length`` is the distance the leader centroid travelled (the APF path's own
+    length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost).
+    """
+    sc = result.scenario
+    centres, radii = sc.obstacle_arrays()
+    radius = sc.formation.robot_radius
+    nl = sc.n_leaders
+    t = result.t
+    if len(radii):
+        min_clear = float(clearances(result.positions, centres, radii, radius).min())
+    else:
+        min_clear = math.inf
+    gaps = inter_robot_gaps(result.positions, radius)
+    settle = t >= sc.metrics.settle_time
+    err = result.formation_error
+    centroid = result.positions[:, :nl].mean(axis=1)
+    rates = theta_rate(t, result.theta)
+    theta_deg = np.degrees(np.unwrap(result.theta))
+    deformation = 1.0 - result.s_par * result.s_perp
+    goal = np.asarray(sc.mission.goal, dtype=float)
+    collision = min_clear < 0
+    metrics: dict[str, Any] = {
+        "scenario": sc.name,
+        "controller": result.controller,
+        "reached_goal": bool(result.reached_goal),
+        "collision": bool(collision),
+        "blocked": bool(result.blocked),
+        "success": bool(result.reached_goal and not collision),
+        "time_to_goal": result.time_to_goal,
+        "min_clearance": _finite(min_clear),
+        "min_inter_robot_distance": float(gaps.min()) if gaps.size else None,
+        "mean_formation_error": float(err[settle].mean()) if settle.any() else None,
+        "max_formation_error": float(err[settle].max()) if settle.any() else None,
+        "scale_min": float(min(result.s_par.min(), result.s_perp.min())),
+        "scale_max": float(max(result.s_par.max(), result.s_perp.max())),
+        "theta_min_deg": float(theta_deg.min()),
+        "theta_max_deg": float(theta_deg.max()),
+        "max_theta_rate": float(rates.max()) if rates.size else 0.0,
+        "path_length": float(np.linalg.norm(np.diff(centroid, axis=0), axis=1).sum()),
+        "wall_time_s": float(result.wall_time_s),
+        # extras
+        "diverged": bool(result.diverged),
+        "reason": result.reason,
+        "follower_law": sc.control.follower_law,
+        "t_end": float(t[-1]),
+        "steps": int(result.steps),
+        "steps_per_s": float(result.steps / result.wall_time_s) if result.wall_time_s > 0 else None,
+        "final_goal_distance": float(np.linalg.norm(centroid[-1] - goal)),
+        "apf_path_length": result.path.length,
+        "apf_path_points": len(result.path.points),
+        "apf_escapes": result.path.escapes,
+        "max_formation_error_all": float(err.max()),
+        "mean_deformation": float(deformation.mean()),
+        "max_deformation": float(deformation.max()),
+        "k_dmax": sc.k_dmax,
+    }
+    metrics.update(result.controller_stats)
+    return metrics
+
+
+def exit_status(metrics: dict[str, Any]) -> int:
+    """The CLI's exit status for a finished run: 0 on success, 1 if the mission failed
+    (collision, goal not reached, blocked or diverged)."""
+    ok = metrics["reached_goal"] and not metrics["collision"] and not metrics["blocked"]
+    return 0 if ok else 1
