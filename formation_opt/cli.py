@@ -60,9 +60,7 @@ def _summary_line(m: dict) -> str:
 @app.command()
 def run(
     scenario: Annotated[str, typer.Argument(help="Built-in name or TOML file.")],
-    controller: Annotated[
-        str, typer.Option("--controller", help="heuristic | mpc")
-    ] = "heuristic",
+    controller: Annotated[str, typer.Option("--controller", help="heuristic | mpc")] = "heuristic",
     out: OutOption = None,
     sets: SetOption = None,
     animate: Annotated[bool, typer.Option("--animate", help="Also write animation.gif.")] = False,
@@ -74,7 +72,9 @@ def run(
     from formation_opt.runner import run_scenario
 
     if controller not in CONTROLLERS:
-        raise ScenarioError("--controller", f"must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+        raise ScenarioError(
+            "--controller", f"must be one of {', '.join(CONTROLLERS)}, got {controller!r}"
+        )
     sc = _load(scenario, sets)
     out_dir = prepare_out_dir(out, f"{sc.name}-{controller}", force)
     outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)
@@ -98,7 +98,9 @@ def stability(
     report = write_stability_report(sc, out_dir)
     for loop in report["loops"]:
         typer.echo(f"{'stable  ' if loop['stable'] else 'UNSTABLE'}  {loop['name']}")
-    typer.echo(f"overall: {'stable' if report['stable'] else 'UNSTABLE'}; report in {out_dir / 'stability.md'}")
+    typer.echo(
+        f"overall: {'stable' if report['stable'] else 'UNSTABLE'}; report in {out_dir / 'stability.md'}"
+    )
     raise typer.Exit(0)
 
 
@@ -119,7 +121,9 @@ def study(
         str | None, typer.Option("--scheduler", help="Dask scheduler address (tcp://host:port).")
     ] = None,
     out: OutOption = None,
-    resume: Annotated[bool, typer.Option("--resume", help="Skip rows already in runs.csv.")] = False,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Skip rows already in runs.csv.")
+    ] = False,
     sets: SetOption = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress bar.")] = False,
     force: ForceOption = False,
@@ -152,13 +156,17 @@ def list_scenarios() -> None:
     """List the built-in scenarios."""
     for name in builtin_names():
         sc = load_scenario(name)
-        typer.echo(f"{name:12s} {sc.n_robots} robots, {len(sc.obstacles):2d} obstacles  {sc.description}")
+        typer.echo(
+            f"{name:12s} {sc.n_robots} robots, {len(sc.obstacles):2d} obstacles  {sc.description}"
+        )
 
 
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
-    study_size: Annotated[int, typer.Option("--study-size", help="Random scenarios in the demo study.")] = 12,
+    study_size: Annotated[
+        int, typer.Option("--study-size", help="Random scenarios in the demo study.")
+    ] = 12,
     workers: Annotated[int | None, typer.Option("--workers")] = None,
 ) -> None:
     """The main job: paper scenario with both controllers, stability report and a small
@@ -172,7 +180,10 @@ def demo(
 
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: maps errors to the contract's exit statuses."""
-    logging.basicConfig(level=os.environ.get("FORMATION_OPT_LOG", "WARNING"), format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=os.environ.get("FORMATION_OPT_LOG", "WARNING"),
+        format="%(levelname)s %(name)s: %(message)s",
+    )
     try:
         code = app(args=argv, prog_name="formation-opt", standalone_mode=False)
     except click.UsageError as exc:
@@ -192,4 +203,3 @@ def main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     main()
-

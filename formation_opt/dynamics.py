@@ -91,7 +91,9 @@ def make_follower_law(
         return FollowerLaw(name, inv, -inv @ lfl, zeros, True)
     if name == "delayed":
         lam_inv = np.diag(1.0 / np.diag(lff))
-        return FollowerLaw(name, lam_inv, -lam_inv @ lfl, -lam_inv @ (lff - np.diag(np.diag(lff))), False)
+        return FollowerLaw(
+            name, lam_inv, -lam_inv @ lfl, -lam_inv @ (lff - np.diag(np.diag(lff))), False
+        )
     if name == "no_feedforward":
         d = stabilising_d(lff) if d_gains is None else np.asarray(d_gains, dtype=float)
         return FollowerLaw(name, np.diag(d), np.zeros_like(lfl), zeros, False, d)
@@ -188,7 +190,9 @@ def formation_error(p: np.ndarray, n_leaders: int, target_map: np.ndarray) -> fl
 
 
 @numba.njit(cache=True)
-def min_clearance(p: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float) -> float:
+def min_clearance(
+    p: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float
+) -> float:
     """min over robots and obstacles of ‖p_i − c_o‖ − R_o − robot_radius (m); inf if none."""
     best = np.inf
     for i in range(p.shape[0]):

@@ -85,9 +85,11 @@ def _nearest_lower_edges(nominal: np.ndarray, n_leaders: int) -> list[list[int]]
         chosen: list[int] = []
         for j in order.tolist():
             trial = [*chosen, j]
-            if len(trial) < 3 or np.linalg.matrix_rank(
-                nominal[trial] - nominal[trial].mean(axis=0), tol=1e-9
-            ) == 2:
+            if (
+                len(trial) < 3
+                or np.linalg.matrix_rank(nominal[trial] - nominal[trial].mean(axis=0), tol=1e-9)
+                == 2
+            ):
                 chosen = trial
             if len(chosen) == 3:
                 break

@@ -11,7 +11,9 @@ import numpy as np
 from formation_opt.simulator import SimResult
 
 
-def clearances(positions: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float) -> np.ndarray:
+def clearances(
+    positions: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float
+) -> np.ndarray:
     """``(K, N, M)`` clearance ‖p_i − c_o‖ − R_o − robot_radius (m)."""
     return (
         np.linalg.norm(positions[:, :, None, :] - centres[None, None], axis=-1)

@@ -26,7 +26,12 @@ def atomic_open(path: Path, mode: str = "w") -> Iterator[IO[Any]]:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     try:
-        with os.fdopen(fd, mode, encoding=None if "b" in mode else "utf-8", newline="" if "b" not in mode else None) as fh:
+        with os.fdopen(
+            fd,
+            mode,
+            encoding=None if "b" in mode else "utf-8",
+            newline="" if "b" not in mode else None,
+        ) as fh:
             yield fh
         os.replace(tmp, path)
     except BaseException:

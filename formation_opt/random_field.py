@@ -86,7 +86,9 @@ def random_scenario(
             for o in obstacles
         ):
             continue
-        obstacles.append({"center": [round(float(c[0]), 3), round(float(c[1]), 3)], "radius": round(r, 3)})
+        obstacles.append(
+            {"center": [round(float(c[0]), 3), round(float(c[1]), 3)], "radius": round(r, 3)}
+        )
     data = {
         "name": name or f"random-{seed}",
         "description": f"random field, seed {seed}, {len(obstacles)} obstacles",
@@ -109,6 +111,8 @@ def random_scenarios(
     """``n`` scenarios, scenario k seeded by child k of ``SeedSequence(seed)``."""
     children = np.random.SeedSequence(seed).spawn(n)
     return [
-        random_scenario(int(child.generate_state(1)[0]), params, name=f"random-{seed}-{k:04d}", **kwargs)
+        random_scenario(
+            int(child.generate_state(1)[0]), params, name=f"random-{seed}-{k:04d}", **kwargs
+        )
         for k, child in enumerate(children)
     ]
