@@ -1,0 +1,19 @@
+"""Closed-loop stability analysis of formation-opt scenarios (issue 4).
+
+Modules, one job each:
+
+- :mod:`analysis.models`: python-control state-space models of the closed loops, built
+  from a scenario's graph, gains, follower law and time step (continuous, and discrete
+  exactly as :func:`formation_opt.dynamics.plant_step` integrates);
+- :mod:`analysis.stability`: poles, damping, natural frequencies, settling times, the
+  largest stable time step, the stabilising D, the leader-acceleration → formation-error
+  gain;
+- :mod:`analysis.regions`: stability and damping over grids of (k_p, k_v) and dt;
+- :mod:`analysis.compare`: heuristic vs optimised update rules from two simulation runs;
+- :mod:`analysis.plots`: the figures;
+- :mod:`analysis.report`: ``stability.json`` and ``stability.md``
+  (:func:`analysis.report.write_stability_report`).
+
+Every model is written for one coordinate: x and y obey the same, decoupled equations,
+so in the plane every pole occurs twice.
+"""
