@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
+from typer.exceptions import TyperException
 
 from formation_opt.errors import FormationOptError, ScenarioError
 from formation_opt.metrics import exit_status
@@ -186,16 +186,17 @@ def main(argv: list[str] | None = None) -> None:
     )
     try:
         code = app(args=argv, prog_name="formation-opt", standalone_mode=False)
-    except click.UsageError as exc:
-        print(f"formation-opt: error: {exc.format_message()}", file=sys.stderr)
-        sys.exit(2)
+    except TyperException as exc:  # usage errors: unknown option, missing argument, ...
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # bare `formation-opt`: show help
+            print(message, file=sys.stderr)
+            sys.exit(2)
+        print(f"formation-opt: error: {message}", file=sys.stderr)
+        sys.exit(getattr(exc, "exit_code", 2) or 2)
     except FormationOptError as exc:
         print(f"formation-opt: error: {exc}", file=sys.stderr)
         sys.exit(2 if isinstance(exc, ScenarioError) else 1)
-    except click.exceptions.Abort:
-        print("formation-opt: interrupted", file=sys.stderr)
-        sys.exit(130)
-    except KeyboardInterrupt:
+    except (typer.Abort, KeyboardInterrupt):
         print("formation-opt: interrupted", file=sys.stderr)
         sys.exit(130)
     sys.exit(code if isinstance(code, int) else 0)

@@ -296,8 +296,8 @@ def _field_path(loc: tuple[Any, ...]) -> str:
     for item in loc:
         if isinstance(item, int):
             parts[-1:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
-        elif item in ("tuple[float, float]", "list[tuple[float, float]]", "str", "int"):
-            continue  # pydantic's union-branch labels, not user fields
+        elif not str(item).isidentifier() or item in ("str", "int", "float", "list", "tuple"):
+            continue  # pydantic's union-branch labels ("literal['random']"), not user fields
         else:
             parts.append(str(item))
     return ".".join(parts)
@@ -305,9 +305,19 @@ def _field_path(loc: tuple[Any, ...]) -> str:
 
 def _first_error(exc: ValidationError, source: str | None) -> ScenarioError:
     errors = exc.errors(include_url=False)
-    # prefer the most specific message: unknown keys and value rules over union noise
-    err = sorted(errors, key=lambda e: e["type"].startswith("literal_error"))[0]
+    err = errors[0]
     field = _field_path(tuple(err["loc"]))
+    # a value that fits no branch of a union gets one error per branch: say all of them
+    branches = [e for e in errors if _field_path(tuple(e["loc"])).startswith(field)]
+    if len(branches) > 1 and {e["loc"][: len(err["loc"])] for e in branches} == {err["loc"]}:
+        field = _field_path(tuple(err["loc"][:-1])) or field
+    if len(branches) > 1 and any(e["type"] == "literal_error" for e in branches):
+        lit = next(e for e in branches if e["type"] == "literal_error")
+        field = _field_path(tuple(lit["loc"]))
+        got = lit.get("input")
+        return ScenarioError(
+            field, f"{lit['msg']} or a list of [x, y] points (got {got!r})", source
+        )
     msg = err["msg"]
     if err["type"] == "extra_forbidden":
         msg = "unknown key (check the spelling; see the README's scenario format)"

@@ -1,0 +1,5 @@
+"""``python -m formation_opt`` = the ``formation-opt`` command."""
+
+from formation_opt.cli import main
+
+main()

@@ -1,0 +1,142 @@
+"""Scenario loading and validation: every rule has a bad input and a message check."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import pytest
+
+from formation_opt.errors import ScenarioError
+from formation_opt.scenario import (
+    apply_overrides,
+    builtin_dir,
+    builtin_names,
+    load_scenario,
+    scenario_from_dict,
+)
+from tests.conftest import cli
+
+PAPER_TEXT = (builtin_dir() / "paper.toml").read_text()
+
+
+def _bad(mutate) -> ScenarioError:
+    data = tomllib.loads(PAPER_TEXT)
+    data.setdefault("affine", {})
+    mutate(data)
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(data, source="t.toml")
+    return info.value
+
+
+def test_builtins_load_and_have_defaults():
+    assert {"paper", "corridor"} <= set(builtin_names())
+    sc = load_scenario("paper")
+    assert sc.n_robots == 7 and sc.n_leaders == 3
+    assert sc.k_dmax == pytest.approx(12.69, abs=0.01)
+    assert sc.control.kp == 0.5 and sc.control.kv == 3.0 and sc.control.kj == 5.0
+    assert sc.mission.start == (17.0, 10.0) and sc.mission.goal == (90.0, 95.0)
+
+
+def test_scenario_is_immutable():
+    sc = load_scenario("paper")
+    with pytest.raises(Exception, match="frozen"):
+        sc.control.kp = 1.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field", "words"),
+    [
+        (lambda d: d["control"].update(kpp=1), "control.kpp", "unknown key"),
+        (lambda d: d.update(extra=1), "extra", "unknown key"),
+        (lambda d: d["control"].update(dt="fast"), "control.dt", "valid number"),
+        (lambda d: d["control"].update(dt=math.nan), "control.dt", "finite"),
+        (lambda d: d["control"].update(t_max=math.inf), "control.t_max", "finite"),
+        (lambda d: d["control"].update(dt=-0.1), "control.dt", "greater than 0"),
+        (lambda d: d["obstacles"][2].update(radius=-1.0), "obstacles[2].radius", "greater than 0"),
+        (lambda d: d["formation"].update(robot_radius=0), "formation.robot_radius", "greater than 0"),
+        (lambda d: d["mission"].update(start=d["obstacles"][1]["center"]), "", "inside obstacles[1]"),
+        (lambda d: d["mission"].update(goal=list(d["obstacles"][0]["center"])), "", "obstacles[0]"),
+        (lambda d: d.pop("formation"), "formation", "missing"),
+        (lambda d: d["mission"].pop("goal"), "mission.goal", "missing"),
+        (lambda d: d["mission"].update(start=[1, 2, 3]), "mission.start", "2"),
+        (lambda d: d["mission"].update(followers_start=[[0, 0]]), "", "4 followers"),
+        (lambda d: d["mission"].update(followers_start="line"), "mission.followers_start", "random"),
+        (lambda d: d["control"].update(follower_law="magic"), "control.follower_law", "exact"),
+        (lambda d: d["affine"].update(s_min=0.9, s_max=0.8), "affine", "s_min"),
+        (lambda d: d["formation"].update(leaders=2), "formation.leaders", "greater than or equal to 3"),
+        (lambda d: d["formation"].update(weights=[1.0]), "formation", "one weight per edge"),
+        (lambda d: d["formation"]["edges"].append([0, 4]), "formation.edges[12]", "leader"),
+        (lambda d: d["apf"].update(step=0), "apf.step", "greater than 0"),
+        (lambda d: d["control"].update(d_gains=[1.0]), "", "d_gains"),
+    ],
+)  # fmt: skip
+def test_validation_names_field_and_rule(mutate, field, words):
+    err = _bad(mutate)
+    assert err.field == field, str(err)
+    assert words in str(err), str(err)
+    assert str(err).startswith("t.toml: ")
+
+
+def test_overrides_apply_and_reject_unknown_keys():
+    sc = load_scenario("paper", ["affine.s_min=0.5", "control.follower_law=delayed",
+                                 "obstacles.0.radius=2.5"])  # fmt: skip
+    assert sc.affine.s_min == 0.5 and sc.control.follower_law == "delayed"
+    assert sc.obstacles[0].radius == 2.5
+    with pytest.raises(ScenarioError, match="affine.smin: unknown key"):
+        load_scenario("paper", ["affine.smin=0.5"])
+    with pytest.raises(ScenarioError, match="KEY=VALUE"):
+        load_scenario("paper", ["affine.s_min"])
+    with pytest.raises(ScenarioError, match="index must be"):
+        load_scenario("paper", ["obstacles.99.radius=1"])
+
+
+def test_resolved_toml_round_trips():
+    sc = load_scenario("paper", ["control.t_max=200"])
+    again = scenario_from_dict(tomllib.loads(sc.to_toml()))
+    assert again == sc.resolved()
+    assert again.affine.k_dmax == pytest.approx(sc.k_dmax)
+
+
+def test_apply_overrides_does_not_mutate_input():
+    data = {"control": {"kp": 1.0}}
+    apply_overrides(data, ["control.kp=2.0"])
+    assert data["control"]["kp"] == 1.0
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    with pytest.raises(ScenarioError, match="no such scenario"):
+        load_scenario(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_scenario(bad)
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["run", "paper", "--set", "control.kpp=1"], "control.kpp: unknown key"),
+        (["run", "paper", "--set", "control.dt=nan"], "control.dt: must be a finite number"),
+        (["run", "nowhere.toml"], "no such scenario"),
+        (["run", "paper", "--bogus"], "No such option"),
+        (["run", "paper", "--controller", "pid"], "--controller"),
+    ],
+)
+def test_cli_bad_input_exits_2_with_one_line(tmp_path, args, words):
+    proc = cli(*args, "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert words in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_cli_refuses_non_empty_out_without_force(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    proc = cli("run", "paper", "--out", str(out), "--no-plots", cwd=tmp_path)
+    assert proc.returncode == 2 and "--force" in proc.stderr
+    assert (out / "keep.txt").read_text() == "mine"
