@@ -83,7 +83,7 @@ def test_overrides_apply_and_reject_unknown_keys():
                                  "obstacles.0.radius=2.5"])  # fmt: skip
     assert sc.affine.s_min == 0.5 and sc.control.follower_law == "delayed"
     assert sc.obstacles[0].radius == 2.5
-    with pytest.raises(ScenarioError, match="affine.smin: unknown key"):
+    with pytest.raises(ScenarioError, match=r"affine\.smin: unknown key"):
         load_scenario("paper", ["affine.smin=0.5"])
     with pytest.raises(ScenarioError, match="KEY=VALUE"):
         load_scenario("paper", ["affine.s_min"])
