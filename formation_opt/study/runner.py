@@ -1,0 +1,265 @@
+"""``run_study``: save the scenarios, run every (scenario, controller) task on the chosen
+engine while appending rows to ``runs.csv``, then write the tables and figures."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from formation_opt.errors import ScenarioError
+from formation_opt.outputs import atomic_write_text
+from formation_opt.scenario import Scenario
+from formation_opt.study.engines import default_workers, run_dask, run_local
+from formation_opt.study.scenarios import check_unique_names
+from formation_opt.study.store import RunLog, read_runs, row_key, write_table
+from formation_opt.study.summary import comparisons, controller_summary, success_by_density
+from formation_opt.study.tasks import Task
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class StudySummary:
+    """What a study produced.
+
+    Attributes
+    ----------
+    out_dir
+        The study folder.
+    controllers
+        Controllers, baseline first.
+    n_scenarios
+        Number of scenarios.
+    per_controller
+        One ``summary.csv`` row per controller.
+    comparisons
+        The paired comparisons (``comparisons.csv``).
+    rows
+        Every row of ``runs.csv``, sorted by (scenario, controller).
+    ran, skipped
+        Tasks run by this call / rows kept from a previous run (``--resume``).
+    elapsed_s
+        Wall time of this call.
+    files
+        Files written.
+    """
+
+    out_dir: Path
+    controllers: list[str]
+    n_scenarios: int
+    per_controller: list[dict[str, Any]]
+    comparisons: list[dict[str, Any]]
+    rows: list[dict[str, Any]]
+    ran: int
+    skipped: int
+    elapsed_s: float
+    files: list[Path] = field(default_factory=list)
+
+    def to_text(self) -> str:
+        """A few lines for the terminal: per-controller rates and the paired verdicts."""
+
+        def pct(v: float | None) -> str:
+            return "   –  " if v is None else f"{100 * v:5.1f}%"
+
+        def num(v: float | None, fmt: str = ".3f") -> str:
+            return "–" if v is None else format(v, fmt)
+
+        lines = [
+            f"study: {self.n_scenarios} scenarios × {len(self.controllers)} controllers; "
+            f"ran {self.ran}, kept {self.skipped} from runs.csv, in {self.elapsed_s:.1f} s",
+            f"{'controller':12s} {'runs':>5s} {'errors':>6s} {'success':>7s} "
+            f"{'collide':>7s} {'blocked':>7s} {'err med':>8s} {'clear med':>9s} {'ttg med':>8s}",
+        ]
+        for s in self.per_controller:
+            lines.append(
+                f"{s['controller']:12s} {s['runs']:5d} {s['errors']:6d} "
+                f"{pct(s['success_rate']):>7s} {pct(s['collision_rate']):>7s} "
+                f"{pct(s['blocked_rate']):>7s} {num(s['mean_formation_error_median'], '.4f'):>8s} "
+                f"{num(s['min_clearance_median']):>9s} {num(s['time_to_goal_median'], '.1f'):>8s}"
+            )
+        for c in self.comparisons:
+            if c["better"] != "none" or c["metric"] in ("success", "collision"):
+                p = "–" if c["p_value"] is None else f"{c['p_value']:.3g}"
+                lines.append(
+                    f"  {c['metric']}: {c['other']} − {c['baseline']} = {num(c['mean_diff'], '.4g')}"
+                    f" (n={c['n_pairs']}, {c['test']} p={p}); better: {c['better']}"
+                )
+        errors = [s["errors"] for s in self.per_controller]
+        if any(errors):
+            first = next(r for r in self.rows if r.get("error"))
+            lines.append(f"{sum(errors)} runs failed, e.g. {first['scenario']}/"
+                         f"{first['controller']}: {first['error']}")  # fmt: skip
+        return "\n".join(lines)
+
+
+def save_scenarios(scenarios: Sequence[Scenario], out_dir: Path, resume: bool) -> None:
+    """Write ``scenarios/<name>.toml`` for each scenario (re-runnable alone).
+
+    Raises
+    ------
+    ScenarioError
+        (field ``--resume``) if a saved scenario differs from the one now requested.
+    """
+    folder = Path(out_dir) / "scenarios"
+    folder.mkdir(parents=True, exist_ok=True)
+    for sc in scenarios:
+        path = folder / f"{sc.name}.toml"
+        text = sc.to_toml()
+        if path.is_file():
+            if path.read_text(encoding="utf-8") == text:
+                continue
+            if resume:
+                raise ScenarioError(
+                    "--resume", f"{path} differs from scenario {sc.name!r} of this study; "
+                    "resume with the same --random/--seed/--scenarios/--set, or use a new --out",
+                )  # fmt: skip
+        atomic_write_text(path, text)
+
+
+def _rows_to_keep(
+    existing: Sequence[Mapping[str, Any]], keys: set[tuple[str, str]], retry_errors: bool
+) -> list[dict[str, Any]]:
+    foreign = sorted({row_key(r) for r in existing} - keys)
+    if foreign:
+        shown = ", ".join("/".join(k) for k in foreign[:5])
+        raise ScenarioError(
+            "--resume", f"runs.csv has {len(foreign)} rows that are not part of this study "
+            f"({shown}{', …' if len(foreign) > 5 else ''}); resume with the same scenario "
+            "set and controllers, or use a new --out",
+        )  # fmt: skip
+    kept: dict[tuple[str, str], dict[str, Any]] = {}
+    for r in existing:
+        if retry_errors and r.get("error"):
+            continue
+        kept[row_key(r)] = dict(r)
+    return list(kept.values())
+
+
+def run_study(
+    scenarios: Sequence[Scenario],
+    controllers: Sequence[str],
+    out_dir: Path,
+    workers: int | None = None,
+    scheduler: Any = None,
+    resume: bool = False,
+    progress: bool = True,
+    retry_errors: bool = True,
+    figures: bool = True,
+) -> StudySummary:
+    """Run every scenario with every controller and write the study outputs.
+
+    Parameters
+    ----------
+    scenarios
+        Scenarios with unique names (see :func:`~formation_opt.study.collect_scenarios`).
+    controllers
+        Controller names; the first is the baseline of the paired comparisons.
+    out_dir
+        Study folder (created); gets ``runs.csv``, ``summary.csv``, ``summary.md``,
+        ``comparisons.csv``, ``summary.json``, ``scenarios/*.toml`` and PNG figures.
+    workers
+        Local worker processes (default: the number of cores); ignored with ``scheduler``.
+    scheduler
+        Dask scheduler address (or a ``distributed.Client``): run the tasks there instead.
+    resume
+        Keep the rows already in ``runs.csv`` and run only the missing ones.
+    progress
+        Show a progress bar (tqdm, on stderr).
+    retry_errors
+        With ``resume``, also re-run rows that hold an error (e.g. a controller that
+        was not installed, or a worker that died).
+    figures
+        Also write the PNG figures.
+
+    Returns
+    -------
+    StudySummary
+
+    Raises
+    ------
+    ScenarioError
+        Duplicate scenario names; with ``resume``, a ``runs.csv`` or saved scenario that
+        belongs to a different study.
+    """
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    controllers = list(dict.fromkeys(controllers))
+    if not controllers:
+        raise ScenarioError("--controllers", "give at least one controller")
+    check_unique_names(scenarios)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_scenarios(scenarios, out_dir, resume)
+    tasks = sorted((Task(sc, c) for sc in scenarios for c in controllers), key=lambda t: t.key)
+    runs_path = out_dir / "runs.csv"
+    kept = (
+        _rows_to_keep(read_runs(runs_path), {t.key for t in tasks}, retry_errors) if resume else []
+    )
+    done = {row_key(r) for r in kept}
+    todo = [t for t in tasks if t.key not in done]
+    log.info("study: %d tasks, %d kept, %d to run", len(tasks), len(kept), len(todo))
+    bar = tqdm(total=len(tasks), initial=len(kept), disable=not progress, file=sys.stderr,
+               unit="run", desc="study", dynamic_ncols=True)  # fmt: skip
+    failures = 0
+
+    def on_row(row: dict[str, Any]) -> None:
+        nonlocal failures
+        runlog.append(row)
+        failures += bool(row.get("error"))
+        bar.update(1)
+        if failures:
+            bar.set_postfix(errors=failures, refresh=False)
+
+    try:
+        with RunLog(runs_path, kept) as runlog:
+            if todo and scheduler is not None:
+                run_dask(todo, on_row, scheduler)
+            elif todo:
+                run_local(todo, on_row, workers=min(workers or default_workers(), len(todo)))
+    finally:
+        bar.close()
+    rows = sorted(read_runs(runs_path), key=row_key)
+    write_table(runs_path, rows)
+    summary = finish_study(rows, controllers, out_dir, len(scenarios), figures=figures)
+    summary.ran, summary.skipped = len(todo), len(kept)
+    summary.elapsed_s = time.perf_counter() - t0
+    return summary
+
+
+def finish_study(
+    rows: Sequence[Mapping[str, Any]],
+    controllers: Sequence[str],
+    out_dir: Path,
+    n_scenarios: int,
+    figures: bool = True,
+) -> StudySummary:
+    """Tables (and figures) of a study from its rows; also usable on a ``runs.csv`` read
+    back with :func:`~formation_opt.study.store.read_runs`."""
+    from formation_opt.study.report import write_tables
+
+    per = [controller_summary(rows, c) for c in controllers]
+    comps = comparisons(rows, controllers)
+    n_bins = 5 if n_scenarios >= 50 else 3 if n_scenarios >= 6 else 1
+    by_density = success_by_density(rows, controllers, n_bins)
+    meta = {"controllers": list(controllers), "scenarios": n_scenarios, "rows": len(rows)}
+    files = write_tables(out_dir, per, comps, by_density, n_scenarios, meta=meta)
+    figs: list[Path] = []
+    if figures:
+        from formation_opt.study.figures import write_figures
+
+        try:
+            figs = write_figures(rows, controllers, out_dir)
+        except Exception:  # the tables are the result; a broken figure must not hide them
+            log.warning("study figures failed", exc_info=True)
+        else:
+            write_tables(out_dir, per, comps, by_density, n_scenarios, figs, meta=meta)
+    return StudySummary(out_dir=Path(out_dir), controllers=list(controllers),
+                        n_scenarios=n_scenarios, per_controller=per, comparisons=comps,
+                        rows=[dict(r) for r in rows], ran=0, skipped=0, elapsed_s=0.0,
+                        files=[out_dir / "runs.csv", *files, *figs])  # fmt: skip

@@ -1,0 +1,78 @@
+"""The scenario set of a study: seeded random fields and/or given files."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+
+from formation_opt.errors import ScenarioError
+from formation_opt.random_field import random_scenarios
+from formation_opt.scenario import Scenario, load_scenario
+
+
+def collect_scenarios(
+    random: int, seed: int, files: Sequence[str], overrides: Sequence[str] = ()
+) -> list[Scenario]:
+    """The scenarios of a study, in a stable order.
+
+    Parameters
+    ----------
+    random
+        Number of random scenarios (:func:`formation_opt.random_field.random_scenarios`;
+        scenario k is seeded by child k of ``numpy.random.SeedSequence(seed)``).
+    seed
+        Seed of the random set.
+    files
+        Scenario files or built-in names, loaded in the order given (after the random ones).
+    overrides
+        ``KEY=VALUE`` overrides applied to every scenario.
+
+    Returns
+    -------
+    list of Scenario
+        Random scenarios first, then the files.
+
+    Raises
+    ------
+    ScenarioError
+        (field ``--scenarios``) when the set is empty or two scenarios share a name; any
+        error of an unreadable or invalid scenario.
+    """
+    overrides = list(overrides)
+    scs: list[Scenario] = []
+    if random > 0:
+        scs += [sc.with_overrides(overrides) if overrides else sc
+                for sc in random_scenarios(random, seed)]  # fmt: skip
+    scs += [load_scenario(f, overrides) for f in files]
+    if not scs:
+        raise ScenarioError("--scenarios", "no scenarios: give --random N and/or --scenarios FILE")
+    check_unique_names(scs)
+    return scs
+
+
+def check_unique_names(scenarios: Sequence[Scenario]) -> None:
+    """Raise :class:`ScenarioError` naming every scenario name used more than once
+    (rows are keyed by (scenario, controller) and saved as ``scenarios/<name>.toml``)."""
+    counts = Counter(sc.name for sc in scenarios)
+    dups = sorted(name for name, n in counts.items() if n > 1)
+    if dups:
+        raise ScenarioError(
+            "--scenarios",
+            f"scenario names must be unique within a study; duplicated: {', '.join(dups)} "
+            "(give each file a distinct `name`)",
+        )
+
+
+def obstacle_density(scenario: Scenario) -> float:
+    """Fraction of the mission box covered by obstacles.
+
+    The mission box is the axis-aligned rectangle spanning start and goal, widened on
+    every side by the APF influence range μ; the covered area is the sum of the obstacle
+    discs' areas (overlaps and parts outside the box are not subtracted).
+    """
+    (sx, sy), (gx, gy) = scenario.mission.start, scenario.mission.goal
+    pad = scenario.apf.influence
+    box = (abs(gx - sx) + 2 * pad) * (abs(gy - sy) + 2 * pad)
+    area = sum(math.pi * o.radius**2 for o in scenario.obstacles)
+    return area / box

@@ -1,0 +1,203 @@
+"""``runs.csv``: one line per finished task, appended, flushed and fsynced as each task
+finishes, so an interrupted study loses no finished row; read back tolerantly (a last
+line cut by a kill is dropped) for ``--resume`` and for the summary.
+
+Values are written so that they read back exactly: floats by ``repr`` (shortest
+round-trip form), ``None`` as an empty field, booleans as ``True``/``False``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from formation_opt.outputs import atomic_open
+from formation_opt.study.tasks import KEY_COLUMNS
+
+log = logging.getLogger(__name__)
+
+SCENARIO_COLUMNS = ("scenario", "seed", "controller", "scenario_file", "n_obstacles",
+                    "obstacle_density")  # fmt: skip
+METRIC_COLUMNS = (
+    "success", "reached_goal", "collision", "blocked", "diverged", "reason",
+    "time_to_goal", "min_clearance", "min_inter_robot_distance",
+    "mean_formation_error", "max_formation_error", "max_formation_error_all",
+    "scale_min", "scale_max", "theta_min_deg", "theta_max_deg", "max_theta_rate",
+    "path_length", "apf_path_length", "apf_path_points", "apf_escapes",
+    "mean_deformation", "max_deformation", "final_goal_distance", "t_end", "steps",
+    "follower_law", "k_dmax", "qp_failures",
+    "solve_time_ms_median", "solve_time_ms_p99", "solve_time_ms_max",
+    "wall_time_s", "steps_per_s",
+)  # fmt: skip
+TAIL_COLUMNS = ("extras", "error", "task_wall_s")
+COLUMNS = SCENARIO_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
+"""Columns of the append log; metrics not listed go, as JSON, into ``extras`` (the final
+table gives each its own column)."""
+
+VOLATILE_COLUMNS = frozenset(
+    {"wall_time_s", "steps_per_s", "task_wall_s",
+     "solve_time_ms_median", "solve_time_ms_p99", "solve_time_ms_max"}
+)  # fmt: skip
+"""Columns measured on the wall clock: kept in ``runs.csv``, excluded when two studies
+are compared for identity."""
+
+STRING_COLUMNS = frozenset(
+    {"scenario", "controller", "scenario_file", "reason", "follower_law", "error", "extras"}
+)
+
+
+def encode(value: Any) -> str:
+    """One CSV field: exact, round-trip text of ``value``."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "True" if value else "False"
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("nan" if math.isnan(value) else
+                                                         ("inf" if value > 0 else "-inf"))  # fmt: skip
+    if hasattr(value, "item"):  # numpy scalar
+        return encode(value.item())
+    return str(value)
+
+
+def decode(column: str, text: str) -> Any:
+    """Inverse of :func:`encode` for one field of ``column``."""
+    if column in STRING_COLUMNS:
+        return text
+    if text == "":
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def row_key(row: Mapping[str, Any]) -> tuple[str, str]:
+    """The stable key ``(scenario, controller)`` of a row."""
+    return tuple(str(row[c]) for c in KEY_COLUMNS)  # type: ignore[return-value]
+
+
+def _line(fields: Sequence[str]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(fields)
+    return buf.getvalue()
+
+
+def _split_extras(row: Mapping[str, Any]) -> list[str]:
+    extras = {k: v for k, v in row.items() if k not in COLUMNS}
+    fields = [encode(row.get(c)) for c in COLUMNS]
+    fields[COLUMNS.index("extras")] = (
+        json.dumps({k: encode(v) for k, v in sorted(extras.items())}) if extras else ""
+    )
+    return fields
+
+
+def read_runs(path: Path) -> list[dict[str, Any]]:
+    """The complete rows of a ``runs.csv`` (append log or final table), decoded.
+
+    A last line without its newline (the process was killed while writing it) and lines
+    with the wrong number of fields are dropped, with a warning.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return []
+    text = path.read_text(encoding="utf-8")
+    if text and not text.endswith("\n"):
+        log.warning("%s: dropping an incomplete last line", path)
+        text = text[: text.rfind("\n") + 1]
+    lines = list(csv.reader(io.StringIO(text)))
+    if not lines:
+        return []
+    header, body = lines[0], lines[1:]
+    rows = []
+    for k, fields in enumerate(body, start=2):
+        if len(fields) != len(header):
+            log.warning("%s:%d: dropping a line with %d fields (header has %d)",
+                        path, k, len(fields), len(header))  # fmt: skip
+            continue
+        row = {c: decode(c, f) for c, f in zip(header, fields, strict=True)}
+        extras = row.pop("extras", "") or ""
+        if extras:
+            row.update({c: decode(c, f) for c, f in json.loads(extras).items()})
+        rows.append(row)
+    return rows
+
+
+class RunLog:
+    """The append-only log of finished rows (``runs.csv`` while a study runs).
+
+    Parameters
+    ----------
+    path
+        The ``runs.csv`` file.
+    keep
+        Rows to start with (e.g. those kept by ``--resume``); the file is rewritten
+        atomically with exactly these rows before anything is appended.
+    """
+
+    def __init__(self, path: Path, keep: Iterable[Mapping[str, Any]] = ()) -> None:
+        self.path = Path(path)
+        with atomic_open(self.path) as fh:
+            fh.write(_line(COLUMNS))
+            fh.writelines(_line(_split_extras(row)) for row in keep)
+        self._fh: IO[str] | None = open(self.path, "a", encoding="utf-8", newline="")
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        """Append one row as one line; flush and fsync before returning."""
+        if self._fh is None:
+            raise RuntimeError(f"{self.path}: the run log is closed")
+        self._fh.write(_line(_split_extras(row)))
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        """Close the file (idempotent)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self) -> RunLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def table_columns(rows: Iterable[Mapping[str, Any]]) -> list[str]:
+    """Columns of the final table: :data:`COLUMNS` (without ``extras``) with any extra
+    metric inserted, sorted, before the tail columns."""
+    known = set(COLUMNS)
+    extra = sorted({k for row in rows for k in row if k not in known})
+    head = [c for c in SCENARIO_COLUMNS + METRIC_COLUMNS]
+    return head + extra + [c for c in TAIL_COLUMNS if c != "extras"]
+
+
+def write_table(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """The final ``runs.csv``: every row sorted by :func:`row_key`, written atomically."""
+    rows = sorted(rows, key=row_key)
+    cols = table_columns(rows)
+    with atomic_open(Path(path)) as fh:
+        fh.write(_line(cols))
+        fh.writelines(_line([encode(row.get(c)) for c in cols]) for row in rows)
+
+
+def identity_view(rows: Iterable[Mapping[str, Any]]) -> list[tuple[tuple[str, Any], ...]]:
+    """Rows sorted by key without the :data:`VOLATILE_COLUMNS`: equal for two studies of
+    the same scenarios whatever the engine or worker count."""
+    out = [
+        tuple(sorted((k, v) for k, v in row.items() if k not in VOLATILE_COLUMNS)) for row in rows
+    ]
+    return sorted(out, key=lambda r: (dict(r)["scenario"], dict(r)["controller"]))
