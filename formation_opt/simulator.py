@@ -164,7 +164,7 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     a = np.zeros((n, 2))
     lff, lfl = np.ascontiguousarray(graph.l_ff), np.ascontiguousarray(graph.l_fl)
     gmap = np.ascontiguousarray(graph.target_map)
-    goal = np.asarray(scenario.mission.goal, dtype=float)
+    path_end = path.points[-1]  # the goal, when the planner reached it
     tol_goal, tol_err = scenario.mission.goal_tolerance, scenario.mission.formation_tolerance
     start = np.asarray(scenario.mission.start, dtype=float)
     robot_radius = scenario.formation.robot_radius
@@ -185,11 +185,10 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
             break
         if (
             controller.path_done
-            and path.reached
             and err <= tol_err
-            and np.hypot(*(p[:nl].mean(axis=0) - goal)) <= tol_goal
+            and np.hypot(*(p[:nl].mean(axis=0) - path_end)) <= tol_goal
         ):
-            reached = True
+            reached = path.reached  # else: at the end of a path that stops short
             break
         if not np.isfinite(err) or np.abs(p - start).max() > limit:
             diverged = True

@@ -125,3 +125,32 @@ def test_mission_failure_exits_1(tmp_path):
     assert proc.returncode == 1, proc.stderr
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert m["reached_goal"] is False and "t_max" in m["reason"]
+
+
+def test_unreachable_goal_ends_blocked_with_exit_1(tmp_path):
+    ring = tmp_path / "ring.toml"
+    lines = [
+        'name = "ring"',
+        "[formation]",
+        "nominal = [[10, 0], [5, 5], [5, -5], [0, 5], [0, -5], [-5, 5], [-5, -5]]",
+        "edges = [[3,1],[3,4],[3,5],[4,0],[4,1],[4,3],[5,0],[5,1],[5,2],[6,0],[6,1],[6,3]]",
+        "[mission]",
+        "start = [0, 0]",
+        "goal = [60, 0]",
+        "[apf]",
+        "max_points = 300",
+    ]
+    for k in range(40):  # a closed ring of circles around the goal
+        a = 2 * np.pi * k / 40
+        lines += [
+            "[[obstacles]]",
+            f"center = [{60 + 8 * np.cos(a)}, {8 * np.sin(a)}]",
+            "radius = 1.0",
+        ]
+    ring.write_text("\n".join(lines) + "\n")
+    proc = cli("run", str(ring), "--out", str(tmp_path / "o"), "--no-plots", timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["blocked"] is True and m["reached_goal"] is False
+    assert "unreachable" in m["reason"]
+    assert m["t_end"] < 400.0  # stopped at the end of the partial path, not at t_max
