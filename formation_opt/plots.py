@@ -34,7 +34,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 def _obstacles(ax: plt.Axes, result: SimResult) -> None:
     for ob in result.scenario.obstacles:
         ax.add_patch(Circle(ob.center, ob.radius, color="tab:red", alpha=0.55, lw=0))
-    ax.set_aspect("equal")
+    ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(alpha=0.3)
@@ -46,6 +46,17 @@ def _endpoints(ax: plt.Axes, result: SimResult) -> None:
     ax.plot(*m.goal, marker="o", ms=9, color="tab:green", ls="none", label="goal")
 
 
+def _map_figsize(result: SimResult, width: float = 7.0) -> tuple[float, float]:
+    """A figure size that fits the scene's aspect ratio (equal axes, little white space)."""
+    pts = [result.positions.reshape(-1, 2), result.path.points]
+    for ob in result.scenario.obstacles:
+        pts.append(np.array(ob.center) + ob.radius * np.array([[-1, -1], [1, 1]]))
+    allp = np.vstack(pts)
+    span = np.ptp(allp, axis=0) + 4.0
+    height = float(np.clip(width * span[1] / span[0], 3.0, 1.1 * width)) + 0.9
+    return width, height
+
+
 def _hull_order(points: np.ndarray) -> np.ndarray:
     centre = points.mean(axis=0)
     return points[np.argsort(np.arctan2(*(points - centre).T[::-1]))]
@@ -53,19 +64,19 @@ def _hull_order(points: np.ndarray) -> np.ndarray:
 
 def plot_path(result: SimResult, path: Path) -> Path:
     """Fig. 7: obstacles, start, goal and the APF path of the centroid."""
-    fig, ax = plt.subplots(figsize=(6.2, 6))
+    fig, ax = plt.subplots(figsize=_map_figsize(result, 6.4))
     _obstacles(ax, result)
     pts = result.path.points
     ax.plot(pts[:, 0], pts[:, 1], "k-", lw=1.4, label=f"APF path ({result.path.length:.1f} m)")
     _endpoints(ax, result)
     ax.set_title(f"{result.scenario.name}: obstacle-avoidance path (Fig. 7)")
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
 
 
 def plot_trajectories(result: SimResult, path: Path, snapshots: int = 9) -> Path:
     """Fig. 8a: every robot's trajectory with formation snapshots."""
-    fig, ax = plt.subplots(figsize=(6.6, 6.4))
+    fig, ax = plt.subplots(figsize=_map_figsize(result))
     _obstacles(ax, result)
     nl = result.scenario.n_leaders
     pos = result.positions
@@ -82,7 +93,7 @@ def plot_trajectories(result: SimResult, path: Path, snapshots: int = 9) -> Path
     ax.plot([], [], color=LEADER_COLOUR, label="leaders")
     ax.plot([], [], color=FOLLOWER_COLOUR, label="followers")
     ax.set_title(f"{result.scenario.name} / {result.controller}: trajectories (Fig. 8a)")
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="best", fontsize=8, framealpha=0.85)
     return _save(fig, path)
 
 
