@@ -1,0 +1,117 @@
+"""Stability verdicts of the analysis, each confirmed by a simulation where it matters."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from analysis.stability import analyse_scenario
+from formation_opt.controllers import HeuristicController
+from formation_opt.formations import paper_formation
+from formation_opt.scenario import load_scenario, scenario_from_dict
+from formation_opt.simulator import simulate
+
+#: Paper nominal, a graph whose barycentric L_ff has an eigenvalue −0.267 and whose
+#: Jacobi matrix −Λ⁻¹(L_ff − Λ) has spectral radius 1.53.
+NEG_EDGES = [[3, 4], [3, 5], [3, 6], [4, 0], [4, 2], [4, 5],
+             [5, 1], [5, 2], [5, 3], [6, 0], [6, 2], [6, 5]]  # fmt: skip
+
+
+def negative_scenario(**control):
+    """No obstacles, the leaders move 1 m: the error is essentially the initial one."""
+    return scenario_from_dict(
+        {
+            "name": "negative",
+            "formation": {"nominal": paper_formation().nominal, "leaders": 3,
+                          "edges": NEG_EDGES},  # fmt: skip
+            "mission": {"start": [0.0, 0.0], "goal": [1.0, 0.0]},
+            "control": {"t_max": 30.0, **control},
+        }
+    )
+
+
+def running(analysis, time="discrete"):
+    return [lp for lp in analysis.loops if lp.runs_in_scenario and lp.time == time]
+
+
+def test_paper_scenario_is_stable_with_expected_limits():
+    analysis = analyse_scenario(load_scenario("paper"))
+    assert analysis.stable
+    kp, kv, kj = 0.5, 3.0, 5.0
+    exact = analysis.loop("follower_exact", "discrete")
+    # independent closed form (Jury): h kv < 2 and kp h^2 + 2 kv h < 4
+    h_jury = min(2 / kv, (-kv + math.sqrt(kv**2 + 4 * kp)) / kp)
+    assert exact.max_stable_dt == pytest.approx(h_jury, rel=1e-6)
+    leader = analysis.loop("leader", "discrete")
+    assert leader.max_stable_dt == pytest.approx(2 / kj, rel=1e-6)
+    assert np.allclose(analysis.loop("leader", "continuous").poles, -kj)
+
+
+def test_negative_eigenvalue_graph_without_and_with_d():
+    no_d = negative_scenario(follower_law="no_feedforward", d_gains=[1.0] * 4)
+    with_d = negative_scenario(follower_law="no_feedforward")
+    a_no, a_with = analyse_scenario(no_d, scan_dt=False), analyse_scenario(with_d, scan_dt=False)
+    assert np.linalg.eigvals(a_no.graph.l_ff).real.min() < 0
+    # the report's own loops: D = I unstable, constructed D stable
+    assert not a_no.loop("follower_no_feedforward_without_D", "continuous").stable
+    assert not a_no.loop("follower_no_feedforward_without_D", "discrete").stable
+    assert not a_no.stable
+    assert a_with.loop("follower_no_feedforward_with_D", "continuous").stable
+    assert a_with.loop("follower_no_feedforward_with_D", "discrete").stable
+    assert a_with.stable and a_with.d_used is not None
+    assert np.linalg.eigvals(np.diag(a_with.d_used) @ a_with.graph.l_ff).real.min() > 0
+    # the simulator agrees: the error grows without D, decays with it
+    r_no = simulate(no_d, HeuristicController())
+    assert r_no.diverged or r_no.formation_error[-1] > 100 * r_no.formation_error[0]
+    r_with = simulate(with_d, HeuristicController())
+    assert not r_with.diverged
+    assert r_with.formation_error[-1] < 0.05 * r_with.formation_error[0]
+
+
+@pytest.mark.parametrize("dt, should_diverge", [(0.5, True), (0.38, False)])
+def test_leader_dt_limit_predicts_the_simulation(dt, should_diverge):
+    sc = load_scenario("paper", [f"control.dt={dt}", "control.t_max=40.0"])
+    analysis = analyse_scenario(sc, scan_dt=False)
+    assert (sc.control.kj * dt > 2) == should_diverge
+    assert analysis.loop("leader", "discrete").stable is not should_diverge
+    assert analysis.loop("follower_exact", "discrete").stable  # only the leader loop fails
+    assert analysis.stable is not should_diverge
+    result = simulate(sc, HeuristicController())
+    assert result.diverged is should_diverge
+
+
+def test_delayed_law_verdict_agrees_with_simulation():
+    stable_sc = load_scenario("paper", ["control.follower_law=delayed", "control.t_max=30.0"])
+    unstable_sc = negative_scenario(follower_law="delayed")
+    a_stable, a_unstable = analyse_scenario(stable_sc), analyse_scenario(unstable_sc)
+    assert a_stable.loop("follower_delayed", "discrete").stable
+    assert a_stable.stable
+    assert not a_unstable.loop("follower_delayed", "discrete").stable
+    assert a_unstable.jacobi_radius > 1
+    assert a_unstable.loop("follower_delayed", "discrete").max_stable_dt is None
+    assert not a_unstable.stable
+    r_stable = simulate(stable_sc, HeuristicController())
+    assert not r_stable.diverged
+    late = r_stable.t > 20
+    assert r_stable.formation_error[late].max() < 0.2 * r_stable.formation_error[0]
+    r_unstable = simulate(unstable_sc, HeuristicController())
+    assert r_unstable.diverged
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [["control.kp=-0.5"], ["control.kv=-3.0"], ["control.kj=-5.0"], ["control.kp=0.0"],
+     ["control.kj=0.0"]],  # fmt: skip
+)
+def test_bad_gains_are_reported_unstable_not_crashing(overrides):
+    analysis = analyse_scenario(load_scenario("paper", overrides), scan_dt=False)
+    assert analysis.stable is False
+    assert any(not lp.stable for lp in analysis.loops if lp.runs_in_scenario)
+
+
+def test_negative_gain_has_no_stable_dt():
+    analysis = analyse_scenario(load_scenario("paper", ["control.kp=-0.5"]))
+    exact = analysis.loop("follower_exact", "discrete")
+    assert exact.max_stable_dt is None and "no stable dt" in exact.max_stable_dt_note
