@@ -234,7 +234,7 @@ def plant_step_matrices(
     h = check_dt(dt)
     if h is None:
         raise ValueError("plant_step_matrices needs a time step dt > 0 s")
-    n, nl, nf = graph.n_robots, graph.n_leaders, graph.n_followers
+    n, nl = graph.n_robots, graph.n_leaders
     cols = 3 * n + nl
     sel = np.eye(cols)
     p_l, p_f = sel[:nl], sel[nl:n]

@@ -64,6 +64,12 @@ def plot_pole_maps(analysis: StabilityAnalysis, path: Path) -> Path:
             axes[1].scatter(lp.poles.real, lp.poles.imag, **kw)
             axes[2].scatter(lp.poles.real, lp.poles.imag, **kw)
     axes[0].axvline(0, color="k", lw=0.8)
+    cont = [p for lp in analysis.loops if lp.time == "continuous" for p in lp.poles]
+    if cont:
+        re_span = max(1.0, max(abs(p.real) for p in cont))
+        im_span = max(abs(p.imag) for p in cont)
+        if im_span < 0.3 * re_span:  # real poles: show them on a readable scale
+            axes[0].set_ylim(-0.3 * re_span, 0.3 * re_span)
     axes[0].set(title="continuous time (s-plane)", xlabel="Re λ (1/s)", ylabel="Im λ (1/s)")
     axes[1].set(title=f"discrete time, dt = {dt:g} s (z-plane)", xlabel="Re z", ylabel="Im z",
                 aspect="equal")  # fmt: skip
@@ -142,7 +148,7 @@ def plot_gain_regions(
         ax.legend(fontsize=8, loc="upper right")
     if mesh is not None:
         fig.colorbar(mesh, ax=axes[0].tolist(), label="smallest damping ratio ζ (grey: unstable)")
-    fig.suptitle(title)
+    fig.suptitle(title, y=1.06)
     return save(fig, path)
 
 

@@ -17,21 +17,21 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from analysis import plots  # noqa: E402
-from analysis.compare import LAWS, RunComparison, compare_runs  # noqa: E402
-from analysis.regions import (  # noqa: E402
+from analysis import plots
+from analysis.compare import LAWS, RunComparison, compare_runs
+from analysis.regions import (
     default_dt_axis,
     default_gain_axes,
     dt_sweep,
     gain_region,
 )
-from analysis.stability import StabilityAnalysis, analyse_scenario  # noqa: E402
-from formation_opt.scenario import Scenario  # noqa: E402
-from formation_opt.simulator import SimResult  # noqa: E402
-from formation_opt.stabilize import loop_stable_for_mu  # noqa: E402
+from analysis.stability import StabilityAnalysis, analyse_scenario
+from formation_opt.scenario import Scenario
+from formation_opt.simulator import SimResult
+from formation_opt.stabilize import loop_stable_for_mu
 
 log = logging.getLogger(__name__)
 
@@ -100,21 +100,35 @@ def _fmt_complex(z: complex, digits: int = 4) -> str:
     return f"{_fmt(z.real, digits)} {sign} {_fmt(abs(z.imag), digits)}j"
 
 
-def distinct_poles(poles: np.ndarray, digits: int = 4) -> str:
-    """Poles grouped to ``digits`` significant digits, with multiplicities."""
+def distinct_poles(poles: np.ndarray, digits: int = 4, rel_tol: float = 1e-4) -> str:
+    """Poles grouped with multiplicities: poles closer than ``rel_tol`` (relative, or
+    absolute below 1) are one repeated pole. Repeated eigenvalues of a defective matrix
+    are computed only to about ε^(1/m) for a Jordan block of size m, so without grouping
+    a fourfold pole would print as four slightly different complex numbers."""
     if len(poles) == 0:
         return "—"
-    counts: dict[str, int] = {}
-    for p in sorted(poles, key=lambda z: (round(z.real, 6), round(z.imag, 6))):
-        key = _fmt_complex(complex(p), digits)
-        counts[key] = counts.get(key, 0) + 1
-    return ", ".join(k if n == 1 else f"{k} (×{n})" for k, n in counts.items())
+    groups: list[list[complex]] = []
+    for p in sorted(np.asarray(poles, complex), key=lambda z: (z.real, z.imag)):
+        for grp in groups:
+            centre = np.mean(grp)
+            if abs(p - centre) <= rel_tol * max(1.0, abs(centre)):
+                grp.append(p)
+                break
+        else:
+            groups.append([p])
+    parts = []
+    for grp in groups:
+        centre = complex(np.mean(grp))
+        scale = rel_tol * max(1.0, abs(centre))
+        centre = complex(0.0 if abs(centre.real) < scale else centre.real,
+                         0.0 if abs(centre.imag) < scale else centre.imag)  # fmt: skip
+        key = _fmt_complex(centre, digits)
+        parts.append(key if len(grp) == 1 else f"{key} (×{len(grp)})")
+    return ", ".join(parts)
 
 
 # -- JSON ---------------------------------------------------------------------------
-def stability_json(
-    analysis: StabilityAnalysis, extra: dict | None = None
-) -> dict:
+def stability_json(analysis: StabilityAnalysis, extra: dict | None = None) -> dict:
     """The ``stability.json`` dict (contract shape plus this package's additions)."""
     sc, cs = analysis.scenario, analysis.scenario.control
     stab = analysis.stabilisation
@@ -217,8 +231,11 @@ def _d_section(analysis: StabilityAnalysis) -> list[str]:
         "already placed in the right half-plane.",
         "",
         f"- eigenvalues of L_ff: {distinct_poles(stab.eig_l_ff)}"
-        + ("  (**some with negative real part**: without D the loop is unstable)"
-           if stab.eig_l_ff.real.min() < 0 else ""),  # fmt: skip
+        + (
+            "  (**some with negative real part**: without D the loop is unstable)"
+            if stab.eig_l_ff.real.min() < 0
+            else ""
+        ),
         f"- leading principal minors of L_ff: {', '.join(_fmt(m) for m in stab.minors)}",
     ]
     if stab.order is not None and stab.order != list(range(len(stab.minors))):
@@ -294,7 +311,9 @@ def _gain_section(analysis: StabilityAnalysis) -> list[str]:
 
 def _comparison_section(comps: list[RunComparison], notes: list[str]) -> list[str]:
     lines = [
-        "## Update rules compared (heuristic vs optimised)",
+        "## Update rules compared",
+        "",
+        "Runs: " + ", ".join(f"`{c.label}` ({c.stats['controller']})" for c in comps) + ".",
         "",
         "Each run's measured leader accelerations and initial formation error were "
         "replayed through the discrete error-loop model of the run's follower law. "
@@ -311,16 +330,16 @@ def _comparison_section(comps: list[RunComparison], notes: list[str]) -> list[st
         ("follower law", "follower_law", None),
         ("reached goal", "reached_goal", None),
         ("θ range (deg)", None, lambda s: f"{s['theta_min_deg']:.1f} … {s['theta_max_deg']:.1f}"),
-        ("max |θ̇| (deg/s)", "max_theta_rate_deg_s", 4),
+        ("max \\|θ̇\\| (deg/s)", "max_theta_rate_deg_s", 4),
         ("RMS θ̇ (deg/s)", "rms_theta_rate_deg_s", 4),
-        ("samples with |θ̇| above θ̇_max", "theta_rate_over_limit_samples", None),
+        ("samples with \\|θ̇\\| above θ̇_max", "theta_rate_over_limit_samples", None),
         ("s range", None, lambda s: f"{s['scale_min']:.3f} … {s['scale_max']:.3f}"),
-        ("max |ṡ| (1/s)", "max_scale_rate_1_s", 4),
+        ("max \\|ṡ\\| (1/s)", "max_scale_rate_1_s", 4),
         ("max ‖a_l‖ (m/s²)", "max_leader_accel_m_s2", 4),
         ("RMS ‖a_l‖ (m/s²)", "rms_leader_accel_m_s2", 4),
         ("mean formation error after settle (m)", "mean_formation_error_m", 4),
         ("max formation error after settle (m)", "max_formation_error_after_settle_m", 4),
-        ("model vs observed, max |Δ| (m)", "model_vs_observed_max_abs_m", 3),
+        ("model vs observed, max \\|Δ\\| (m)", "model_vs_observed_max_abs_m", 3),
         ("free response, max (m)", "free_response_max_m", 4),
     ]
     head = "| | " + " | ".join(c.label for c in comps) + " |"
@@ -527,7 +546,9 @@ def _markdown(analysis: StabilityAnalysis, data: dict, comp_lines: list[str]) ->
         "w on each follower, output the formation (tracking) error δp = p_f − G p_l. "
         "Leader loop: input the leader targets, output the leader positions. *runs* marks "
         "the loops this scenario actually runs. Damping and ω_n of discrete poles are "
-        "those of s = ln(z)/dt; settling is the 2 % time of the step response below.",
+        "those of s = ln(z)/dt (a pole at z ≈ 0 settles in one step, hence a huge ω_n); "
+        "settling is the 2 % time of the step response below. Poles that agree to 1e-4 "
+        "are listed once with their multiplicity (the exact values are in the JSON).",
         "",
         *_loops_table(analysis),
         "",

@@ -198,9 +198,9 @@ def leader_to_error_gain(sys: control.StateSpace, n_leaders: int) -> dict:
     return {
         "hinf": hinf,
         "dc": dc,
-        "peak_frequency_rad_s": 0.0 if dc >= hinf * (1 - 1e-6) else float(
-            fine[int(sig_fine.argmax())]
-        ),
+        "peak_frequency_rad_s": 0.0
+        if dc >= hinf * (1 - 1e-6)
+        else float(fine[int(sig_fine.argmax())]),
         "note": method,
     }
 
@@ -433,7 +433,9 @@ def analyse_scenario(scenario: Scenario, scan_dt: bool = True) -> StabilityAnaly
         if name == "follower_no_feedforward_without_D":
             notes["continuous"] = notes["discrete"] = "D = I (no stabilising diagonal)"
         if name == "follower_no_feedforward_with_D":
-            notes["continuous"] = notes["discrete"] = f"D = {np.round(d_used, 6).tolist()} ({d_source})"
+            notes["continuous"] = notes["discrete"] = (
+                f"D = {np.round(d_used, 6).tolist()} ({d_source})"
+            )
         for step in (None, dt):
             loops.append(
                 analyse_loop(
@@ -452,6 +454,4 @@ def analyse_scenario(scenario: Scenario, scan_dt: bool = True) -> StabilityAnaly
             )
         )  # fmt: skip
     log.debug("analysed %d loops for %s (%d followers)", len(loops), scenario.name, nf)
-    return StabilityAnalysis(
-        scenario, graph, loops, stab, d_used, d_source, d_scale, jacobi, laws
-    )
+    return StabilityAnalysis(scenario, graph, loops, stab, d_used, d_source, d_scale, jacobi, laws)

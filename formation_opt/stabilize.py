@@ -141,9 +141,7 @@ def _zero_minor_order(l_ff: np.ndarray) -> int | None:
         subsets = itertools.combinations(range(n), k)
         if n > 16:
             return None
-        if all(
-            _is_zero_minor(float(np.linalg.det(l_ff[np.ix_(s, s)])), k, scale) for s in subsets
-        ):
+        if all(_is_zero_minor(float(np.linalg.det(l_ff[np.ix_(s, s)])), k, scale) for s in subsets):
             return k
     return None
 
@@ -272,7 +270,7 @@ def stabilising_d(l_ff: np.ndarray, max_halvings: int = 60) -> np.ndarray:
         raise FormationGraphError(
             "formation.edges",
             f"no stabilising diagonal D for the no_feedforward law: {result.reason} "
-            "Use follower_law = \"exact\" or \"delayed\", or change the graph.",
+            'Use follower_law = "exact" or "delayed", or change the graph.',
         )
     return result.d
 

@@ -24,8 +24,7 @@ def negative_scenario(**control):
     return scenario_from_dict(
         {
             "name": "negative",
-            "formation": {"nominal": paper_formation().nominal, "leaders": 3,
-                          "edges": NEG_EDGES},  # fmt: skip
+            "formation": {"nominal": paper_formation().nominal, "leaders": 3, "edges": NEG_EDGES},
             "mission": {"start": [0.0, 0.0], "goal": [1.0, 0.0]},
             "control": {"t_max": 30.0, **control},
         }
@@ -102,8 +101,13 @@ def test_delayed_law_verdict_agrees_with_simulation():
 
 @pytest.mark.parametrize(
     "overrides",
-    [["control.kp=-0.5"], ["control.kv=-3.0"], ["control.kj=-5.0"], ["control.kp=0.0"],
-     ["control.kj=0.0"]],  # fmt: skip
+    [
+        ["control.kp=-0.5"],
+        ["control.kv=-3.0"],
+        ["control.kj=-5.0"],
+        ["control.kp=0.0"],
+        ["control.kj=0.0"],
+    ],
 )
 def test_bad_gains_are_reported_unstable_not_crashing(overrides):
     analysis = analyse_scenario(load_scenario("paper", overrides), scan_dt=False)
