@@ -163,6 +163,45 @@ class AffineSettings(_Section):
     """Clearance beyond robot_radius required of every target (m, mpc)."""
     heuristic_bounds: bool = False
     """Clip the paper's heuristic scale to [s_min, s_max] (the paper has no bound)."""
+    # -- optimised controller (mpc) -------------------------------------------------
+    qp_solver: str = "osqp"
+    """QP backend (mpc): ``"osqp"`` (one persistent solver, updated and warm-started),
+    ``"daqp"`` (dense active set, called directly) or ``"qpsolvers:NAME"`` (any installed
+    qpsolvers backend, set up on every call: for cross-checks)."""
+    horizon_dt: PositiveFloat = 0.5
+    """Length of one MPC horizon step h (s); the preview spans ``horizon · horizon_dt``."""
+    tube: NonNegativeFloat = 1.0
+    """Half-width of the box (along and across the path) the centroid target may be
+    shifted off the APF path (m)."""
+    s_rate_max: PositiveFloat = 0.5
+    """Scale rate limit |ds/dt| on every scale (1/s, mpc)."""
+    theta_trust: PositiveFloat = 0.3
+    """Trust region |θ_k − θ̄_k| of the rotation linearisation per solve (rad)."""
+    obstacle_slots: Annotated[int, Field(ge=1, le=16)] = 3
+    """Clearance rows per robot and horizon step: its nearest candidate obstacles."""
+    envelope: bool = False
+    """Also impose the paper's envelope rule: centroid clearance ≥ s · k_dmax (mpc)."""
+    plan_inflate: bool = True
+    """Plan the mpc path against obstacles inflated by the formation's smallest
+    half-width at s_min plus robot_radius + margin."""
+    block_time: PositiveFloat = 10.0
+    """The mpc run ends blocked when the path index has not advanced for this long (s)."""
+    w_heading: NonNegativeFloat = 10.0
+    """Cost weight of (θ_k − path heading)² (1/rad²)."""
+    w_scale: NonNegativeFloat = 10.0
+    """Cost weight of (s − 1)² per scale."""
+    w_shift: NonNegativeFloat = 1.0
+    """Cost weight of the squared centroid shift (1/m²)."""
+    w_dtheta: NonNegativeFloat = 10.0
+    """Cost weight of squared rotation changes between steps (1/rad²)."""
+    w_dscale: NonNegativeFloat = 10.0
+    """Cost weight of squared scale changes between steps."""
+    w_dshift: NonNegativeFloat = 1.0
+    """Cost weight of squared shift changes between steps (1/m²)."""
+    qp_eps: PositiveFloat = 1e-6
+    """Absolute and relative tolerance of OSQP (units of the offsets: m, rad)."""
+    qp_max_iter: Annotated[int, Field(ge=10)] = 4000
+    """Iteration limit of the QP solver."""
 
     @model_validator(mode="after")
     def _check_bounds(self) -> AffineSettings:

@@ -1,0 +1,390 @@
+"""The fixed-structure QP of one controller step.
+
+Decision variables, per horizon step k = 0..H−1 (k = 0 is the command applied now):
+``θ_k`` (rad), one scale ``s_k`` (uniform) or ``a_k, b_k`` (= s_par, s_perp, the
+formation's own axes; ``affine.scaling = "nonuniform"``), and the centroid shift
+``α_k, β_k`` (m) along / across the path. The QP is written in offsets Δz = z − z̄
+from the linearisation point z̄ (the previous solution; the applied command at k = 0),
+so every row is of order one: in absolute world coordinates OSQP's tolerances showed
+up as centimetre violations (issue 3).
+
+.. math::
+
+    \\min_{Δz}\\; \\tfrac12 Δz^T P Δz + q^T Δz \\quad \\text{s.t.}\\quad l ≤ A Δz ≤ u
+
+Rows of A, in order:
+
+1. bounds of every variable: s_min ≤ s ≤ s_max; |α|, |β| ≤ tube; θ_k within
+   ``theta_trust`` of θ̄_k; at k = 0 also the rate windows |θ_0 − θ_applied| ≤ θ̇_max dt
+   and |s_0 − s_applied| ≤ ṡ_max dt;
+2. rotation rate |θ_{k+1} − θ_k| ≤ θ̇_max h (h = τ_1 between step 0 and step 1, the
+   expected time until the next path point: see ``StepState.tau1``);
+3. scale rate |s_{k+1} − s_k| ≤ ṡ_max h, per scale (same h);
+4. clearance, every robot × its ``obstacle_slots`` nearest candidate obstacles × step
+   (:mod:`~formation_opt.controllers.mpc.model`); at k = 0 tightened by a bound on the
+   linearisation error over the rate window, so the exact targets of an accepted
+   point keep ``robot_radius + margin``;
+5. optional envelope rule, centroid clearance ≥ s·k_dmax, per scale × slot × step.
+
+Empty obstacle slots keep their place with zero coefficients and ``l = −inf``: the
+sparsity pattern never changes, so one OSQP object serves the whole run.
+
+Cost (weights are ``affine.w_*``): Σ_k w_heading (θ_k − θ_ref,k)² + w_scale Σ (s − 1)²
++ w_shift (α² + β²) + w_dtheta (θ_k − θ_{k−1})² + w_dscale Σ (s_k − s_{k−1})²
++ w_dshift ((α_k − α_{k−1})² + (β_k − β_{k−1})²), with θ_{−1}, s_{−1}, α_{−1}, β_{−1}
+the applied command. The Hessian P is constant for a run; only q, A's values, l and u
+change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from formation_opt.controllers.mpc.model import clearance_rows
+from formation_opt.scenario import Scenario
+
+#: Extra clearance (m) the QP rows demand beyond robot_radius + margin, so that solver
+#: tolerance never eats into the margin.
+QP_BACKOFF = 1e-3
+
+
+@dataclass(frozen=True)
+class QpConfig:
+    """Everything about the QP that is fixed for a run (units in the names' docs).
+
+    Built from a scenario with :meth:`from_scenario`.
+    """
+
+    horizon: int
+    n_robots: int
+    slots: int
+    nonuniform: bool
+    envelope: bool
+    dt: float
+    """Control period: the simulator's step (s)."""
+    h: float
+    """Horizon step (s)."""
+    theta_rate: float
+    s_rate: float
+    s_min: float
+    s_max: float
+    tube: float
+    trust: float
+    need: float
+    """robot_radius + margin (m)."""
+    k_dmax: float
+    w_heading: float
+    w_scale: float
+    w_shift: float
+    w_dtheta: float
+    w_dscale: float
+    w_dshift: float
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario) -> QpConfig:
+        """The QP configuration of ``sc``."""
+        a = sc.affine
+        return cls(
+            horizon=a.horizon, n_robots=sc.n_robots, slots=a.obstacle_slots,
+            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, dt=sc.control.dt,
+            h=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
+            s_min=a.s_min, s_max=a.s_max, tube=a.tube, trust=a.theta_trust,
+            need=sc.formation.robot_radius + a.margin, k_dmax=sc.k_dmax,
+            w_heading=a.w_heading, w_scale=a.w_scale, w_shift=a.w_shift,
+            w_dtheta=a.w_dtheta, w_dscale=a.w_dscale, w_dshift=a.w_dshift,
+        )  # fmt: skip
+
+
+@dataclass
+class StepState:
+    """What one step's QP depends on.
+
+    Attributes
+    ----------
+    lin
+        ``(H, nvk)`` linearisation point z̄ (absolute values; row 0 = applied command).
+    preview, tangents
+        ``(H, 2)`` path points P_k (m) and unit tangents t_k.
+    theta_ref
+        ``(H,)`` heading references (rad, unwrapped).
+    applied
+        ``(nvk,)`` the command applied at the previous step (θ, scale(s), α, β in the
+        frame of step 0).
+    centres, radii
+        Candidate obstacles ``(M, 2)``, ``(M,)`` (m).
+    first_rate
+        Whether the k = 0 rate windows apply (False only for a free initial solve).
+    short
+        Only step 0's clearance / envelope rows are active (fallback).
+    """
+
+    lin: np.ndarray
+    preview: np.ndarray
+    tangents: np.ndarray
+    theta_ref: np.ndarray
+    applied: np.ndarray
+    centres: np.ndarray
+    radii: np.ndarray
+    first_rate: bool = True
+    short: bool = False
+    tau1: float = 0.5
+    """Expected time until step 1 (the next path point) is reached (s): the rate
+    budget between step 0 and step 1 is the rate limit times this."""
+
+
+@dataclass
+class QpData:
+    """One step's QP in offsets: ``min ½ΔᵀPΔ + qᵀΔ, l ≤ AΔ ≤ u``.
+
+    ``a_coo`` holds A's values in the layout's COO order, ``a_csc`` the same values in
+    CSC order (OSQP's ``Ax``).
+    """
+
+    q: np.ndarray
+    a_coo: np.ndarray
+    a_csc: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    z_lin: np.ndarray
+    """Flattened linearisation point: the solution is ``z_lin + Δ``."""
+
+
+class QpLayout:
+    """Fixed sparsity, cost and row bookkeeping of the QP for one run.
+
+    Parameters
+    ----------
+    cfg
+        The run's QP configuration.
+    offsets
+        ``(N, 2)`` nominal offsets of all robots from the leader centroid (m).
+    """
+
+    def __init__(self, cfg: QpConfig, offsets: np.ndarray) -> None:
+        self.cfg = cfg
+        self.offsets = np.ascontiguousarray(offsets, dtype=float)
+        h = cfg.horizon
+        self.n_scale = 2 if cfg.nonuniform else 1
+        self.nvk = 3 + self.n_scale
+        self.n_var = h * self.nvk
+        base = np.arange(h) * self.nvk
+        self.i_theta = base
+        self.i_scale = [base + 1 + j for j in range(self.n_scale)]
+        self.i_alpha = base + self.nvk - 2
+        self.i_beta = base + self.nvk - 1
+        # the linearisation error bound of step 0 per robot (m)
+        dth = cfg.theta_rate * cfg.dt
+        ds = cfg.s_rate * cfg.dt
+        rn = np.linalg.norm(self.offsets, axis=1)
+        self.backoff0 = rn * (0.51 * cfg.s_max * dth**2 + dth * ds) + QP_BACKOFF
+        self._build_pattern()
+        self._build_cost()
+
+    # -- structure -----------------------------------------------------------------
+    def _build_pattern(self) -> None:
+        cfg, h, n, sl = self.cfg, self.cfg.horizon, self.cfg.n_robots, self.cfg.slots
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
+        r0 = 0
+
+        def add(r: np.ndarray, c: np.ndarray) -> None:
+            rows.append(np.asarray(r).ravel())
+            cols.append(np.asarray(c).ravel())
+
+        add(np.arange(self.n_var), np.arange(self.n_var))
+        r0 = self.n_var
+        self.r_rate = r0
+        k1 = np.arange(1, h)
+        for ivar in [self.i_theta, *self.i_scale]:
+            rr = r0 + np.arange(h - 1)
+            add(np.repeat(rr, 2), np.column_stack([ivar[k1], ivar[k1 - 1]]))
+            r0 += h - 1
+        self.rate_values = np.tile([1.0, -1.0], (1 + self.n_scale) * (h - 1))
+        # clearance rows: (k, i, slot) row-major, columns θ, scales, α, β of step k
+        self.r_clear = r0
+        n_clear = h * n * sl
+        kk = np.repeat(np.arange(h), n * sl)
+        ccols = np.column_stack(
+            [self.i_theta[kk], *[isc[kk] for isc in self.i_scale], self.i_alpha[kk], self.i_beta[kk]]
+        )
+        add(np.repeat(r0 + np.arange(n_clear), self.nvk), ccols)
+        r0 += n_clear
+        self.n_clear = n_clear
+        self.clear_step = kk
+        # envelope rows: (k, slot, scale) row-major, columns α, β, scale
+        self.r_env = r0
+        self.n_env = h * sl * self.n_scale if cfg.envelope else 0
+        if self.n_env:
+            ke = np.repeat(np.arange(h), sl * self.n_scale)
+            je = np.tile(np.arange(self.n_scale), h * sl)
+            scol = np.array(self.i_scale)[je, ke]
+            ecols = np.column_stack([self.i_alpha[ke], self.i_beta[ke], scol])
+            add(np.repeat(r0 + np.arange(self.n_env), 3), ecols)
+            r0 += self.n_env
+            self.env_step = ke
+        self.n_rows = r0
+        self.coo_rows = np.concatenate(rows)
+        self.coo_cols = np.concatenate(cols)
+        nnz = len(self.coo_rows)
+        probe = sp.coo_matrix(
+            (np.arange(1, nnz + 1, dtype=float), (self.coo_rows, self.coo_cols)),
+            shape=(self.n_rows, self.n_var),
+        ).tocsc()
+        self.csc_perm = probe.data.astype(np.int64) - 1
+        self.csc_indices = probe.indices.copy()
+        self.csc_indptr = probe.indptr.copy()
+        self._a_coo = np.zeros(nnz)
+        self._a_coo[: self.n_var] = 1.0
+        self._a_coo[self.n_var : self.n_var + len(self.rate_values)] = self.rate_values
+        self._clear_off = self.n_var + len(self.rate_values)
+        self._env_off = self._clear_off + n_clear * self.nvk
+
+    def _build_cost(self) -> None:
+        cfg, h = self.cfg, self.cfg.horizon
+        terms: list[tuple[dict[int, float], float]] = []  # (row of L, weight)
+        self.y_heading: list[int] = []
+        self.y_scale_one: list[int] = []
+        self.y_first: dict[str, int] = {}
+        for k in range(h):
+            self.y_heading.append(len(terms))
+            terms.append(({self.i_theta[k]: 1.0}, cfg.w_heading))
+            for isc in self.i_scale:
+                self.y_scale_one.append(len(terms))
+                terms.append(({isc[k]: 1.0}, cfg.w_scale))
+            terms.append(({self.i_alpha[k]: 1.0}, cfg.w_shift))
+            terms.append(({self.i_beta[k]: 1.0}, cfg.w_shift))
+            smooth = [("theta", self.i_theta, cfg.w_dtheta)]
+            smooth += [(f"s{j}", isc, cfg.w_dscale) for j, isc in enumerate(self.i_scale)]
+            smooth += [("alpha", self.i_alpha, cfg.w_dshift), ("beta", self.i_beta, cfg.w_dshift)]
+            for key, idx, w in smooth:
+                if k == 0:
+                    self.y_first[key] = len(terms)
+                    terms.append(({idx[0]: 1.0}, w))
+                else:
+                    terms.append(({idx[k]: 1.0, idx[k - 1]: -1.0}, w))
+        lmat = np.zeros((len(terms), self.n_var))
+        wvec = np.zeros(len(terms))
+        for j, (row, w) in enumerate(terms):
+            for c, v in row.items():
+                lmat[j, c] = v
+            wvec[j] = w
+        q2 = lmat.T @ (wvec[:, None] * lmat)
+        # tiny regularisation keeps P positive definite when a weight is zero (DAQP)
+        self.p_dense = 2.0 * q2 + 1e-9 * np.eye(self.n_var)
+        self.p_upper = sp.triu(sp.csc_matrix(self.p_dense), format="csc")
+        self.m_lin = 2.0 * lmat.T * wvec[None, :]
+        self.n_terms = len(terms)
+
+    # -- per step --------------------------------------------------------------------
+    def to_lin5(self, z: np.ndarray) -> np.ndarray:
+        """``(H, nvk)`` → ``(H, 5)`` with a = b = s for uniform scaling."""
+        if self.n_scale == 2:
+            return np.ascontiguousarray(z)
+        return np.ascontiguousarray(np.column_stack([z[:, 0], z[:, 1], z[:, 1], z[:, 2], z[:, 3]]))
+
+    def build(self, st: StepState) -> QpData:
+        """The QP data of one step (see module docstring)."""
+        cfg, h = self.cfg, self.cfg.horizon
+        zl = np.ascontiguousarray(st.lin, dtype=float)
+        zf = zl.ravel().copy()
+        # cost: q = P z̄ − 2 Lᵀ W y
+        y = np.zeros(self.n_terms)
+        y[self.y_heading] = st.theta_ref
+        y[self.y_scale_one] = 1.0
+        y[self.y_first["theta"]] = st.applied[0]
+        for j in range(self.n_scale):
+            y[self.y_first[f"s{j}"]] = st.applied[1 + j]
+        y[self.y_first["alpha"]] = st.applied[-2]
+        y[self.y_first["beta"]] = st.applied[-1]
+        q = self.p_dense @ zf - self.m_lin @ y
+        # bounds (absolute), then offsets
+        lo = np.empty((h, self.nvk))
+        hi = np.empty((h, self.nvk))
+        lo[:, 0] = zl[:, 0] - cfg.trust
+        hi[:, 0] = zl[:, 0] + cfg.trust
+        lo[:, 1 : 1 + self.n_scale] = cfg.s_min
+        hi[:, 1 : 1 + self.n_scale] = cfg.s_max
+        lo[:, -2:] = -cfg.tube
+        hi[:, -2:] = cfg.tube
+        if st.first_rate:
+            w = np.r_[cfg.theta_rate * cfg.dt, np.full(self.n_scale, cfg.s_rate * cfg.dt)]
+            a0 = st.applied[: 1 + self.n_scale]
+            lo[0, : 1 + self.n_scale] = np.maximum(lo[0, : 1 + self.n_scale], a0 - w)
+            hi[0, : 1 + self.n_scale] = np.minimum(hi[0, : 1 + self.n_scale], a0 + w)
+        l_parts = [lo.ravel() - zf]
+        u_parts = [hi.ravel() - zf]
+        for j, lim in [(0, cfg.theta_rate * cfg.h)] + [
+            (1 + j, cfg.s_rate * cfg.h) for j in range(self.n_scale)
+        ]:
+            dz = np.diff(zl[:, j])
+            lim = np.full(h - 1, lim)
+            lim[:1] *= st.tau1 / cfg.h
+            l_parts.append(-lim - dz)
+            u_parts.append(lim - dz)
+        # clearance
+        lin5 = self.to_lin5(zl)
+        grad, slack, valid = clearance_rows(
+            lin5, st.preview, st.tangents, self.offsets, st.centres, st.radii, cfg.slots
+        )
+        g = grad.reshape(-1, 5)
+        if self.n_scale == 1:
+            g = np.column_stack([g[:, 0], g[:, 1] + g[:, 2], g[:, 3], g[:, 4]])
+        a = self._a_coo.copy()
+        a[self._clear_off : self._env_off] = g.ravel()
+        backoff = np.full(slack.shape, QP_BACKOFF)
+        backoff[0] = self.backoff0[:, None]
+        lc = cfg.need + backoff - slack
+        ok = valid.copy()
+        if st.short:
+            ok[1:] = False
+        lc = np.where(ok, lc, -np.inf).ravel()
+        a[self._clear_off : self._env_off] *= np.repeat(ok.ravel(), self.nvk)
+        l_parts.append(lc)
+        u_parts.append(np.full(self.n_clear, np.inf))
+        if self.n_env:
+            le, ae = self._envelope(st, zl)
+            a[self._env_off :] = ae
+            l_parts.append(le)
+            u_parts.append(np.full(self.n_env, np.inf))
+        lv = np.concatenate(l_parts)
+        uv = np.concatenate(u_parts)
+        return QpData(q, a, a[self.csc_perm], lv, uv, zf)
+
+    def _envelope(self, st: StepState, zl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.cfg
+        lin5 = self.to_lin5(zl)
+        grad, slack, valid = clearance_rows(
+            lin5, st.preview, st.tangents, np.zeros((1, 2)), st.centres, st.radii, cfg.slots
+        )  # centroid only: (H, 1, slots, ·)
+        ns = self.n_scale
+        g = np.repeat(grad[:, 0], ns, axis=1)  # (H, slots*ns, 5)
+        sl = np.repeat(slack[:, 0], ns, axis=1)
+        ok = np.repeat(valid[:, 0], ns, axis=1)
+        if st.short:
+            ok[1:] = False
+        sbar = np.tile(zl[:, 1 : 1 + ns], (1, cfg.slots))  # (H, slots*ns)
+        coef = np.stack([g[..., 3], g[..., 4], np.full(sl.shape, -cfg.k_dmax)], axis=-1)
+        coef *= ok[..., None]
+        low = np.where(ok, cfg.k_dmax * sbar + QP_BACKOFF - sl, -np.inf)
+        return low.ravel(), coef.ravel()
+
+    # -- checks ----------------------------------------------------------------------
+    def matrix(self, data: QpData) -> sp.csc_matrix:
+        """A of ``data`` as a sparse matrix."""
+        return sp.csc_matrix(
+            (data.a_csc, self.csc_indices, self.csc_indptr), shape=(self.n_rows, self.n_var)
+        )
+
+    def violation(self, data: QpData, dz: np.ndarray) -> float:
+        """Largest violation of ``l ≤ A Δz ≤ u`` at ``dz`` (units of the rows)."""
+        ax = self.matrix(data) @ dz
+        with np.errstate(invalid="ignore"):
+            v = np.maximum(data.l - ax, ax - data.u)
+        return float(np.max(v, initial=0.0))
+
+    def unflatten(self, z: np.ndarray) -> np.ndarray:
+        """Flat solution → ``(H, nvk)``."""
+        return z.reshape(self.cfg.horizon, self.nvk)
