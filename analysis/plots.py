@@ -114,7 +114,8 @@ def plot_step_responses(analysis: StabilityAnalysis, path: Path) -> Path:
         ax.set(title=LABEL[name], xlabel="t (s)",
                ylabel="p_l (m)" if name == "leader" else "δp (m)")  # fmt: skip
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
     fig.suptitle("Step responses: every follower pushed by 1 m/s² (δp), every leader "
                  "target stepped by 1 m (p_l); one line per robot")  # fmt: skip
     fig.tight_layout()
@@ -143,7 +144,8 @@ def plot_gain_regions(
             ax.contour(reg.kp, reg.kv, reg.stable.astype(float), levels=[0.5], colors="k",
                        linewidths=1.0)  # fmt: skip
         ax.plot(*point, marker="*", color="crimson", ms=14, mec="k", label="scenario")
-        ax.set(title=f"{LABEL[name]}\n{100 * reg.stable_fraction:.0f}% of grid stable",
+        suffix = " (dt → 0 limit)" if name == "follower_delayed" and reg.dt is None else ""
+        ax.set(title=f"{LABEL[name]}{suffix}\n{100 * reg.stable_fraction:.0f}% of grid stable",
                xlabel="k_p (1/s²)", ylabel="k_v (1/s)")  # fmt: skip
         ax.legend(fontsize=8, loc="upper right")
     if mesh is not None:

@@ -506,6 +506,8 @@ def plot_comparison(comps: list[RunComparison], path: Path) -> Path:
     axes[0].set_ylabel("θ (deg)")
     axes[1].set_ylabel("s (–)")
     axes[2].set_ylabel("max ‖a_l‖ (m/s²)")
+    top = max((float(c.leader_accel_norm.max()) for c in comps), default=1.0)
+    axes[2].set_ylim(max(1e-3, 1e-4 * top), 2 * max(top, 1e-3))
     axes[3].set_ylabel("formation error (m)")
     axes[4].set_ylabel("forced error (m)")
     axes[4].set_xlabel("t (s)")
