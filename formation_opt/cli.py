@@ -90,18 +90,20 @@ def stability(
     sets: SetOption = None,
     force: ForceOption = False,
 ) -> None:
-    """Eigenvalue / stability report of the closed loops (stability.json, stability.md)."""
+    """Eigenvalue / stability report of the closed loops (stability.json, stability.md).
+
+    Exit status 1 when a loop the scenario runs is unstable."""
     from analysis.report import write_stability_report
 
     sc = _load(scenario, sets)
     out_dir = prepare_out_dir(out, f"{sc.name}-stability", force)
     report = write_stability_report(sc, out_dir)
     for loop in report["loops"]:
-        typer.echo(f"{'stable  ' if loop['stable'] else 'UNSTABLE'}  {loop['name']}")
-    typer.echo(
-        f"overall: {'stable' if report['stable'] else 'UNSTABLE'}; report in {out_dir / 'stability.md'}"
-    )
-    raise typer.Exit(0)
+        where = "continuous" if loop["time"] == "continuous" else f"discrete, dt = {loop['dt']:g} s"
+        typer.echo(f"{'stable  ' if loop['stable'] else 'UNSTABLE'}  {loop['name']} ({where})")
+    verdict = "stable" if report["stable"] else "UNSTABLE"
+    typer.echo(f"overall: {verdict}; report in {out_dir / 'stability.md'}")
+    raise typer.Exit(0 if report["stable"] else 1)
 
 
 @app.command()
