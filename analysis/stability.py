@@ -40,6 +40,7 @@ from formation_opt.scenario import Scenario
 from formation_opt.stabilize import (
     DiagonalStabilisation,
     analyse_diagonal_stabilisation,
+    gain_scaled_d,
     min_d_scale,
 )
 
@@ -395,7 +396,9 @@ def analyse_scenario(scenario: Scenario, scan_dt: bool = True) -> StabilityAnaly
     if cs.d_gains is not None:
         d_used, d_source = np.asarray(cs.d_gains, float), "control.d_gains"
     elif stab.d is not None:
-        d_used, d_source = stab.d, "constructed (Ballantine)"
+        d_used = gain_scaled_d(stab.d, graph.l_ff, cs.kp, cs.kv)
+        scaled = not np.array_equal(d_used, stab.d)
+        d_source = "constructed (Ballantine)" + (", scaled up for k_p, k_v" if scaled else "")
     else:
         d_used, d_source = None, "none exists"
     laws: dict[str, FollowerLaw] = {

@@ -36,7 +36,7 @@ import numba
 import numpy as np
 
 from formation_opt.formation import FormationGraph
-from formation_opt.stabilize import stabilising_d
+from formation_opt.stabilize import gain_scaled_d, stabilising_d
 
 LAWS = ("exact", "delayed", "no_feedforward")
 
@@ -70,7 +70,10 @@ class FollowerLaw:
 
 
 def make_follower_law(
-    graph: FormationGraph, name: str, d_gains: np.ndarray | list | None = None
+    graph: FormationGraph,
+    name: str,
+    d_gains: np.ndarray | list | None = None,
+    gains: tuple[float, float] | None = None,
 ) -> FollowerLaw:
     """Build the matrices of follower law ``name`` for ``graph``.
 
@@ -82,6 +85,9 @@ def make_follower_law(
         One of :data:`LAWS`.
     d_gains
         D for ``no_feedforward``; default :func:`~formation_opt.stabilize.stabilising_d`.
+    gains
+        ``(k_p, k_v)``: a constructed D is scaled up if these gains need it
+        (:func:`~formation_opt.stabilize.gain_scaled_d`).
     """
     lff, lfl = graph.l_ff, graph.l_fl
     nf = graph.n_followers
@@ -95,7 +101,12 @@ def make_follower_law(
             name, lam_inv, -lam_inv @ lfl, -lam_inv @ (lff - np.diag(np.diag(lff))), False
         )
     if name == "no_feedforward":
-        d = stabilising_d(lff) if d_gains is None else np.asarray(d_gains, dtype=float)
+        if d_gains is not None:
+            d = np.asarray(d_gains, dtype=float)
+        else:
+            d = stabilising_d(lff)
+            if gains is not None:
+                d = gain_scaled_d(d, lff, *gains)
         return FollowerLaw(name, np.diag(d), np.zeros_like(lfl), zeros, False, d)
     raise ValueError(f"follower law must be one of {LAWS}, got {name!r}")
 

@@ -297,3 +297,17 @@ def min_d_scale(mu: np.ndarray, kp: float, kv: float) -> float | None:
         return None
     need = kp * mu.imag**2 / (kv**2 * mu.real * np.abs(mu) ** 2)
     return float(need.max())
+
+
+def gain_scaled_d(d: np.ndarray, l_ff: np.ndarray, kp: float, kv: float) -> np.ndarray:
+    """``d`` scaled up, if the gains need it, so the no-feedforward loop is stable.
+
+    Re eig(D L_ff) > 0 is not enough when an eigenvalue μ is complex: the loop also needs
+    ``k_v² Re(μ)|μ|² > k_p Im(μ)²``, which scaling D by c > :func:`min_d_scale` gives.
+    ``d`` is returned unchanged when it already satisfies it (or no scale can help);
+    otherwise it is scaled by twice the minimum, for margin.
+    """
+    need = min_d_scale(np.linalg.eigvals(d[:, None] * l_ff), kp, kv)
+    if need is None or need < 1.0:
+        return d
+    return d * 2.0 * need

@@ -110,3 +110,18 @@ def test_min_d_scale_none_when_impossible():
     assert min_d_scale(np.array([-0.1 + 0j]), 0.5, 3.0) is None
     assert min_d_scale(np.array([1.0 + 0j]), -0.5, 3.0) is None
     assert min_d_scale(np.array([1.0 + 0j, 2.0 + 0j]), 0.5, 3.0) == 0.0
+
+
+def test_gain_scaled_d_makes_complex_eigenvalue_loop_stable():
+    from formation_opt.stabilize import gain_scaled_d, loop_stable_for_mu
+
+    # L_ff with complex eigenvalues 1 ± 2i: Re > 0, but k_v² Re|μ|² = 9·5 < k_p·4·... fails
+    l_ff = np.array([[1.0, -2.0], [2.0, 1.0]])
+    d = np.ones(2)
+    kp, kv = 20.0, 1.0
+    mu = np.linalg.eigvals(l_ff)
+    assert mu.real.min() > 0 and not loop_stable_for_mu(mu, kp, kv)
+    scaled = gain_scaled_d(d, l_ff, kp, kv)
+    assert loop_stable_for_mu(np.linalg.eigvals(scaled[:, None] * l_ff), kp, kv)
+    # gains that are already fine leave D alone
+    assert np.array_equal(gain_scaled_d(d, l_ff, 0.5, 3.0), d)
