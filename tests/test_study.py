@@ -187,3 +187,32 @@ def test_killed_study_loses_no_finished_row_and_resume_completes_it(tmp_path):
         assert again["wall_time_s"] == r["wall_time_s"]
     assert (out / "summary.csv").is_file()
     assert all(not math.isnan(r["path_length"]) for r in after.values())
+
+
+def probe_task(task) -> dict:
+    """Runs in a pool worker: reports its environment; dies once if asked to."""
+    marker = os.environ.get("FO_TEST_DIE_ONCE")
+    if marker and task.scenario.name.endswith("0002") and not os.path.exists(marker):
+        Path(marker).write_text("died")
+        os._exit(1)  # a worker process dies mid-study
+    threads = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                               "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")}  # fmt: skip
+    return {"scenario": task.scenario.name, "controller": task.controller, "pid": os.getpid(),
+            "threads": threads, "error": ""}  # fmt: skip
+
+
+def test_local_pool_workers_have_one_thread_and_survive_a_dead_worker(four, tmp_path,
+                                                                       monkeypatch):  # fmt: skip
+    from formation_opt.study.engines import THREAD_ENV, run_local
+    from formation_opt.study.tasks import Task
+
+    monkeypatch.setenv("FO_TEST_DIE_ONCE", str(tmp_path / "died"))
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    rows: list[dict] = []
+    tasks = [Task(sc, "heuristic") for sc in four]
+    run_local(tasks, rows.append, workers=2, fn=probe_task)
+    assert (tmp_path / "died").is_file()  # one worker did die
+    assert sorted(r["scenario"] for r in rows) == sorted(sc.name for sc in four)
+    assert not any(r["error"] for r in rows)
+    assert all(r["threads"] == THREAD_ENV for r in rows)
+    assert "OMP_NUM_THREADS" not in os.environ  # the parent's environment is restored

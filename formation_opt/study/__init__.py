@@ -5,8 +5,13 @@ paired statistics, figures and the paper-claims check.
 Entry points: :func:`collect_scenarios`, :func:`run_study`, :func:`paper_claims_markdown`.
 """
 
-from formation_opt.study.claims import Claim, evaluate_claims, paper_claims_markdown
-from formation_opt.study.runner import StudySummary, run_study
+from formation_opt.study.claims import (
+    Claim,
+    evaluate_claims,
+    paper_claims_markdown,
+    write_paper_claims,
+)
+from formation_opt.study.runner import StudySummary, finish_study, run_study
 from formation_opt.study.scenarios import collect_scenarios, obstacle_density
 from formation_opt.study.store import read_runs
 
@@ -15,8 +20,10 @@ __all__ = [
     "StudySummary",
     "collect_scenarios",
     "evaluate_claims",
+    "finish_study",
     "obstacle_density",
     "paper_claims_markdown",
     "read_runs",
     "run_study",
+    "write_paper_claims",
 ]

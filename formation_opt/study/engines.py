@@ -65,7 +65,11 @@ def _init_worker() -> None:
 
 
 def run_local(
-    tasks: Sequence[Task], on_row: OnRow, workers: int | None = None, max_restarts: int = 2
+    tasks: Sequence[Task],
+    on_row: OnRow,
+    workers: int | None = None,
+    max_restarts: int = 2,
+    fn: Callable[[Task], dict[str, Any]] = run_task_obj,
 ) -> None:
     """Run ``tasks`` on a pool of ``workers`` spawned processes.
 
@@ -80,6 +84,9 @@ def run_local(
     max_restarts
         If a worker process dies (the pool breaks), the unfinished tasks are resubmitted
         to a new pool up to this many times; after that they become error rows.
+    fn
+        The task function (module-level, importable by the workers); default
+        :func:`~formation_opt.study.tasks.run_task_obj`.
     """
     workers = max(1, workers or default_workers())
     pending = list(tasks)
@@ -92,7 +99,7 @@ def run_local(
                 max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_init_worker
             )
             try:
-                futures = {pool.submit(run_task_obj, t): t for t in pending}
+                futures = {pool.submit(fn, t): t for t in pending}
                 not_done = set(futures)
                 while not_done:
                     done, not_done = wait(not_done, return_when=FIRST_COMPLETED)
@@ -160,7 +167,9 @@ def run_dask(tasks: Sequence[Task], on_row: OnRow, scheduler: Any) -> None:
                 task = by_key[fut.key]
                 if fut.status == "finished":
                     row = fut.result()
-                else:
+                elif fut.status == "cancelled":
+                    row = error_row(task, "CancelledError: the task was cancelled on the cluster")
+                else:  # e.g. KilledWorker: the worker died running it
                     exc = fut.exception()
                     row = error_row(task, f"{type(exc).__name__}: {exc}")
                 fut.release()

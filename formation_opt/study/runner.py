@@ -83,7 +83,7 @@ class StudySummary:
                 f"{num(s['min_clearance_median']):>9s} {num(s['time_to_goal_median'], '.1f'):>8s}"
             )
         for c in self.comparisons:
-            if c["better"] != "none" or c["metric"] in ("success", "collision"):
+            if c["n_pairs"] and (c["better"] != "none" or c["metric"] in ("success", "collision")):
                 p = "–" if c["p_value"] is None else f"{c['p_value']:.3g}"
                 lines.append(
                     f"  {c['metric']}: {c['other']} − {c['baseline']} = {num(c['mean_diff'], '.4g')}"

@@ -1,0 +1,42 @@
+"""Studies with both controllers (slow: an mpc run takes seconds). Skipped when the mpc
+controller cannot be built here."""
+
+from __future__ import annotations
+
+import pytest
+
+from formation_opt.random_field import random_scenarios
+from formation_opt.study import read_runs, run_study
+from formation_opt.study.store import identity_view
+
+
+def _mpc_available() -> bool:
+    from formation_opt.controllers import make_controller
+
+    try:
+        make_controller("mpc")
+    except ImportError:
+        return False
+    return True
+
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not _mpc_available(), reason="the mpc controller is not installed"),
+]
+
+
+def test_both_controllers_identical_with_1_and_2_workers_and_paired(tmp_path):
+    scs = random_scenarios(4, seed=11)
+    ctrls = ["heuristic", "mpc"]
+    s1 = run_study(scs, ctrls, tmp_path / "w1", workers=1, progress=False, figures=False)
+    s2 = run_study(scs, ctrls, tmp_path / "w2", workers=2, progress=False)
+    a, b = read_runs(tmp_path / "w1" / "runs.csv"), read_runs(tmp_path / "w2" / "runs.csv")
+    assert len(a) == 8
+    assert not any(r["error"] for r in a), [r["error"] for r in a]
+    assert identity_view(a) == identity_view(b)
+    assert all(r["solve_time_ms_median"] is not None for r in a if r["controller"] == "mpc")
+    assert s1.comparisons == s2.comparisons
+    assert {c["metric"] for c in s2.comparisons} >= {"success", "min_clearance"}
+    assert all(c["n_pairs"] == 4 for c in s2.comparisons if c["metric"] != "time_to_goal")
+    assert (tmp_path / "w2" / "paired_mpc_vs_heuristic.png").is_file()
