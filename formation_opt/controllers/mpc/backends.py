@@ -100,7 +100,7 @@ class OsqpBackend:
             self._solver.update(q=data.q, l=data.l, u=data.u, Ax=data.a_csc)
             y = self._y if self._y is not None else np.zeros(self.layout.n_rows)
             self._solver.warm_start(x=np.zeros(self.layout.n_var), y=y)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         dt = time.perf_counter() - t0
         ok = res.info.status_val == self._osqp.SolverStatus.OSQP_SOLVED
         if ok:

@@ -45,7 +45,7 @@ from formation_opt.controllers.mpc.geometry import (
     reach,
 )
 from formation_opt.controllers.mpc.model import clearance_rows
-from formation_opt.controllers.mpc.qp import QP_BACKOFF, QpConfig, QpData, QpLayout, StepState
+from formation_opt.controllers.mpc.qp import QpConfig, QpData, QpLayout, StepState
 from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -125,6 +125,7 @@ class MpcController(Controller):
         self.iters: list[int] = []
         self.qp_failures = 0
         self.held_steps = 0
+        self.advance_refused = 0
         self.fallback_steps = 0
         self.max_deviation = 0.0
         self.last_status = ""
@@ -150,14 +151,20 @@ class MpcController(Controller):
         index = self.index
         if t > 0.0 and index < last and np.hypot(*(self.centre - p_cm)) < self.ptar_min:
             index += 1
-        attempts = [(index, False)]
+        # attempts: advance; else stay (rate budget to step 1 = h, shape pulled toward
+        # the plan's step 1: "catch up"); else stay with step 0's rows only
+        plan1 = None if self.prev is None else self.prev[1].copy()
+        attempts = [(index, False, None)]
         if index != self.index:
-            attempts.append((self.index, False))
-        attempts.append((self.index, True))
+            attempts.append((self.index, False, plan1))
+        attempts.append((self.index, True, None))
         accepted = None
-        for idx, short in attempts:
+        for n_try, (idx, short, catch_up) in enumerate(attempts):
             st = self._state(idx, p_cm)
             st.short = short
+            if catch_up is not None or n_try > 0:
+                st.catch_up = catch_up
+                st.tau1 = self.cfg.h
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.iters.append(res.iterations)
@@ -165,6 +172,8 @@ class MpcController(Controller):
             if accepted is not None:
                 break
             self.qp_failures += 1
+            if idx != self.index:
+                self.advance_refused += 1
         if accepted is None:
             self.held_steps += 1
             self.prev = None
@@ -303,6 +312,7 @@ class MpcController(Controller):
                 "max": float(ms.max()),
             },
             "qp_failures": int(self.qp_failures),
+            "qp_advance_refused": int(self.advance_refused),
             "qp_held_steps": int(self.held_steps),
             "qp_fallback_steps": int(self.fallback_steps),
             "qp_iterations": {"median": float(np.median(it)), "max": int(it.max())},

@@ -130,6 +130,10 @@ class StepState:
     radii: np.ndarray
     first_rate: bool = True
     short: bool = False
+    catch_up: np.ndarray | None = None
+    """Step 1 of the previous plan ``(nvk,)``: when the path index could not advance,
+    step 0's heading and scale references become its values, so the shape converges to
+    the one the next path point needs instead of postponing the change."""
     tau1: float = 0.5
     """Expected time until step 1 (the next path point) is reached (s): the rate
     budget between step 0 and step 1 is the rate limit times this."""
@@ -294,6 +298,9 @@ class QpLayout:
         y = np.zeros(self.n_terms)
         y[self.y_heading] = st.theta_ref
         y[self.y_scale_one] = 1.0
+        if st.catch_up is not None:
+            y[self.y_heading[0]] = st.catch_up[0]
+            y[self.y_scale_one[: self.n_scale]] = st.catch_up[1 : 1 + self.n_scale]
         y[self.y_first["theta"]] = st.applied[0]
         for j in range(self.n_scale):
             y[self.y_first[f"s{j}"]] = st.applied[1 + j]

@@ -1,0 +1,213 @@
+"""Tests of the optimised controller (issue 3)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from formation_opt.controllers.base import ControlContext
+from formation_opt.controllers.heuristic import HeuristicController
+from formation_opt.controllers.mpc import MpcController
+from formation_opt.controllers.mpc.backends import DaqpBackend, OsqpBackend
+from formation_opt.controllers.mpc.geometry import affine_image, exact_clearance
+from formation_opt.controllers.mpc.model import casadi_row_function, clearance_rows
+from formation_opt.formation import FormationGraph
+from formation_opt.scenario import load_scenario, scenario_from_dict
+from formation_opt.simulator import initial_positions
+
+CLI = Path(sys.executable).with_name("formation-opt")
+
+
+def _scenario(obstacles, scaling="uniform", start=(0.0, 0.0), goal=(80.0, 0.0)):
+    base = load_scenario("paper").to_dict()
+    base["obstacles"] = [{"center": list(c), "radius": r} for c, r in obstacles]
+    base["mission"] = {"start": list(start), "goal": list(goal), "followers_start": "random"}
+    base["affine"] = {"scaling": scaling}
+    return scenario_from_dict(base)
+
+
+def _controller(sc):
+    c = MpcController()
+    path = c.plan(sc)
+    graph = FormationGraph.from_settings(sc.formation)
+    centres, radii = sc.obstacle_arrays()
+    c.reset(ControlContext(sc, graph, path, centres, radii))
+    return c, graph
+
+
+def test_casadi_model_matches_kernel():
+    """The loop's compiled rows equal CasADi's automatic derivatives."""
+    rng = np.random.default_rng(0)
+    f = casadi_row_function()
+    lin = rng.normal(size=(3, 5))
+    lin[:, 1:3] = rng.uniform(0.6, 1.0, (3, 2))
+    pv = rng.normal(size=(3, 2)) * 5
+    tg = rng.normal(size=(3, 2))
+    tg /= np.linalg.norm(tg, axis=1)[:, None]
+    off = rng.normal(size=(4, 2)) * 5
+    cen = rng.normal(size=(1, 2)) * 20
+    rad = np.array([2.0])
+    grad, slack, _ = clearance_rows(lin, pv, tg, off, cen, rad, 1)
+    for k in range(3):
+        for i in range(4):
+            geo = np.r_[pv[k], tg[k], off[i], cen[0], rad]
+            g, s = f(lin[k], geo)
+            np.testing.assert_allclose(np.asarray(g).ravel(), grad[k, i, 0], atol=1e-9)
+            assert abs(float(s) - slack[k, i, 0]) < 1e-9
+
+
+layouts = st.lists(
+    st.tuples(st.floats(5, 40), st.floats(-14, 14), st.floats(1.0, 4.0)), min_size=1, max_size=6
+)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(layouts, st.sampled_from(["uniform", "nonuniform"]), st.integers(0, 60))
+def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
+    """Every accepted QP point: bounds, rate limits and every QP row within tolerance,
+    and the commanded targets of all N robots exactly clear by robot_radius + margin."""
+    obstacles = [((x, y), r) for x, y, r in obs if math.hypot(x, y) - r > 16]
+    sc = _scenario(obstacles, scaling)
+    c, graph = _controller(sc)
+    p = initial_positions(sc, graph)
+    theta, scales = c.theta, c.scales.copy()
+    cfg = c.cfg
+    need = sc.formation.robot_radius + sc.affine.margin
+    for k in range(n_steps + 1):
+        cmd = c.command(k * sc.control.dt, p, np.zeros_like(p))
+        accepted = c.prev is not None or c.fallback_steps
+        if accepted:
+            assert abs(cmd.theta - theta) <= cfg.theta_rate * cfg.dt + 1e-12
+            for s_new, s_old in zip(c.scales, scales, strict=True):
+                assert cfg.s_min - 1e-12 <= s_new <= cfg.s_max + 1e-12
+                assert abs(s_new - s_old) <= cfg.s_rate * cfg.dt + 1e-12
+            tg = affine_image(cmd.centroid_target, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
+            assert exact_clearance(tg, c.centres, c.radii) >= need - 1e-9
+        theta, scales = cmd.theta, c.scales.copy()
+        # move the leaders onto their targets (the QP is what is under test here)
+        p[: sc.n_leaders] = cmd.targets
+    # the QP rows of the last step's problem hold at its accepted solution
+    st_ = c._state(c.index, p[: sc.n_leaders].mean(axis=0))
+    data = c.layout.build(st_)
+    res = c.backend.solve(data)
+    if c._accept(res, data, st_) is not None:
+        assert c.layout.violation(data, res.dz) <= 1e-5
+
+
+def test_infeasible_layout_is_rejected():
+    """An obstacle sitting on the formation's targets: the QP is infeasible and the
+    controller holds (never accepts), and the run ends blocked."""
+    sc = _scenario([((1.0, 30.0), 2.0)], start=(0.0, 0.0))
+    c, graph = _controller(sc)
+    # put an obstacle right where a robot's target is, after planning
+    c.centres = np.array([[c.targets_all[0, 0] + 10.0, c.targets_all[0, 1]]])
+    c.radii = np.array([10.5])
+    p = initial_positions(sc, graph)
+    before = c.targets_all.copy()
+    for k in range(5):
+        c.command(k * sc.control.dt, p, np.zeros_like(p))
+    assert c.qp_failures >= 5
+    assert c.held_steps == 5
+    np.testing.assert_array_equal(c.targets_all, before)
+
+
+def test_osqp_and_daqp_agree():
+    """The same QP through persistent OSQP and DAQP: same solution within tolerance."""
+    sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0)])
+    c, graph = _controller(sc)
+    p = initial_positions(sc, graph)
+    p[: sc.n_leaders] = affine_image(np.array([22.0, 0.0]), c.offsets[:3], 0.0, 1.0, 1.0)
+    c.centre = np.array([22.0, 0.0])
+    c.index = int(np.argmin(np.linalg.norm(c.path - c.centre, axis=1)))
+    st_ = c._state(c.index, c.centre)
+    data = c.layout.build(st_)
+    a = OsqpBackend(c.layout, eps=1e-7, max_iter=20000).solve(data)
+    b = DaqpBackend(c.layout).solve(data)
+    assert a.ok and b.ok
+    np.testing.assert_allclose(a.dz, b.dz, atol=2e-3)
+
+
+def test_uniform_reproduces_heuristic_without_active_constraints():
+    """Free space, formation on the path and already heading along it: θ, s and the
+    targets equal the heuristic's."""
+    sc = _scenario([], goal=(80.0, 0.0))
+    c, graph = _controller(sc)
+    h = HeuristicController()
+    h.reset(ControlContext(sc, graph, c.plan(sc), *sc.obstacle_arrays()))
+    h._path = c.path
+    p = initial_positions(sc, graph)
+    for k in range(3):
+        t = k * sc.control.dt
+        cm = c.command(t, p, np.zeros_like(p))
+        ch = h.command(t, p, np.zeros_like(p))
+        assert cm.path_index == ch.path_index
+        assert abs(cm.theta - ch.theta) < 1e-4
+        assert abs(cm.s_par - ch.s_par) < 1e-4 and abs(cm.s_perp - 1.0) < 1e-4
+        np.testing.assert_allclose(cm.targets, ch.targets, atol=2e-3)
+        p[: sc.n_leaders] = ch.targets
+
+
+def _read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _run(tmp_path, scenario, *extra):
+    out = tmp_path / scenario
+    proc = subprocess.run(
+        [str(CLI), "run", scenario, "--controller", "mpc", "--out", str(out), "--no-plots",
+         *extra], capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    return proc, out
+
+
+def test_corridor_end_to_end(tmp_path):
+    """The console script on the corridor: no collision recomputed from the trajectory,
+    scale in [0.6, 1] and θ rate within its limit from params.csv."""
+    proc, out = _run(tmp_path, "corridor")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    sc = load_scenario(out / "scenario.toml")
+    centres, radii = sc.obstacle_arrays()
+    rows = _read_csv(out / "trajectory.csv")
+    xy = np.array([[float(r["x"]), float(r["y"])] for r in rows])
+    d = np.linalg.norm(xy[:, None] - centres[None], axis=-1) - radii - sc.formation.robot_radius
+    assert d.min() > 0.0
+    par = _read_csv(out / "params.csv")
+    t = np.array([float(r["t"]) for r in par])
+    th = np.unwrap([float(r["theta"]) for r in par])
+    s = np.array([[float(r["s_par"]), float(r["s_perp"])] for r in par])
+    assert s.min() >= 0.6 - 1e-9 and s.max() <= 1.0 + 1e-9
+    rate = np.abs(np.diff(th) / np.diff(t))
+    assert rate.max() <= sc.affine.theta_rate_max * (1 + 1e-9)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["reached_goal"] and not m["collision"]
+    assert set(m["solve_time_ms"]) == {"median", "p99", "max"} and "qp_failures" in m
+
+
+@pytest.mark.slow
+def test_nonuniform_deforms_less_than_uniform(tmp_path):
+    """Corridor: non-uniform scaling passes with less mean deformation than uniform."""
+    res = {}
+    for scaling in ("uniform", "nonuniform"):
+        proc, out = _run(tmp_path / scaling, "corridor", "--set", f"affine.scaling={scaling}")
+        assert proc.returncode == 0, proc.stdout
+        res[scaling] = json.loads((out / "metrics.json").read_text())["mean_deformation"]
+    print(res)
+    assert res["nonuniform"] < res["uniform"]
+
+
+def test_blocked_layout_exit_status(tmp_path):
+    """No formation within the bounds can enter the ring: blocked, exit status 1."""
+    proc, out = _run(tmp_path, "blocked")
+    assert proc.returncode == 1
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["blocked"] and not m["collision"] and not m["reached_goal"]
