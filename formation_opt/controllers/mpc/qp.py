@@ -150,7 +150,7 @@ class QpData:
     q: np.ndarray
     a_coo: np.ndarray
     a_csc: np.ndarray
-    l: np.ndarray
+    l: np.ndarray  # noqa: E741 (the QP literature name of the lower bounds)
     u: np.ndarray
     z_lin: np.ndarray
     """Flattened linearisation point: the solution is ``z_lin + Δ``."""
