@@ -34,14 +34,17 @@ def available(names: list[str]) -> list[str]:
     return ok
 
 
-def timed_study(n: int, seed: int, controllers: list[str], workers: int) -> tuple[float, dict]:
-    """Wall time (s) of one study, pool start-up included, and its per-controller rows."""
+def timed_study(
+    n: int, seed: int, controllers: list[str], workers: int, keep: Path | None = None
+) -> tuple[float, dict]:
+    """Wall time (s) of one study, pool start-up included, and its per-controller rows;
+    with ``keep``, the study's outputs (tables and figures) are written there."""
     scs = random_scenarios(n, seed)
     with tempfile.TemporaryDirectory() as tmp:
+        out = keep or Path(tmp)
         t0 = time.perf_counter()
-        summary = run_study(
-            scs, controllers, Path(tmp), workers=workers, progress=False, figures=False
-        )
+        summary = run_study(scs, controllers, out, workers=workers, progress=False,
+                            figures=keep is not None)  # fmt: skip
         wall = time.perf_counter() - t0
     return wall, {s["controller"]: s for s in summary.per_controller}
 
@@ -55,6 +58,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--big", type=int, default=1000)
     ap.add_argument("--measure-big", action="store_true", help="run the big study for real")
+    ap.add_argument("--keep", type=Path, help="keep the last N-scenario study's outputs here")
     args = ap.parse_args()
     ctrls = available([c for c in args.controllers.split(",") if c])
     print(f"cores available: {default_workers()}; controllers: {', '.join(ctrls)}")
@@ -62,7 +66,8 @@ def main() -> None:
     timed_study(2, args.seed + 1, ctrls, 1)
     walls: dict[int, float] = {}
     for w in args.workers:
-        wall, per = timed_study(args.n, args.seed, ctrls, w)
+        keep = args.keep if w == args.workers[-1] else None
+        wall, per = timed_study(args.n, args.seed, ctrls, w, keep)
         walls[w] = wall
         rows = args.n * len(ctrls)
         print(f"{args.n} scenarios × {len(ctrls)} controllers, {w} worker(s): {wall:7.2f} s "
