@@ -183,7 +183,29 @@ class AffineSettings(_Section):
     """Also impose the paper's envelope rule: centroid clearance ≥ s · k_dmax (mpc)."""
     plan_inflate: bool = True
     """Plan the mpc path against obstacles inflated by the formation's smallest
-    half-width at s_min plus robot_radius + margin."""
+    half-width at s_min plus robot_radius + margin + lag_allowance."""
+    planner: Literal["auto", "apf", "grid"] = "auto"
+    """Path planner of the mpc: ``"apf"`` (the paper's potential field, on the inflated
+    obstacles), ``"grid"`` (grid shortest path in the inflated configuration space,
+    :mod:`formation_opt.grid_planner`) or ``"auto"`` (the APF path unless it needed a
+    local-minimum escape or failed; then the grid path if that reaches the goal)."""
+    grid_resolution: PositiveFloat = 0.25
+    """Grid spacing of the grid planner (m)."""
+    grid_centre_weight: NonNegativeFloat = 0.1
+    """Grid planner: extra cost per metre of path run at the smallest admissible
+    clearance (the formation fully shrunk), falling quadratically to zero where the
+    formation fits at s_max. Larger values prefer the middle of passages and wide detours
+    over narrow passages (dimensionless, metres of detour per metre)."""
+    speed: PositiveFloat = 1.0
+    """Nominal speed of the centroid target along the path (m/s, mpc): the centre moves
+    continuously by ``φ · speed · dt`` per step, φ the lag governor's throttle."""
+    shift_rate_max: PositiveFloat = 1.0
+    """Rate limit of each component of the centroid shift (m/s, mpc)."""
+    lag_allowance: NonNegativeFloat = 0.3
+    """Extra clearance every target keeps for the robots' lag behind their targets (m,
+    mpc). The lag governor slows the targets (rates and progress) when a robot's lag
+    would use up more than its target's clearance beyond robot_radius + margin, so the
+    recorded robots keep ``margin`` while their lag stays below this."""
     block_time: PositiveFloat = 10.0
     """The mpc run ends blocked when the path index has not advanced for this long (s)."""
     w_heading: NonNegativeFloat = 10.0
@@ -198,6 +220,9 @@ class AffineSettings(_Section):
     """Cost weight of squared scale changes between steps."""
     w_dshift: NonNegativeFloat = 1.0
     """Cost weight of squared shift changes between steps (1/m²)."""
+    w_soft: PositiveFloat = 1000.0
+    """Exact-penalty weight of the slack of the predicted steps' clearance rows (1/m; step
+    0's rows are hard)."""
     qp_eps: PositiveFloat = 1e-6
     """Absolute and relative tolerance of OSQP (units of the offsets: m, rad)."""
     qp_max_iter: Annotated[int, Field(ge=10)] = 4000

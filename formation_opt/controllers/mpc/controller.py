@@ -1,23 +1,45 @@
 """:class:`MpcController`: the affine parameters from a receding-horizon QP.
 
+Planning: the centroid path is planned against obstacles inflated by the formation's
+smallest half-width at ``s_min`` plus ``robot_radius + margin + lag_allowance``
+(:func:`~formation_opt.controllers.mpc.geometry.plan_inflation`), so it never threads
+a gap the formation cannot pass. ``affine.planner = "auto"`` uses the paper's APF on the
+inflated obstacles, and falls back to the grid shortest path of
+:mod:`formation_opt.grid_planner` when the APF needed a local-minimum escape (its
+boundary following walks around narrow passages instead of through them) or failed.
+
 Every simulator step (the QP runs at the simulator's rate, ``control.dt``):
 
-1. the path index advances when the measured leader centroid is within
-   ``control.ptar_min`` of the commanded centroid target (P(if) plus the shift);
-2. the horizon previews the path at the nominal progress rate (one path point per
-   ``ln((Δ + p_tar,min)/p_tar,min)/k_j`` seconds), obstacles that can matter within
-   the horizon are selected, and the QP (:mod:`~formation_opt.controllers.mpc.qp`) is
-   linearised about the previous solution (real-time iteration) and solved;
-3. the returned point is accepted only if the solver says optimal, every QP row holds
+1. **progress**: the centre moves *continuously* along the path, by arc length
+   ``φ · affine.speed · dt`` (no path-point jumps: a jump of one path spacing in one
+   control step needs a shape change far beyond the rate limits, which is what blocked
+   the formation at the corridor exit);
+2. **lag governor**: φ ∈ [0, 1] is the smallest, over robots i, of
+   ``(C_i − robot_radius − margin − ‖p_i − x_i‖) / lag_allowance`` clipped to [0, 1],
+   with x_i the current target, C_i its exact clearance and p_i the measured robot: the
+   targets (progress and step 0's rate windows) slow down and stop while a robot lags so
+   far behind that the recorded robot could come nearer than ``margin`` to an obstacle;
+   far from obstacles φ = 1;
+3. the horizon previews the path at ``speed`` (one step every ``horizon_dt``), obstacles
+   that can matter within the horizon are selected, and the QP
+   (:mod:`~formation_opt.controllers.mpc.qp`) is linearised about the previous solution
+   (real-time iteration, shifted by one control step) and solved;
+4. the returned point is accepted only if the solver says optimal, every QP row holds
    within tolerance, and the exact (non-linearised) targets of all N robots keep
-   ``robot_radius + margin`` from every obstacle (and the envelope rule, if on);
-4. otherwise the same QP with only step 0's obstacle rows is tried; if that fails too
-   the last safe targets are held and the path index does not advance
-   (``qp_failures`` counts failed solves, ``held_steps`` the steps held).
+   ``robot_radius + margin + lag_allowance`` from every obstacle (and the envelope rule,
+   if on);
+5. otherwise the same QP without progress is tried, then with only step 0's obstacle
+   rows; if that fails too the last safe targets are held (``qp_failures`` counts failed
+   solves, ``held_steps`` the steps held).
 
-The run ends blocked when the path index has not advanced for ``affine.block_time``,
-or at once when no path exists for the formation at ``s_min`` (the planner reports the
-goal unreachable against the inflated obstacles).
+Safety of the recorded robots: ``clearance(p_i) ≥ C_i − ‖p_i − x_i‖``, so every robot
+keeps ``margin`` while its lag stays within ``lag_allowance``; ``stats()`` reports the
+worst lag (``max_robot_deviation_m``) and the smallest ``C_i − ‖p_i − x_i‖ −
+robot_radius`` seen (``min_lag_bound_clearance_m``).
+
+The run ends blocked when the centre has not advanced for ``affine.block_time``, or at
+once when no path exists for the formation at ``s_min`` (the planners report the goal
+unreachable against the inflated obstacles).
 """
 
 from __future__ import annotations
@@ -41,11 +63,16 @@ from formation_opt.controllers.mpc.geometry import (
     candidate_obstacles,
     exact_clearance,
     formation_offsets,
+    min_half_width,
     plan_inflation,
     reach,
+    robot_clearances,
+    scale_profile,
+    window_min,
 )
 from formation_opt.controllers.mpc.model import clearance_rows
 from formation_opt.controllers.mpc.qp import QpConfig, QpData, QpLayout, StepState
+from formation_opt.grid_planner import plan_grid_path
 from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -61,6 +88,48 @@ def _wrap_near(angle: float, ref: float) -> float:
     return ref + math.remainder(angle - ref, 2.0 * math.pi)
 
 
+def plan_for_formation(scenario: Scenario) -> ApfPath:
+    """The mpc's centroid path for ``scenario`` (see module docstring: inflated
+    obstacles, APF first, grid shortest path as the fallback)."""
+    return _plan_named(scenario)[0]
+
+
+def _plan_named(scenario: Scenario) -> tuple[ApfPath, str]:
+    """:func:`plan_for_formation` and the planner that produced the path."""
+    centres, radii = scenario.obstacle_arrays()
+    a = scenario.affine
+    settings = scenario.apf
+    inflate = 0.0
+    if a.plan_inflate:
+        offsets = formation_offsets(np.asarray(scenario.formation.nominal), scenario.n_leaders)
+        inflate = plan_inflation(
+            offsets, a.s_min, scenario.formation.robot_radius, a.margin + a.lag_allowance
+        )
+        settings = settings.model_copy(update={"inflate": settings.inflate + inflate})
+    start, goal = scenario.mission.start, scenario.mission.goal
+    apf = None
+    if a.planner in ("auto", "apf"):
+        apf = plan_path(start, goal, centres, radii, settings)
+        if a.planner == "apf" or (apf.reached and apf.escapes == 0):
+            return apf, "apf"
+    hw = min_half_width(formation_offsets(np.asarray(scenario.formation.nominal),
+                                          scenario.n_leaders))  # fmt: skip
+    grid = plan_grid_path(
+        start, goal, centres, radii, settings.inflate, settings.step,
+        resolution=a.grid_resolution, centre_weight=a.grid_centre_weight,
+        clearance_pref=max((a.s_max - a.s_min) * hw, 1e-6),
+    )  # fmt: skip
+    if apf is not None:
+        log.info(
+            "mpc path: APF %s (%d escapes); grid path %s",
+            "reached the goal" if apf.reached else "failed", apf.escapes,
+            "reached the goal" if grid.reached else f"failed ({grid.reason})",
+        )  # fmt: skip
+        if not grid.reached and apf.reached:
+            return apf, "apf"
+    return grid, "grid"
+
+
 class MpcController(Controller):
     """Receding-horizon QP choice of θ, s (or s_par, s_perp) and a centroid shift."""
 
@@ -68,18 +137,10 @@ class MpcController(Controller):
 
     # -- planning -------------------------------------------------------------------
     def plan(self, scenario: Scenario) -> ApfPath:
-        """APF path against obstacles inflated by :func:`plan_inflation` (unless
-        ``affine.plan_inflate`` is false)."""
-        centres, radii = scenario.obstacle_arrays()
-        settings = scenario.apf
-        if scenario.affine.plan_inflate:
-            offsets = formation_offsets(np.asarray(scenario.formation.nominal), scenario.n_leaders)
-            inflate = plan_inflation(
-                offsets, scenario.affine.s_min, scenario.formation.robot_radius,
-                scenario.affine.margin,
-            )  # fmt: skip
-            settings = settings.model_copy(update={"inflate": settings.inflate + inflate})
-        return plan_path(scenario.mission.start, scenario.mission.goal, centres, radii, settings)
+        """The path of :func:`plan_for_formation` (the planner used is reported in
+        ``stats()["path_planner"]``)."""
+        path, self._planner_used = _plan_named(scenario)
+        return path
 
     # -- set-up ---------------------------------------------------------------------
     def reset(self, context: ControlContext) -> None:
@@ -95,30 +156,41 @@ class MpcController(Controller):
         )
         clearance_rows(np.zeros((1, 5)), np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2)),
                        np.ones((1, 2)), np.ones(1), 1)  # fmt: skip  (compile outside the timing)
-        self.path = np.ascontiguousarray(context.path.points, dtype=float)
+        path = np.asarray(context.path.points, dtype=float)
+        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        keep = np.r_[True, seg > 1e-12]
+        self.path = np.ascontiguousarray(path[keep])
+        self.arc = np.r_[0.0, np.cumsum(seg[seg > 1e-12])]
+        self.length = float(self.arc[-1])
         self.path_reached = context.path.reached
         self.path_reason = context.path.reason
         self.centres = np.ascontiguousarray(context.centres, dtype=float)
         self.radii = np.ascontiguousarray(context.radii, dtype=float)
-        self.ptar_min = sc.control.ptar_min
-        step = sc.apf.step
-        self.kj = sc.control.kj
-        self.points_per_s = sc.control.kj / math.log((step + self.ptar_min) / self.ptar_min)
+        a = sc.affine
+        self.speed = a.speed
+        self.tan_d = max(sc.apf.step, 1e-3)
+        self.need0 = sc.formation.robot_radius + a.margin
+        self.radius = sc.formation.robot_radius
+        self.allowance = a.lag_allowance
         self.reach = reach(self.offsets, self.cfg.s_max, self.cfg.tube, self.cfg.need) + (
             self.cfg.s_rate * self.cfg.h * self.cfg.horizon
         )
         self.settle = sc.metrics.settle_time
+        self.theta = 0.0
+        self._scale_profile()
         h = self.cfg.horizon
-        nvk = self.layout.nvk
+        self._step_ahead = np.arange(h) * self.cfg.h * self.speed  # arc length ahead (m)
         # applied command: θ, scale(s), world shift
         self.theta = 0.0
         self.scales = np.ones(self.layout.n_scale)
         self.shift = np.zeros(2)
+        self.sigma = 0.0
         self.index = 0
         self.centre = self.path[0].copy()
         self.targets_all = affine_image(self.centre, self.offsets, 0.0, 1.0, 1.0)
+        self.target_clear = robot_clearances(self.targets_all, self.centres, self.radii)
         self.prev: np.ndarray | None = None  # (H, nvk) previous solution
-        self._nvk, self._h = nvk, h
+        self._h = h
         self.t_progress = 0.0
         self._status = ControllerStatus()
         self.step_ms: list[float] = []
@@ -128,43 +200,90 @@ class MpcController(Controller):
         self.advance_refused = 0
         self.fallback_steps = 0
         self.max_deviation = 0.0
+        self.max_robot_deviation = 0.0
+        self.min_lag_bound = math.inf
+        self.throttled_steps = 0
         self.last_status = ""
+
+    def _scale_profile(self) -> None:
+        """The cost's scale reference along the path: the largest scales at which the
+        formation fits at each path point (:func:`scale_profile`), minimised over the
+        stretch of path the formation covers (its length behind and ahead of the centre,
+        plus 1 m). The formation does not grow into every notch of a wall while part of
+        it is still in a passage: a uniformly scaled formation that grows there cannot
+        shrink again without pushing its rear robots forward into the next obstacle."""
+        cfg = self.cfg
+        tang = self.tangent(self.arc)
+        fit = scale_profile(
+            self.path, tang, self.offsets, self.centres, self.radii, cfg.need + 1e-2,
+            cfg.s_min, cfg.s_max, cfg.nonuniform,
+        )  # fmt: skip
+        ext = cfg.s_max * self.offsets[:, 0]
+        self.scale_ref_profile = window_min(
+            self.arc, fit, back=float(max(-ext.min(), 0.0)) + 1.0,
+            front=float(max(ext.max(), 0.0)) + 1.0,
+        )  # fmt: skip
+
+    # -- path ------------------------------------------------------------------------
+    def point(self, sigma: np.ndarray) -> np.ndarray:
+        """Path points ``(K, 2)`` at arc lengths ``sigma (K,)`` (m), clipped to the path."""
+        sg = np.clip(sigma, 0.0, self.length)
+        return np.column_stack(
+            [np.interp(sg, self.arc, self.path[:, 0]), np.interp(sg, self.arc, self.path[:, 1])]
+        )
+
+    def tangent(self, sigma: np.ndarray) -> np.ndarray:
+        """Unit path tangents ``(K, 2)`` at ``sigma`` (central difference over ±apf.step)."""
+        lo = np.clip(sigma - self.tan_d, 0.0, max(self.length - 2 * self.tan_d, 0.0))
+        hi = np.clip(lo + 2 * self.tan_d, 0.0, self.length)
+        d = self.point(hi) - self.point(lo)
+        norm = np.linalg.norm(d, axis=1)
+        fallback = np.array([math.cos(self.theta), math.sin(self.theta)])
+        return np.where(norm[:, None] > 1e-9, d / np.maximum(norm, 1e-12)[:, None], fallback)
 
     # -- one step -------------------------------------------------------------------
     def command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> LeaderCommand:
         """Leader targets for the measured ``positions`` (see module docstring)."""
         t0 = time.perf_counter()
+        dev = np.linalg.norm(positions - self.targets_all, axis=1)
+        bound = self.target_clear - dev - self.radius  # lower bound of the robots' clearance
+        self.min_lag_bound = min(self.min_lag_bound, float(bound.min(initial=math.inf)))
         if t >= self.settle:
-            dev = np.linalg.norm(positions - self.targets_all, axis=1)[self.n_leaders :]
-            self.max_deviation = max(self.max_deviation, float(dev.max(initial=0.0)))
+            self.max_deviation = max(self.max_deviation, float(dev[self.n_leaders :].max(initial=0.0)))
+            self.max_robot_deviation = max(self.max_robot_deviation, float(dev.max()))
         if not self._status.blocked:
             if not self.path_reached:
                 self._block(f"no passage for the formation at s_min: {self.path_reason}")
             else:
-                self._step(t, positions)
+                self._step(t, positions, self._throttle(dev))
         self.step_ms.append((time.perf_counter() - t0) * 1e3)
         return self._command()
 
-    def _step(self, t: float, positions: np.ndarray) -> None:
+    def _throttle(self, dev: np.ndarray) -> float:
+        """The lag governor's φ (module docstring, item 2)."""
+        if self.allowance <= 0.0:
+            return 1.0
+        slack = float((self.target_clear - self.need0 - dev).min(initial=math.inf))
+        phi = min(max(slack / self.allowance, 0.0), 1.0)
+        if phi < 1.0:
+            self.throttled_steps += 1
+        return phi
+
+    def _step(self, t: float, positions: np.ndarray, phi: float) -> None:
+        if phi <= 0.0 and t > 0.0:
+            # the governor stops the targets: hold them (no QP; the plan stays valid)
+            self.t_progress = t
+            return
         p_cm = positions[: self.n_leaders].mean(axis=0)
-        last = len(self.path) - 1
-        index = self.index
-        if t > 0.0 and index < last and np.hypot(*(self.centre - p_cm)) < self.ptar_min:
-            index += 1
-        # attempts: advance; else stay (rate budget to step 1 = h, shape pulled toward
-        # the plan's step 1: "catch up"); else stay with step 0's rows only
-        plan1 = None if self.prev is None else self.prev[1].copy()
-        attempts = [(index, False, None)]
-        if index != self.index:
-            attempts.append((self.index, False, plan1))
-        attempts.append((self.index, True, None))
+        new = min(self.sigma + phi * self.speed * self.cfg.dt, self.length) if t > 0 else 0.0
+        attempts = [(new, False)]
+        if new != self.sigma:
+            attempts.append((self.sigma, False))
+        attempts.append((self.sigma, True))
         accepted = None
-        for n_try, (idx, short, catch_up) in enumerate(attempts):
-            st = self._state(idx, p_cm)
+        for sigma, short in attempts:
+            st = self._state(sigma, p_cm, phi)
             st.short = short
-            if catch_up is not None or n_try > 0:
-                st.catch_up = catch_up
-                st.tau1 = self.cfg.h
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.iters.append(res.iterations)
@@ -172,7 +291,7 @@ class MpcController(Controller):
             if accepted is not None:
                 break
             self.qp_failures += 1
-            if idx != self.index:
+            if sigma != self.sigma:
                 self.advance_refused += 1
         if accepted is None:
             self.held_steps += 1
@@ -183,65 +302,57 @@ class MpcController(Controller):
                 self.prev = None
             else:
                 self.prev = accepted
-            if idx != self.index:
-                self.t_progress = t
-            self.index = idx
-        if self.index < last and t - self.t_progress > self.scenario.affine.block_time:
+            if sigma > self.sigma or phi < 1.0:
+                self.t_progress = t  # waiting for the robots is not a lack of progress
+            self.sigma = sigma
+            self.index = int(np.searchsorted(self.arc, sigma + 1e-9, side="right") - 1)
+            if sigma >= self.length:
+                self.index = len(self.path) - 1
+        if not self.path_done and t - self.t_progress > self.scenario.affine.block_time:
             self._block(
-                f"no progress for {self.scenario.affine.block_time:g} s at path index "
-                f"{self.index} of {last} (t = {t:.2f} s; {self.qp_failures} failed QP solves, "
-                f"last failure: {self.last_status or 'none'}): no safe formation within the "
-                "bounds reaches the next path point"
+                f"no progress for {self.scenario.affine.block_time:g} s at arc length "
+                f"{self.sigma:.2f} of {self.length:.2f} m (path index {self.index}, "
+                f"t = {t:.2f} s; {self.qp_failures} failed QP solves, last failure: "
+                f"{self.last_status or 'none'}): no safe formation within the bounds moves on "
+                "along the path"
             )
 
-    def _state(self, index: int, p_cm: np.ndarray) -> StepState:
-        """Preview, references and linearisation point of the step at path ``index``."""
-        h, last = self._h, len(self.path) - 1
-        # step 0 = now at P(index); step 1 = the next path point, reached when the
-        # centroid (ṗ_cm = −k_j (p_cm − c)) is within p_tar,min of the commanded centre;
-        # then one step every horizon_dt
-        k = np.arange(h)
-        ahead = np.where(k > 0, 1 + np.rint((k - 1) * self.cfg.h * self.points_per_s), 0)
-        idx = np.minimum(index + ahead.astype(int), last)
-        gap = float(np.hypot(*(self.path[index] + self.shift - p_cm))) if index == self.index else (
-            float(np.hypot(*(self.path[index] - self.path[max(index - 1, 0)])))
-        )
-        tau1 = math.log(max(gap, self.ptar_min) / self.ptar_min) / self.kj
-        preview = self.path[idx]
-        tang = self.path[np.minimum(idx + 1, last)] - self.path[np.maximum(idx - 1, 0)]
-        norm = np.linalg.norm(tang, axis=1)
-        fallback = np.array([math.cos(self.theta), math.sin(self.theta)])
-        tang = np.where(norm[:, None] > 1e-9, tang / np.maximum(norm, 1e-12)[:, None], fallback)
-        tang = np.ascontiguousarray(tang)
-        # heading references: the heuristic's at k = 0, the path's tangent after
+    def _state(self, sigma: float, p_cm: np.ndarray, phi: float = 1.0) -> StepState:
+        """Preview, references and linearisation point of the step with the centre at
+        arc length ``sigma`` (m)."""
+        h = self._h
+        sig = sigma + self._step_ahead
+        preview = np.ascontiguousarray(self.point(sig))
+        tang = np.ascontiguousarray(self.tangent(sig))
+        # heading references: the path's tangent
         ref = np.empty(h)
-        d0 = preview[0] - p_cm
         prev = self.theta
-        ref[0] = (
-            _wrap_near(math.atan2(d0[1], d0[0]), prev)
-            if math.hypot(*d0) >= self.ptar_min
-            else prev
-        )
-        for j in range(1, h):
-            ref[j] = _wrap_near(math.atan2(tang[j, 1], tang[j, 0]), ref[j - 1])
+        for j in range(h):
+            ref[j] = _wrap_near(math.atan2(tang[j, 1], tang[j, 0]), prev)
+            prev = ref[j]
         # applied command in the frame of step 0
         t0v = tang[0]
         n0v = np.array([-t0v[1], t0v[0]])
         applied = np.r_[self.theta, self.scales, self.shift @ t0v, self.shift @ n0v]
         lin = np.tile(applied, (h, 1))
-        if self.prev is not None:
-            lin[1:] = self.prev[1:]
+        if self.prev is not None and h > 1:
+            # the previous plan, one control step later (linear interpolation in time)
+            f = min(self.cfg.dt / self.cfg.h, 1.0)
+            nxt = np.vstack([self.prev[2:], self.prev[-1:]])
+            lin[1:] = (1.0 - f) * self.prev[1:] + f * nxt
             for j in range(1, h):
                 lin[j, 0] = _wrap_near(lin[j, 0], lin[j - 1, 0])
         ns = self.layout.n_scale
         lin[:, 1 : 1 + ns] = np.clip(lin[:, 1 : 1 + ns], self.cfg.s_min, self.cfg.s_max)
         lin[:, -2:] = np.clip(lin[:, -2:], -self.cfg.tube, self.cfg.tube)
         cand = candidate_obstacles(preview, self.centres, self.radii, self.reach)
+        sref = np.column_stack(
+            [np.interp(sig, self.arc, col) for col in self.scale_ref_profile.T]
+        )
         return StepState(
-            lin=lin, preview=np.ascontiguousarray(preview), tangents=tang, theta_ref=ref,
-            applied=applied, centres=np.ascontiguousarray(self.centres[cand]),
-            tau1=max(tau1, self.cfg.dt),
-            radii=np.ascontiguousarray(self.radii[cand]),
+            lin=lin, preview=preview, tangents=tang, theta_ref=ref, applied=applied,
+            centres=np.ascontiguousarray(self.centres[cand]),
+            radii=np.ascontiguousarray(self.radii[cand]), throttle=phi, scale_ref=sref,
         )  # fmt: skip
 
     def _accept(self, res: QpResult, data: QpData, st: StepState) -> np.ndarray | None:
@@ -265,7 +376,8 @@ class MpcController(Controller):
         centre = st.preview[0] + shift
         s_par, s_perp = (scales[0], scales[-1])
         targets = affine_image(centre, self.offsets, theta, s_par, s_perp)
-        if exact_clearance(targets, self.centres, self.radii) < cfg.need - CLEARANCE_TOLERANCE:
+        clear = robot_clearances(targets, self.centres, self.radii)
+        if clear.min(initial=math.inf) < cfg.need - CLEARANCE_TOLERANCE:
             self.last_status = "exact clearance violated"
             return None
         if cfg.envelope:
@@ -274,7 +386,7 @@ class MpcController(Controller):
                 self.last_status = "envelope violated"
                 return None
         self.theta, self.scales, self.shift = theta, scales, shift
-        self.centre, self.targets_all = centre, targets
+        self.centre, self.targets_all, self.target_clear = centre, targets, clear
         return z
 
     def _command(self) -> LeaderCommand:
@@ -292,8 +404,8 @@ class MpcController(Controller):
     # -- reporting ------------------------------------------------------------------
     @property
     def path_done(self) -> bool:
-        """True once the index is at the last path point."""
-        return self.index == len(self.path) - 1
+        """True once the centre is at the end of the path."""
+        return self.sigma >= self.length
 
     @property
     def status(self) -> ControllerStatus:
@@ -320,5 +432,9 @@ class MpcController(Controller):
             "qp_variables": int(self.layout.n_var),
             "qp_rows": int(self.layout.n_rows),
             "max_follower_deviation_m": float(self.max_deviation),
+            "max_robot_deviation_m": float(self.max_robot_deviation),
+            "min_lag_bound_clearance_m": float(self.min_lag_bound),
+            "lag_throttled_steps": int(self.throttled_steps),
+            "path_planner": getattr(self, "_planner_used", "given"),
             "blocked_reason": self._status.reason,
         }

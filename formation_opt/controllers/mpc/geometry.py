@@ -78,3 +78,77 @@ def exact_clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) 
         return float("inf")
     d = np.linalg.norm(points[:, None, :] - centres[None], axis=-1) - radii[None]
     return float(d.min())
+
+
+def robot_clearances(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Distance from every point ``(K, 2)`` to its nearest obstacle edge ``(K,)`` (m);
+    inf without obstacles."""
+    if len(radii) == 0:
+        return np.full(len(points), np.inf)
+    d = np.linalg.norm(points[:, None, :] - centres[None], axis=-1) - radii[None]
+    return d.min(axis=1)
+
+
+def scale_profile(
+    points: np.ndarray,
+    tangents: np.ndarray,
+    offsets: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    need: float,
+    s_min: float,
+    s_max: float,
+    nonuniform: bool,
+    n_grid: int = 41,
+) -> np.ndarray:
+    """Largest scales ``(K, n_scale)`` at which the formation, placed at each path point
+    ``(K, 2)`` heading along its unit tangent ``(K, 2)`` without shift, keeps ``need``
+    (m) from every obstacle edge (``s_min`` where none does).
+
+    Uniform: one scale s. Non-uniform: the largest s_perp with s_par = s_max, then the
+    largest s_par with that s_perp. Searched on ``n_grid`` values in [s_min, s_max].
+    """
+    k = len(points)
+    grid = np.linspace(s_max, s_min, n_grid)
+    if len(radii) == 0:
+        return np.full((k, 2 if nonuniform else 1), s_max)
+    c, s = tangents[:, 0], tangents[:, 1]
+
+    def fits(a: float, b: np.ndarray | float) -> np.ndarray:
+        b = np.broadcast_to(np.asarray(b, dtype=float), (k,))
+        x = offsets[None, :, 0] * a
+        y = offsets[None, :, 1] * b[:, None]
+        px = points[:, 0, None] + c[:, None] * x - s[:, None] * y
+        py = points[:, 1, None] + s[:, None] * x + c[:, None] * y
+        clear = np.full(px.shape, np.inf)
+        for cc, r in zip(centres, radii, strict=True):
+            np.minimum(clear, np.hypot(px - cc[0], py - cc[1]) - r, out=clear)
+        return clear.min(axis=1) >= need
+
+    def largest(fun) -> np.ndarray:
+        best = np.full(k, s_min)
+        found = np.zeros(k, dtype=bool)
+        for g in grid:
+            ok = fun(g) & ~found
+            best[ok] = g
+            found |= ok
+            if found.all():
+                break
+        return best
+
+    if not nonuniform:
+        return largest(lambda g: fits(g, g))[:, None]
+    b = largest(lambda g: fits(s_max, g))
+    a = largest(lambda g: fits(g, b))
+    return np.column_stack([a, b])
+
+
+def window_min(arc: np.ndarray, values: np.ndarray, back: float, front: float) -> np.ndarray:
+    """``min`` of ``values (K, ...)`` over the path points whose arc length lies in
+    ``[arc_k − back, arc_k + front]`` (m), for every k."""
+    lo = np.searchsorted(arc, arc - back, side="left")
+    hi = np.searchsorted(arc, arc + front, side="right")
+    out = np.empty_like(values)
+    for j in range(len(arc)):
+        out[j] = values[lo[j] : hi[j]].min(axis=0)
+    return out

@@ -15,25 +15,36 @@ up as centimetre violations (issue 3).
 Rows of A, in order:
 
 1. bounds of every variable: s_min ≤ s ≤ s_max; |α|, |β| ≤ tube; θ_k within
-   ``theta_trust`` of θ̄_k; at k = 0 also the rate windows |θ_0 − θ_applied| ≤ θ̇_max dt
-   and |s_0 − s_applied| ≤ ṡ_max dt;
-2. rotation rate |θ_{k+1} − θ_k| ≤ θ̇_max h (h = τ_1 between step 0 and step 1, the
-   expected time until the next path point: see ``StepState.tau1``);
-3. scale rate |s_{k+1} − s_k| ≤ ṡ_max h, per scale (same h);
+   ``theta_trust`` of θ̄_k; at k = 0 also the rate windows |θ_0 − θ_applied| ≤ φ θ̇_max dt,
+   |s_0 − s_applied| ≤ φ ṡ_max dt and |α_0 − α_applied|, |β_0 − β_applied| ≤ φ v_shift dt
+   (φ ∈ [0, 1]: the lag governor's throttle, ``StepState.throttle``);
+2. rotation rate |θ_{k+1} − θ_k| ≤ θ̇_max h;
+3. scale rate |s_{k+1} − s_k| ≤ ṡ_max h, per scale;
+3b. shift rate |α_{k+1} − α_k|, |β_{k+1} − β_k| ≤ v_shift h;
 4. clearance, every robot × its ``obstacle_slots`` nearest candidate obstacles × step
    (:mod:`~formation_opt.controllers.mpc.model`); at k = 0 tightened by a bound on the
-   linearisation error over the rate window, so the exact targets of an accepted
-   point keep ``robot_radius + margin``;
+   linearisation error that is proportional to |Δθ_0| (two rows, ±Δθ_0; the second
+   copy of step 0's rows comes last, after the envelope rows), so the exact targets of
+   an accepted point keep ``robot_radius + margin + lag_allowance`` and staying put is
+   never made infeasible by the tightening;
 5. optional envelope rule, centroid clearance ≥ s·k_dmax, per scale × slot × step.
+
+Soft predictions: the clearance (and envelope) rows of the predicted steps k ≥ 1 carry
+a slack e_k ≥ 0 (one per step, shared by its rows) with the exact penalty
+``w_soft · e_k + w_soft·SOFT_QUADRATIC·e_k²``; step 0's rows, the command actually applied,
+stay hard (and are verified exactly on the returned point). A prediction linearised far
+from where the formation will be (tangent half-planes of circles the rear robots have not
+reached yet) can be infeasible although the true problem is not; hard predictions made
+the whole QP infeasible, and the formation stopped at the corridor exit.
 
 Empty obstacle slots keep their place with zero coefficients and ``l = −inf``: the
 sparsity pattern never changes, so one OSQP object serves the whole run.
 
-Cost (weights are ``affine.w_*``): Σ_k w_heading (θ_k − θ_ref,k)² + w_scale Σ (s − 1)²
+Cost (weights are ``affine.w_*``): Σ_k w_heading (θ_k − θ_ref,k)² + w_scale Σ (s − s_ref,k)²
 + w_shift (α² + β²) + w_dtheta (θ_k − θ_{k−1})² + w_dscale Σ (s_k − s_{k−1})²
 + w_dshift ((α_k − α_{k−1})² + (β_k − β_{k−1})²), with θ_{−1}, s_{−1}, α_{−1}, β_{−1}
-the applied command. The Hessian P is constant for a run; only q, A's values, l and u
-change.
+the applied command. s_ref,k is ``StepState.scale_ref`` (1 unless given). The Hessian P is constant for a run;
+only q, A's values, l and u change.
 """
 
 from __future__ import annotations
@@ -46,6 +57,8 @@ import scipy.sparse as sp
 from formation_opt.controllers.mpc.model import clearance_rows
 from formation_opt.scenario import Scenario
 
+#: Quadratic weight of the slack relative to its linear penalty (1/m).
+SOFT_QUADRATIC = 0.01
 #: Extra clearance (m) the QP rows demand beyond robot_radius + margin, so that solver
 #: tolerance never eats into the margin.
 QP_BACKOFF = 1e-3
@@ -69,12 +82,14 @@ class QpConfig:
     """Horizon step (s)."""
     theta_rate: float
     s_rate: float
+    shift_rate: float
+    """Rate limit of each shift component (m/s)."""
     s_min: float
     s_max: float
     tube: float
     trust: float
     need: float
-    """robot_radius + margin (m)."""
+    """robot_radius + margin + lag_allowance (m): what every target must keep."""
     k_dmax: float
     w_heading: float
     w_scale: float
@@ -82,6 +97,8 @@ class QpConfig:
     w_dtheta: float
     w_dscale: float
     w_dshift: float
+    w_soft: float
+    """Exact-penalty weight of the predicted steps' clearance slack (per metre)."""
 
     @classmethod
     def from_scenario(cls, sc: Scenario) -> QpConfig:
@@ -91,10 +108,11 @@ class QpConfig:
             horizon=a.horizon, n_robots=sc.n_robots, slots=a.obstacle_slots,
             nonuniform=a.scaling == "nonuniform", envelope=a.envelope, dt=sc.control.dt,
             h=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
-            s_min=a.s_min, s_max=a.s_max, tube=a.tube, trust=a.theta_trust,
-            need=sc.formation.robot_radius + a.margin, k_dmax=sc.k_dmax,
+            shift_rate=a.shift_rate_max, s_min=a.s_min, s_max=a.s_max, tube=a.tube,
+            trust=a.theta_trust, need=sc.formation.robot_radius + a.margin + a.lag_allowance,
+            k_dmax=sc.k_dmax,
             w_heading=a.w_heading, w_scale=a.w_scale, w_shift=a.w_shift,
-            w_dtheta=a.w_dtheta, w_dscale=a.w_dscale, w_dshift=a.w_dshift,
+            w_dtheta=a.w_dtheta, w_dscale=a.w_dscale, w_dshift=a.w_dshift, w_soft=a.w_soft,
         )  # fmt: skip
 
 
@@ -130,13 +148,11 @@ class StepState:
     radii: np.ndarray
     first_rate: bool = True
     short: bool = False
-    catch_up: np.ndarray | None = None
-    """Step 1 of the previous plan ``(nvk,)``: when the path index could not advance,
-    step 0's heading and scale references become its values, so the shape converges to
-    the one the next path point needs instead of postponing the change."""
-    tau1: float = 0.5
-    """Expected time until step 1 (the next path point) is reached (s): the rate
-    budget between step 0 and step 1 is the rate limit times this."""
+    scale_ref: np.ndarray | None = None
+    """``(H, n_scale)`` scale references of the cost (default 1): the formation's
+    look-ahead scale profile along the path (see the controller)."""
+    throttle: float = 1.0
+    """φ ∈ [0, 1]: scales step 0's rate windows (the lag governor of the controller)."""
 
 
 @dataclass
@@ -173,17 +189,27 @@ class QpLayout:
         h = cfg.horizon
         self.n_scale = 2 if cfg.nonuniform else 1
         self.nvk = 3 + self.n_scale
-        self.n_var = h * self.nvk
+        self.n_z = h * self.nvk
+        self.n_soft = h - 1
+        self.n_var = self.n_z + self.n_soft
+        self.i_soft = self.n_z + np.arange(self.n_soft)
         base = np.arange(h) * self.nvk
         self.i_theta = base
         self.i_scale = [base + 1 + j for j in range(self.n_scale)]
         self.i_alpha = base + self.nvk - 2
         self.i_beta = base + self.nvk - 1
-        # the linearisation error bound of step 0 per robot (m)
+        # the linearisation error of step 0's targets per robot, per unit |Δθ_0| (m/rad;
+        # × φ with the throttle): |x(z̄+Δ) − x̄ − JΔ| ≤ ‖r_i‖ (0.51 s_max Δθ² + |Δθ| |Δs|)
+        # ≤ ‖r_i‖ (0.51 s_max w_θ + w_s) |Δθ| within the windows w
         dth = cfg.theta_rate * cfg.dt
         ds = cfg.s_rate * cfg.dt
         rn = np.linalg.norm(self.offsets, axis=1)
-        self.backoff0 = rn * (0.51 * cfg.s_max * dth**2 + dth * ds) + QP_BACKOFF
+        self.lin_err0 = rn * (0.51 * cfg.s_max * dth + ds)
+        # step 0's full rate windows (θ, scales, α, β) and the rate limits per horizon step
+        self.window = np.r_[dth, np.full(self.n_scale, ds), np.full(2, cfg.shift_rate * cfg.dt)]
+        self.rate_lim = cfg.h * np.r_[
+            cfg.theta_rate, np.full(self.n_scale, cfg.s_rate), np.full(2, cfg.shift_rate)
+        ]
         self._build_pattern()
         self._build_cost()
 
@@ -202,11 +228,11 @@ class QpLayout:
         r0 = self.n_var
         self.r_rate = r0
         k1 = np.arange(1, h)
-        for ivar in [self.i_theta, *self.i_scale]:
+        for ivar in [self.i_theta, *self.i_scale, self.i_alpha, self.i_beta]:
             rr = r0 + np.arange(h - 1)
             add(np.repeat(rr, 2), np.column_stack([ivar[k1], ivar[k1 - 1]]))
             r0 += h - 1
-        self.rate_values = np.tile([1.0, -1.0], (1 + self.n_scale) * (h - 1))
+        self.rate_values = np.tile([1.0, -1.0], (3 + self.n_scale) * (h - 1))
         # clearance rows: (k, i, slot) row-major, columns θ, scales, α, β of step k
         self.r_clear = r0
         n_clear = h * n * sl
@@ -215,6 +241,8 @@ class QpLayout:
             [self.i_theta[kk], *[isc[kk] for isc in self.i_scale], self.i_alpha[kk], self.i_beta[kk]]
         )
         add(np.repeat(r0 + np.arange(n_clear), self.nvk), ccols)
+        soft_rows = [r0 + np.flatnonzero(kk > 0)]
+        soft_cols = [self.i_soft[kk[kk > 0] - 1]]
         r0 += n_clear
         self.n_clear = n_clear
         self.clear_step = kk
@@ -227,8 +255,18 @@ class QpLayout:
             scol = np.array(self.i_scale)[je, ke]
             ecols = np.column_stack([self.i_alpha[ke], self.i_beta[ke], scol])
             add(np.repeat(r0 + np.arange(self.n_env), 3), ecols)
+            soft_rows.append(r0 + np.flatnonzero(ke > 0))
+            soft_cols.append(self.i_soft[ke[ke > 0] - 1])
             r0 += self.n_env
             self.env_step = ke
+        # step 0's clearance rows once more: the two rows carry ∓c|Δθ_0| (see build)
+        self.r_mirror = r0
+        self.n_mirror = n * sl
+        add(np.repeat(r0 + np.arange(self.n_mirror), self.nvk), ccols[: self.n_mirror])
+        r0 += self.n_mirror
+        # slack of the predicted steps (k ≥ 1) in their clearance / envelope rows
+        add(np.concatenate(soft_rows), np.concatenate(soft_cols))
+        n_soft_nz = sum(len(r) for r in soft_rows)
         self.n_rows = r0
         self.coo_rows = np.concatenate(rows)
         self.coo_cols = np.concatenate(cols)
@@ -245,6 +283,10 @@ class QpLayout:
         self._a_coo[self.n_var : self.n_var + len(self.rate_values)] = self.rate_values
         self._clear_off = self.n_var + len(self.rate_values)
         self._env_off = self._clear_off + n_clear * self.nvk
+        self._mirror_off = self._env_off + self.n_env * 3
+        self._soft_off = nnz - n_soft_nz
+        assert self._soft_off == self._mirror_off + self.n_mirror * self.nvk
+        self._a_coo[self._soft_off :] = 1.0
 
     def _build_cost(self) -> None:
         cfg, h = self.cfg, self.cfg.horizon
@@ -269,7 +311,7 @@ class QpLayout:
                     terms.append(({idx[0]: 1.0}, w))
                 else:
                     terms.append(({idx[k]: 1.0, idx[k - 1]: -1.0}, w))
-        lmat = np.zeros((len(terms), self.n_var))
+        lmat = np.zeros((len(terms), self.n_var))  # slack columns stay zero
         wvec = np.zeros(len(terms))
         for j, (row, w) in enumerate(terms):
             for c, v in row.items():
@@ -278,6 +320,9 @@ class QpLayout:
         q2 = lmat.T @ (wvec[:, None] * lmat)
         # tiny regularisation keeps P positive definite when a weight is zero (DAQP)
         self.p_dense = 2.0 * q2 + 1e-9 * np.eye(self.n_var)
+        # slack: linear exact penalty (in q) plus a small quadratic term
+        self.p_dense[self.i_soft, self.i_soft] += 2.0 * SOFT_QUADRATIC * cfg.w_soft
+        self.q_soft = cfg.w_soft
         self.p_upper = sp.triu(sp.csc_matrix(self.p_dense), format="csc")
         self.m_lin = 2.0 * lmat.T * wvec[None, :]
         self.n_terms = len(terms)
@@ -293,20 +338,18 @@ class QpLayout:
         """The QP data of one step (see module docstring)."""
         cfg, h = self.cfg, self.cfg.horizon
         zl = np.ascontiguousarray(st.lin, dtype=float)
-        zf = zl.ravel().copy()
+        zf = np.r_[zl.ravel(), np.zeros(self.n_soft)]
         # cost: q = P z̄ − 2 Lᵀ W y
         y = np.zeros(self.n_terms)
         y[self.y_heading] = st.theta_ref
-        y[self.y_scale_one] = 1.0
-        if st.catch_up is not None:
-            y[self.y_heading[0]] = st.catch_up[0]
-            y[self.y_scale_one[: self.n_scale]] = st.catch_up[1 : 1 + self.n_scale]
+        y[self.y_scale_one] = 1.0 if st.scale_ref is None else st.scale_ref.ravel()
         y[self.y_first["theta"]] = st.applied[0]
         for j in range(self.n_scale):
             y[self.y_first[f"s{j}"]] = st.applied[1 + j]
         y[self.y_first["alpha"]] = st.applied[-2]
         y[self.y_first["beta"]] = st.applied[-1]
         q = self.p_dense @ zf - self.m_lin @ y
+        q[self.i_soft] += self.q_soft
         # bounds (absolute), then offsets
         lo = np.empty((h, self.nvk))
         hi = np.empty((h, self.nvk))
@@ -317,20 +360,17 @@ class QpLayout:
         lo[:, -2:] = -cfg.tube
         hi[:, -2:] = cfg.tube
         if st.first_rate:
-            w = np.r_[cfg.theta_rate * cfg.dt, np.full(self.n_scale, cfg.s_rate * cfg.dt)]
-            a0 = st.applied[: 1 + self.n_scale]
-            lo[0, : 1 + self.n_scale] = np.maximum(lo[0, : 1 + self.n_scale], a0 - w)
-            hi[0, : 1 + self.n_scale] = np.minimum(hi[0, : 1 + self.n_scale], a0 + w)
-        l_parts = [lo.ravel() - zf]
-        u_parts = [hi.ravel() - zf]
-        for j, lim in [(0, cfg.theta_rate * cfg.h)] + [
-            (1 + j, cfg.s_rate * cfg.h) for j in range(self.n_scale)
-        ]:
-            dz = np.diff(zl[:, j])
-            lim = np.full(h - 1, lim)
-            lim[:1] *= st.tau1 / cfg.h
-            l_parts.append(-lim - dz)
-            u_parts.append(lim - dz)
+            w = st.throttle * self.window
+            a0 = st.applied
+            lo[0] = np.maximum(lo[0], a0 - w)
+            hi[0] = np.minimum(hi[0], a0 + w)
+        zz = zf[: self.n_z]
+        l_parts = [lo.ravel() - zz, np.zeros(self.n_soft)]
+        u_parts = [hi.ravel() - zz, np.full(self.n_soft, np.inf)]
+        dzs = np.diff(zl, axis=0)
+        for j, lim in enumerate(self.rate_lim):
+            l_parts.append(-lim - dzs[:, j])
+            u_parts.append(lim - dzs[:, j])
         # clearance
         lin5 = self.to_lin5(zl)
         grad, slack, valid = clearance_rows(
@@ -341,21 +381,30 @@ class QpLayout:
             g = np.column_stack([g[:, 0], g[:, 1] + g[:, 2], g[:, 3], g[:, 4]])
         a = self._a_coo.copy()
         a[self._clear_off : self._env_off] = g.ravel()
-        backoff = np.full(slack.shape, QP_BACKOFF)
-        backoff[0] = self.backoff0[:, None]
-        lc = cfg.need + backoff - slack
+        a[self._soft_off :] = 0.0 if st.short else 1.0
+        lc = cfg.need + QP_BACKOFF - slack
         ok = valid.copy()
         if st.short:
             ok[1:] = False
         lc = np.where(ok, lc, -np.inf).ravel()
-        a[self._clear_off : self._env_off] *= np.repeat(ok.ravel(), self.nvk)
+        okr = np.repeat(ok.ravel(), self.nvk)
+        a[self._clear_off : self._env_off] *= okr
+        # step 0: g·Δ ∓ c_i Δθ_0 ≥ l, i.e. g·Δ − c_i |Δθ_0| ≥ l (linearisation error)
+        m = self.n_mirror
+        c0 = np.repeat(self.lin_err0 * st.throttle, cfg.slots) * ok[0].ravel()
+        g0 = a[self._clear_off : self._clear_off + m * self.nvk].reshape(m, self.nvk).copy()
+        g0[:, 0] += c0
+        a[self._mirror_off : self._soft_off] = g0.ravel()
+        a[self._clear_off : self._clear_off + m * self.nvk : self.nvk] -= c0
         l_parts.append(lc)
         u_parts.append(np.full(self.n_clear, np.inf))
         if self.n_env:
             le, ae = self._envelope(st, zl)
-            a[self._env_off :] = ae
+            a[self._env_off : self._mirror_off] = ae
             l_parts.append(le)
             u_parts.append(np.full(self.n_env, np.inf))
+        l_parts.append(lc[:m])
+        u_parts.append(np.full(m, np.inf))
         lv = np.concatenate(l_parts)
         uv = np.concatenate(u_parts)
         return QpData(q, a, a[self.csc_perm], lv, uv, zf)
@@ -393,5 +442,5 @@ class QpLayout:
         return float(np.max(v, initial=0.0))
 
     def unflatten(self, z: np.ndarray) -> np.ndarray:
-        """Flat solution → ``(H, nvk)``."""
-        return z.reshape(self.cfg.horizon, self.nvk)
+        """Flat solution → ``(H, nvk)`` (the slack variables dropped)."""
+        return z[: self.n_z].reshape(self.cfg.horizon, self.nvk)
