@@ -10,19 +10,17 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from formation_opt.controllers.base import ControlContext
-from formation_opt.controllers.heuristic import HeuristicController
 from formation_opt.controllers.mpc import MpcController
 from formation_opt.controllers.mpc.backends import DaqpBackend, OsqpBackend
 from formation_opt.controllers.mpc.geometry import affine_image, exact_clearance
 from formation_opt.controllers.mpc.model import casadi_row_function, clearance_rows
 from formation_opt.formation import FormationGraph
 from formation_opt.scenario import load_scenario, scenario_from_dict
-from formation_opt.simulator import initial_positions
+from formation_opt.simulator import initial_positions, simulate
 
 CLI = Path(sys.executable).with_name("formation-opt")
 
@@ -81,7 +79,8 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
     p = initial_positions(sc, graph)
     theta, scales = c.theta, c.scales.copy()
     cfg = c.cfg
-    need = sc.formation.robot_radius + sc.affine.margin
+    need = sc.formation.robot_radius + sc.affine.margin + sc.affine.lag_allowance
+    shift = c.shift.copy()
     for k in range(n_steps + 1):
         cmd = c.command(k * sc.control.dt, p, np.zeros_like(p))
         accepted = c.prev is not None or c.fallback_steps
@@ -90,17 +89,23 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
             for s_new, s_old in zip(c.scales, scales, strict=True):
                 assert cfg.s_min - 1e-12 <= s_new <= cfg.s_max + 1e-12
                 assert abs(s_new - s_old) <= cfg.s_rate * cfg.dt + 1e-12
+            # shift: inside the tube, moved by at most the rate window per component
+            # (components in the path frame; frames of consecutive steps differ slightly)
+            assert np.abs(c.shift).max() <= math.sqrt(2) * cfg.tube + 1e-9
+            assert np.linalg.norm(c.shift - shift) <= math.sqrt(2) * cfg.shift_rate * cfg.dt + 1e-3
             tg = affine_image(cmd.centroid_target, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
             assert exact_clearance(tg, c.centres, c.radii) >= need - 1e-9
-        theta, scales = cmd.theta, c.scales.copy()
+        theta, scales, shift = cmd.theta, c.scales.copy(), c.shift.copy()
         # move the leaders onto their targets (the QP is what is under test here)
         p[: sc.n_leaders] = cmd.targets
     # the QP rows of the last step's problem hold at its accepted solution
-    st_ = c._state(c.index, p[: sc.n_leaders].mean(axis=0))
+    st_ = c._state(c.sigma, p[: sc.n_leaders].mean(axis=0))
     data = c.layout.build(st_)
     res = c.backend.solve(data)
     if c._accept(res, data, st_) is not None:
         assert c.layout.violation(data, res.dz) <= 1e-5
+        # the predicted steps' slack variables are non-negative (soft clearance rows)
+        assert (data.z_lin + res.dz)[c.layout.i_soft].min() >= -1e-5
 
 
 def test_infeasible_layout_is_rejected():
@@ -125,10 +130,11 @@ def test_osqp_and_daqp_agree():
     sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0)])
     c, graph = _controller(sc)
     p = initial_positions(sc, graph)
-    p[: sc.n_leaders] = affine_image(np.array([22.0, 0.0]), c.offsets[:3], 0.0, 1.0, 1.0)
-    c.centre = np.array([22.0, 0.0])
-    c.index = int(np.argmin(np.linalg.norm(c.path - c.centre, axis=1)))
-    st_ = c._state(c.index, c.centre)
+    c.sigma = float(c.arc[np.argmin(np.linalg.norm(c.path - [22.0, 0.0], axis=1))])
+    c.centre = c.point(np.array([c.sigma]))[0]
+    c.targets_all = affine_image(c.centre, c.offsets, 0.0, 1.0, 1.0)
+    p[: sc.n_leaders] = c.targets_all[: sc.n_leaders]
+    st_ = c._state(c.sigma, c.centre)
     data = c.layout.build(st_)
     a = OsqpBackend(c.layout, eps=1e-7, max_iter=20000).solve(data)
     b = DaqpBackend(c.layout).solve(data)
@@ -137,23 +143,23 @@ def test_osqp_and_daqp_agree():
 
 
 def test_uniform_reproduces_heuristic_without_active_constraints():
-    """Free space, formation on the path and already heading along it: θ, s and the
-    targets equal the heuristic's."""
-    sc = _scenario([], goal=(80.0, 0.0))
-    c, graph = _controller(sc)
-    h = HeuristicController()
-    h.reset(ControlContext(sc, graph, c.plan(sc), *sc.obstacle_arrays()))
-    h._path = c.path
-    p = initial_positions(sc, graph)
-    for k in range(3):
-        t = k * sc.control.dt
-        cm = c.command(t, p, np.zeros_like(p))
-        ch = h.command(t, p, np.zeros_like(p))
-        assert cm.path_index == ch.path_index
-        assert abs(cm.theta - ch.theta) < 1e-4
-        assert abs(cm.s_par - ch.s_par) < 1e-4 and abs(cm.s_perp - 1.0) < 1e-4
-        np.testing.assert_allclose(cm.targets, ch.targets, atol=2e-3)
-        p[: sc.n_leaders] = ch.targets
+    """Free space, a diagonal path: once the initial turn (rate limit active) is over,
+    the mpc's θ equals the paper's rule θ = atan2(P − p_cm) applied to its own centre
+    target and the measured leader centroid, s = 1 (the rule's value for d ≥ k_dmax) and
+    the centre target lies on the path (no shift)."""
+    sc = _scenario([], goal=(60.0, 60.0)).with_overrides(["control.t_max=20.0"])
+    res = simulate(sc, MpcController())
+    late = res.t >= 8.0
+    p_cm = res.positions[late, : sc.n_leaders].mean(axis=1)
+    d = res.centroid_target[late] - p_cm
+    assert np.linalg.norm(d, axis=1).min() >= sc.control.ptar_min  # the rule's θ is defined
+    theta_rule = np.arctan2(d[:, 1], d[:, 0])
+    np.testing.assert_allclose(res.theta[late], theta_rule, atol=2e-3)
+    np.testing.assert_allclose(res.theta[late], math.pi / 4, atol=2e-3)
+    np.testing.assert_allclose(res.s_par[late], 1.0, atol=1e-6)
+    np.testing.assert_allclose(res.s_perp[late], 1.0, atol=1e-6)
+    ct = res.centroid_target[late]  # the path is the straight line y = x
+    assert np.abs(ct[:, 0] - ct[:, 1]).max() < 1e-6
 
 
 def _read_csv(path):
@@ -170,39 +176,58 @@ def _run(tmp_path, scenario, *extra):
     return proc, out
 
 
-def test_corridor_end_to_end(tmp_path):
-    """The console script on the corridor: no collision recomputed from the trajectory,
-    scale in [0.6, 1] and θ rate within its limit from params.csv."""
-    proc, out = _run(tmp_path, "corridor")
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+def _check_run(out):
+    """Recompute the contract's checks from the CSVs of a finished run; returns the
+    scenario, the metrics, the centroid trajectory ``(K, 2)`` and the recorded min
+    clearance (m)."""
     sc = load_scenario(out / "scenario.toml")
     centres, radii = sc.obstacle_arrays()
     rows = _read_csv(out / "trajectory.csv")
     xy = np.array([[float(r["x"]), float(r["y"])] for r in rows])
+    lead = np.array([r["role"] == "leader" for r in rows])
     d = np.linalg.norm(xy[:, None] - centres[None], axis=-1) - radii - sc.formation.robot_radius
-    assert d.min() > 0.0
+    assert d.min() > 0.0  # no collision
     par = _read_csv(out / "params.csv")
     t = np.array([float(r["t"]) for r in par])
     th = np.unwrap([float(r["theta"]) for r in par])
     s = np.array([[float(r["s_par"]), float(r["s_perp"])] for r in par])
-    assert s.min() >= 0.6 - 1e-9 and s.max() <= 1.0 + 1e-9
+    assert s.min() >= sc.affine.s_min - 1e-9 and s.max() <= sc.affine.s_max + 1e-9
     rate = np.abs(np.diff(th) / np.diff(t))
     assert rate.max() <= sc.affine.theta_rate_max * (1 + 1e-9)
     m = json.loads((out / "metrics.json").read_text())
-    assert m["reached_goal"] and not m["collision"]
+    assert m["reached_goal"] and not m["collision"] and not m["blocked"]
     assert set(m["solve_time_ms"]) == {"median", "p99", "max"} and "qp_failures" in m
+    centroid = xy[lead].reshape(len(t), sc.n_leaders, 2).mean(axis=1)
+    return sc, m, centroid, float(d.min())
 
 
-@pytest.mark.slow
+def test_corridor_end_to_end(tmp_path):
+    """The console script on the corridor (9 m gap, 11 m wide formation): reaches the
+    goal *through* the corridor, no collision recomputed from trajectory.csv, scale in
+    [0.6, 1] and θ rate within its limit from params.csv, and the recorded robots keep
+    the margin (the lag governor's claim)."""
+    proc, out = _run(tmp_path, "corridor")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    sc, m, centroid, min_clear = _check_run(out)
+    inside = (centroid[:, 0] >= 40.0) & (centroid[:, 0] <= 64.0)
+    assert inside.sum() > 10
+    assert np.abs(centroid[inside, 1]).max() < 6.5 - 2.0  # between the walls' edges
+    assert min_clear >= sc.affine.margin
+    assert m["min_lag_bound_clearance_m"] >= sc.affine.margin
+    assert m["qp_held_steps"] == 0
+
+
 def test_nonuniform_deforms_less_than_uniform(tmp_path):
-    """Corridor: non-uniform scaling passes with less mean deformation than uniform."""
+    """Corridor: both scalings pass, keeping the margin; non-uniform with clearly less
+    mean deformation (1 − s_par s_perp) than uniform."""
     res = {}
     for scaling in ("uniform", "nonuniform"):
-        proc, out = _run(tmp_path / scaling, "corridor", "--set", f"affine.scaling={scaling}")
-        assert proc.returncode == 0, proc.stdout
-        res[scaling] = json.loads((out / "metrics.json").read_text())["mean_deformation"]
-    print(res)
-    assert res["nonuniform"] < res["uniform"]
+        proc, out = _run(tmp_path / scaling, "corridor", "--set", f'affine.scaling="{scaling}"')
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        sc, m, _, min_clear = _check_run(out)
+        assert min_clear >= sc.affine.margin
+        res[scaling] = m["mean_deformation"]
+    assert res["nonuniform"] < 0.8 * res["uniform"], res
 
 
 def test_blocked_layout_exit_status(tmp_path):
