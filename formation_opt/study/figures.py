@@ -113,7 +113,8 @@ def paired_scatter(rows: Sequence[Mapping[str, Any]], baseline: str, other: str,
     density = {r["scenario"]: r.get("obstacle_density") for r in rows}
     ncol = 3
     nrow = -(-len(metrics) // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.9 * nrow), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.4 * ncol, 4.0 * nrow), squeeze=False,
+                             layout="constrained")  # fmt: skip
     sc_handle = None
     for ax, metric in zip(axes.flat, metrics, strict=False):
         names, a, b = paired_values(rows, baseline, other, metric)
@@ -135,7 +136,6 @@ def paired_scatter(rows: Sequence[Mapping[str, Any]], baseline: str, other: str,
     if sc_handle is not None:
         fig.colorbar(sc_handle, ax=axes.ravel().tolist(), shrink=0.6, label="obstacle density")
     fig.suptitle(f"Paired per-scenario comparison: {other} vs {baseline}")
-    fig.subplots_adjust(right=0.85)
     atomic_save(path, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
     plt.close(fig)
     return path
