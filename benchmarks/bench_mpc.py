@@ -1,48 +1,176 @@
 """Benchmark of one mpc controller step (data build + solve): persistent OSQP, DAQP and
-qpsolvers' per-call OSQP on the same closed-loop states.
+qpsolvers' per-call OSQP on the same closed-loop scenarios, and the nonlinear problem
+through CasADi ``nlpsol`` with IPOPT.
 
-Run: ``/work/venv/bin/python benchmarks/bench_mpc.py`` (prints a table). Each case
-replays a closed-loop mpc run (paper scenario at N = 7; a random field with
-``grid_formation(n)`` at N = 20, 50) and times the controller's step with each backend.
-The IPOPT baseline is not implemented yet.
+Run: ``/work/venv/bin/python benchmarks/bench_mpc.py [--quick]`` (prints two tables).
+
+Table 1 replays a closed-loop mpc run per backend (paper scenario at N = 7; a random
+field with ``grid_formation(n)`` at N = 20, 50) and times the controller's whole step.
+
+Table 2 ("IPOPT"): during the OSQP run, every 10th step's QP is captured (up to 150);
+the same problem — same variables, cost, bounds and rate rows — is solved by IPOPT with
+the clearance rows *not* linearised: ``‖x_{k,i}(z) − c‖ − R ≥ need`` for the same
+obstacle slots (rotation and scaling exact; the predicted steps' slack kept). The NLP is
+built once per case (parametric CasADi ``SX``), so the time is IPOPT's alone; it is
+compared with the OSQP controller step (build + solve) median of the same run.
 """
 
 from __future__ import annotations
 
+import argparse
+import logging
 import time
 
+import casadi as ca
 import numpy as np
 
 from formation_opt.controllers.mpc import MpcController
+from formation_opt.controllers.mpc.model import casadi_target
 from formation_opt.formations import grid_formation
 from formation_opt.random_field import random_scenario
 from formation_opt.scenario import load_scenario
 from formation_opt.simulator import simulate
 
+log = logging.getLogger(__name__)
+
 
 def _case(sc, backends=("osqp", "daqp", "qpsolvers:osqp"), max_steps=1500):
-    rows = []
+    rows, captured = [], []
     for name in backends:
         s = sc.with_overrides([f'affine.qp_solver="{name}"', f"control.t_max={max_steps * sc.control.dt}"])
         c = MpcController()
-        t0 = time.perf_counter()
+        if name == "osqp":
+            _capture(c, captured)
         r = simulate(s, c)
         st = c.stats()
         rows.append((name, st["solve_time_ms"]["median"], float(np.percentile(c.step_ms, 99)),
-                     st["qp_iterations"]["median"], st["qp_failures"], r.steps,
-                     time.perf_counter() - t0))  # fmt: skip
-    return rows
+                     st["qp_iterations"]["median"], st["qp_failures"], r.steps))  # fmt: skip
+    return rows, captured
+
+
+def _capture(c: MpcController, out: list, every: int = 10, limit: int = 150) -> None:
+    """Wrap the controller so that every ``every``-th built QP (state, data) is kept."""
+    orig_reset = c.reset
+
+    def reset(ctx):
+        orig_reset(ctx)
+        build = c.layout.build
+        count = [0]
+
+        def wrapped(st):
+            data = build(st)
+            count[0] += 1
+            if count[0] % every == 0 and len(out) < limit and not st.short:
+                out.append((st, data))
+            return data
+
+        c.layout.build = wrapped
+        out.append(c)  # first entry: the controller (layout and offsets)
+
+    c.reset = reset
+
+
+class IpoptBaseline:
+    """The nonlinear step problem of a layout, built once (see module docstring)."""
+
+    def __init__(self, c: MpcController) -> None:
+        lay = self.lay = c.layout
+        cfg = lay.cfg
+        h, n, sl, nvk = cfg.horizon, cfg.n_robots, cfg.slots, lay.nvk
+        self.n_lin_rows = lay.r_clear  # bounds are separate; rows n_var..r_clear are rates
+        dz = ca.SX.sym("dz", lay.n_var)
+        zlin = ca.SX.sym("zlin", lay.n_var)
+        prev = ca.SX.sym("prev", h, 4)  # preview (2) and tangent (2) per step
+        obs = ca.SX.sym("obs", h * n * sl, 3)  # centre (2), radius per clearance row
+        z = zlin + dz
+        a_rate = lay_matrix_rows(lay, lay.n_var, lay.r_clear)
+        g = [ca.mtimes(ca.DM(a_rate), dz)]
+        for k in range(h):
+            zk = z[k * nvk : (k + 1) * nvk]
+            z5 = ca.vertcat(zk[0], zk[1], zk[1], zk[2], zk[3]) if nvk == 4 else zk
+            e = z[lay.i_soft[k - 1]] if k > 0 else 0
+            for i in range(n):
+                x = casadi_target(z5, prev[k, 0:2].T, prev[k, 2:4].T, ca.DM(c.offsets[i]))
+                for q in range(sl):
+                    r = (k * n + i) * sl + q
+                    d = x - obs[r, 0:2].T
+                    g.append(ca.sqrt(ca.dot(d, d) + 1e-12) - obs[r, 2] + e)
+        self.pdm = ca.DM(lay.p_dense)
+        qv = ca.SX.sym("q", lay.n_var)
+        f = 0.5 * ca.mtimes([dz.T, self.pdm, dz]) + ca.dot(qv, dz)
+        p = ca.vertcat(zlin, ca.vec(prev), ca.vec(obs), qv)
+        self.solver = ca.nlpsol("step", "ipopt", {"x": dz, "p": p, "f": f, "g": ca.vertcat(*g)},
+                                {"ipopt.print_level": 0, "print_time": False,
+                                 "ipopt.sb": "yes", "ipopt.tol": 1e-6})  # fmt: skip
+        self.c = c
+
+    def solve(self, st, data) -> tuple[float, bool]:
+        """IPOPT on the captured step; returns (seconds, success)."""
+        lay, cfg = self.lay, self.lay.cfg
+        h, n, sl = cfg.horizon, cfg.n_robots, cfg.slots
+        lin5 = lay.to_lin5(st.lin)
+        # the QP's obstacle slots: the `sl` nearest candidates of each robot at z̄
+        from formation_opt.controllers.mpc.model import targets_horizon
+
+        tg = targets_horizon(lin5, st.preview, st.tangents, lay.offsets)
+        obs = np.zeros((h * n * sl, 3))
+        lbg_c = np.full(h * n * sl, -np.inf)
+        m = len(st.radii)
+        if m:
+            d = np.linalg.norm(tg[:, :, None] - st.centres[None, None], axis=-1) - st.radii
+            order = np.argsort(d, axis=-1)[:, :, :sl]
+            for q in range(min(sl, m)):
+                idx = order[:, :, q].ravel()
+                rows = np.arange(h * n) * sl + q
+                obs[rows, :2] = st.centres[idx]
+                obs[rows, 2] = st.radii[idx]
+                lbg_c[rows] = cfg.need
+        obs[lbg_c == -np.inf, :2] = 1e6  # empty slots: far away, unconstrained
+        p = np.r_[data.z_lin, np.column_stack([st.preview, st.tangents]).ravel(order="F"),
+                  obs.ravel(order="F"), data.q]  # fmt: skip
+        nr = lay.r_clear - lay.n_var
+        lbg = np.r_[data.l[lay.n_var : lay.r_clear], lbg_c]
+        ubg = np.r_[data.u[lay.n_var : lay.r_clear], np.full(h * n * sl, np.inf)]
+        assert len(lbg) == nr + h * n * sl
+        t0 = time.perf_counter()
+        self.solver(x0=np.zeros(lay.n_var), p=p, lbx=data.l[: lay.n_var], ubx=data.u[: lay.n_var],
+                    lbg=lbg, ubg=ubg)  # fmt: skip
+        dt = time.perf_counter() - t0
+        return dt, bool(self.solver.stats()["success"])
+
+
+def lay_matrix_rows(lay, r0: int, r1: int) -> np.ndarray:
+    """Dense rows ``r0:r1`` of A's (constant) pattern values: the rate rows."""
+    a = np.zeros((lay.n_rows, lay.n_var))
+    a[lay.coo_rows, lay.coo_cols] = lay._a_coo
+    return a[r0:r1]
 
 
 def main() -> None:
-    """Print the table."""
+    """Print the tables."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="N = 7 only")
+    args = ap.parse_args()
     cases = [("paper N=7", load_scenario("paper"))]
-    for n in (20, 50):
-        cases.append((f"random N={n}", random_scenario(3, formation=grid_formation(n))))
+    if not args.quick:
+        for n in (20, 50):
+            cases.append((f"random N={n}", random_scenario(3, formation=grid_formation(n))))
     print(f"{'case':12} {'backend':16} {'median ms':>9} {'p99 ms':>8} {'iters':>6} {'fail':>5} {'steps':>6}")
+    ipopt_rows = []
     for label, sc in cases:
-        for name, med, p99, it, fail, steps, _ in _case(sc):
+        rows, captured = _case(sc)
+        for name, med, p99, it, fail, steps in rows:
             print(f"{label:12} {name:16} {med:9.3f} {p99:8.3f} {it:6.0f} {fail:5d} {steps:6d}")
+        c, states = captured[0], captured[1:]
+        if states and label.startswith(("paper", "random N=20")):
+            base = IpoptBaseline(c)
+            times, ok = zip(*(base.solve(st, d) for st, d in states), strict=True)
+            ipopt_rows.append((label, 1e3 * np.median(times), 1e3 * np.percentile(times, 99),
+                               sum(ok), len(ok), rows[0][1]))  # fmt: skip
+    print()
+    print(f"{'case':12} {'IPOPT med ms':>12} {'p99 ms':>8} {'success':>9} {'OSQP step ms':>12} {'ratio':>6}")
+    for label, med, p99, nok, nall, osqp in ipopt_rows:
+        print(f"{label:12} {med:12.3f} {p99:8.3f} {nok:4d}/{nall:<4d} {osqp:12.3f} {med / osqp:6.1f}")
 
 
 if __name__ == "__main__":

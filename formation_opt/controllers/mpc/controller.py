@@ -28,8 +28,9 @@ Every simulator step (the QP runs at the simulator's rate, ``control.dt``):
    within tolerance, and the exact (non-linearised) targets of all N robots keep
    ``robot_radius + margin + lag_allowance`` from every obstacle (and the envelope rule,
    if on);
-5. otherwise the same QP without progress is tried, then with only step 0's obstacle
-   rows; if that fails too the last safe targets are held (``qp_failures`` counts failed
+5. the first solve has hard predictions (the slack of the predicted steps pinned to
+   zero); if it fails, the predicted steps' clearance is made soft, then progress is
+   dropped, then only step 0's obstacle rows are kept; if that fails too the last safe targets are held (``qp_failures`` counts failed
    solves, ``held_steps`` the steps held).
 
 Safety of the recorded robots: ``clearance(p_i) ≥ C_i − ‖p_i − x_i‖``, so every robot
@@ -276,14 +277,14 @@ class MpcController(Controller):
             return
         p_cm = positions[: self.n_leaders].mean(axis=0)
         new = min(self.sigma + phi * self.speed * self.cfg.dt, self.length) if t > 0 else 0.0
-        attempts = [(new, False)]
+        attempts = [(new, False, False), (new, False, True)]
         if new != self.sigma:
-            attempts.append((self.sigma, False))
-        attempts.append((self.sigma, True))
+            attempts.append((self.sigma, False, True))
+        attempts.append((self.sigma, True, True))
         accepted = None
-        for sigma, short in attempts:
+        for sigma, short, soft in attempts:
             st = self._state(sigma, p_cm, phi)
-            st.short = short
+            st.short, st.soft = short, soft
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.iters.append(res.iterations)

@@ -35,7 +35,10 @@ a slack e_k ≥ 0 (one per step, shared by its rows) with the exact penalty
 stay hard (and are verified exactly on the returned point). A prediction linearised far
 from where the formation will be (tangent half-planes of circles the rear robots have not
 reached yet) can be infeasible although the true problem is not; hard predictions made
-the whole QP infeasible, and the formation stopped at the corridor exit.
+the whole QP infeasible, and the formation stopped at the corridor exit. The linear
+penalty slows OSQP (ADMM) down by two orders of magnitude, so the controller first solves
+with the slack pinned to zero (``StepState.soft = False``) and frees it only when that
+fails.
 
 Empty obstacle slots keep their place with zero coefficients and ``l = −inf``: the
 sparsity pattern never changes, so one OSQP object serves the whole run.
@@ -151,6 +154,9 @@ class StepState:
     scale_ref: np.ndarray | None = None
     """``(H, n_scale)`` scale references of the cost (default 1): the formation's
     look-ahead scale profile along the path (see the controller)."""
+    soft: bool = True
+    """The predicted steps' clearance rows are soft (slack free); False pins the slack
+    to zero (hard predictions: the controller's first attempt, fast for OSQP)."""
     throttle: float = 1.0
     """φ ∈ [0, 1]: scales step 0's rate windows (the lag governor of the controller)."""
 
@@ -366,7 +372,7 @@ class QpLayout:
             hi[0] = np.minimum(hi[0], a0 + w)
         zz = zf[: self.n_z]
         l_parts = [lo.ravel() - zz, np.zeros(self.n_soft)]
-        u_parts = [hi.ravel() - zz, np.full(self.n_soft, np.inf)]
+        u_parts = [hi.ravel() - zz, np.full(self.n_soft, np.inf if st.soft else 0.0)]
         dzs = np.diff(zl, axis=0)
         for j, lim in enumerate(self.rate_lim):
             l_parts.append(-lim - dzs[:, j])
