@@ -16,7 +16,7 @@ import typer
 from typer.exceptions import TyperException
 
 from formation_opt.errors import FormationOptError, ScenarioError
-from formation_opt.metrics import exit_status
+from formation_opt.metrics import exit_status, summary_line
 from formation_opt.outputs import prepare_out_dir
 from formation_opt.scenario import Scenario, builtin_names, load_scenario
 
@@ -42,21 +42,6 @@ def _load(spec: str, sets: list[str] | None) -> Scenario:
     return load_scenario(spec, sets or [])
 
 
-def _summary_line(m: dict) -> str:
-    status = "OK" if exit_status(m) == 0 else "FAILED"
-    ttg = f"{m['time_to_goal']:.2f} s" if m["time_to_goal"] is not None else "-"
-    err = m["mean_formation_error"]
-    clear = m["min_clearance"]
-    return (
-        f"{status}  {m['scenario']}/{m['controller']}: goal {'reached' if m['reached_goal'] else 'NOT reached'}"
-        f" in {ttg}, collision {m['collision']}, blocked {m['blocked']}, "
-        f"mean formation error {err if err is None else f'{err:.4f}'} m, "
-        f"min clearance {clear if clear is None else f'{clear:.3f}'} m, "
-        f"s in [{m['scale_min']:.3f}, {m['scale_max']:.3f}]"
-        + (f"  ({m['reason']})" if m["reason"] else "")
-    )
-
-
 @app.command()
 def run(
     scenario: Annotated[str, typer.Argument(help="Built-in name or TOML file.")],
@@ -78,7 +63,7 @@ def run(
     sc = _load(scenario, sets)
     out_dir = prepare_out_dir(out, f"{sc.name}-{controller}", force)
     outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)
-    typer.echo(_summary_line(outcome.metrics))
+    typer.echo(summary_line(outcome.metrics))
     typer.echo(f"outputs in {out_dir}")
     raise typer.Exit(exit_status(outcome.metrics))
 

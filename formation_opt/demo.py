@@ -9,7 +9,7 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-from formation_opt.metrics import exit_status
+from formation_opt.metrics import exit_status, summary_line
 from formation_opt.outputs import atomic_write_text
 from formation_opt.runner import RunOutcome, run_scenario
 from formation_opt.scenario import load_scenario
@@ -17,7 +17,12 @@ from formation_opt.scenario import load_scenario
 log = logging.getLogger(__name__)
 
 #: Scenario and controllers the demo runs, in order.
-DEMO_RUNS = (("paper", "heuristic"), ("paper", "mpc"), ("corridor", "heuristic"), ("corridor", "mpc"))
+DEMO_RUNS = (
+    ("paper", "heuristic"),
+    ("paper", "mpc"),
+    ("corridor", "heuristic"),
+    ("corridor", "mpc"),
+)
 #: Seed of the demo study's random scenarios.
 STUDY_SEED = 2025
 
@@ -73,7 +78,7 @@ def run_demo(
         outcome = run_scenario(load_scenario(name), controller, folder, plots=True)
         outcomes[name, controller] = outcome
         rows.append(_row(name, controller, outcome.metrics))
-        echo(f"{name}/{controller}: {outcome.metrics['reason'] or 'goal reached'}")
+        echo(summary_line(outcome.metrics))
 
     from formation_opt.plots import plot_comparison
 
@@ -105,7 +110,7 @@ def run_demo(
     )
     echo(summary.to_text())
     paper_metrics = {c: outcomes["paper", c].metrics for c in ("heuristic", "mpc")}
-    claims = write_paper_claims(out / "paper_claims.md", paper_metrics, study_dir / "runs.csv")
+    claims = write_paper_claims(out / "paper_claims.md", paper_metrics, summary.rows)
 
     index = out / "README.md"
     atomic_write_text(index, _index_text(rows, study_size, claims))

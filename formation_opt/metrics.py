@@ -110,3 +110,19 @@ def exit_status(metrics: dict[str, Any]) -> int:
     (collision, goal not reached, blocked or diverged)."""
     ok = metrics["reached_goal"] and not metrics["collision"] and not metrics["blocked"]
     return 0 if ok else 1
+
+
+def summary_line(m: dict[str, Any]) -> str:
+    """One line a person reads: OK/FAILED, goal, collision, error, clearance, scale."""
+    status = "OK" if exit_status(m) == 0 else "FAILED"
+    ttg = f"{m['time_to_goal']:.2f} s" if m["time_to_goal"] is not None else "-"
+    err = m["mean_formation_error"]
+    clear = m["min_clearance"]
+    return (
+        f"{status}  {m['scenario']}/{m['controller']}: goal {'reached' if m['reached_goal'] else 'NOT reached'}"
+        f" in {ttg}, collision {m['collision']}, blocked {m['blocked']}, "
+        f"mean formation error {err if err is None else f'{err:.4f}'} m, "
+        f"min clearance {clear if clear is None else f'{clear:.3f}'} m, "
+        f"s in [{m['scale_min']:.3f}, {m['scale_max']:.3f}]"
+        + (f"  ({m['reason']})" if m["reason"] else "")
+    )

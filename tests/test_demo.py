@@ -1,0 +1,26 @@
+"""`formation-opt demo` end to end (small study), through the console script."""
+
+from __future__ import annotations
+
+import json
+import re
+
+from tests.conftest import cli
+
+
+def test_demo_writes_every_part_and_the_index_links_resolve(tmp_path):
+    out = tmp_path / "reports"
+    proc = cli("demo", "--out", str(out), "--study-size", "2", "--workers", "1", timeout=900)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    for run in ("paper-heuristic", "paper-mpc", "corridor-heuristic", "corridor-mpc"):
+        m = json.loads((out / run / "metrics.json").read_text())
+        assert m["scenario"] == run.split("-")[0] and m["controller"] == run.split("-")[1]
+        assert (out / run / "fig8a_trajectories.png").stat().st_size > 0
+    assert json.loads((out / "stability" / "stability.json").read_text())["stable"] is True
+    assert "Update rules compared" in (out / "stability" / "stability.md").read_text()
+    assert (out / "study" / "runs.csv").read_text().count("\n") == 1 + 2 * 2
+    index = (out / "README.md").read_text()
+    for link in re.findall(r"\]\(([^)]+)\)", index):
+        assert (out / link).exists(), link
+    claims = (out / "paper_claims.md").read_text()
+    assert "mean formation error < 0.05" in claims
