@@ -4,7 +4,6 @@ closes it; nothing is shown."""
 
 from __future__ import annotations
 
-import os
 import warnings
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 
 from analysis.regions import GainRegion
 from analysis.stability import StabilityAnalysis, sigma_max, uniform_push
+from formation_opt.outputs import atomic_save
 
 #: One colour and marker per loop, fixed so every figure agrees.
 STYLE = {
@@ -38,12 +38,11 @@ LABEL = {
 
 def save(fig: plt.Figure, path: Path) -> Path:
     """Save ``fig`` to ``path`` atomically and close it."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    atomic_save(
+        Path(path), lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    )
     plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return Path(path)
 
 
 def plot_pole_maps(analysis: StabilityAnalysis, path: Path) -> Path:

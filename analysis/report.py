@@ -7,10 +7,8 @@ half-written file.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import os
 from pathlib import Path
 
 import matplotlib
@@ -29,6 +27,7 @@ from analysis.regions import (
     gain_region,
 )
 from analysis.stability import StabilityAnalysis, analyse_scenario
+from formation_opt.outputs import atomic_write_text, json_clean, write_json
 from formation_opt.scenario import Scenario
 from formation_opt.simulator import SimResult
 from formation_opt.stabilize import loop_stable_for_mu
@@ -60,29 +59,6 @@ def leader_dt_limit(kj: float) -> float | None:
 
 
 # -- helpers --------------------------------------------------------------------
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
-def _strict(value):
-    """Replace NaN/inf by None and numpy scalars by Python ones, recursively."""
-    if isinstance(value, dict):
-        return {str(k): _strict(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_strict(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _strict(value.tolist())
-    if isinstance(value, np.bool_ | bool):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        return float(value) if math.isfinite(value) else None
-    return value
-
-
 def _pairs(values) -> list[list[float]]:
     return [[float(np.real(v)), float(np.imag(v))] for v in np.atleast_1d(values)]
 
@@ -170,7 +146,7 @@ def stability_json(analysis: StabilityAnalysis, extra: dict | None = None) -> di
     }
     if extra:
         out.update(extra)
-    return _strict(out)
+    return json_clean(out)
 
 
 def verdict(analysis: StabilityAnalysis) -> str:
@@ -477,9 +453,8 @@ def write_stability_report(
         "figures": figures,
     }
     data = stability_json(analysis, extra)
-    text = json.dumps(data, indent=2, allow_nan=False)
-    _atomic_text(out_dir / "stability.json", text + "\n")
-    _atomic_text(out_dir / "stability.md", _markdown(analysis, data, comp_lines))
+    write_json(out_dir / "stability.json", data)
+    atomic_write_text(out_dir / "stability.md", _markdown(analysis, data, comp_lines))
     log.info("stability report for %s written to %s", scenario.name, out_dir)
     return data
 

@@ -61,9 +61,12 @@ def atomic_save(path: Path, save: Callable[[str], None]) -> None:
 
 
 def json_clean(value: Any) -> Any:
-    """Recursively replace NaN/inf by ``None`` and numpy scalars by Python ones."""
+    """Recursively replace NaN/inf by ``None`` and numpy scalars and arrays by Python
+    values (dict keys become strings), so that strict JSON can be written."""
     if isinstance(value, dict):
-        return {k: json_clean(v) for k, v in value.items()}
+        return {str(k): json_clean(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
     if isinstance(value, list | tuple):
         return [json_clean(v) for v in value]
     if isinstance(value, np.generic):
