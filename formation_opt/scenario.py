@@ -206,6 +206,14 @@ class AffineSettings(_Section):
     mpc). The lag governor slows the targets (rates and progress) when a robot's lag
     would use up more than its target's clearance beyond robot_radius + margin, so the
     recorded robots keep ``margin`` while their lag stays below this."""
+    control_period: PositiveFloat | None = None
+    """Time between two QP solves of the mpc (s; rounded to a multiple of
+    ``control.dt``, at least one step). None (default): every simulator step. Longer
+    periods solve the QP for a command one period ahead (rate windows and progress per
+    solve scale with the period) and move the command towards it evenly over the
+    period's simulator steps, every intermediate command verified exactly (all targets
+    keep robot_radius + margin + lag_allowance) and held if it fails: the commanded
+    rates stay within their limits and no unverified target is ever commanded."""
     block_time: PositiveFloat = 10.0
     """The mpc run ends blocked when the path index has not advanced for this long (s)."""
     w_heading: NonNegativeFloat = 10.0
@@ -225,8 +233,13 @@ class AffineSettings(_Section):
     0's rows are hard)."""
     qp_eps: PositiveFloat = 1e-6
     """Absolute and relative tolerance of OSQP (units of the offsets: m, rad)."""
-    qp_max_iter: Annotated[int, Field(ge=10)] = 4000
-    """Iteration limit of the QP solver."""
+    qp_max_iter: Annotated[int, Field(ge=10)] = 200
+    """Iteration limit of OSQP's ADMM (DAQP uses at least 4000 active-set iterations). Low for OSQP on purpose: its median step needs 5 iterations, and the
+    few steps that would need thousands are re-solved exactly by ``qp_rescue``."""
+    qp_rescue: Literal["daqp", "none"] = "daqp"
+    """What re-solves a QP that OSQP ends unsolved (iteration limit, inaccurate,
+    infeasible): ``"daqp"`` (exact dense active set, same data; its duals warm-start
+    OSQP's next step) or ``"none"`` (the step falls back as a failed solve)."""
 
     @model_validator(mode="after")
     def _check_bounds(self) -> AffineSettings:

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -236,3 +237,62 @@ def test_blocked_layout_exit_status(tmp_path):
     assert proc.returncode == 1
     m = json.loads((out / "metrics.json").read_text())
     assert m["blocked"] and not m["collision"] and not m["reached_goal"]
+
+
+def test_compiled_kernels_match_numpy_reference():
+    """The loop's compiled preview / candidate / violation / clearance kernels give the
+    values of the numpy reference code they replace."""
+    from formation_opt.controllers.mpc.geometry import candidate_obstacles, robot_clearances
+    from formation_opt.controllers.mpc.model import (
+        affine_points,
+        near_obstacles,
+        nearest_edge,
+        path_preview,
+        row_violation,
+    )
+
+    sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0), ((60.0, 20.0), 2.0)])
+    c, _ = _controller(sc)
+    sig = np.linspace(-1.0, c.length + 2.0, 37)
+    pts, tan, ref = path_preview(c.arc, c.path, sig, c.tan_d, 0.3)
+    c.theta = 0.3
+    np.testing.assert_allclose(pts, c.point(sig), atol=1e-12)
+    np.testing.assert_allclose(tan, c.tangent(sig), atol=1e-12)
+    np.testing.assert_allclose(np.cos(ref), tan[:, 0], atol=1e-12)
+    assert np.abs(np.diff(ref)).max() < math.pi
+    for dist in (0.0, 5.0, 30.0):
+        np.testing.assert_array_equal(
+            near_obstacles(pts, c.centres, c.radii, dist),
+            candidate_obstacles(pts, c.centres, c.radii, dist),
+        )
+    tg = affine_points(3.0, -2.0, c.offsets, 0.7, 0.8, 0.65)
+    np.testing.assert_allclose(tg, affine_image(np.array([3.0, -2.0]), c.offsets, 0.7, 0.8, 0.65))
+    np.testing.assert_allclose(
+        nearest_edge(tg, c.centres, c.radii), robot_clearances(tg, c.centres, c.radii)
+    )
+    st_ = c._state(c.sigma, c.centre)
+    data = c.layout.build(st_)
+    dz = np.random.default_rng(1).normal(size=c.layout.n_var) * 0.01
+    lay = c.layout
+    assert row_violation(data.a_csc, lay.csc_indices, lay.csc_indptr, dz, data.l, data.u) == (
+        pytest.approx(lay.violation(data, dz), abs=1e-12)
+    )
+
+
+def test_osqp_rescue_by_daqp():
+    """An OSQP iteration limit too low to converge: the DAQP rescue returns the exact
+    solution (flagged ``rescued``), and without the rescue the solve is a failure."""
+    from formation_opt.controllers.mpc.backends import make_backend
+
+    sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0)])
+    c, _ = _controller(sc)
+    c.theta = 0.0
+    st_ = c._state(c.sigma, c.centre)
+    st_.theta_ref[:] = 1.0  # a turn: the rate chain is active, ADMM needs many iterations
+    data = c.layout.build(st_)
+    exact = DaqpBackend(c.layout).solve(data)
+    res = make_backend("osqp", c.layout, 1e-6, 10, "daqp").solve(data)
+    assert res.ok and res.rescued and res.iterations == 10
+    np.testing.assert_allclose(res.dz, exact.dz, atol=1e-9)
+    bare = make_backend("osqp", c.layout, 1e-6, 10, "none").solve(data)
+    assert not bare.ok and not bare.rescued

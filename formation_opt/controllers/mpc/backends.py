@@ -5,6 +5,15 @@
   values, l and u (fixed sparsity) and warm-starts from Δz = 0 (the linearisation point
   is the previous solution) with the previous duals. ``adaptive_rho_interval`` is fixed
   so results do not depend on timing (studies need identical results on any worker).
+  **Rescue** (``affine.qp_rescue = "daqp"``, the default): ADMM needs 400–2600
+  iterations (2–10 ms at N = 7, the p99 spikes of issue 3) on the steps where the
+  rate-limit chain of the rotation is active over the horizon (the initial turn) and hits
+  its limit on some N = 50 steps, while the median step takes 5 iterations. OSQP
+  therefore runs with a low iteration limit (``affine.qp_max_iter``, default 200); a
+  solve that ends unsolved (limit, inaccurate, infeasible) is re-solved exactly on the
+  same data by DAQP, whose duals then warm-start OSQP's next step (instead of a cold
+  start). Every returned point is verified by the controller whichever solver produced
+  it; ``QpResult.rescued`` says which.
 - :class:`DaqpBackend`: DAQP's dense active-set solver called directly (rows of empty
   obstacle slots dropped); exact to machine precision.
 - :class:`QpsolversBackend`: any qpsolvers backend through its per-call ``solve_qp``
@@ -48,6 +57,10 @@ class QpResult:
     status: str
     iterations: int
     solve_s: float
+    y: np.ndarray | None = None
+    """``(n_rows,)`` duals (OSQP sign convention: > 0 at an active upper bound), if known."""
+    rescued: bool = False
+    """The primary solver failed and the rescue solver produced ``dz``."""
 
 
 class OsqpBackend:
@@ -61,11 +74,19 @@ class OsqpBackend:
         ``eps_abs`` = ``eps_rel``.
     max_iter
         Iteration limit.
+    rescue
+        Exact solver tried on the same data when OSQP ends unsolved (None: no rescue).
     """
 
     name = "osqp"
 
-    def __init__(self, layout: QpLayout, eps: float = 1e-6, max_iter: int = 4000) -> None:
+    def __init__(
+        self,
+        layout: QpLayout,
+        eps: float = 1e-6,
+        max_iter: int = 4000,
+        rescue: DaqpBackend | None = None,
+    ) -> None:
         import osqp
 
         self._osqp = osqp
@@ -86,6 +107,11 @@ class OsqpBackend:
         }
         self._solver = None
         self._y: np.ndarray | None = None
+        self.rescue = rescue
+        if rescue is not None:
+            self.name = "osqp+daqp"
+        self._zero_x = np.zeros(layout.n_var)
+        self._zero_y = np.zeros(layout.n_rows)
 
     def solve(self, data: QpData) -> QpResult:
         """Update the persistent solver with ``data``, warm start and solve."""
@@ -98,17 +124,26 @@ class OsqpBackend:
             )  # fmt: skip
         else:
             self._solver.update(q=data.q, l=data.l, u=data.u, Ax=data.a_csc)
-            y = self._y if self._y is not None else np.zeros(self.layout.n_rows)
-            self._solver.warm_start(x=np.zeros(self.layout.n_var), y=y)
+            y = self._y if self._y is not None else self._zero_y
+            self._solver.warm_start(x=self._zero_x, y=y)
         res = self._solver.solve(raise_error=False)
-        dt = time.perf_counter() - t0
         ok = res.info.status_val == self._osqp.SolverStatus.OSQP_SOLVED
+        iters = int(res.info.iter)
         if ok:
-            self._y = np.asarray(res.y).copy()
-        else:
-            self._y = None  # no duals worth reusing: cold start next time
-        dz = np.asarray(res.x).copy() if res.x is not None else None
-        return QpResult(dz, ok, str(res.info.status), int(res.info.iter), dt)
+            self._y = np.array(res.y)
+            dz = np.array(res.x)
+            return QpResult(dz, True, "solved", iters, time.perf_counter() - t0, self._y)
+        status = str(res.info.status)
+        if self.rescue is not None:
+            alt = self.rescue.solve(data)
+            if alt.ok:
+                self._y = alt.y  # exact duals: a good warm start for the next step
+                return QpResult(alt.dz, True, f"osqp {status}; daqp rescue", iters,
+                                time.perf_counter() - t0, alt.y, rescued=True)  # fmt: skip
+            status = f"osqp {status}; daqp {alt.status}"
+        self._y = None  # no duals worth reusing: cold start next time
+        dz = np.array(res.x) if res.x is not None else None
+        return QpResult(dz, False, status, iters, time.perf_counter() - t0)
 
 
 class DaqpBackend:
@@ -143,8 +178,14 @@ class DaqpBackend:
         )  # fmt: skip
         dt = time.perf_counter() - t0
         ok = flag == 1
+        y = None
+        if ok and "lam" in info:
+            lam = np.asarray(info["lam"])
+            y = np.zeros(lay.n_rows)
+            y[:n] = lam[:n]
+            y[keep] = lam[n:]
         return QpResult(np.asarray(x).copy() if ok else None, ok, f"exitflag {flag}",
-                        int(info.get("iterations", 0)), dt)  # fmt: skip
+                        int(info.get("iterations", 0)), dt, y)  # fmt: skip
 
 
 class QpsolversBackend:
@@ -188,8 +229,15 @@ class QpsolversBackend:
         return QpResult(np.asarray(x) if ok else None, ok, "found" if ok else "not found", 0, dt)
 
 
-def make_backend(name: str, layout: QpLayout, eps: float = 1e-6, max_iter: int = 4000):
-    """The backend named ``name``: ``"osqp"``, ``"daqp"`` or ``"qpsolvers:NAME"``.
+#: Iteration limit of the DAQP rescue (active-set iterations; far above what it needs).
+RESCUE_MAX_ITER = 4000
+
+
+def make_backend(
+    name: str, layout: QpLayout, eps: float = 1e-6, max_iter: int = 4000, rescue: str = "none"
+):
+    """The backend named ``name``: ``"osqp"``, ``"daqp"`` or ``"qpsolvers:NAME"``;
+    ``rescue = "daqp"`` gives OSQP an exact DAQP rescue (ignored by the other backends).
 
     Raises
     ------
@@ -197,9 +245,10 @@ def make_backend(name: str, layout: QpLayout, eps: float = 1e-6, max_iter: int =
         For an unknown or uninstalled backend.
     """
     if name == "osqp":
-        return OsqpBackend(layout, eps, max_iter)
+        spare = DaqpBackend(layout, RESCUE_MAX_ITER) if rescue == "daqp" else None
+        return OsqpBackend(layout, eps, max_iter, spare)
     if name == "daqp":
-        return DaqpBackend(layout, max_iter)
+        return DaqpBackend(layout, max(max_iter, RESCUE_MAX_ITER))
     if name.startswith("qpsolvers:"):
         return QpsolversBackend(layout, name.split(":", 1)[1])
     raise SolverNotFound(

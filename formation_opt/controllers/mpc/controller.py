@@ -61,7 +61,6 @@ from formation_opt.controllers.base import (
 from formation_opt.controllers.mpc.backends import QpResult, make_backend
 from formation_opt.controllers.mpc.geometry import (
     affine_image,
-    candidate_obstacles,
     exact_clearance,
     formation_offsets,
     min_half_width,
@@ -71,7 +70,15 @@ from formation_opt.controllers.mpc.geometry import (
     scale_profile,
     window_min,
 )
-from formation_opt.controllers.mpc.model import clearance_rows
+from formation_opt.controllers.mpc.model import (
+    affine_points,
+    clearance_rows,
+    near_obstacles,
+    nearest_edge,
+    path_preview,
+    row_violation,
+    shifted_plan,
+)
 from formation_opt.controllers.mpc.qp import QpConfig, QpData, QpLayout, StepState
 from formation_opt.grid_planner import plan_grid_path
 from formation_opt.scenario import Scenario
@@ -131,6 +138,22 @@ def _plan_named(scenario: Scenario) -> tuple[ApfPath, str]:
     return grid, "grid"
 
 
+def _compile_kernels() -> None:
+    """Call every compiled kernel once on tiny inputs (compiled or loaded from numba's
+    cache outside the step timing)."""
+    z2, o2, one = np.zeros((1, 2)), np.ones((1, 2)), np.ones(1)
+    clearance_rows(np.zeros((1, 5)), z2, o2, z2, o2, one, 1)
+    row_violation(one, np.zeros(1, dtype=np.int32), np.array([0, 1], dtype=np.int32), one,
+                  one, one)  # fmt: skip
+    nearest_edge(z2, o2, one)
+    path_preview(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0]]), one, 0.1, 0.0)
+    near_obstacles(z2, o2, one, 1.0)
+    for nvk in (4, 5):
+        shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
+        shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
+    affine_points(0.0, 0.0, z2, 0.0, 1.0, 1.0)
+
+
 class MpcController(Controller):
     """Receding-horizon QP choice of θ, s (or s_par, s_perp) and a centroid shift."""
 
@@ -153,10 +176,10 @@ class MpcController(Controller):
         self.offsets = formation_offsets(context.graph.nominal, sc.n_leaders)
         self.layout = QpLayout(self.cfg, self.offsets)
         self.backend = make_backend(
-            sc.affine.qp_solver, self.layout, sc.affine.qp_eps, sc.affine.qp_max_iter
-        )
-        clearance_rows(np.zeros((1, 5)), np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 2)),
-                       np.ones((1, 2)), np.ones(1), 1)  # fmt: skip  (compile outside the timing)
+            sc.affine.qp_solver, self.layout, sc.affine.qp_eps, sc.affine.qp_max_iter,
+            sc.affine.qp_rescue,
+        )  # fmt: skip
+        _compile_kernels()
         path = np.asarray(context.path.points, dtype=float)
         seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
         keep = np.r_[True, seg > 1e-12]
@@ -191,12 +214,21 @@ class MpcController(Controller):
         self.targets_all = affine_image(self.centre, self.offsets, 0.0, 1.0, 1.0)
         self.target_clear = robot_clearances(self.targets_all, self.centres, self.radii)
         self.prev: np.ndarray | None = None  # (H, nvk) previous solution
+        # affine.control_period: the QP runs every period_steps simulator steps
+        self.period_steps = self.cfg.period_steps
+        self._goal: tuple | None = None  # last accepted command (θ, s, shift, c, x, C)
+        self._left = 0  # simulator steps until the command reaches _goal
+        self._solving = False
+        self.solve_ms: list[float] = []
+        self.interp_holds = 0
+        self._no_plan = np.zeros((0, self.layout.nvk))
         self._h = h
         self.t_progress = 0.0
         self._status = ControllerStatus()
         self.step_ms: list[float] = []
         self.iters: list[int] = []
         self.qp_failures = 0
+        self.rescues = 0
         self.held_steps = 0
         self.advance_refused = 0
         self.fallback_steps = 0
@@ -250,14 +282,20 @@ class MpcController(Controller):
         bound = self.target_clear - dev - self.radius  # lower bound of the robots' clearance
         self.min_lag_bound = min(self.min_lag_bound, float(bound.min(initial=math.inf)))
         if t >= self.settle:
-            self.max_deviation = max(self.max_deviation, float(dev[self.n_leaders :].max(initial=0.0)))
+            self.max_deviation = max(
+                self.max_deviation, float(dev[self.n_leaders :].max(initial=0.0))
+            )
             self.max_robot_deviation = max(self.max_robot_deviation, float(dev.max()))
         if not self._status.blocked:
             if not self.path_reached:
                 self._block(f"no passage for the formation at s_min: {self.path_reason}")
             else:
                 self._step(t, positions, self._throttle(dev))
-        self.step_ms.append((time.perf_counter() - t0) * 1e3)
+        ms = (time.perf_counter() - t0) * 1e3
+        self.step_ms.append(ms)
+        if self._solving:
+            self.solve_ms.append(ms)
+            self._solving = False
         return self._command()
 
     def _throttle(self, dev: np.ndarray) -> float:
@@ -275,6 +313,12 @@ class MpcController(Controller):
             # the governor stops the targets: hold them (no QP; the plan stays valid)
             self.t_progress = t
             return
+        if self._left > 0:
+            # between two solves (affine.control_period): one verified sub-step
+            if self._advance():
+                self.t_progress = t
+            return
+        self._solving = True
         p_cm = positions[: self.n_leaders].mean(axis=0)
         new = min(self.sigma + phi * self.speed * self.cfg.dt, self.length) if t > 0 else 0.0
         attempts = [(new, False, False), (new, False, True)]
@@ -288,6 +332,7 @@ class MpcController(Controller):
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.iters.append(res.iterations)
+            self.rescues += res.rescued
             accepted = self._accept(res, data, st)
             if accepted is not None:
                 break
@@ -298,6 +343,8 @@ class MpcController(Controller):
             self.held_steps += 1
             self.prev = None
         else:
+            self._left = self.period_steps
+            self._advance()
             if short:
                 self.fallback_steps += 1
                 self.prev = None
@@ -323,33 +370,25 @@ class MpcController(Controller):
         arc length ``sigma`` (m)."""
         h = self._h
         sig = sigma + self._step_ahead
-        preview = np.ascontiguousarray(self.point(sig))
-        tang = np.ascontiguousarray(self.tangent(sig))
-        # heading references: the path's tangent
-        ref = np.empty(h)
-        prev = self.theta
-        for j in range(h):
-            ref[j] = _wrap_near(math.atan2(tang[j, 1], tang[j, 0]), prev)
-            prev = ref[j]
+        # points, tangents and heading references (the path's tangent, unwrapped): the
+        # compiled equivalent of point() / tangent() / _wrap_near
+        preview, tang, ref = path_preview(self.arc, self.path, sig, self.tan_d, self.theta)
         # applied command in the frame of step 0
-        t0v = tang[0]
-        n0v = np.array([-t0v[1], t0v[0]])
-        applied = np.r_[self.theta, self.scales, self.shift @ t0v, self.shift @ n0v]
-        lin = np.tile(applied, (h, 1))
-        if self.prev is not None and h > 1:
-            # the previous plan, one control step later (linear interpolation in time)
-            f = min(self.cfg.dt / self.cfg.h, 1.0)
-            nxt = np.vstack([self.prev[2:], self.prev[-1:]])
-            lin[1:] = (1.0 - f) * self.prev[1:] + f * nxt
-            for j in range(1, h):
-                lin[j, 0] = _wrap_near(lin[j, 0], lin[j - 1, 0])
+        t0x, t0y = tang[0, 0], tang[0, 1]
         ns = self.layout.n_scale
-        lin[:, 1 : 1 + ns] = np.clip(lin[:, 1 : 1 + ns], self.cfg.s_min, self.cfg.s_max)
-        lin[:, -2:] = np.clip(lin[:, -2:], -self.cfg.tube, self.cfg.tube)
-        cand = candidate_obstacles(preview, self.centres, self.radii, self.reach)
-        sref = np.column_stack(
-            [np.interp(sig, self.arc, col) for col in self.scale_ref_profile.T]
-        )
+        applied = np.empty(self.layout.nvk)
+        applied[0] = self.theta
+        applied[1 : 1 + ns] = self.scales
+        applied[-2] = self.shift[0] * t0x + self.shift[1] * t0y
+        applied[-1] = -self.shift[0] * t0y + self.shift[1] * t0x
+        # the previous plan, one control step later (linear interpolation in time)
+        prev = self.prev if self.prev is not None and h > 1 else self._no_plan
+        if prev is self._no_plan and h > 1:
+            prev = np.tile(applied, (h, 1))
+        lin = shifted_plan(prev, applied, min(self.cfg.dt / self.cfg.h, 1.0),
+                           self.cfg.s_min, self.cfg.s_max, self.cfg.tube)  # fmt: skip
+        cand = near_obstacles(preview, self.centres, self.radii, self.reach)
+        sref = np.column_stack([np.interp(sig, self.arc, col) for col in self.scale_ref_profile.T])
         return StepState(
             lin=lin, preview=preview, tangents=tang, theta_ref=ref, applied=applied,
             centres=np.ascontiguousarray(self.centres[cand]),
@@ -361,23 +400,40 @@ class MpcController(Controller):
         if not res.ok or res.dz is None or not np.all(np.isfinite(res.dz)):
             self.last_status = res.status
             return None
-        if self.layout.violation(data, res.dz) > ROW_TOLERANCE:
+        lay = self.layout
+        if row_violation(data.a_csc, lay.csc_indices, lay.csc_indptr, res.dz, data.l,
+                         data.u) > ROW_TOLERANCE:  # fmt: skip
             self.last_status = f"{res.status}, rows violated"
             return None
         z = self.layout.unflatten(data.z_lin + res.dz)
         cfg, ns = self.cfg, self.layout.n_scale
         # project step 0 exactly into its windows (moves it by at most the tolerance)
         w_th, w_s = cfg.theta_rate * cfg.dt, cfg.s_rate * cfg.dt
-        theta = float(np.clip(z[0, 0], self.theta - w_th, self.theta + w_th))
+        theta = min(max(float(z[0, 0]), self.theta - w_th), self.theta + w_th)
         scales = np.clip(z[0, 1 : 1 + ns], self.scales - w_s, self.scales + w_s)
         scales = np.clip(scales, cfg.s_min, cfg.s_max)
-        ab = np.clip(z[0, -2:], -cfg.tube, cfg.tube)
-        t0v = st.tangents[0]
-        shift = ab[0] * t0v + ab[1] * np.array([-t0v[1], t0v[0]])
+        al = min(max(float(z[0, -2]), -cfg.tube), cfg.tube)
+        be = min(max(float(z[0, -1]), -cfg.tube), cfg.tube)
+        tx, ty = float(st.tangents[0, 0]), float(st.tangents[0, 1])
+        shift = np.array([al * tx - be * ty, al * ty + be * tx])
         centre = st.preview[0] + shift
-        s_par, s_perp = (scales[0], scales[-1])
-        targets = affine_image(centre, self.offsets, theta, s_par, s_perp)
-        clear = robot_clearances(targets, self.centres, self.radii)
+        checked = self._verified(centre, theta, scales)
+        if checked is None:
+            return None
+        self._goal = (theta, scales, shift, centre, *checked)
+        return z
+
+    def _verified(
+        self, centre: np.ndarray, theta: float, scales: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """All N targets ``(N, 2)`` and their exact clearances ``(N,)`` (m) of the command
+        (centre (m), θ (rad), scale(s)), or None if a target comes nearer than
+        ``robot_radius + margin + lag_allowance`` to an obstacle edge (or the envelope
+        rule, if on, fails)."""
+        cfg = self.cfg
+        s_par, s_perp = (float(scales[0]), float(scales[-1]))
+        targets = affine_points(centre[0], centre[1], self.offsets, theta, s_par, s_perp)
+        clear = nearest_edge(targets, self.centres, self.radii)
         if clear.min(initial=math.inf) < cfg.need - CLEARANCE_TOLERANCE:
             self.last_status = "exact clearance violated"
             return None
@@ -386,9 +442,34 @@ class MpcController(Controller):
             if d < cfg.k_dmax * max(s_par, s_perp) - 1e-6:
                 self.last_status = "envelope violated"
                 return None
+        return targets, clear
+
+    def _advance(self) -> bool:
+        """Move the command one simulator step towards the last accepted solution
+        (``self._goal``; reached after ``affine.control_period``): the remaining change
+        divided evenly over the remaining steps, so every step stays within the rate
+        limits. The last step applies the solution itself (verified in ``_accept``);
+        an intermediate command is verified exactly (:meth:`_verified`) and, if it fails,
+        the current (verified) command is held and the next step solves anew. Returns
+        whether the command moved."""
+        theta, scales, shift, centre, targets, clear = self._goal
+        if self._left > 1:
+            f = 1.0 / self._left
+            theta = self.theta + f * (theta - self.theta)
+            scales = self.scales + f * (scales - self.scales)
+            shift = self.shift + f * (shift - self.shift)
+            centre = self.centre + f * (centre - self.centre)
+            checked = self._verified(centre, theta, scales)
+            if checked is None:
+                self._left = 0
+                self.prev = None  # relinearise about the command actually held
+                self.interp_holds += 1
+                return False
+            targets, clear = checked
         self.theta, self.scales, self.shift = theta, scales, shift
         self.centre, self.targets_all, self.target_clear = centre, targets, clear
-        return z
+        self._left -= 1
+        return True
 
     def _command(self) -> LeaderCommand:
         nl = self.n_leaders
@@ -415,8 +496,11 @@ class MpcController(Controller):
 
     def stats(self) -> dict:
         """``solve_time_ms`` (median, p99, max of one controller step: data build and
-        solve), ``qp_failures`` and diagnostics."""
+        solve; with ``affine.control_period`` longer than ``control.dt`` this includes
+        the cheap steps between solves, ``qp_step_ms`` covers the solving steps only),
+        ``qp_failures`` and diagnostics."""
         ms = np.asarray(self.step_ms) if self.step_ms else np.zeros(1)
+        qs = np.asarray(self.solve_ms) if self.solve_ms else np.zeros(1)
         it = np.asarray(self.iters) if self.iters else np.zeros(1)
         return {
             "solve_time_ms": {
@@ -424,7 +508,16 @@ class MpcController(Controller):
                 "p99": float(np.percentile(ms, 99)),
                 "max": float(ms.max()),
             },
+            "qp_step_ms": {
+                "median": float(np.median(qs)),
+                "p99": float(np.percentile(qs, 99)),
+                "max": float(qs.max()),
+            },
+            "qp_steps": len(self.solve_ms),
+            "control_period_s": float(self.cfg.dt),
+            "interp_holds": int(self.interp_holds),
             "qp_failures": int(self.qp_failures),
+            "qp_rescues": int(self.rescues),
             "qp_advance_refused": int(self.advance_refused),
             "qp_held_steps": int(self.held_steps),
             "qp_fallback_steps": int(self.fallback_steps),

@@ -143,3 +143,130 @@ def clearance_rows(lin: np.ndarray, preview: np.ndarray, tangents: np.ndarray,
                 slack[k, i, q] = nd - radii[best]
                 valid[k, i, q] = True
     return grad, slack, valid
+
+
+@numba.njit(cache=True)
+def row_violation(a_csc: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
+                  dz: np.ndarray, lo: np.ndarray, up: np.ndarray) -> float:  # fmt: skip
+    """Largest violation of ``lo ≤ A dz ≤ up`` (units of the rows; 0 if none), A in CSC
+    form ``(a_csc, indices, indptr)``; infinite bounds never count."""
+    ax = np.zeros(lo.shape[0])
+    for j in range(dz.shape[0]):
+        v = dz[j]
+        for p in range(indptr[j], indptr[j + 1]):
+            ax[indices[p]] += a_csc[p] * v
+    worst = 0.0
+    for r in range(lo.shape[0]):
+        if lo[r] - ax[r] > worst:
+            worst = lo[r] - ax[r]
+        if ax[r] - up[r] > worst:
+            worst = ax[r] - up[r]
+    return worst
+
+
+@numba.njit(cache=True)
+def nearest_edge(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Distance ``(K,)`` (m) from every point ``(K, 2)`` to its nearest obstacle edge;
+    inf without obstacles."""
+    k = points.shape[0]
+    out = np.full(k, np.inf)
+    for i in range(k):
+        for o in range(radii.shape[0]):
+            d = math.hypot(points[i, 0] - centres[o, 0], points[i, 1] - centres[o, 1]) - radii[o]
+            if d < out[i]:
+                out[i] = d
+    return out
+
+
+@numba.njit(cache=True)
+def path_preview(arc: np.ndarray, path: np.ndarray, sig: np.ndarray, tan_d: float,
+                 theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Points ``(H, 2)`` (m), unit tangents ``(H, 2)`` and unwrapped headings ``(H,)``
+    (rad) of the path ``(arc (K,), path (K, 2))`` at arc lengths ``sig (H,)``.
+
+    Points are clipped to the path; tangents are central differences over ``±tan_d``
+    (shifted to stay inside the path; ``theta``'s direction where the path has no
+    length); headings are unwrapped starting near ``theta``. Same values as the
+    controller's ``point`` / ``tangent`` (``np.interp``).
+    """
+    h = sig.shape[0]
+    length = arc[-1]
+    pts = np.empty((h, 2))
+    tan = np.empty((h, 2))
+    ref = np.empty(h)
+    prev = theta
+    for j in range(h):
+        s = min(max(sig[j], 0.0), length)
+        pts[j, 0] = np.interp(s, arc, path[:, 0])
+        pts[j, 1] = np.interp(s, arc, path[:, 1])
+        lo = min(max(sig[j] - tan_d, 0.0), max(length - 2.0 * tan_d, 0.0))
+        hi = min(max(lo + 2.0 * tan_d, 0.0), length)
+        dx = np.interp(hi, arc, path[:, 0]) - np.interp(lo, arc, path[:, 0])
+        dy = np.interp(hi, arc, path[:, 1]) - np.interp(lo, arc, path[:, 1])
+        nrm = math.sqrt(dx * dx + dy * dy)
+        if nrm > 1e-9:
+            tan[j, 0], tan[j, 1] = dx / nrm, dy / nrm
+        else:
+            tan[j, 0], tan[j, 1] = math.cos(theta), math.sin(theta)
+        ang = math.atan2(tan[j, 1], tan[j, 0])
+        # ang shifted by a multiple of 2π to lie within π of prev (math.remainder)
+        d = ang - prev
+        d -= 2.0 * math.pi * round(d / (2.0 * math.pi))
+        ref[j] = prev + d
+        prev = ref[j]
+    return pts, tan, ref
+
+
+@numba.njit(cache=True)
+def near_obstacles(preview: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                   distance: float) -> np.ndarray:  # fmt: skip
+    """Indices of the obstacles whose edge is within ``distance`` (m) of any preview
+    point ``(H, 2)`` (same as ``geometry.candidate_obstacles``)."""
+    keep = np.zeros(radii.shape[0], dtype=np.bool_)
+    for o in range(radii.shape[0]):
+        for j in range(preview.shape[0]):
+            d = math.hypot(preview[j, 0] - centres[o, 0], preview[j, 1] - centres[o, 1])
+            if d - radii[o] <= distance:
+                keep[o] = True
+                break
+    return np.flatnonzero(keep)
+
+
+@numba.njit(cache=True)
+def shifted_plan(prev: np.ndarray, applied: np.ndarray, f: float, s_min: float,
+                 s_max: float, tube: float) -> np.ndarray:  # fmt: skip
+    """Linearisation point ``(H, nvk)``: row 0 the applied command ``(nvk,)``, rows
+    k ≥ 1 the previous solution ``prev (H, nvk)`` one control step later (linear
+    interpolation ``(1 − f) prev_k + f prev_{k+1}``, the last row repeated; θ unwrapped
+    along the horizon); scales clipped to ``[s_min, s_max]``, shifts to ``±tube`` (m).
+    An empty ``prev`` (0 rows) gives the applied command at every step."""
+    nvk = applied.shape[0]
+    h = prev.shape[0] if prev.shape[0] > 0 else 1
+    out = np.empty((h, nvk))
+    out[0] = applied
+    for k in range(1, h):
+        nxt = min(k + 1, h - 1)
+        for v in range(nvk):
+            out[k, v] = (1.0 - f) * prev[k, v] + f * prev[nxt, v]
+        d = out[k, 0] - out[k - 1, 0]
+        out[k, 0] = out[k - 1, 0] + d - 2.0 * math.pi * round(d / (2.0 * math.pi))
+    for k in range(h):
+        for v in range(1, nvk - 2):
+            out[k, v] = min(max(out[k, v], s_min), s_max)
+        for v in range(nvk - 2, nvk):
+            out[k, v] = min(max(out[k, v], -tube), tube)
+    return out
+
+
+@numba.njit(cache=True)
+def affine_points(cx: float, cy: float, offsets: np.ndarray, theta: float, s_par: float,
+                  s_perp: float) -> np.ndarray:  # fmt: skip
+    """``c + R(θ) diag(s_par, s_perp) r_i`` for offsets ``(K, 2)`` (m): the compiled
+    ``geometry.affine_image``."""
+    c, s = math.cos(theta), math.sin(theta)
+    out = np.empty((offsets.shape[0], 2))
+    for i in range(offsets.shape[0]):
+        x, y = offsets[i, 0] * s_par, offsets[i, 1] * s_perp
+        out[i, 0] = cx + c * x - s * y
+        out[i, 1] = cy + s * x + c * y
+    return out

@@ -80,7 +80,11 @@ class QpConfig:
     nonuniform: bool
     envelope: bool
     dt: float
-    """Control period: the simulator's step (s)."""
+    """Control period: the time between two QP solves, ``period_steps · control.dt``
+    (s)."""
+    period_steps: int
+    """Simulator steps per QP solve (``affine.control_period / control.dt``, rounded,
+    at least 1)."""
     h: float
     """Horizon step (s)."""
     theta_rate: float
@@ -107,9 +111,10 @@ class QpConfig:
     def from_scenario(cls, sc: Scenario) -> QpConfig:
         """The QP configuration of ``sc``."""
         a = sc.affine
+        k = max(1, round((a.control_period or sc.control.dt) / sc.control.dt))
         return cls(
             horizon=a.horizon, n_robots=sc.n_robots, slots=a.obstacle_slots,
-            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, dt=sc.control.dt,
+            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, dt=k * sc.control.dt, period_steps=k,
             h=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
             shift_rate=a.shift_rate_max, s_min=a.s_min, s_max=a.s_max, tube=a.tube,
             trust=a.theta_trust, need=sc.formation.robot_radius + a.margin + a.lag_allowance,
@@ -213,9 +218,10 @@ class QpLayout:
         self.lin_err0 = rn * (0.51 * cfg.s_max * dth + ds)
         # step 0's full rate windows (θ, scales, α, β) and the rate limits per horizon step
         self.window = np.r_[dth, np.full(self.n_scale, ds), np.full(2, cfg.shift_rate * cfg.dt)]
-        self.rate_lim = cfg.h * np.r_[
-            cfg.theta_rate, np.full(self.n_scale, cfg.s_rate), np.full(2, cfg.shift_rate)
-        ]
+        self.rate_lim = (
+            cfg.h
+            * np.r_[cfg.theta_rate, np.full(self.n_scale, cfg.s_rate), np.full(2, cfg.shift_rate)]
+        )
         self._build_pattern()
         self._build_cost()
 
@@ -244,7 +250,12 @@ class QpLayout:
         n_clear = h * n * sl
         kk = np.repeat(np.arange(h), n * sl)
         ccols = np.column_stack(
-            [self.i_theta[kk], *[isc[kk] for isc in self.i_scale], self.i_alpha[kk], self.i_beta[kk]]
+            [
+                self.i_theta[kk],
+                *[isc[kk] for isc in self.i_scale],
+                self.i_alpha[kk],
+                self.i_beta[kk],
+            ]
         )
         add(np.repeat(r0 + np.arange(n_clear), self.nvk), ccols)
         soft_rows = [r0 + np.flatnonzero(kk > 0)]
@@ -338,13 +349,17 @@ class QpLayout:
         """``(H, nvk)`` → ``(H, 5)`` with a = b = s for uniform scaling."""
         if self.n_scale == 2:
             return np.ascontiguousarray(z)
-        return np.ascontiguousarray(np.column_stack([z[:, 0], z[:, 1], z[:, 1], z[:, 2], z[:, 3]]))
+        out = np.empty((z.shape[0], 5))
+        out[:, :2] = z[:, :2]
+        out[:, 2:] = z[:, 1:]
+        return out
 
     def build(self, st: StepState) -> QpData:
         """The QP data of one step (see module docstring)."""
         cfg, h = self.cfg, self.cfg.horizon
         zl = np.ascontiguousarray(st.lin, dtype=float)
-        zf = np.r_[zl.ravel(), np.zeros(self.n_soft)]
+        zf = np.zeros(self.n_var)
+        zf[: self.n_z] = zl.ravel()
         # cost: q = P z̄ − 2 Lᵀ W y
         y = np.zeros(self.n_terms)
         y[self.y_heading] = st.theta_ref
@@ -384,7 +399,11 @@ class QpLayout:
         )
         g = grad.reshape(-1, 5)
         if self.n_scale == 1:
-            g = np.column_stack([g[:, 0], g[:, 1] + g[:, 2], g[:, 3], g[:, 4]])
+            g1 = np.empty((g.shape[0], 4))
+            g1[:, 0] = g[:, 0]
+            g1[:, 1] = g[:, 1] + g[:, 2]
+            g1[:, 2:] = g[:, 3:]
+            g = g1
         a = self._a_coo.copy()
         a[self._clear_off : self._env_off] = g.ravel()
         a[self._soft_off :] = 0.0 if st.short else 1.0
