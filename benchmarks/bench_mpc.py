@@ -4,7 +4,8 @@ through CasADi ``nlpsol`` with IPOPT.
 
 Run: ``/work/venv/bin/python benchmarks/bench_mpc.py [--quick]`` (prints two tables).
 
-Table 1 replays a closed-loop mpc run per backend (paper scenario at N = 7; a random
+Table 1 replays a closed-loop mpc run per backend (``osqp+daqp`` is the default: OSQP
+with the DAQP rescue; ``rescue`` counts the steps DAQP re-solved) (paper scenario at N = 7; a random
 field with ``grid_formation(n)`` at N = 20, 50) and times the controller's whole step.
 
 Table 2 ("IPOPT"): during the OSQP run, every 10th step's QP is captured (up to 150);
@@ -37,14 +38,18 @@ log = logging.getLogger(__name__)
 def _case(sc, backends=("osqp", "daqp", "qpsolvers:osqp"), max_steps=1500):
     rows, captured = [], []
     for name in backends:
-        s = sc.with_overrides([f'affine.qp_solver="{name}"', f"control.t_max={max_steps * sc.control.dt}"])
+        s = sc.with_overrides(
+            [f'affine.qp_solver="{name}"', f"control.t_max={max_steps * sc.control.dt}"]
+        )
         c = MpcController()
         if name == "osqp":
             _capture(c, captured)
         r = simulate(s, c)
         st = c.stats()
-        rows.append((name, st["solve_time_ms"]["median"], float(np.percentile(c.step_ms, 99)),
-                     st["qp_iterations"]["median"], st["qp_failures"], r.steps))  # fmt: skip
+        rows.append((st["qp_solver"], st["solve_time_ms"]["median"],
+                     float(np.percentile(c.step_ms, 99)), st["solve_time_ms"]["max"],
+                     st["qp_iterations"]["median"], st["qp_failures"], st["qp_rescues"],
+                     r.steps))  # fmt: skip
     return rows, captured
 
 
@@ -155,12 +160,14 @@ def main() -> None:
     if not args.quick:
         for n in (20, 50):
             cases.append((f"random N={n}", random_scenario(3, formation=grid_formation(n))))
-    print(f"{'case':12} {'backend':16} {'median ms':>9} {'p99 ms':>8} {'iters':>6} {'fail':>5} {'steps':>6}")
+    print(f"{'case':12} {'backend':16} {'median ms':>9} {'p99 ms':>8} {'max ms':>8} {'iters':>6} "
+          f"{'fail':>5} {'rescue':>6} {'steps':>6}")  # fmt: skip
     ipopt_rows = []
     for label, sc in cases:
         rows, captured = _case(sc)
-        for name, med, p99, it, fail, steps in rows:
-            print(f"{label:12} {name:16} {med:9.3f} {p99:8.3f} {it:6.0f} {fail:5d} {steps:6d}")
+        for name, med, p99, mx, it, fail, resc, steps in rows:
+            print(f"{label:12} {name:16} {med:9.3f} {p99:8.3f} {mx:8.3f} {it:6.0f} {fail:5d} "
+                  f"{resc:6d} {steps:6d}")  # fmt: skip
         c, states = captured[0], captured[1:]
         if states and label.startswith(("paper", "random N=20")):
             base = IpoptBaseline(c)
@@ -168,9 +175,13 @@ def main() -> None:
             ipopt_rows.append((label, 1e3 * np.median(times), 1e3 * np.percentile(times, 99),
                                sum(ok), len(ok), rows[0][1]))  # fmt: skip
     print()
-    print(f"{'case':12} {'IPOPT med ms':>12} {'p99 ms':>8} {'success':>9} {'OSQP step ms':>12} {'ratio':>6}")
+    print(
+        f"{'case':12} {'IPOPT med ms':>12} {'p99 ms':>8} {'success':>9} {'OSQP step ms':>12} {'ratio':>6}"
+    )
     for label, med, p99, nok, nall, osqp in ipopt_rows:
-        print(f"{label:12} {med:12.3f} {p99:8.3f} {nok:4d}/{nall:<4d} {osqp:12.3f} {med / osqp:6.1f}")
+        print(
+            f"{label:12} {med:12.3f} {p99:8.3f} {nok:4d}/{nall:<4d} {osqp:12.3f} {med / osqp:6.1f}"
+        )
 
 
 if __name__ == "__main__":

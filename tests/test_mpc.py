@@ -296,3 +296,17 @@ def test_osqp_rescue_by_daqp():
     np.testing.assert_allclose(res.dz, exact.dz, atol=1e-9)
     bare = make_backend("osqp", c.layout, 1e-6, 10, "none").solve(data)
     assert not bare.ok and not bare.rescued
+
+
+def test_channel_nonuniform_deforms_less(tmp_path):
+    """The asymmetric channel (9.2 m across, 40 m long; ≈ 10 s for both runs): both
+    scalings pass collision-free keeping the margin, and non-uniform scaling (shrinking
+    only across) deforms clearly less than uniform (measured: 0.24 vs 0.39)."""
+    res = {}
+    for scaling in ("uniform", "nonuniform"):
+        proc, out = _run(tmp_path / scaling, "channel", "--set", f'affine.scaling="{scaling}"')
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        sc, m, _, min_clear = _check_run(out)
+        assert min_clear >= sc.affine.margin
+        res[scaling] = m["mean_deformation"]
+    assert res["nonuniform"] < 0.75 * res["uniform"], res
