@@ -207,5 +207,6 @@ def plot_leader_gain(analysis: StabilityAnalysis, path: Path) -> Path:
         ax.text(0.02, 0.02, "exactly zero (not drawn):\n" + "\n".join(zero),
                 transform=ax.transAxes, fontsize=8, va="bottom")  # fmt: skip
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8, loc="upper right")
+    if ax.get_legend_handles_labels()[0]:  # every gain may be zero or undefined
+        ax.legend(fontsize=8, loc="upper right")
     return save(fig, path)

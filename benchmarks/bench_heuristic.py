@@ -29,7 +29,7 @@ def steps_per_second(scenario, repeat: int) -> tuple[float, int]:
     rates, steps = [], 0
     for _ in range(repeat):
         r = simulate(scenario, HeuristicController())
-        rates.append(r.steps / r.wall_time_s)
+        rates.append(r.steps / r.loop_wall_time_s)
         steps = r.steps
     return statistics.median(rates), steps
 

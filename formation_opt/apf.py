@@ -61,6 +61,15 @@ def apf_force(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Attractive and total repulsive force at ``p``.
 
+    Parameters
+    ----------
+    p, goal
+        ``(2,)`` position and goal (m).
+    centres, radii
+        Obstacles ``(M, 2)``, ``(M,)`` (m); radii are grown by ``settings.inflate``.
+    settings
+        Gains k_att, k_obs and influence μ.
+
     Returns
     -------
     (f_att, f_rep)

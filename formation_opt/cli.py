@@ -1,7 +1,8 @@
 """The ``formation-opt`` command line (contract: "Command line").
 
 Exit status: 0 success; 1 the run finished but the mission failed (collision, goal not
-reached, blocked); 2 bad input (one line naming the field and the rule, no traceback).
+reached, blocked); 2 bad input (one line naming the field and the rule, no traceback);
+3 an internal error (a bug: one line; ``FORMATION_OPT_DEBUG=1`` shows the traceback).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typer.exceptions import TyperException
 
 from formation_opt.errors import FormationOptError, ScenarioError
 from formation_opt.metrics import exit_status, summary_line
-from formation_opt.outputs import prepare_out_dir
+from formation_opt.outputs import prepare_out_dir, remove_if_empty
 from formation_opt.scenario import Scenario, builtin_names, load_scenario
 
 app = typer.Typer(
@@ -62,7 +63,11 @@ def run(
         )
     sc = _load(scenario, sets)
     out_dir = prepare_out_dir(out, f"{sc.name}-{controller}", force)
-    outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)
+    try:
+        outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)
+    except BaseException:
+        remove_if_empty(out_dir)
+        raise
     typer.echo(summary_line(outcome.metrics))
     typer.echo(f"outputs in {out_dir}")
     raise typer.Exit(exit_status(outcome.metrics))
@@ -81,7 +86,9 @@ def stability(
     from analysis.report import write_stability_report
 
     sc = _load(scenario, sets)
-    out_dir = prepare_out_dir(out, f"{sc.name}-stability", force)
+    out_dir = prepare_out_dir(
+        out, f"{sc.name}-stability", force, stale=("stability.json", "stability.md")
+    )
     report = write_stability_report(sc, out_dir)
     for loop in report["loops"]:
         where = "continuous" if loop["time"] == "continuous" else f"discrete, dt = {loop['dt']:g} s"
@@ -154,13 +161,22 @@ def demo(
     study_size: Annotated[
         int, typer.Option("--study-size", help="Random scenarios in the demo study.")
     ] = 12,
-    workers: Annotated[int | None, typer.Option("--workers")] = None,
+    workers: Annotated[int | None, typer.Option("--workers", help="Study workers.")] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Write into a non-empty folder that is no demo output.")
+    ] = False,
 ) -> None:
     """The main job: paper scenario with both controllers, stability report and a small
-    study, all into reports/ (or --out)."""
+    study, all into reports/ (or --out). A folder holding an earlier demo is refreshed."""
     from formation_opt.demo import run_demo
 
-    index = run_demo(Path(out), study_size=study_size, workers=workers, echo=typer.echo)
+    if study_size < 1:
+        raise ScenarioError("--study-size", "must be at least 1")
+    if workers is not None and workers < 1:
+        raise ScenarioError("--workers", "must be at least 1")
+    index = run_demo(
+        Path(out), study_size=study_size, workers=workers, echo=typer.echo, force=force
+    )
     typer.echo(f"demo written; start at {index}")
     raise typer.Exit(0)
 
@@ -186,6 +202,15 @@ def main(argv: list[str] | None = None) -> None:
     except (typer.Abort, KeyboardInterrupt):
         print("formation-opt: interrupted", file=sys.stderr)
         sys.exit(130)
+    except Exception as exc:  # a bug: one line (and the traceback on request), exit 3
+        if os.environ.get("FORMATION_OPT_DEBUG"):
+            raise
+        print(
+            f"formation-opt: internal error: {type(exc).__name__}: {exc} "
+            "(set FORMATION_OPT_DEBUG=1 for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        sys.exit(3)
     sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -9,6 +9,7 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
+from formation_opt.errors import ScenarioError
 from formation_opt.metrics import exit_status, summary_line
 from formation_opt.outputs import atomic_write_text
 from formation_opt.runner import RunOutcome, run_scenario
@@ -25,10 +26,32 @@ DEMO_RUNS = (
 )
 #: Seed of the demo study's random scenarios.
 STUDY_SEED = 2025
+#: Marks a folder as the demo's output: it may be refreshed without ``--force``.
+MARKER = ".formation-opt-demo"
+
+
+def _claim(out: Path, force: bool) -> None:
+    """Make ``out`` the demo's folder: refuse a non-empty folder that holds no earlier
+    demo output (no :data:`MARKER`) unless ``force``."""
+    if out.exists() and not out.is_dir():
+        raise ScenarioError("--out", f"{out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).exists() and not force:
+        raise ScenarioError(
+            "--out", f"{out} is not empty and holds no earlier demo output; use --force"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MARKER).write_text(
+            "written by `formation-opt demo`; it may replace this folder's demo parts\n"
+        )
+    except OSError as exc:
+        raise ScenarioError(
+            "--out", f"cannot create or write {out} ({exc.strerror or exc})"
+        ) from None
 
 
 def _fresh(folder: Path) -> Path:
-    """An empty ``folder`` (the demo owns it: its previous contents are replaced)."""
+    """An empty ``folder`` (one of the demo's own parts: its previous contents go)."""
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
@@ -55,6 +78,7 @@ def run_demo(
     study_size: int = 12,
     workers: int | None = None,
     echo: Callable[[str], None] = lambda s: None,
+    force: bool = False,
 ) -> Path:
     """Write the demo into ``out``; returns the index page's path.
 
@@ -68,9 +92,17 @@ def run_demo(
         Worker processes of the study (default: the number of cores).
     echo
         Progress messages (the CLI passes ``typer.echo``).
+    force
+        Write into a non-empty folder that holds no earlier demo output.
+
+    Raises
+    ------
+    ScenarioError
+        (``--out``) for a non-empty foreign folder without ``force``, or one that
+        cannot be written.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    _claim(out, force)
     outcomes: dict[tuple[str, str], RunOutcome] = {}
     rows = []
     for name, controller in DEMO_RUNS:

@@ -129,12 +129,28 @@ def plant_step(
     kj: float,
     h: float,
 ) -> None:
-    """Advance all robots one step in place (module docstring).
+    """Advance all robots one step in place (integration: module docstring).
 
-    ``p``, ``v``: ``(N, 2)`` positions (m) and velocities (m/s); on entry the leader rows
-    of ``v`` hold last step's leader velocity, on exit this step's. ``a_prev``:
-    ``(N, 2)`` last step's accelerations (leader rows: measured, follower rows: applied),
-    overwritten with this step's. ``targets``: ``(N_l, 2)`` leader targets (m).
+    Parameters
+    ----------
+    p, v
+        ``(N, 2)`` positions (m) and velocities (m/s), updated in place; on entry the
+        leader rows of ``v`` hold last step's leader velocity, on exit this step's.
+    a_prev
+        ``(N, 2)`` last step's accelerations (m/s²; leader rows measured, follower rows
+        applied), overwritten with this step's.
+    targets
+        ``(N_l, 2)`` leader targets p_l^tar (m).
+    n_leaders
+        N_l.
+    lff, lfl
+        Blocks L_ff ``(N_f, N_f)`` and L_fl ``(N_f, N_l)`` of the signed Laplacian.
+    gain, ff_l, ff_f, impulse
+        The law's M, F_l, F_f and impulse flag (:class:`FollowerLaw`).
+    kp, kv, kj
+        Gains k_p (1/s²), k_v (1/s), k_j (1/s).
+    h
+        Step (s).
     """
     n = p.shape[0]
     nf = n - n_leaders
@@ -213,4 +229,18 @@ def min_clearance(
             c = np.sqrt(dx * dx + dy * dy) - radii[o] - robot_radius
             if c < best:
                 best = c
+    return best
+
+
+@numba.njit(cache=True)
+def min_robot_gap(p: np.ndarray, robot_radius: float) -> float:
+    """min over pairs i < j of ‖p_i − p_j‖ − 2·robot_radius (m)."""
+    best = np.inf
+    for i in range(p.shape[0]):
+        for j in range(i + 1, p.shape[0]):
+            dx = p[i, 0] - p[j, 0]
+            dy = p[i, 1] - p[j, 1]
+            g = np.sqrt(dx * dx + dy * dy) - 2.0 * robot_radius
+            if g < best:
+                best = g
     return best

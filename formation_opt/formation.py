@@ -82,6 +82,17 @@ class FormationGraph:
     ) -> FormationGraph:
         """Build and validate a formation graph.
 
+        Parameters
+        ----------
+        nominal
+            ``(N, 2)`` nominal positions (m), leaders first.
+        n_leaders
+            N_l ≥ 3.
+        edges
+            ``(E, 2)`` pairs ``[i, j]``: follower i listens to robot j.
+        weights
+            ``(E,)`` edge weights, or None for barycentric (minimum-norm) weights.
+
         Raises
         ------
         FormationGraphError

@@ -91,7 +91,14 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "follower_law": sc.control.follower_law,
         "t_end": float(t[-1]),
         "steps": int(result.steps),
-        "steps_per_s": float(result.steps / result.wall_time_s) if result.wall_time_s > 0 else None,
+        "loop_steps_per_s": (
+            float(result.steps / result.loop_wall_time_s) if result.loop_wall_time_s > 0 else None
+        ),
+        # every simulated step, not only the logged samples (they differ with log_every > 1)
+        "min_clearance_all_steps": _finite(result.min_clearance_all_steps),
+        "collision_all_steps": bool(result.min_clearance_all_steps < 0),
+        "min_inter_robot_distance_all_steps": _finite(result.min_robot_gap_all_steps),
+        "robot_overlap": bool(result.min_robot_gap_all_steps < 0),
         "final_goal_distance": float(np.linalg.norm(centroid[-1] - goal)),
         "apf_path_length": result.path.length,
         "apf_path_points": len(result.path.points),
@@ -107,8 +114,11 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
 
 def exit_status(metrics: dict[str, Any]) -> int:
     """The CLI's exit status for a finished run: 0 on success, 1 if the mission failed
-    (collision, goal not reached, blocked or diverged)."""
-    ok = metrics["reached_goal"] and not metrics["collision"] and not metrics["blocked"]
+    (collision with an obstacle at any simulated step, goal not reached, blocked or
+    diverged). Robots overlapping each other is reported (``robot_overlap``) but is not
+    a mission failure: the paper's method has no inter-robot avoidance."""
+    collided = metrics["collision"] or metrics.get("collision_all_steps", False)
+    ok = metrics["reached_goal"] and not collided and not metrics["blocked"]
     return 0 if ok else 1
 
 
@@ -120,7 +130,8 @@ def summary_line(m: dict[str, Any]) -> str:
     clear = m["min_clearance"]
     return (
         f"{status}  {m['scenario']}/{m['controller']}: goal {'reached' if m['reached_goal'] else 'NOT reached'}"
-        f" in {ttg}, collision {m['collision']}, blocked {m['blocked']}, "
+        f" in {ttg}, collision {m['collision'] or m.get('collision_all_steps', False)}, "
+        f"blocked {m['blocked']}, robots overlap {m.get('robot_overlap', False)}, "
         f"mean formation error {err if err is None else f'{err:.4f}'} m, "
         f"min clearance {clear if clear is None else f'{clear:.3f}'} m, "
         f"s in [{m['scale_min']:.3f}, {m['scale_max']:.3f}]"

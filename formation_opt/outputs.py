@@ -20,24 +20,42 @@ from formation_opt.errors import ScenarioError
 from formation_opt.simulator import SimResult
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
-def atomic_open(path: Path, mode: str = "w") -> Iterator[IO[Any]]:
-    """Open a temporary file beside ``path``; rename it to ``path`` on success only."""
+def _temporary_beside(path: Path) -> Iterator[str]:
+    """A temporary file name beside ``path``, renamed onto ``path`` when the block ends
+    without an exception (and removed otherwise). The file gets the mode an ordinary
+    ``open`` would give it (``mkstemp`` alone would leave it private, 0600)."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    # keep the real extension last: writers such as Pillow pick the format from it
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent
+    )
+    os.close(fd)
     try:
-        with os.fdopen(
-            fd,
-            mode,
-            encoding=None if "b" in mode else "utf-8",
-            newline="" if "b" not in mode else None,
-        ) as fh:
-            yield fh
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def atomic_open(path: Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path``; rename it to ``path`` on success only."""
+    with _temporary_beside(path) as tmp:
+        text = "b" not in mode
+        with open(
+            tmp, mode, encoding="utf-8" if text else None, newline="" if text else None
+        ) as fh:
+            yield fh
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -47,17 +65,10 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def atomic_save(path: Path, save: Callable[[str], None]) -> None:
-    """Call ``save(tmp_path)`` (e.g. a figure's savefig) and rename onto ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    """Call ``save(tmp_path)`` (e.g. a figure's ``savefig`` with an explicit ``format``)
+    and rename the result onto ``path``."""
+    with _temporary_beside(path) as tmp:
         save(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def json_clean(value: Any) -> Any:
@@ -81,14 +92,36 @@ def write_json(path: Path, data: Any) -> None:
     atomic_write_text(path, json.dumps(json_clean(data), indent=2, allow_nan=False) + "\n")
 
 
-def prepare_out_dir(out: Path | None, stem: str, force: bool = False) -> Path:
-    """The output folder: ``out``, or a new ``runs/<stem>-<timestamp>``.
+#: Files a run may write; ``--force`` removes them first, so no stale file survives.
+RUN_FILES = (
+    "scenario.toml", "trajectory.csv", "params.csv", "path.csv", "metrics.json",
+    "fig7_path.png", "fig8a_trajectories.png", "fig8b_formation_error.png",
+    "fig8c_obstacle_distance.png", "fig9a_rotation.png", "fig9b_scale.png", "animation.gif",
+)  # fmt: skip
+
+
+def prepare_out_dir(
+    out: Path | None, stem: str, force: bool = False, stale: tuple[str, ...] = RUN_FILES
+) -> Path:
+    """The output folder: ``out``, or a new ``runs/<stem>-<timestamp>``; created.
+
+    Parameters
+    ----------
+    out
+        The folder asked for, or None for a new one under ``runs/``.
+    stem
+        Name stem of a new folder.
+    force
+        Accept an existing non-empty ``out``; the files named in ``stale`` are removed
+        from it first, so that none from an earlier run survives beside the new ones.
+    stale
+        File names this command writes.
 
     Raises
     ------
     ScenarioError
-        (field ``--out``) when ``out`` exists, is not empty and ``force`` is False, or is
-        a file.
+        (field ``--out``) when ``out`` exists, is not empty and ``force`` is False, is a
+        file, or cannot be created or written.
     """
     if out is None:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -100,10 +133,29 @@ def prepare_out_dir(out: Path | None, stem: str, force: bool = False) -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ScenarioError("--out", f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise ScenarioError("--out", f"{out} exists and is not empty; use --force to write into it")
-    out.mkdir(parents=True, exist_ok=True)
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise ScenarioError(
+                "--out", f"{out} exists and is not empty; use --force to write into it"
+            )
+        for name in stale:
+            with contextlib.suppress(FileNotFoundError):
+                (out / name).unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ScenarioError(
+            "--out", f"cannot create or write {out} ({exc.strerror or exc})"
+        ) from None
     return out
+
+
+def remove_if_empty(folder: Path) -> None:
+    """Remove ``folder`` if it exists and is empty (a run that failed before writing)."""
+    with contextlib.suppress(OSError):
+        Path(folder).rmdir()
 
 
 def write_trajectory_csv(path: Path, result: SimResult) -> None:
@@ -118,7 +170,7 @@ def write_trajectory_csv(path: Path, result: SimResult) -> None:
     with atomic_open(path) as fh:
         fh.write("t,robot,role,x,y,vx,vy\n")
         fh.writelines(
-            f"{t[r]:.6g},{robot[r]},{roles[robot[r]]},{pos[r, 0]:.10g},{pos[r, 1]:.10g},"
+            f"{t[r]:.15g},{robot[r]},{roles[robot[r]]},{pos[r, 0]:.10g},{pos[r, 1]:.10g},"
             f"{vel[r, 0]:.8g},{vel[r, 1]:.8g}\n"
             for r in range(k * n)
         )
@@ -135,7 +187,7 @@ def write_params_csv(path: Path, result: SimResult) -> None:
             cols, result.path_index, result.min_clearance, result.formation_error, strict=True
         ):
             fh.write(
-                f"{row[0]:.6g},{row[1]:.10g},{row[2]:.10g},{row[3]:.12g},{row[4]:.12g},"
+                f"{row[0]:.15g},{row[1]:.10g},{row[2]:.10g},{row[3]:.12g},{row[4]:.12g},"
                 f"{row[5]:.12g},{idx},{clear:.10g},{err:.10g}\n"
             )
 

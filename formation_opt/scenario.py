@@ -17,10 +17,11 @@ from typing import Annotated, Any, Literal
 import numpy as np
 import tomli_w
 from pydantic import (
+    AllowInfNan,
     BaseModel,
     ConfigDict,
     Field,
-    FiniteFloat,
+    Strict,
     ValidationError,
     field_validator,
     model_validator,
@@ -28,9 +29,19 @@ from pydantic import (
 
 from formation_opt.errors import ScenarioError
 
+#: A finite float: an int is accepted, a bool, a string, NaN or inf is not (no coercion).
+FiniteFloat = Annotated[float, Strict(), AllowInfNan(False)]
+#: An int: a bool, a float (3.0) or a string is not accepted.
+StrictInt = Annotated[int, Strict()]
+#: A bool: 1, 0 or "yes" are not accepted.
+StrictBool = Annotated[bool, Strict()]
 Point = tuple[FiniteFloat, FiniteFloat]
 PositiveFloat = Annotated[FiniteFloat, Field(gt=0)]
 NonNegativeFloat = Annotated[FiniteFloat, Field(ge=0)]
+
+
+#: Most simulation steps a scenario may ask for (t_max / dt).
+MAX_STEPS = 1e8
 
 
 class _Section(BaseModel):
@@ -45,9 +56,9 @@ class FormationSettings(_Section):
 
     nominal: list[Point] = Field(min_length=4)
     """Nominal positions r_i (m), one ``[x, y]`` per robot; the first ``leaders`` lead."""
-    leaders: Annotated[int, Field(ge=3)] = 3
+    leaders: Annotated[StrictInt, Field(ge=3)] = 3
     """Number of leaders; 3 or more affinely independent ones span the plane."""
-    edges: list[tuple[int, int]] = Field(min_length=1)
+    edges: list[tuple[StrictInt, StrictInt]] = Field(min_length=1)
     """Directed edges ``[i, j]``: follower i listens to robot j (0-based)."""
     weights: list[FiniteFloat] | None = None
     """Optional edge weights ω_ij, one per edge; default barycentric (min-norm)."""
@@ -106,13 +117,13 @@ class ApfSettings(_Section):
     """Influence range μ of an obstacle, measured from its edge (m)."""
     step: PositiveFloat = 0.5
     """Fixed step length Δ of the path (m)."""
-    max_points: Annotated[int, Field(ge=10)] = 20000
+    max_points: Annotated[StrictInt, Field(ge=10)] = 20000
     """Hard cap on path points: the planner never loops forever."""
-    stall_window: Annotated[int, Field(ge=4)] = 40
+    stall_window: Annotated[StrictInt, Field(ge=4)] = 40
     """Steps over which net progress is measured to detect a local minimum/oscillation."""
     stall_progress: PositiveFloat = 0.25
     """Detected as stuck when the window's net displacement is below this × window × step."""
-    escape_attempts: Annotated[int, Field(ge=0)] = 8
+    escape_attempts: Annotated[StrictInt, Field(ge=0)] = 8
     """Number of escape manoeuvres (wall following) tried before 'goal unreachable'."""
     inflate: NonNegativeFloat = 0.0
     """Extra radius added to every obstacle for planning only (m)."""
@@ -137,7 +148,7 @@ class ControlSettings(_Section):
     """Follower law (algorithm.md §2)."""
     d_gains: list[FiniteFloat] | None = None
     """Diagonal D of the no-feedforward law, one per follower; default: constructed."""
-    log_every: Annotated[int, Field(ge=1)] = 1
+    log_every: Annotated[StrictInt, Field(ge=1)] = 1
     """Log one sample every this many steps."""
     divergence_limit: PositiveFloat = 1e4
     """A robot farther than this from the start (m) stops the run as diverged."""
@@ -157,11 +168,11 @@ class AffineSettings(_Section):
     """Rotation rate limit (rad/s, mpc)."""
     scaling: Literal["uniform", "nonuniform"] = "uniform"
     """Uniform s or s_par ≠ s_perp in the formation's own axes (mpc)."""
-    horizon: Annotated[int, Field(ge=1, le=200)] = 10
+    horizon: Annotated[StrictInt, Field(ge=1, le=200)] = 10
     """MPC horizon (steps)."""
     margin: NonNegativeFloat = 0.5
     """Clearance beyond robot_radius required of every target (m, mpc)."""
-    heuristic_bounds: bool = False
+    heuristic_bounds: StrictBool = False
     """Clip the paper's heuristic scale to [s_min, s_max] (the paper has no bound)."""
     # -- optimised controller (mpc) -------------------------------------------------
     qp_solver: str = "osqp"
@@ -177,11 +188,11 @@ class AffineSettings(_Section):
     """Scale rate limit |ds/dt| on every scale (1/s, mpc)."""
     theta_trust: PositiveFloat = 0.3
     """Trust region |θ_k − θ̄_k| of the rotation linearisation per solve (rad)."""
-    obstacle_slots: Annotated[int, Field(ge=1, le=16)] = 3
+    obstacle_slots: Annotated[StrictInt, Field(ge=1, le=16)] = 3
     """Clearance rows per robot and horizon step: its nearest candidate obstacles."""
-    envelope: bool = False
+    envelope: StrictBool = False
     """Also impose the paper's envelope rule: centroid clearance ≥ s · k_dmax (mpc)."""
-    plan_inflate: bool = True
+    plan_inflate: StrictBool = True
     """Plan the mpc path against obstacles inflated by the formation's smallest
     half-width at s_min plus robot_radius + margin + lag_allowance."""
     planner: Literal["auto", "apf", "grid"] = "auto"
@@ -233,7 +244,7 @@ class AffineSettings(_Section):
     0's rows are hard)."""
     qp_eps: PositiveFloat = 1e-6
     """Absolute and relative tolerance of OSQP (units of the offsets: m, rad)."""
-    qp_max_iter: Annotated[int, Field(ge=10)] = 200
+    qp_max_iter: Annotated[StrictInt, Field(ge=10)] = 200
     """Iteration limit of OSQP's ADMM (DAQP uses at least 4000 active-set iterations). Low for OSQP on purpose: its median step needs 5 iterations, and the
     few steps that would need thousands are re-solved exactly by ``qp_rescue``."""
     qp_rescue: Literal["daqp", "none"] = "daqp"
@@ -261,7 +272,7 @@ class Scenario(_Section):
 
     name: str = "unnamed"
     description: str = ""
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[StrictInt, Field(ge=0)] = 0
     formation: FormationSettings
     mission: MissionSettings
     obstacles: list[Obstacle] = Field(default_factory=list)
@@ -290,6 +301,12 @@ class Scenario(_Section):
                 f"control.d_gains lists {len(self.control.d_gains)} gains but there are "
                 f"{n_f} followers"
             )
+        steps = self.control.t_max / self.control.dt
+        if steps > MAX_STEPS:
+            raise ValueError(
+                f"control.t_max / control.dt = {steps:.3g} steps exceeds {MAX_STEPS:.0e}; "
+                "raise control.dt or lower control.t_max"
+            )
         for key in ("start", "goal"):
             p = getattr(self.mission, key)
             for k, ob in enumerate(self.obstacles):
@@ -297,6 +314,17 @@ class Scenario(_Section):
                     raise ValueError(
                         f"mission.{key} {list(p)} lies inside obstacles[{k}] "
                         f"(center {list(ob.center)}, radius {ob.radius})"
+                    )
+        nominal = np.asarray(self.formation.nominal, dtype=float)
+        leaders = nominal[: self.formation.leaders]
+        slots = np.asarray(self.mission.start) + leaders - leaders.mean(axis=0)
+        for j, slot in enumerate(slots):
+            for k, ob in enumerate(self.obstacles):
+                if math.dist(slot, ob.center) <= ob.radius + self.formation.robot_radius:
+                    raise ValueError(
+                        f"mission.start puts leader {j} at {slot.round(3).tolist()}, "
+                        f"overlapping obstacles[{k}] (center {list(ob.center)}, radius "
+                        f"{ob.radius}); move the start"
                     )
         return self
 

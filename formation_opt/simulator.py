@@ -23,6 +23,7 @@ from formation_opt.dynamics import (
     formation_error,
     make_follower_law,
     min_clearance,
+    min_robot_gap,
     plant_step,
 )
 from formation_opt.errors import ScenarioError
@@ -76,6 +77,9 @@ class SimResult:
     reason: str
     steps: int
     wall_time_s: float
+    loop_wall_time_s: float = 0.0
+    min_clearance_all_steps: float = np.inf
+    min_robot_gap_all_steps: float = np.inf
     controller_stats: dict = field(default_factory=dict)
 
     @property
@@ -172,13 +176,18 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
 
     reached = diverged = False
     reason = "" if path.reached else path.reason
+    worst_clear = worst_gap = np.inf
     k = 0
+    loop0 = time.perf_counter()
     while True:
         t = k * h
         cmd = controller.command(t, p, v)
         err = formation_error(p, nl, gmap)
+        clear = min_clearance(p, centres, radii, robot_radius)
+        worst_clear = min(worst_clear, clear)
+        worst_gap = min(worst_gap, min_robot_gap(p, robot_radius))
         if k % every == 0:
-            logs.record(t, p, v, a[:nl], cmd, err, min_clearance(p, centres, radii, robot_radius))
+            logs.record(t, p, v, a[:nl], cmd, err, clear)
         status = controller.status
         if status.blocked:
             reason = status.reason
@@ -201,8 +210,9 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         plant_step(p, v, a, cmd.targets, nl, lff, lfl, law.gain, law.ff_leaders,
                    law.ff_followers, law.impulse, cs.kp, cs.kv, cs.kj, h)  # fmt: skip
         k += 1
+    loop_time = time.perf_counter() - loop0
     if k % every != 0:  # always keep the final state
-        logs.record(t, p, v, a[:nl], cmd, err, min_clearance(p, centres, radii, robot_radius))
+        logs.record(t, p, v, a[:nl], cmd, err, clear)
     status = controller.status
     return SimResult(
         scenario=scenario,
@@ -217,6 +227,9 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         reason=reason,
         steps=k,
         wall_time_s=time.perf_counter() - wall0,
+        loop_wall_time_s=loop_time,
+        min_clearance_all_steps=float(worst_clear),
+        min_robot_gap_all_steps=float(worst_gap),
         controller_stats=controller.stats(),
     )
 

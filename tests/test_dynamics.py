@@ -57,11 +57,14 @@ def test_exact_law_error_vanishes_while_leaders_rotate_and_scale(formation):
 
 
 def test_no_feedforward_law_tracks_with_bounded_error_only():
-    sc = make_scenario(control={"t_max": 60.0, "follower_law": "no_feedforward"})
+    sc = make_scenario(control={"t_max": 100.0, "follower_law": "no_feedforward"})
     result = simulate(sc, SpinAndBreathe())
-    late = result.formation_error[result.t >= 40]
-    assert np.isfinite(late).all()
-    assert late.max() > 1e-3  # without feedforward, accelerating leaders leave an error
+    err, t = result.formation_error, result.t
+    first, second = err[(t >= 40) & (t < 70)], err[t >= 70]
+    assert np.isfinite(err).all()
+    assert first.max() > 1e-3  # without feedforward, accelerating leaders leave an error
+    assert second.max() < 10.0  # ... but it stays bounded (stable loop, bounded forcing)
+    assert second.max() <= 1.01 * first.max()  # a periodic steady state, not growth
 
 
 def test_exact_law_discrete_error_dynamics_do_not_depend_on_leaders():

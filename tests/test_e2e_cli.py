@@ -108,7 +108,7 @@ def test_resolved_scenario_reproduces_the_run_exactly(paper_run, tmp_path):
         assert (again / name).read_bytes() == (paper_run / name).read_bytes(), name
     a = json.loads((paper_run / "metrics.json").read_text())
     b = json.loads((again / "metrics.json").read_text())
-    for key in ("wall_time_s", "steps_per_s"):
+    for key in ("wall_time_s", "loop_steps_per_s"):
         a.pop(key), b.pop(key)
     assert a == b
 

@@ -69,6 +69,13 @@ def test_scenario_is_immutable():
         (lambda d: d["formation"]["edges"].append([0, 4]), "formation.edges[12]", "leader"),
         (lambda d: d["apf"].update(step=0), "apf.step", "greater than 0"),
         (lambda d: d["control"].update(d_gains=[1.0]), "", "d_gains"),
+        (lambda d: d["control"].update(kp="0.5"), "control.kp", "valid number"),
+        (lambda d: d["control"].update(kp=True), "control.kp", "valid number"),
+        (lambda d: d["formation"].update(leaders=3.0), "formation.leaders", "valid integer"),
+        (lambda d: d.update(seed=True), "seed", "valid integer"),
+        (lambda d: d["affine"].update(heuristic_bounds=1), "affine.heuristic_bounds", "boolean"),
+        (lambda d: d["control"].update(t_max=1e300), "", "steps exceeds"),
+        (lambda d: d["obstacles"].append({"center": [20.5, 10.0], "radius": 1.0}), "", "leader 0"),
     ],
 )  # fmt: skip
 def test_validation_names_field_and_rule(mutate, field, words):
@@ -131,6 +138,20 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, args, words):
     assert words in lines[0]
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_cli_unwritable_out_and_bad_demo_args_exit_2(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for args, words in (
+        (["run", "paper", "--out", str(blocker / "sub"), "--no-plots"], "--out: cannot create"),
+        (["demo", "--study-size", "0", "--out", str(tmp_path / "d")], "--study-size"),
+        (["demo", "--out", str(tmp_path)], "holds no earlier demo output"),
+    ):
+        proc = cli(*args, cwd=tmp_path)
+        assert proc.returncode == 2, proc.stderr
+        assert words in proc.stderr and "Traceback" not in proc.stderr
+    assert blocker.read_text() == "x"
 
 
 def test_cli_refuses_non_empty_out_without_force(tmp_path):

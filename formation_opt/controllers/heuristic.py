@@ -17,7 +17,12 @@ import math
 import numba
 import numpy as np
 
-from formation_opt.controllers.base import ControlContext, Controller, LeaderCommand
+from formation_opt.controllers.base import (
+    ControlContext,
+    Controller,
+    LeaderCommand,
+    leader_targets,
+)
 
 
 @numba.njit(cache=True)
@@ -33,8 +38,30 @@ def heuristic_parameters(
     k_dmax: float,
     advance: bool,
 ) -> tuple[int, float, float]:
-    """One step of the paper's rule: new path index, θ (rad) and unclipped scale s
-    (the index does not advance when ``advance`` is False: Eq. 24 at t = 0)."""
+    """One step of the paper's rule.
+
+    Parameters
+    ----------
+    positions
+        ``(N, 2)`` measured positions (m), leaders first.
+    n_leaders
+        N_l.
+    path
+        ``(K, 2)`` path points (m).
+    index, theta
+        Current path index and rotation θ (rad).
+    centres, radii
+        Obstacles ``(M, 2)``, ``(M,)`` (m).
+    ptar_min, k_dmax
+        Index-advance distance and the scale rule's threshold (m).
+    advance
+        Whether the index may advance (False at t = 0, Eq. 24).
+
+    Returns
+    -------
+    (index, theta, s)
+        New path index, θ (rad) and the unclipped scale s = min(1, d / k_dmax).
+    """
     cx = 0.0
     cy = 0.0
     for j in range(n_leaders):
@@ -87,9 +114,7 @@ class HeuristicController(Controller):
             s = min(max(s, self._bounds[0]), self._bounds[1])
         self._index, self._theta = index, theta
         centre = self._path[index]
-        c, sn = math.cos(theta), math.sin(theta)
-        rot_scale = np.array([[c * s, -sn * s], [sn * s, c * s]])
-        targets = centre + self._offsets @ rot_scale.T
+        targets = leader_targets(centre, self._offsets, theta, s, s)
         return LeaderCommand(targets, centre, theta, s, s, index)
 
     @property

@@ -154,7 +154,17 @@ def run_dask(tasks: Sequence[Task], on_row: OnRow, scheduler: Any) -> None:
 
         raise ScenarioError("--scheduler", "needs Dask: pip install 'formation-opt[dask]'") from exc
     own = not isinstance(scheduler, Client)
-    client = Client(scheduler, timeout="30s") if own else scheduler
+    if own:
+        try:
+            client = Client(scheduler, timeout="30s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            from formation_opt.errors import ScenarioError
+
+            raise ScenarioError(
+                "--scheduler", f"cannot reach a Dask scheduler at {scheduler!r} ({exc})"
+            ) from None
+    else:
+        client = scheduler
     try:
         token = uuid.uuid4().hex[:8]
         futures = client.map(

@@ -34,7 +34,7 @@ METRIC_COLUMNS = (
     "mean_deformation", "max_deformation", "final_goal_distance", "t_end", "steps",
     "follower_law", "k_dmax", "qp_failures",
     "solve_time_ms_median", "solve_time_ms_p99", "solve_time_ms_max",
-    "wall_time_s", "steps_per_s",
+    "wall_time_s", "loop_steps_per_s",
 )  # fmt: skip
 TAIL_COLUMNS = ("extras", "error", "task_wall_s")
 COLUMNS = SCENARIO_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
@@ -42,7 +42,7 @@ COLUMNS = SCENARIO_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
 table gives each its own column)."""
 
 VOLATILE_COLUMNS = frozenset(
-    {"wall_time_s", "steps_per_s", "task_wall_s",
+    {"wall_time_s", "loop_steps_per_s", "task_wall_s",
      "solve_time_ms_median", "solve_time_ms_p99", "solve_time_ms_max"}
 )  # fmt: skip
 """Columns measured on the wall clock: kept in ``runs.csv``, excluded when two studies
