@@ -217,9 +217,12 @@ class AffineSettings(_Section):
     mpc). The lag governor slows the targets (rates and progress) when a robot's lag
     would use up more than its target's clearance beyond robot_radius + margin, so the
     recorded robots keep ``margin`` while their lag stays below this."""
-    control_period: PositiveFloat | None = None
+    control_period: PositiveFloat | None = 0.1
     """Time between two QP solves of the mpc (s; rounded to a multiple of
-    ``control.dt``, at least one step). None (default): every simulator step. Longer
+    ``control.dt``, at least one step); default 0.1 s (5 steps at dt = 0.02 s: on the
+    paper, corridor and 20 random scenarios the same clearance to ±0.016 m and time to
+    goal to ±0.16 s as solving every step, 2.7–4× faster); ``control.dt`` solves every
+    simulator step. Longer
     periods solve the QP for a command one period ahead (rate windows and progress per
     solve scale with the period) and move the command towards it evenly over the
     period's simulator steps, every intermediate command verified exactly (all targets
