@@ -127,7 +127,8 @@ def compare_run(label: str, result: SimResult) -> RunComparison:
         "rms_theta_rate_deg_s": float(np.degrees(np.sqrt(np.mean(th_rate**2))))
         if th_rate.size
         else 0.0,
-        "theta_rate_over_limit_samples": int(np.sum(np.abs(th_rate) > limit)),
+        # differencing θ samples adds ~1e-15 rad/s of roundoff: count real excess only
+        "theta_rate_over_limit_samples": int(np.sum(np.abs(th_rate) > limit * (1 + 1e-9))),
         "theta_rate_limit_deg_s": float(np.degrees(limit)),
         "scale_min": float(result.s_par.min()),
         "scale_max": float(result.s_par.max()),

@@ -80,11 +80,15 @@ def main() -> None:
         name="grid50",
         base={"control": {"t_max": 200.0}},
     )
-    print(f"{'scenario':10s} {'N':>3s} {'steps':>7s} {'steps/s':>10s} {'numpy ref':>10s} {'ratio':>6s}")
+    print(
+        f"{'scenario':10s} {'N':>3s} {'steps':>7s} {'steps/s':>10s} {'numpy ref':>10s} {'ratio':>6s}"
+    )
     for sc in (paper, big):
         rate, steps = steps_per_second(sc, args.repeat)
         ref = numpy_reference(sc)
-        print(f"{sc.name:10s} {sc.n_robots:3d} {steps:7d} {rate:10.0f} {ref:10.0f} {rate / ref:6.1f}")
+        print(
+            f"{sc.name:10s} {sc.n_robots:3d} {steps:7d} {rate:10.0f} {ref:10.0f} {rate / ref:6.1f}"
+        )
 
 
 if __name__ == "__main__":

@@ -2,11 +2,13 @@
 qpsolvers' per-call OSQP on the same closed-loop scenarios, and the nonlinear problem
 through CasADi ``nlpsol`` with IPOPT.
 
-Run: ``/work/venv/bin/python benchmarks/bench_mpc.py [--quick]`` (prints two tables).
+Run: ``python benchmarks/bench_mpc.py [--quick]`` (prints two tables).
 
 Table 1 replays a closed-loop mpc run per backend (``osqp+daqp`` is the default: OSQP
 with the DAQP rescue; ``rescue`` counts the steps DAQP re-solved) (paper scenario at N = 7; a random
-field with ``grid_formation(n)`` at N = 20, 50) and times the controller's whole step.
+field with ``grid_formation(n)`` at N = 20, 50) and times the controller steps that solve
+the QP (data build + solve + checks; with the default ``affine.control_period`` = 0.1 s
+that is every 5th simulator step).
 
 Table 2 ("IPOPT"): during the OSQP run, every 10th step's QP is captured (up to 150);
 the same problem — same variables, cost, bounds and rate rows — is solved by IPOPT with
@@ -47,7 +49,7 @@ def _case(sc, backends=("osqp", "daqp", "qpsolvers:osqp"), max_steps=1500):
         r = simulate(s, c)
         st = c.stats()
         rows.append((st["qp_solver"], st["solve_time_ms"]["median"],
-                     float(np.percentile(c.step_ms, 99)), st["solve_time_ms"]["max"],
+                     st["solve_time_ms"]["p99"], st["solve_time_ms"]["max"],
                      st["qp_iterations"]["median"], st["qp_failures"], st["qp_rescues"],
                      r.steps))  # fmt: skip
     return rows, captured

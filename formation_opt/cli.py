@@ -160,7 +160,7 @@ def demo(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
     study_size: Annotated[
         int, typer.Option("--study-size", help="Random scenarios in the demo study.")
-    ] = 12,
+    ] = 40,
     workers: Annotated[int | None, typer.Option("--workers", help="Study workers.")] = None,
     force: Annotated[
         bool, typer.Option("--force", help="Write into a non-empty folder that is no demo output.")

@@ -35,7 +35,8 @@ def _claim(out: Path, force: bool) -> None:
     demo output (no :data:`MARKER`) unless ``force``."""
     if out.exists() and not out.is_dir():
         raise ScenarioError("--out", f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).exists() and not force:
+    visible = out.is_dir() and any(not e.name.startswith(".") for e in out.iterdir())
+    if visible and not (out / MARKER).exists() and not force:
         raise ScenarioError(
             "--out", f"{out} is not empty and holds no earlier demo output; use --force"
         )
@@ -75,7 +76,7 @@ def _row(name: str, controller: str, m: dict) -> str:
 
 def run_demo(
     out: Path,
-    study_size: int = 12,
+    study_size: int = 40,
     workers: int | None = None,
     echo: Callable[[str], None] = lambda s: None,
     force: bool = False,

@@ -65,7 +65,9 @@ def test_free_space_is_a_straight_line_and_bad_endpoints_are_refused():
     path = plan_grid_path((0.0, 0.0), (3.0, 4.0), np.zeros((0, 2)), np.zeros(0), 1.0, 0.5)
     assert path.reached and len(path.points) == 11
     np.testing.assert_allclose(path.points[:, 1], path.points[:, 0] * 4 / 3)
-    near = plan_grid_path((0.0, 0.0), (20.0, 0.0), np.array([[0.0, 2.5]]), np.array([2.0]), 1.0, 0.5)
+    near = plan_grid_path(
+        (0.0, 0.0), (20.0, 0.0), np.array([[0.0, 2.5]]), np.array([2.0]), 1.0, 0.5
+    )
     assert not near.reached and "start" in near.reason
 
 

@@ -225,6 +225,29 @@ def paper_claims_markdown(
         f"time to goal, within ±{100 * duration_rel_tol:.0f} % of {duration_s:.0f} s.\n\n"
         f"{held} hold, {failed} do not hold, {len(claims) - held - failed} n/a.\n\n"
         + claims_markdown(claims)
+        + _overlap_note(paper)
+    )
+
+
+def _overlap_note(paper: Mapping[str, Metrics | None]) -> str:
+    """ "Collision-free" in the paper concerns obstacles; say how close robots came to
+    each other, which its method does not control."""
+    lines = []
+    for name, m in paper.items():
+        gap = (
+            None
+            if not m
+            else m.get("min_inter_robot_distance_all_steps", m.get("min_inter_robot_distance"))
+        )
+        if gap is not None:
+            verdict = "robots overlap" if gap < 0 else "no overlap"
+            lines.append(f"- {name}: min robot–robot gap {gap:.3f} m ({verdict})")
+    if not lines:
+        return ""
+    return (
+        '\n"Collision-free" above concerns obstacles, as in the paper. Neither the paper\'s '
+        "follower law nor the controllers avoid robot–robot contact; on the paper scenario "
+        "(edge-to-edge gap, every simulated step):\n\n" + "\n".join(lines) + "\n"
     )
 
 

@@ -116,6 +116,15 @@ def summary_markdown(
               f"{_fmt(c['mean_diff'])} [{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}]",
               c["test"], _fmt(c["p_value"]), c["better"]] for c in comps],
         ))  # fmt: skip
+        out.append(
+            "\nReading the formation-error rows: under the `exact` follower law the "
+            "formation error does not depend on what the leaders do (the stability report "
+            "shows a gain of exactly 0 from leader acceleration to formation error), so it "
+            "is the followers' initial error decaying. `mean_formation_error` (averaged "
+            "over t ≥ settle_time) is then lower for the controller whose runs last longer, "
+            "and `max_formation_error` is the same for both: neither says which controller "
+            "keeps the formation better.\n"
+        )
     if by_density:
         out.append("\n## Success by obstacle density\n\nDensity = obstacle area / area of "
                    "the start–goal box widened by the APF influence range; bins are "

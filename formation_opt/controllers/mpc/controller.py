@@ -495,23 +495,23 @@ class MpcController(Controller):
         return self._status
 
     def stats(self) -> dict:
-        """``solve_time_ms`` (median, p99, max of one controller step: data build and
-        solve; with ``affine.control_period`` longer than ``control.dt`` this includes
-        the cheap steps between solves, ``qp_step_ms`` covers the solving steps only),
-        ``qp_failures`` and diagnostics."""
+        """``solve_time_ms`` (median, p99, max over the steps that solve the QP: data
+        build, solve and checks), ``step_time_ms`` (the same over every controller step,
+        including the cheap steps between solves when ``affine.control_period`` is longer
+        than ``control.dt``), ``qp_failures`` and diagnostics."""
         ms = np.asarray(self.step_ms) if self.step_ms else np.zeros(1)
         qs = np.asarray(self.solve_ms) if self.solve_ms else np.zeros(1)
         it = np.asarray(self.iters) if self.iters else np.zeros(1)
         return {
             "solve_time_ms": {
-                "median": float(np.median(ms)),
-                "p99": float(np.percentile(ms, 99)),
-                "max": float(ms.max()),
-            },
-            "qp_step_ms": {
                 "median": float(np.median(qs)),
                 "p99": float(np.percentile(qs, 99)),
                 "max": float(qs.max()),
+            },
+            "step_time_ms": {
+                "median": float(np.median(ms)),
+                "p99": float(np.percentile(ms, 99)),
+                "max": float(ms.max()),
             },
             "qp_steps": len(self.solve_ms),
             "control_period_s": float(self.cfg.dt),
