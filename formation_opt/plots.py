@@ -220,13 +220,15 @@ def write_animation(result: SimResult, path: Path, frames: int = 120, fps: int =
     """An animated GIF (Pillow) of the formation moving along its path."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    fig, ax = plt.subplots(figsize=(5.2, 5.2))
-    _obstacles(ax, result)
-    ax.plot(*result.path.points.T, "k-", lw=0.6, alpha=0.5)
-    _endpoints(ax, result)
     nl = result.scenario.n_leaders
     pos = result.positions
     lo, hi = pos.reshape(-1, 2).min(axis=0) - 5, pos.reshape(-1, 2).max(axis=0) + 5
+    span = hi - lo
+    fig, ax = plt.subplots(figsize=(6.0, float(np.clip(6.0 * span[1] / span[0], 2.0, 6.6)) + 0.8))
+    _obstacles(ax, result)
+    ax.set_aspect("equal", adjustable="box")  # fixed limits below: keep them, shape the box
+    ax.plot(*result.path.points.T, "k-", lw=0.6, alpha=0.5)
+    _endpoints(ax, result)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     (leaders,) = ax.plot([], [], "o", color=LEADER_COLOUR, ms=5)
@@ -243,6 +245,7 @@ def write_animation(result: SimResult, path: Path, frames: int = 120, fps: int =
         label.set_text(f"{result.controller}  t = {result.t[idx[k]]:.1f} s")
         return leaders, followers, hull, label
 
+    fig.tight_layout()
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     atomic_save(path, lambda tmp: anim.save(tmp, writer=PillowWriter(fps=fps)))
     plt.close(fig)
