@@ -22,6 +22,7 @@ from formation_opt.controllers.mpc.model import casadi_row_function, clearance_r
 from formation_opt.formation import FormationGraph
 from formation_opt.scenario import load_scenario, scenario_from_dict
 from formation_opt.simulator import initial_positions, simulate
+from tests.conftest import cli
 
 CLI = Path(sys.executable).with_name("formation-opt")
 
@@ -82,18 +83,20 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
     cfg = c.cfg
     need = sc.formation.robot_radius + sc.affine.margin + sc.affine.lag_allowance
     shift = c.shift.copy()
+    h = sc.control.dt  # the rate limits hold per simulator step, between solves too
     for k in range(n_steps + 1):
-        cmd = c.command(k * sc.control.dt, p, np.zeros_like(p))
+        cmd = c.command(k * h, p, np.zeros_like(p))
         accepted = c.prev is not None or c.fallback_steps
+        # every command, solved, interpolated or held, respects bounds and rate limits
+        assert abs(cmd.theta - theta) <= cfg.theta_rate * h + 1e-12
+        for s_new, s_old in zip(c.scales, scales, strict=True):
+            assert cfg.s_min - 1e-12 <= s_new <= cfg.s_max + 1e-12
+            assert abs(s_new - s_old) <= cfg.s_rate * h + 1e-12
         if accepted:
-            assert abs(cmd.theta - theta) <= cfg.theta_rate * cfg.dt + 1e-12
-            for s_new, s_old in zip(c.scales, scales, strict=True):
-                assert cfg.s_min - 1e-12 <= s_new <= cfg.s_max + 1e-12
-                assert abs(s_new - s_old) <= cfg.s_rate * cfg.dt + 1e-12
             # shift: inside the tube, moved by at most the rate window per component
             # (components in the path frame; frames of consecutive steps differ slightly)
             assert np.abs(c.shift).max() <= math.sqrt(2) * cfg.tube + 1e-9
-            assert np.linalg.norm(c.shift - shift) <= math.sqrt(2) * cfg.shift_rate * cfg.dt + 1e-3
+            assert np.linalg.norm(c.shift - shift) <= math.sqrt(2) * cfg.shift_rate * h + 1e-3
             tg = affine_image(cmd.centroid_target, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
             assert exact_clearance(tg, c.centres, c.radii) >= need - 1e-9
         theta, scales, shift = cmd.theta, c.scales.copy(), c.shift.copy()
@@ -310,3 +313,38 @@ def test_channel_nonuniform_deforms_less(tmp_path):
         assert min_clear >= sc.affine.margin
         res[scaling] = m["mean_deformation"]
     assert res["nonuniform"] < 0.75 * res["uniform"], res
+
+
+def test_mid_run_block_at_the_default_control_period(tmp_path):
+    """The envelope rule (centroid clearance ≥ s·k_dmax = 7.6 m at s_min) cannot hold in
+    the 9 m corridor: the run must end blocked mid-way, exit 1, never reach t_max."""
+    out = tmp_path / "env"
+    proc = cli("run", "corridor", "--controller", "mpc", "--set", "affine.envelope=true",
+               "--out", str(out), "--no-plots")  # fmt: skip
+    assert proc.returncode == 1, proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["blocked"] is True and m["collision"] is False
+    assert "no progress" in m["reason"]
+    assert m["t_end"] < 100.0
+
+
+def test_unsafe_start_shape_blocks_at_once_and_scale_bounds_below_one_run(tmp_path):
+    proc = cli("run", "paper", "--controller", "mpc", "--set", "obstacles.7.center=[5.33, 15.0]",
+               "--set", "obstacles.7.radius=1.0", "--out", str(tmp_path / "a"), "--no-plots")  # fmt: skip
+    assert proc.returncode == 1, proc.stderr
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert m["blocked"] is True and "start shape is not safe" in m["reason"]
+    assert m["collision"] is False
+    proc = cli("run", "paper", "--controller", "mpc", "--set", "affine.s_max=0.9",
+               "--set", "control.t_max=20", "--out", str(tmp_path / "b"), "--no-plots")  # fmt: skip
+    assert proc.returncode in (0, 1), proc.stderr  # a finished run, not a crash
+    m = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert m["scale_max"] <= 0.9 + 1e-12 and m["collision"] is False
+
+
+@pytest.mark.parametrize("name", ["bogus", "qpsolvers:bogus"])
+def test_unknown_qp_solver_is_bad_input(tmp_path, name):
+    proc = cli("run", "paper", "--controller", "mpc", "--set", f'affine.qp_solver="{name}"',
+               "--out", str(tmp_path / "o"), "--no-plots")  # fmt: skip
+    assert proc.returncode == 2 and "affine.qp_solver" in proc.stderr
+    assert "Traceback" not in proc.stderr

@@ -1,5 +1,5 @@
-"""Studies with both controllers (slow: an mpc run takes seconds). Skipped when the mpc
-controller cannot be built here."""
+"""Studies with both controllers: mpc rows identical whatever the worker count (about
+10 s). Skipped when the mpc controller cannot be built here."""
 
 from __future__ import annotations
 
@@ -21,7 +21,6 @@ def _mpc_available() -> bool:
 
 
 pytestmark = [
-    pytest.mark.slow,
     pytest.mark.skipif(not _mpc_available(), reason="the mpc controller is not installed"),
 ]
 

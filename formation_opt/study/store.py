@@ -42,8 +42,8 @@ COLUMNS = SCENARIO_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
 table gives each its own column)."""
 
 VOLATILE_COLUMNS = frozenset(
-    {"wall_time_s", "loop_steps_per_s", "task_wall_s",
-     "solve_time_ms_median", "solve_time_ms_p99", "solve_time_ms_max"}
+    {"wall_time_s", "loop_steps_per_s", "task_wall_s"}
+    | {f"{m}_ms_{q}" for m in ("solve_time", "step_time") for q in ("median", "p99", "max")}
 )  # fmt: skip
 """Columns measured on the wall clock: kept in ``runs.csv``, excluded when two studies
 are compared for identity."""

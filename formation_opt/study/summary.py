@@ -212,8 +212,14 @@ def compare(
                 pass
     out["statistic"], out["p_value"] = stat, p
     better = "none"
-    if p is not None and p < ALPHA and out["mean_diff"]:
-        other_higher = out["mean_diff"] > 0
+    direction = out["mean_diff"] or 0.0
+    if out["test"] == "wilcoxon":
+        # the signed-rank test is about the location of the differences, not their mean:
+        # name a winner only when the median and the mean difference agree in sign
+        med = out["median_diff"] or 0.0
+        direction = med if med * direction > 0 else 0.0
+    if p is not None and p < ALPHA and direction:
+        other_higher = direction > 0
         better = other if other_higher == higher_better else baseline
     out["better"] = better
     return out

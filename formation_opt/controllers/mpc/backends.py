@@ -28,10 +28,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_opt.controllers.mpc.qp import QpData, QpLayout
+from formation_opt.errors import ScenarioError
 
 
-class SolverNotFound(ValueError):
-    """The requested QP backend is unknown or not installed."""
+class SolverNotFound(ScenarioError):
+    """The requested QP backend (``affine.qp_solver``) is unknown or not installed: a
+    user error (exit status 2), not a solver failure."""
+
+    def __init__(self, rule: str) -> None:
+        super().__init__("affine.qp_solver", rule)
 
 
 @dataclass
@@ -251,6 +256,4 @@ def make_backend(
         return DaqpBackend(layout, max(max_iter, RESCUE_MAX_ITER))
     if name.startswith("qpsolvers:"):
         return QpsolversBackend(layout, name.split(":", 1)[1])
-    raise SolverNotFound(
-        f"affine.qp_solver must be 'osqp', 'daqp' or 'qpsolvers:NAME', got {name!r}"
-    )
+    raise SolverNotFound(f"must be 'osqp', 'daqp' or 'qpsolvers:NAME', got {name!r}")

@@ -87,6 +87,8 @@ log = logging.getLogger(__name__)
 
 #: A returned point whose QP rows are violated by more than this is rejected (m, rad).
 ROW_TOLERANCE = 1e-5
+#: Waiting for lagging robots counts as progress for at most this many block_time in a row.
+WAIT_BLOCK_FACTOR = 3.0
 #: Exact clearance tolerance of the accepted targets (m).
 CLEARANCE_TOLERANCE = 1e-9
 
@@ -206,13 +208,15 @@ class MpcController(Controller):
         self._step_ahead = np.arange(h) * self.cfg.h * self.speed  # arc length ahead (m)
         # applied command: θ, scale(s), world shift
         self.theta = 0.0
-        self.scales = np.ones(self.layout.n_scale)
+        s0 = min(max(1.0, a.s_min), a.s_max)  # nominal shape, or the bound nearest to it
+        self.scales = np.full(self.layout.n_scale, s0)
         self.shift = np.zeros(2)
         self.sigma = 0.0
         self.index = 0
         self.centre = self.path[0].copy()
-        self.targets_all = affine_image(self.centre, self.offsets, 0.0, 1.0, 1.0)
+        self.targets_all = affine_image(self.centre, self.offsets, 0.0, s0, s0)
         self.target_clear = robot_clearances(self.targets_all, self.centres, self.radii)
+        self.t_wait: float | None = None  # since when the lag governor has been waiting
         self.prev: np.ndarray | None = None  # (H, nvk) previous solution
         # affine.control_period: the QP runs every period_steps simulator steps
         self.period_steps = self.cfg.period_steps
@@ -225,6 +229,16 @@ class MpcController(Controller):
         self._h = h
         self.t_progress = 0.0
         self._status = ControllerStatus()
+        worst = int(np.argmin(self.target_clear)) if len(self.target_clear) else -1
+        if worst >= 0 and self.target_clear[worst] - self.radius < a.margin:
+            # the start command would be "the last safe targets" held on a failure: it
+            # must be safe itself, or the controller could park a robot in an obstacle
+            self._block(
+                f"the start shape is not safe: robot {worst}'s target at "
+                f"{np.round(self.targets_all[worst], 3).tolist()} keeps "
+                f"{self.target_clear[worst] - self.radius:.3f} m < margin {a.margin:g} m "
+                "from an obstacle; move mission.start"
+            )
         self.step_ms: list[float] = []
         self.iters: list[int] = []
         self.qp_failures = 0
@@ -247,9 +261,10 @@ class MpcController(Controller):
         shrink again without pushing its rear robots forward into the next obstacle."""
         cfg = self.cfg
         tang = self.tangent(self.arc)
+        nominal = min(cfg.s_max, max(1.0, cfg.s_min))  # never wish for more than s = 1
         fit = scale_profile(
             self.path, tang, self.offsets, self.centres, self.radii, cfg.need + 1e-2,
-            cfg.s_min, cfg.s_max, cfg.nonuniform,
+            cfg.s_min, nominal, cfg.nonuniform,
         )  # fmt: skip
         ext = cfg.s_max * self.offsets[:, 0]
         self.scale_ref_profile = window_min(
@@ -308,16 +323,40 @@ class MpcController(Controller):
             self.throttled_steps += 1
         return phi
 
+    def _progress(self, t: float, advanced: bool, waiting: bool) -> None:
+        """Book-keeping of ``affine.block_time``: progress is the centre advancing along
+        the path; waiting for lagging robots (the governor throttling) also counts, but
+        only for up to ``WAIT_BLOCK_FACTOR × block_time`` in a row."""
+        if advanced:
+            self.t_progress, self.t_wait = t, None
+        elif waiting:
+            if self.t_wait is None:
+                self.t_wait = t
+            if t - self.t_wait <= WAIT_BLOCK_FACTOR * self.scenario.affine.block_time:
+                self.t_progress = t
+        else:
+            self.t_wait = None
+
     def _step(self, t: float, positions: np.ndarray, phi: float) -> None:
         if phi <= 0.0 and t > 0.0:
             # the governor stops the targets: hold them (no QP; the plan stays valid)
-            self.t_progress = t
-            return
-        if self._left > 0:
-            # between two solves (affine.control_period): one verified sub-step
-            if self._advance():
-                self.t_progress = t
-            return
+            self._progress(t, advanced=False, waiting=True)
+        elif self._left > 0:
+            # between two solves (affine.control_period): one verified sub-step; the
+            # progress it makes was booked when its solution was accepted
+            self._advance()
+        else:
+            self._solve_step(t, positions, phi)
+        if not self.path_done and t - self.t_progress > self.scenario.affine.block_time:
+            self._block(
+                f"no progress for {self.scenario.affine.block_time:g} s at arc length "
+                f"{self.sigma:.2f} of {self.length:.2f} m (path index {self.index}, "
+                f"t = {t:.2f} s; {self.qp_failures} failed QP solves, last failure: "
+                f"{self.last_status or 'none'}): no safe formation within the bounds moves on "
+                "along the path"
+            )
+
+    def _solve_step(self, t: float, positions: np.ndarray, phi: float) -> None:
         self._solving = True
         p_cm = positions[: self.n_leaders].mean(axis=0)
         new = min(self.sigma + phi * self.speed * self.cfg.dt, self.length) if t > 0 else 0.0
@@ -350,20 +389,11 @@ class MpcController(Controller):
                 self.prev = None
             else:
                 self.prev = accepted
-            if sigma > self.sigma or phi < 1.0:
-                self.t_progress = t  # waiting for the robots is not a lack of progress
+            self._progress(t, advanced=sigma > self.sigma, waiting=phi < 1.0)
             self.sigma = sigma
             self.index = int(np.searchsorted(self.arc, sigma + 1e-9, side="right") - 1)
             if sigma >= self.length:
                 self.index = len(self.path) - 1
-        if not self.path_done and t - self.t_progress > self.scenario.affine.block_time:
-            self._block(
-                f"no progress for {self.scenario.affine.block_time:g} s at arc length "
-                f"{self.sigma:.2f} of {self.length:.2f} m (path index {self.index}, "
-                f"t = {t:.2f} s; {self.qp_failures} failed QP solves, last failure: "
-                f"{self.last_status or 'none'}): no safe formation within the bounds moves on "
-                "along the path"
-            )
 
     def _state(self, sigma: float, p_cm: np.ndarray, phi: float = 1.0) -> StepState:
         """Preview, references and linearisation point of the step with the centre at
