@@ -86,10 +86,14 @@ def summary_markdown(
             f"{_pct(s['success_rate'])} ({_pct(s['success_ci_low'])}–{_pct(s['success_ci_high'])})"
             for s in per_controller
         ],
+        ["success over all runs (errors = failures)"]
+        + [_pct(s["success_rate_all_runs"]) for s in per_controller],
         ["goal reached"] + [_pct(s["reached_goal_rate"]) for s in per_controller],
         ["collision rate"] + [_pct(s["collision_rate"]) for s in per_controller],
         ["blocked rate"] + [_pct(s["blocked_rate"]) for s in per_controller],
         ["diverged rate"] + [_pct(s["diverged_rate"]) for s in per_controller],
+        ["robot–robot overlap rate (not prevented by the method)"]
+        + [_pct(s["robot_overlap_rate"]) for s in per_controller],
     ]  # fmt: skip
     for key, label in MD_METRICS:
         if all(s[f"{key}_n"] == 0 for s in per_controller):

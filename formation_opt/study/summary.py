@@ -22,8 +22,9 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-RATE_FLAGS = ("success", "reached_goal", "collision", "blocked", "diverged")
-"""Boolean columns summarised as rates."""
+RATE_FLAGS = ("success", "reached_goal", "collision", "blocked", "diverged", "robot_overlap")
+"""Boolean columns summarised as rates (over completed runs; ``robot_overlap``: robots
+touched each other at some step, which the method does not prevent)."""
 
 STAT_METRICS = (
     "min_clearance", "min_inter_robot_distance", "mean_formation_error",
@@ -106,6 +107,11 @@ def controller_summary(rows: Sequence[Mapping[str, Any]], controller: str) -> di
         out[f"{flag}_rate"] = k / len(done) if done else None
     ci = wilson_interval(sum(bool(r.get("success")) for r in done), len(done))
     out["success_ci_low"], out["success_ci_high"] = ci if ci else (None, None)
+    # a run that raised counts as a failure here: a controller that crashes cannot
+    # look good by the rate over its completed runs alone
+    out["success_rate_all_runs"] = (
+        sum(bool(r.get("success")) for r in done) / len(mine) if mine else None
+    )
     for metric in STAT_METRICS:
         for stat, value in describe([r.get(metric) for r in done]).items():
             out[f"{metric}_{stat}"] = value
@@ -116,6 +122,7 @@ def summary_columns() -> list[str]:
     """Columns of ``summary.csv``, in order."""
     cols = ["controller", "runs", "errors", "completed"]
     cols += [f"{f}_rate" for f in RATE_FLAGS] + ["success_ci_low", "success_ci_high"]
+    cols += ["success_rate_all_runs"]
     cols += [f"{m}_{s}" for m in STAT_METRICS for s in STATS]
     return cols
 
