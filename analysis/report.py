@@ -27,6 +27,7 @@ from analysis.regions import (
     gain_region,
 )
 from analysis.stability import StabilityAnalysis, analyse_scenario
+from formation_opt.dynamics import exact_law_dt_limit, leader_dt_limit
 from formation_opt.outputs import atomic_write_text, json_clean, write_json
 from formation_opt.scenario import Scenario
 from formation_opt.simulator import SimResult
@@ -41,21 +42,6 @@ LOOP_TEXT = {
     "follower_no_feedforward_with_D": "no feedforward, with the stabilising D",
     "leader": "leader tracking, ṗ = −k_j (p − p^tar)",
 }
-
-
-# -- closed forms used as cross-checks in the text ------------------------------------
-def exact_law_dt_limit(kp: float, kv: float) -> float | None:
-    """Largest stable step (s) of the exact law under semi-implicit Euler: the Jury
-    conditions of ``z² − (2 − h k_v − h² k_p) z + (1 − h k_v)`` are ``h k_v < 2`` and
-    ``h² k_p + 2 h k_v < 4``. None when k_p ≤ 0 or k_v ≤ 0 (unstable at every step)."""
-    if kp <= 0 or kv <= 0:
-        return None
-    return min(2.0 / kv, (-kv + math.sqrt(kv * kv + 4.0 * kp)) / kp)
-
-
-def leader_dt_limit(kj: float) -> float | None:
-    """Largest stable explicit-Euler step (s) of the leader loop, ``2 / k_j``."""
-    return 2.0 / kj if kj > 0 else None
 
 
 # -- helpers --------------------------------------------------------------------

@@ -55,6 +55,7 @@ def run(
 ) -> None:
     """Run one simulation and write its outputs."""
     from formation_opt.controllers import CONTROLLERS
+    from formation_opt.dynamics import step_warnings
     from formation_opt.runner import run_scenario
 
     if controller not in CONTROLLERS:
@@ -62,6 +63,9 @@ def run(
             "--controller", f"must be one of {', '.join(CONTROLLERS)}, got {controller!r}"
         )
     sc = _load(scenario, sets)
+    cs = sc.control
+    for warning in step_warnings(cs.kp, cs.kv, cs.kj, cs.dt, cs.follower_law):
+        typer.echo(f"formation-opt: warning: {warning} (see `formation-opt stability`)", err=True)
     out_dir = prepare_out_dir(out, f"{sc.name}-{controller}", force)
     try:
         outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)

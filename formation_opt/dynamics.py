@@ -30,6 +30,7 @@ Integration at step h (the simulator's, and what :mod:`analysis` models):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -244,3 +245,38 @@ def min_robot_gap(p: np.ndarray, robot_radius: float) -> float:
             if g < best:
                 best = g
     return best
+
+
+# -- closed-form step limits (also the stability report's cross-checks) ---------------
+def exact_law_dt_limit(kp: float, kv: float) -> float | None:
+    """Largest stable step (s) of the exact law under semi-implicit Euler: the Jury
+    conditions of ``z² − (2 − h k_v − h² k_p) z + (1 − h k_v)`` are ``h k_v < 2`` and
+    ``h² k_p + 2 h k_v < 4``. None when k_p ≤ 0 or k_v ≤ 0 (unstable at every step)."""
+    if kp <= 0 or kv <= 0:
+        return None
+    return min(2.0 / kv, (-kv + math.sqrt(kv * kv + 4.0 * kp)) / kp)
+
+
+def leader_dt_limit(kj: float) -> float | None:
+    """Largest stable explicit-Euler step (s) of the leader loop, ``2 / k_j``."""
+    return 2.0 / kj if kj > 0 else None
+
+
+def step_warnings(kp: float, kv: float, kj: float, dt: float, law: str) -> list[str]:
+    """Warnings when ``dt`` is beyond a closed-form stable step: the leader loop always,
+    the follower loop for the ``exact`` law (the others: ``formation-opt stability``)."""
+    out = []
+    lim = leader_dt_limit(kj)
+    if lim is None or dt >= lim:
+        out.append(
+            f"control.dt = {dt:g} s is not below the leader loop's stable step 2/k_j = "
+            f"{'none' if lim is None else f'{lim:g} s'}: the leaders will diverge"
+        )
+    lim = exact_law_dt_limit(kp, kv)
+    if law == "exact" and (lim is None or dt >= lim):
+        out.append(
+            f"control.dt = {dt:g} s is not below the exact follower law's stable step "
+            f"{'(none: k_p, k_v must be > 0)' if lim is None else f'{lim:.4g} s'}: the "
+            "formation error will grow"
+        )
+    return out

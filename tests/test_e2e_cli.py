@@ -154,3 +154,12 @@ def test_unreachable_goal_ends_blocked_with_exit_1(tmp_path):
     assert m["blocked"] is True and m["reached_goal"] is False
     assert "unreachable" in m["reason"]
     assert m["t_end"] < 400.0  # stopped at the end of the partial path, not at t_max
+
+
+def test_unstable_step_is_warned_and_the_run_reports_divergence(tmp_path):
+    proc = cli("run", "paper", "--set", "control.dt=0.5", "--out", str(tmp_path / "o"),
+               "--no-plots")  # fmt: skip
+    assert proc.returncode == 1
+    assert "warning: control.dt = 0.5 s is not below the leader loop's stable step" in proc.stderr
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["diverged"] is True and "diverged" in m["reason"]
