@@ -247,9 +247,12 @@ class AffineSettings(_Section):
     0's rows are hard)."""
     qp_eps: PositiveFloat = 1e-6
     """Absolute and relative tolerance of OSQP (units of the offsets: m, rad)."""
-    qp_max_iter: Annotated[StrictInt, Field(ge=10)] = 200
-    """Iteration limit of OSQP's ADMM (DAQP uses at least 4000 active-set iterations). Low for OSQP on purpose: its median step needs 5 iterations, and the
-    few steps that would need thousands are re-solved exactly by ``qp_rescue``."""
+    qp_max_iter: Annotated[StrictInt, Field(ge=10)] = 50
+    """Iteration limit of OSQP's ADMM (DAQP uses at least 4000 active-set iterations).
+    Low for OSQP on purpose: its median step needs 5–10 iterations, and the few steps
+    that would need hundreds (the initial turn, with the rate limit active over the whole
+    horizon) are re-solved exactly by ``qp_rescue``, sooner: 50 instead of 200 took the
+    N = 7 p99 step from 1.46 to 0.77 ms and N = 50 from 6.5 to 3.6 ms, same results."""
     qp_rescue: Literal["daqp", "none"] = "daqp"
     """What re-solves a QP that OSQP ends unsolved (iteration limit, inaccurate,
     infeasible): ``"daqp"`` (exact dense active set, same data; its duals warm-start

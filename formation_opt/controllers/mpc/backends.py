@@ -9,7 +9,7 @@
   iterations (2–10 ms at N = 7, the p99 spikes of issue 3) on the steps where the
   rate-limit chain of the rotation is active over the horizon (the initial turn) and hits
   its limit on some N = 50 steps, while the median step takes 5 iterations. OSQP
-  therefore runs with a low iteration limit (``affine.qp_max_iter``, default 200); a
+  therefore runs with a low iteration limit (``affine.qp_max_iter``, default 50); a
   solve that ends unsolved (limit, inaccurate, infeasible) is re-solved exactly on the
   same data by DAQP, whose duals then warm-start OSQP's next step (instead of a cold
   start). Every returned point is verified by the controller whichever solver produced
