@@ -126,8 +126,7 @@ def initial_positions(scenario: Scenario, graph: FormationGraph) -> np.ndarray:
 
 
 def _clear(p: np.ndarray, centres: np.ndarray, radii: np.ndarray, radius: float) -> bool:
-    gaps = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(len(p)) * 1e9
-    if gaps.min() < 2 * radius + 0.1:
+    if min_robot_gap(p, radius) < 0.1:
         return False
     return len(radii) == 0 or min_clearance(p, centres, radii, radius) > 0.1
 

@@ -224,14 +224,21 @@ def test_corridor_end_to_end(tmp_path):
 def test_nonuniform_deforms_less_than_uniform(tmp_path):
     """Corridor: both scalings pass, keeping the margin; non-uniform with clearly less
     mean deformation (1 − s_par s_perp) than uniform."""
+    res = _deformation_by_scaling(tmp_path, "corridor")
+    assert res["nonuniform"] < 0.8 * res["uniform"], res
+
+
+def _deformation_by_scaling(tmp_path: Path, scenario: str) -> dict[str, float]:
+    """mean_deformation of uniform and non-uniform mpc runs of ``scenario``, each
+    checked to finish with the margin kept on the recorded trajectory."""
     res = {}
     for scaling in ("uniform", "nonuniform"):
-        proc, out = _run(tmp_path / scaling, "corridor", "--set", f'affine.scaling="{scaling}"')
+        proc, out = _run(tmp_path / scaling, scenario, "--set", f'affine.scaling="{scaling}"')
         assert proc.returncode == 0, proc.stdout + proc.stderr
         sc, m, _, min_clear = _check_run(out)
         assert min_clear >= sc.affine.margin
         res[scaling] = m["mean_deformation"]
-    assert res["nonuniform"] < 0.8 * res["uniform"], res
+    return res
 
 
 def test_blocked_layout_exit_status(tmp_path):
@@ -305,13 +312,7 @@ def test_channel_nonuniform_deforms_less(tmp_path):
     """The asymmetric channel (9.2 m across, 40 m long; ≈ 10 s for both runs): both
     scalings pass collision-free keeping the margin, and non-uniform scaling (shrinking
     only across) deforms clearly less than uniform (measured: 0.24 vs 0.39)."""
-    res = {}
-    for scaling in ("uniform", "nonuniform"):
-        proc, out = _run(tmp_path / scaling, "channel", "--set", f'affine.scaling="{scaling}"')
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        sc, m, _, min_clear = _check_run(out)
-        assert min_clear >= sc.affine.margin
-        res[scaling] = m["mean_deformation"]
+    res = _deformation_by_scaling(tmp_path, "channel")
     assert res["nonuniform"] < 0.75 * res["uniform"], res
 
 

@@ -8,7 +8,7 @@ leader targets every step with :meth:`Controller.command`.
 from __future__ import annotations
 
 import abc
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -72,7 +72,6 @@ class ControllerStatus:
 
     blocked: bool = False
     reason: str = ""
-    extras: dict = field(default_factory=dict)
 
 
 class Controller(abc.ABC):

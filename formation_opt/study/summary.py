@@ -154,21 +154,16 @@ def _bootstrap_ci(d: np.ndarray) -> tuple[float | None, float | None]:
         return (None, None)
     if np.all(d == d[0]):
         return (float(d[0]), float(d[0]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = stats.bootstrap(
-            (d,), np.mean, n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=0.95,
-            method="BCa", rng=np.random.default_rng(BOOTSTRAP_SEED),
-        )  # fmt: skip
-    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa degenerate: percentile
+    for method in ("BCa", "percentile"):  # BCa first; percentile when BCa degenerates
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = stats.bootstrap(
                 (d,), np.mean, n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=0.95,
-                method="percentile", rng=np.random.default_rng(BOOTSTRAP_SEED),
+                method=method, rng=np.random.default_rng(BOOTSTRAP_SEED),
             )  # fmt: skip
         lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+        if math.isfinite(lo) and math.isfinite(hi):
+            break
     return (lo, hi)
 
 
