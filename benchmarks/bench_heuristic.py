@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from formation_opt.controllers import HeuristicController
+from formation_opt.build import make_controller
 from formation_opt.formation import FormationGraph
 from formation_opt.formations import grid_formation
 from formation_opt.random_field import FieldParams, random_scenario
@@ -25,10 +25,10 @@ from formation_opt.simulator import simulate
 
 
 def steps_per_second(scenario, repeat: int) -> tuple[float, int]:
-    simulate(scenario, HeuristicController())  # warm-up / JIT
+    simulate(scenario, make_controller(scenario, "heuristic"))  # warm-up / JIT
     rates, steps = [], 0
     for _ in range(repeat):
-        r = simulate(scenario, HeuristicController())
+        r = simulate(scenario, make_controller(scenario, "heuristic"))
         rates.append(r.steps / r.loop_wall_time_s)
         steps = r.steps
     return statistics.median(rates), steps

@@ -27,6 +27,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from formation_opt.build import make_controller
 from formation_opt.controllers.mpc import MpcController
 from formation_opt.controllers.mpc.model import casadi_target
 from formation_opt.formations import grid_formation
@@ -43,7 +44,7 @@ def _case(sc, backends=("osqp", "daqp", "qpsolvers:osqp"), max_steps=1500):
         s = sc.with_overrides(
             [f'affine.qp_solver="{name}"', f"control.t_max={max_steps * sc.control.dt}"]
         )
-        c = MpcController()
+        c = make_controller(s, "mpc")
         if name == "osqp":
             _capture(c, captured)
         r = simulate(s, c)
@@ -57,24 +58,18 @@ def _case(sc, backends=("osqp", "daqp", "qpsolvers:osqp"), max_steps=1500):
 
 def _capture(c: MpcController, out: list, every: int = 10, limit: int = 150) -> None:
     """Wrap the controller so that every ``every``-th built QP (state, data) is kept."""
-    orig_reset = c.reset
+    build = c.layout.build
+    count = [0]
 
-    def reset(ctx):
-        orig_reset(ctx)
-        build = c.layout.build
-        count = [0]
+    def wrapped(st):
+        data = build(st)
+        count[0] += 1
+        if count[0] % every == 0 and len(out) < limit and not st.short:
+            out.append((st, data))
+        return data
 
-        def wrapped(st):
-            data = build(st)
-            count[0] += 1
-            if count[0] % every == 0 and len(out) < limit and not st.short:
-                out.append((st, data))
-            return data
-
-        c.layout.build = wrapped
-        out.append(c)  # first entry: the controller (layout and offsets)
-
-    c.reset = reset
+    c.layout.build = wrapped
+    out.append(c)  # first entry: the controller (layout and offsets)
 
 
 class IpoptBaseline:

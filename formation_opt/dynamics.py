@@ -36,14 +36,14 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from formation_opt.formation import FormationGraph
+from formation_opt.formation import Formation, FormationGraph
 from formation_opt.stabilize import gain_scaled_d, stabilising_d
 
 LAWS = ("exact", "delayed", "no_feedforward")
 
 
 @dataclass(frozen=True)
-class FollowerLaw:
+class LawMatrices:
     """The matrices of one follower law (see the module docstring).
 
     Attributes
@@ -75,7 +75,7 @@ def make_follower_law(
     name: str,
     d_gains: np.ndarray | list | None = None,
     gains: tuple[float, float] | None = None,
-) -> FollowerLaw:
+) -> LawMatrices:
     """Build the matrices of follower law ``name`` for ``graph``.
 
     Parameters
@@ -95,10 +95,10 @@ def make_follower_law(
     zeros = np.zeros((nf, nf))
     if name == "exact":
         inv = np.linalg.inv(lff)
-        return FollowerLaw(name, inv, -inv @ lfl, zeros, True)
+        return LawMatrices(name, inv, -inv @ lfl, zeros, True)
     if name == "delayed":
         lam_inv = np.diag(1.0 / np.diag(lff))
-        return FollowerLaw(
+        return LawMatrices(
             name, lam_inv, -lam_inv @ lfl, -lam_inv @ (lff - np.diag(np.diag(lff))), False
         )
     if name == "no_feedforward":
@@ -108,8 +108,181 @@ def make_follower_law(
             d = stabilising_d(lff)
             if gains is not None:
                 d = gain_scaled_d(d, lff, *gains)
-        return FollowerLaw(name, np.diag(d), np.zeros_like(lfl), zeros, False, d)
+        return LawMatrices(name, np.diag(d), np.zeros_like(lfl), zeros, False, d)
     raise ValueError(f"follower law must be one of {LAWS}, got {name!r}")
+
+
+class FollowerLaw:
+    """The distributed follower law on plain arrays (module docstring, table of laws).
+
+    Parameters
+    ----------
+    formation
+        The formation (its signed Laplacian).
+    kp, kv
+        Gains k_p (1/s²) and k_v (1/s), both > 0 for a stable loop.
+    kind
+        ``"delayed"`` (neighbours' last known accelerations: what robot i can run on
+        board), ``"exact"`` (the algebraic loop of neighbour accelerations solved for all
+        followers at once: centralised) or ``"no_feedforward"`` (no accelerations, the
+        stabilising diagonal D).
+    d_gains
+        Diagonal D ``(N_f,)`` of ``no_feedforward``; default: constructed.
+
+    Notes
+    -----
+    With ``e = L_ff p_f + L_fl p_l`` and ``ė = L_ff v_f + L_fl v_l``,
+    ``a_f = F_l a_l + F_f a_f⁻ − M (k_p e + k_v ė)``. Row i of the ``delayed`` law is
+
+    .. math::
+
+        a_i = -\\frac{1}{\\ell_{ii}} \\Big( \\sum_{j \\in N_i} \\ell_{ij} a_j
+              + k_p \\sum_{j} \\ell_{ij} p_j + k_v \\sum_{j} \\ell_{ij} v_j \\Big)
+
+    (the sums over j include i itself for p and v), which reads only robot i's and its
+    neighbours' rows. :func:`plant_step` is the compiled twin used by the simulator.
+    """
+
+    def __init__(
+        self,
+        formation: Formation,
+        kp: float = 0.5,
+        kv: float = 3.0,
+        kind: str = "delayed",
+        d_gains: np.ndarray | list | None = None,
+    ) -> None:
+        for name, value in (("kp", kp), ("kv", kv)):
+            if not (isinstance(value, int | float) and math.isfinite(value)):
+                raise ValueError(f"{name}: must be a finite number, got {value!r}")
+        if kind not in LAWS:
+            raise ValueError(f"kind: must be one of {', '.join(LAWS)}, got {kind!r}")
+        nf = formation.n_followers
+        if d_gains is not None:
+            d_gains = np.asarray(d_gains, dtype=float)
+            if d_gains.shape != (nf,) or not np.all(np.isfinite(d_gains)):
+                raise ValueError(f"d_gains: expected {nf} finite gains, got shape {d_gains.shape}")
+        self.formation = formation
+        self.kp, self.kv, self.kind = float(kp), float(kv), kind
+        self.matrices = make_follower_law(formation, kind, d_gains, (kp, kv))
+        lap = formation.laplacian
+        self._rows = {}
+        for i in range(formation.n_leaders, formation.n_robots):
+            nbrs = np.array(formation.neighbours(i), dtype=int)
+            self._rows[i] = (nbrs, lap[i, nbrs].copy(), float(lap[i, i]))
+
+    # the law's matrices, for the simulator and the analysis
+    @property
+    def name(self) -> str:
+        """The law's kind."""
+        return self.kind
+
+    @property
+    def gain(self) -> np.ndarray:
+        """M ``(N_f, N_f)``."""
+        return self.matrices.gain
+
+    @property
+    def ff_leaders(self) -> np.ndarray:
+        """F_l ``(N_f, N_l)``."""
+        return self.matrices.ff_leaders
+
+    @property
+    def ff_followers(self) -> np.ndarray:
+        """F_f ``(N_f, N_f)``."""
+        return self.matrices.ff_followers
+
+    @property
+    def impulse(self) -> bool:
+        """Whether the simulator applies the feedforward as a velocity jump (``exact``)."""
+        return self.matrices.impulse
+
+    @property
+    def d_gains(self) -> np.ndarray | None:
+        """D of ``no_feedforward`` (else None)."""
+        return self.matrices.d_gains
+
+    def _check(self, positions, velocities, accelerations) -> tuple[np.ndarray, ...]:
+        n = self.formation.n_robots
+        out = []
+        for name, x in (
+            ("positions", positions), ("velocities", velocities),
+            ("accelerations", accelerations),
+        ):  # fmt: skip
+            x = np.asarray(x, dtype=float)
+            if x.shape != (n, 2):
+                raise ValueError(f"{name}: expected shape ({n}, 2), got {x.shape}")
+            if not np.all(np.isfinite(x)):
+                raise ValueError(f"{name}: must be finite (no NaN or inf)")
+            out.append(x)
+        return tuple(out)
+
+    def accelerations(
+        self, positions: np.ndarray, velocities: np.ndarray, accelerations: np.ndarray
+    ) -> np.ndarray:
+        """Every follower's commanded acceleration ``(N_f, 2)`` (m/s²).
+
+        Parameters
+        ----------
+        positions, velocities
+            ``(N, 2)`` measured positions (m) and velocities (m/s), leaders first.
+        accelerations
+            ``(N, 2)`` latest known accelerations (m/s²): leaders' measured, followers'
+            last command.
+        """
+        p, v, a = self._check(positions, velocities, accelerations)
+        f, m = self.formation, self.matrices
+        nl = f.n_leaders
+        e = f.l_ff @ p[nl:] + f.l_fl @ p[:nl]
+        de = f.l_ff @ v[nl:] + f.l_fl @ v[:nl]
+        return (
+            m.ff_leaders @ a[:nl] + m.ff_followers @ a[nl:] - m.gain @ (self.kp * e + self.kv * de)
+        )
+
+    def acceleration_of(
+        self, i: int, positions: np.ndarray, velocities: np.ndarray, accelerations: np.ndarray
+    ) -> np.ndarray:
+        """Follower ``i``'s acceleration ``(2,)`` (m/s²) from its own and its neighbours'
+        rows only: what robot ``i`` runs on board (arguments as :meth:`accelerations`;
+        rows of robots that are not neighbours of ``i`` are never read).
+
+        Raises
+        ------
+        ValueError
+            When ``i`` is not a follower, or for the ``exact`` law (it couples all
+            followers and is not available per robot).
+        """
+        if self.kind == "exact":
+            raise ValueError(
+                "kind: the exact law solves all followers' accelerations together and is not "
+                "available per robot; use kind='delayed' (or FollowerLaw.accelerations)"
+            )
+        row = self._rows.get(i)
+        if row is None:
+            raise ValueError(
+                f"i: must be a follower index in {self.formation.n_leaders}.."
+                f"{self.formation.n_robots - 1}, got {i!r}"
+            )
+        nbrs, w, lii = row
+        n = self.formation.n_robots
+        p = np.asarray(positions, dtype=float)
+        v = np.asarray(velocities, dtype=float)
+        a = np.asarray(accelerations, dtype=float)
+        for name, x in (("positions", p), ("velocities", v), ("accelerations", a)):
+            if x.shape != (n, 2):
+                raise ValueError(f"{name}: expected shape ({n}, 2), got {x.shape}")
+        pn, vn, an = p[nbrs], v[nbrs], a[nbrs]
+        e = lii * p[i] + w @ pn
+        de = lii * v[i] + w @ vn
+        fb = self.kp * e + self.kv * de
+        if self.kind == "delayed":
+            out = -(w @ an + fb) / lii
+        else:
+            out = -self.matrices.d_gains[i - self.formation.n_leaders] * fb
+        if not np.all(np.isfinite(out)):
+            raise ValueError(
+                f"positions/velocities/accelerations of robot {i} or its neighbours must be finite"
+            )
+        return out
 
 
 @numba.njit(cache=True, fastmath=False)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from formation_opt.controllers import make_controller
+from formation_opt.build import make_controller
 from formation_opt.metrics import compute_metrics
 from formation_opt.outputs import write_run
 from formation_opt.scenario import Scenario
@@ -46,7 +46,7 @@ def run_scenario(
     plots, animate
         Also write the PNG figures / ``animation.gif``.
     """
-    result = simulate(scenario, make_controller(controller))
+    result = simulate(scenario, make_controller(scenario, controller))
     metrics = compute_metrics(result)
     files: list[Path] = []
     if out_dir is not None:

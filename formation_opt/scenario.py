@@ -174,6 +174,12 @@ class AffineSettings(_Section):
     """Clearance beyond robot_radius required of every target (m, mpc)."""
     heuristic_bounds: StrictBool = False
     """Clip the paper's heuristic scale to [s_min, s_max] (the paper has no bound)."""
+    heuristic_path: Literal["apf", "formation"] = "apf"
+    """Path of the heuristic: ``"apf"`` (the paper's APF) or ``"formation"`` (the
+    optimised controller's formation-aware planner: inflated obstacles, APF then grid)."""
+    heuristic_radius_aware: StrictBool = False
+    """The heuristic's scale threshold counts robot size: ``k_dmax + robot_radius +
+    margin`` instead of ``k_dmax``."""
     # -- optimised controller (mpc) -------------------------------------------------
     qp_solver: str = "osqp"
     """QP backend (mpc): ``"osqp"`` (one persistent solver, updated and warm-started),

@@ -1,7 +1,8 @@
 """Fixed-step closed-loop simulation: scenario + controller → :class:`SimResult`.
 
-Each step at time ``t = k h``: the controller turns the measured state into leader
-targets, then :func:`~formation_opt.dynamics.plant_step` moves every robot. The run
+Each step at time ``t = k h``: the controller's :meth:`~formation_opt.controllers.base.
+Controller.step` (the same call a user's robot loop makes) turns the measured state into
+leader targets, then :func:`~formation_opt.dynamics.plant_step` moves every robot. The run
 stops when the path is done, the leader centroid is within ``mission.goal_tolerance`` of
 the goal and the formation error is below ``mission.formation_tolerance`` (goal
 reached); when the controller reports itself blocked; when a robot diverges; or at
@@ -17,9 +18,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation_opt.apf import ApfPath
-from formation_opt.controllers.base import ControlContext, Controller
+from formation_opt.build import formation_of
+from formation_opt.controllers.base import Controller
 from formation_opt.dynamics import (
-    FollowerLaw,
+    LawMatrices,
     formation_error,
     make_follower_law,
     min_clearance,
@@ -27,7 +29,7 @@ from formation_opt.dynamics import (
     plant_step,
 )
 from formation_opt.errors import ScenarioError
-from formation_opt.formation import FormationGraph
+from formation_opt.formation import Formation
 from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -57,8 +59,8 @@ class SimResult:
 
     scenario: Scenario
     controller: str
-    graph: FormationGraph
-    law: FollowerLaw
+    graph: Formation
+    law: LawMatrices
     path: ApfPath
     t: np.ndarray
     positions: np.ndarray
@@ -88,7 +90,7 @@ class SimResult:
         return float(self.t[-1]) if self.reached_goal else None
 
 
-def initial_positions(scenario: Scenario, graph: FormationGraph) -> np.ndarray:
+def initial_positions(scenario: Scenario, graph: Formation) -> np.ndarray:
     """Start positions ``(N, 2)`` (m): leaders in nominal shape about ``mission.start``;
     followers as given, or (``"random"``) at their nominal slot plus a seeded uniform
     offset in ±``followers_spread``, redrawn until clear of obstacles and of each other.
@@ -139,7 +141,8 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     scenario
         A validated scenario.
     controller
-        A fresh controller (it is reset here).
+        A fresh controller for ``scenario``
+        (:func:`~formation_opt.build.make_controller`).
 
     Returns
     -------
@@ -149,11 +152,10 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     """
     wall0 = time.perf_counter()
     cs = scenario.control
-    graph = FormationGraph.from_settings(scenario.formation)
+    graph = formation_of(scenario)
     law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv))
     centres, radii = scenario.obstacle_arrays()
-    path = controller.plan(scenario)
-    controller.reset(ControlContext(scenario, graph, path, centres, radii))
+    path = controller.path
 
     n, nl = graph.n_robots, graph.n_leaders
     h = cs.dt
@@ -180,7 +182,7 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     loop0 = time.perf_counter()
     while True:
         t = k * h
-        cmd = controller.command(t, p, v)
+        cmd = controller.step(t, p, v)
         err = formation_error(p, nl, gmap)
         clear = min_clearance(p, centres, radii, robot_radius)
         worst_clear = min(worst_clear, clear)
@@ -254,7 +256,7 @@ class _Logs:
         self.velocities[k] = v
         self.leader_accel[k] = al
         self.params[k] = (cmd.theta, cmd.s_par, cmd.s_perp, cmd.path_index)
-        self.centroid_target[k] = cmd.centroid_target
+        self.centroid_target[k] = cmd.centroid
         self.err[k] = err
         self.clear[k] = clear
         self.k += 1

@@ -9,7 +9,7 @@ import pytest
 
 from analysis.compare import compare_runs
 from analysis.report import distinct_poles, write_stability_report
-from formation_opt.controllers import HeuristicController
+from formation_opt.build import make_controller
 from formation_opt.formation import FormationGraph
 from formation_opt.scenario import load_scenario
 from formation_opt.simulator import initial_positions, simulate
@@ -28,8 +28,8 @@ def _strict_load(path):
 def paper_runs():
     sc = load_scenario("paper")
     bounded = sc.with_overrides(["affine.heuristic_bounds=true", "affine.s_min=0.8"])
-    return sc, {"heuristic": simulate(sc, HeuristicController()),
-                "bounded": simulate(bounded, HeuristicController())}  # fmt: skip
+    return sc, {"heuristic": simulate(sc, make_controller(sc, "heuristic")),
+                "bounded": simulate(bounded, make_controller(bounded, "heuristic"))}  # fmt: skip
 
 
 def test_report_files_and_contract_shape(tmp_path, paper_runs):
@@ -88,7 +88,7 @@ def test_exact_law_error_is_only_the_initial_transient():
     p0 = initial_positions(sc, graph)
     targets = graph.follower_targets(p0[: graph.n_leaders])
     on_target = sc.with_overrides([f"mission.followers_start={targets.tolist()}"])
-    result = simulate(on_target, HeuristicController())
+    result = simulate(on_target, make_controller(on_target, "heuristic"))
     assert np.abs(result.leader_accel).max() > 1.0
     assert result.formation_error.max() < 1e-9
 

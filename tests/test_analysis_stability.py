@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from analysis.stability import analyse_scenario
-from formation_opt.controllers import HeuristicController
+from formation_opt.build import make_controller
 from formation_opt.formations import paper_formation
 from formation_opt.scenario import load_scenario, scenario_from_dict
 from formation_opt.simulator import simulate
@@ -62,9 +62,9 @@ def test_negative_eigenvalue_graph_without_and_with_d():
     assert a_with.stable and a_with.d_used is not None
     assert np.linalg.eigvals(np.diag(a_with.d_used) @ a_with.graph.l_ff).real.min() > 0
     # the simulator agrees: the error grows without D, decays with it
-    r_no = simulate(no_d, HeuristicController())
+    r_no = simulate(no_d, make_controller(no_d, "heuristic"))
     assert r_no.diverged or r_no.formation_error[-1] > 100 * r_no.formation_error[0]
-    r_with = simulate(with_d, HeuristicController())
+    r_with = simulate(with_d, make_controller(with_d, "heuristic"))
     assert not r_with.diverged
     assert r_with.formation_error[-1] < 0.05 * r_with.formation_error[0]
 
@@ -77,7 +77,7 @@ def test_leader_dt_limit_predicts_the_simulation(dt, should_diverge):
     assert analysis.loop("leader", "discrete").stable is not should_diverge
     assert analysis.loop("follower_exact", "discrete").stable  # only the leader loop fails
     assert analysis.stable is not should_diverge
-    result = simulate(sc, HeuristicController())
+    result = simulate(sc, make_controller(sc, "heuristic"))
     assert result.diverged is should_diverge
 
 
@@ -91,11 +91,11 @@ def test_delayed_law_verdict_agrees_with_simulation():
     assert a_unstable.jacobi_radius > 1
     assert a_unstable.loop("follower_delayed", "discrete").max_stable_dt is None
     assert not a_unstable.stable
-    r_stable = simulate(stable_sc, HeuristicController())
+    r_stable = simulate(stable_sc, make_controller(stable_sc, "heuristic"))
     assert not r_stable.diverged
     late = r_stable.t > 20
     assert r_stable.formation_error[late].max() < 0.2 * r_stable.formation_error[0]
-    r_unstable = simulate(unstable_sc, HeuristicController())
+    r_unstable = simulate(unstable_sc, make_controller(unstable_sc, "heuristic"))
     assert r_unstable.diverged
 
 

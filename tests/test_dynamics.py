@@ -7,10 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from formation_opt.controllers.base import Controller, LeaderCommand, leader_targets
+from formation_opt.affine import affine_image
+from formation_opt.apf import ApfPath
+from formation_opt.build import formation_of, obstacles_of
+from formation_opt.controllers.base import Command, Controller
 from formation_opt.dynamics import make_follower_law
 from formation_opt.formation import FormationGraph
 from formation_opt.formations import grid_formation
+from formation_opt.settings import HeuristicSettings
 from formation_opt.simulator import simulate
 from tests.conftest import make_scenario
 
@@ -19,26 +23,28 @@ class SpinAndBreathe(Controller):
     """Test double: leaders circle, rotate at 0.3 rad/s and scale in 0.6–1."""
 
     name = "spin"
+    settings_class = HeuristicSettings
 
-    def plan(self, scenario):
-        from formation_opt.apf import ApfPath
+    def _plan(self):
+        return ApfPath(np.array([self.start, self.goal]), True), "given"
 
-        return ApfPath(np.array([scenario.mission.start, scenario.mission.goal]), True)
+    def _setup(self):
+        self.offsets = self.formation.nominal_leader_offsets
 
-    def reset(self, context):
-        self.offsets = context.graph.nominal_leader_offsets
-
-    def command(self, t, positions, velocities):
+    def _command(self, t, positions, velocities):
         theta = 0.3 * t
         s = 0.8 + 0.2 * math.sin(0.5 * t)
         centre = np.array([10 * math.cos(0.05 * t), 10 * math.sin(0.05 * t)])
-        return LeaderCommand(
-            leader_targets(centre, self.offsets, theta, s, s), centre, theta, s, s, 0
-        )
+        targets = affine_image(centre, self.offsets, theta, s, s)
+        return Command(targets, centre, theta, s, s, False, False, "", 0)
 
     @property
     def path_done(self):
         return False
+
+
+def spin(sc):
+    return SpinAndBreathe(formation_of(sc), obstacles_of(sc), sc.mission.start, sc.mission.goal)
 
 
 @pytest.mark.parametrize("formation", ["paper", "grid12"])
@@ -47,7 +53,7 @@ def test_exact_law_error_vanishes_while_leaders_rotate_and_scale(formation):
     if formation == "grid12":
         tables["formation"] = grid_formation(12).as_table()
     sc = make_scenario(**tables)
-    result = simulate(sc, SpinAndBreathe())
+    result = simulate(sc, spin(sc))
     err = result.formation_error
     assert err[0] > 1.0  # random follower starts
     assert err[result.t >= 40].max() < 1e-3 * err[0]
@@ -58,7 +64,7 @@ def test_exact_law_error_vanishes_while_leaders_rotate_and_scale(formation):
 
 def test_no_feedforward_law_tracks_with_bounded_error_only():
     sc = make_scenario(control={"t_max": 100.0, "follower_law": "no_feedforward"})
-    result = simulate(sc, SpinAndBreathe())
+    result = simulate(sc, spin(sc))
     err, t = result.formation_error, result.t
     first, second = err[(t >= 40) & (t < 70)], err[t >= 70]
     assert np.isfinite(err).all()

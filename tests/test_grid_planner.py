@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 
+from formation_opt.affine import formation_offsets
 from formation_opt.apf import plan_path
-from formation_opt.controllers.mpc.controller import _plan_named
-from formation_opt.controllers.mpc.geometry import formation_offsets, plan_inflation
+from formation_opt.build import make_controller
 from formation_opt.grid_planner import clearance_field, plan_grid_path, resample
+from formation_opt.planning import plan_inflation
 from formation_opt.scenario import load_scenario
 
 
@@ -47,7 +48,8 @@ def test_apf_stalls_where_the_grid_passes_and_auto_picks_the_grid():
     settings = sc.apf.model_copy(update={"inflate": _inflation(sc)})
     apf = plan_path(sc.mission.start, sc.mission.goal, c, r, settings)
     assert apf.escapes > 0 or not apf.reached
-    path, name = _plan_named(sc)
+    c = make_controller(sc, "mpc")
+    path, name = c.path, c.path_planner
     assert name == "grid" and path.reached
 
 
@@ -57,7 +59,7 @@ def test_no_passage_is_reported_unreachable():
     c, r = sc.obstacle_arrays()
     path = plan_grid_path(sc.mission.start, sc.mission.goal, c, r, _inflation(sc), 0.5)
     assert not path.reached and "unreachable" in path.reason
-    path, _ = _plan_named(sc)
+    path = make_controller(sc, "mpc").path
     assert not path.reached
 
 

@@ -1,4 +1,4 @@
-"""Tests of the optimised controller (issue 3)."""
+"""Tests of the optimised controller."""
 
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from formation_opt.controllers.base import ControlContext
-from formation_opt.controllers.mpc import MpcController
+from formation_opt.affine import affine_image
+from formation_opt.build import formation_of, make_controller
 from formation_opt.controllers.mpc.backends import DaqpBackend, OsqpBackend
-from formation_opt.controllers.mpc.geometry import affine_image, exact_clearance
+from formation_opt.controllers.mpc.geometry import exact_clearance
 from formation_opt.controllers.mpc.model import casadi_row_function, clearance_rows
-from formation_opt.formation import FormationGraph
+from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import load_scenario, scenario_from_dict
 from formation_opt.simulator import initial_positions, simulate
 from tests.conftest import cli
@@ -27,21 +27,16 @@ from tests.conftest import cli
 CLI = Path(sys.executable).with_name("formation-opt")
 
 
-def _scenario(obstacles, scaling="uniform", start=(0.0, 0.0), goal=(80.0, 0.0)):
+def _scenario(obstacles, scaling="uniform", start=(0.0, 0.0), goal=(80.0, 0.0), **affine):
     base = load_scenario("paper").to_dict()
     base["obstacles"] = [{"center": list(c), "radius": r} for c, r in obstacles]
     base["mission"] = {"start": list(start), "goal": list(goal), "followers_start": "random"}
-    base["affine"] = {"scaling": scaling}
+    base["affine"] = {"scaling": scaling, **affine}
     return scenario_from_dict(base)
 
 
 def _controller(sc):
-    c = MpcController()
-    path = c.plan(sc)
-    graph = FormationGraph.from_settings(sc.formation)
-    centres, radii = sc.obstacle_arrays()
-    c.reset(ControlContext(sc, graph, path, centres, radii))
-    return c, graph
+    return make_controller(sc, "mpc"), formation_of(sc)
 
 
 def test_casadi_model_matches_kernel():
@@ -73,11 +68,25 @@ layouts = st.lists(
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(layouts, st.sampled_from(["uniform", "nonuniform"]), st.integers(0, 60))
 def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
-    """Every accepted QP point: bounds, rate limits and every QP row within tolerance,
-    and the commanded targets of all N robots exactly clear by robot_radius + margin."""
+    """Every command (solved, interpolated or held): bounds, rate limits per simulator
+    step, the shift in its tube, and the targets of all N robots exactly clear by
+    robot_radius + margin + lag_allowance; every accepted QP point satisfies every QP
+    row, and at least one QP point is accepted."""
     obstacles = [((x, y), r) for x, y, r in obs if math.hypot(x, y) - r > 16]
     sc = _scenario(obstacles, scaling)
     c, graph = _controller(sc)
+    violations = []
+    accept = c._accept
+
+    def recording_accept(res, data, st_, span):
+        z = accept(res, data, st_, span)
+        if z is not None:
+            violations.append(c.layout.violation(data, res.dz))
+            if st_.soft:  # the predicted steps' slack variables are non-negative
+                assert (data.z_lin + res.dz)[c.layout.i_soft].min() >= -1e-5
+        return z
+
+    c._accept = recording_accept
     p = initial_positions(sc, graph)
     theta, scales = c.theta, c.scales.copy()
     cfg = c.cfg
@@ -85,48 +94,46 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
     shift = c.shift.copy()
     h = sc.control.dt  # the rate limits hold per simulator step, between solves too
     for k in range(n_steps + 1):
-        cmd = c.command(k * h, p, np.zeros_like(p))
-        accepted = c.prev is not None or c.fallback_steps
-        # every command, solved, interpolated or held, respects bounds and rate limits
+        cmd = c.step(k * h, p, np.zeros_like(p))
+        assert not cmd.blocked
         assert abs(cmd.theta - theta) <= cfg.theta_rate * h + 1e-12
         for s_new, s_old in zip(c.scales, scales, strict=True):
             assert cfg.s_min - 1e-12 <= s_new <= cfg.s_max + 1e-12
             assert abs(s_new - s_old) <= cfg.s_rate * h + 1e-12
-        if accepted:
-            # shift: inside the tube, moved by at most the rate window per component
-            # (components in the path frame; frames of consecutive steps differ slightly)
-            assert np.abs(c.shift).max() <= math.sqrt(2) * cfg.tube + 1e-9
-            assert np.linalg.norm(c.shift - shift) <= math.sqrt(2) * cfg.shift_rate * h + 1e-3
-            tg = affine_image(cmd.centroid_target, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
-            assert exact_clearance(tg, c.centres, c.radii) >= need - 1e-9
+        # shift: inside the tube, moved by at most the rate window per component
+        # (components in the path frame; frames of consecutive steps differ slightly)
+        assert np.abs(c.shift).max() <= math.sqrt(2) * cfg.tube + 1e-9
+        assert np.linalg.norm(c.shift - shift) <= math.sqrt(2) * cfg.shift_rate * h + 1e-3
+        tg = affine_image(cmd.centroid, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
+        np.testing.assert_allclose(tg[: sc.n_leaders], cmd.targets, atol=1e-12)
+        assert exact_clearance(tg, c.centres, c.radii) >= need - 1e-9
         theta, scales, shift = cmd.theta, c.scales.copy(), c.shift.copy()
         # move the leaders onto their targets (the QP is what is under test here)
         p[: sc.n_leaders] = cmd.targets
-    # the QP rows of the last step's problem hold at its accepted solution
-    st_ = c._state(c.sigma, p[: sc.n_leaders].mean(axis=0))
-    data = c.layout.build(st_)
-    res = c.backend.solve(data)
-    if c._accept(res, data, st_) is not None:
-        assert c.layout.violation(data, res.dz) <= 1e-5
-        # the predicted steps' slack variables are non-negative (soft clearance rows)
-        assert (data.z_lin + res.dz)[c.layout.i_soft].min() >= -1e-5
+    assert violations, "no QP point was accepted"
+    assert max(violations) <= 1e-5
 
 
 def test_infeasible_layout_is_rejected():
-    """An obstacle sitting on the formation's targets: the QP is infeasible and the
-    controller holds (never accepts), and the run ends blocked."""
-    sc = _scenario([((1.0, 30.0), 2.0)], start=(0.0, 0.0))
+    """An obstacle sitting on the formation's targets (given through
+    ``update_obstacles``): every QP fails, the targets are held (never an unverified
+    one), and after ``block_time`` the controller reports itself blocked with a reason."""
+    sc = _scenario([((1.0, 30.0), 2.0)], start=(0.0, 0.0), block_time=0.5)
     c, graph = _controller(sc)
     # put an obstacle right where a robot's target is, after planning
-    c.centres = np.array([[c.targets_all[0, 0] + 10.0, c.targets_all[0, 1]]])
-    c.radii = np.array([10.5])
+    c.update_obstacles(
+        Obstacles(circles=[((c.targets_all[0, 0] + 10.0, c.targets_all[0, 1]), 10.5)])
+    )
     p = initial_positions(sc, graph)
     before = c.targets_all.copy()
-    for k in range(5):
-        c.command(k * sc.control.dt, p, np.zeros_like(p))
+    n = int(0.5 / sc.control.dt) + 3
+    for k in range(n):
+        cmd = c.step(k * sc.control.dt, p, np.zeros_like(p))
+        np.testing.assert_array_equal(c.targets_all, before)
     assert c.qp_failures >= 5
-    assert c.held_steps == 5
-    np.testing.assert_array_equal(c.targets_all, before)
+    assert c.held_steps >= 5
+    assert cmd.blocked and c.status.blocked
+    assert "no progress" in cmd.reason
 
 
 def test_osqp_and_daqp_agree():
@@ -134,7 +141,7 @@ def test_osqp_and_daqp_agree():
     sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0)])
     c, graph = _controller(sc)
     p = initial_positions(sc, graph)
-    c.sigma = float(c.arc[np.argmin(np.linalg.norm(c.path - [22.0, 0.0], axis=1))])
+    c.sigma = float(c.arc[np.argmin(np.linalg.norm(c.path_points - [22.0, 0.0], axis=1))])
     c.centre = c.point(np.array([c.sigma]))[0]
     c.targets_all = affine_image(c.centre, c.offsets, 0.0, 1.0, 1.0)
     p[: sc.n_leaders] = c.targets_all[: sc.n_leaders]
@@ -152,7 +159,7 @@ def test_uniform_reproduces_heuristic_without_active_constraints():
     target and the measured leader centroid, s = 1 (the rule's value for d ≥ k_dmax) and
     the centre target lies on the path (no shift)."""
     sc = _scenario([], goal=(60.0, 60.0)).with_overrides(["control.t_max=20.0"])
-    res = simulate(sc, MpcController())
+    res = simulate(sc, make_controller(sc, "mpc"))
     late = res.t >= 8.0
     p_cm = res.positions[late, : sc.n_leaders].mean(axis=1)
     d = res.centroid_target[late] - p_cm
@@ -264,7 +271,7 @@ def test_compiled_kernels_match_numpy_reference():
     sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0), ((60.0, 20.0), 2.0)])
     c, _ = _controller(sc)
     sig = np.linspace(-1.0, c.length + 2.0, 37)
-    pts, tan, ref = path_preview(c.arc, c.path, sig, c.tan_d, 0.3)
+    pts, tan, ref = path_preview(c.arc, c.path_points, sig, c.tan_d, 0.3)
     c.theta = 0.3
     np.testing.assert_allclose(pts, c.point(sig), atol=1e-12)
     np.testing.assert_allclose(tan, c.tangent(sig), atol=1e-12)

@@ -11,10 +11,8 @@ from formation_opt.study.store import identity_view
 
 
 def _mpc_available() -> bool:
-    from formation_opt.controllers import make_controller
-
     try:
-        make_controller("mpc")
+        import formation_opt.controllers.mpc  # noqa: F401
     except ImportError:
         return False
     return True

@@ -1,68 +1,61 @@
-"""The controller interface shared by the heuristic and the optimised controller.
+"""The leader-controller interface shared by the heuristic and the optimised controller.
 
-The simulator, metrics and studies hold a :class:`Controller` and never ask which one.
-A controller is set up once per run with :meth:`Controller.reset` and then asked for
-leader targets every step with :meth:`Controller.command`.
+A controller is built from plain arrays — a :class:`~formation_opt.formation.Formation`,
+the obstacles, the centroid's start and goal, and keyword settings named like the
+scenario keys — and plans its centroid path once. Then :meth:`Controller.step` turns the
+measured state at time ``t`` into leader targets, at whatever rate it is called: progress
+follows the elapsed time, never the number of calls. The simulator, studies and a
+user's own robot loop all call the same :meth:`~Controller.step`.
 """
 
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
-from formation_opt.apf import ApfPath, plan_path
-from formation_opt.formation import FormationGraph
-from formation_opt.scenario import Scenario
+from formation_opt.apf import ApfPath
+from formation_opt.formation import Formation
+from formation_opt.settings import settings_from_keywords
 
 
-@dataclass(frozen=True)
-class ControlContext:
-    """What a controller knows about its run, fixed for the run.
-
-    Attributes
-    ----------
-    scenario
-        The validated scenario.
-    graph
-        Its formation graph.
-    path
-        The planned centroid path.
-    centres, radii
-        Obstacles ``(M, 2)``, ``(M,)`` (m).
-    """
-
-    scenario: Scenario
-    graph: FormationGraph
-    path: ApfPath
-    centres: np.ndarray
-    radii: np.ndarray
-
-
-@dataclass(slots=True)
-class LeaderCommand:
+@dataclass(frozen=True, slots=True)
+class Command:
     """One step's command.
 
     Attributes
     ----------
     targets
         ``(N_l, 2)`` leader target positions p_l^tar (m).
-    centroid_target
-        ``(2,)`` the point the targets are placed about (m): P(if), plus any shift.
+    centroid
+        ``(2,)`` the point the targets are placed about (m): the path point, plus any
+        shift.
     theta
         Rotation θ (rad).
     s_par, s_perp
         Scale along / across the formation's own x axis (uniform: equal).
+    done
+        The path is finished and the measured leader centroid is within
+        ``goal_tolerance`` of the goal.
+    blocked
+        The controller cannot go on (``reason`` says why).
+    reason
+        Why it is blocked (else ``""``).
     path_index
-        Current path index ``if`` (0-based).
+        Index of the current path point (0-based).
     """
 
     targets: np.ndarray
-    centroid_target: np.ndarray
+    centroid: np.ndarray
     theta: float
     s_par: float
     s_perp: float
+    done: bool
+    blocked: bool
+    reason: str
     path_index: int
 
 
@@ -74,60 +67,140 @@ class ControllerStatus:
     reason: str = ""
 
 
+def _point(name: str, value: Any) -> np.ndarray:
+    p = np.array(value, dtype=float)
+    if p.shape != (2,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name}: expected a finite (x, y) point in metres, got {value!r}")
+    return p
+
+
+def check_obstacles(obstacles: Any) -> Any:
+    """``obstacles`` if it is an :class:`~formation_opt.obstacles.Obstacles`, else a
+    ``ValueError``."""
+    from formation_opt.obstacles import Obstacles
+
+    if not isinstance(obstacles, Obstacles):
+        raise ValueError(
+            f"obstacles: expected a formation_opt.Obstacles, got {type(obstacles).__name__}"
+        )
+    return obstacles
+
+
 class Controller(abc.ABC):
-    """Base class of leader controllers."""
+    """Base class of leader controllers.
+
+    Parameters
+    ----------
+    formation
+        The formation.
+    obstacles
+        The obstacles (:class:`~formation_opt.obstacles.Obstacles`); replace them at any
+        time with :meth:`update_obstacles`.
+    start, goal
+        ``(2,)`` leader-centroid start and goal (m).
+    **settings
+        Keyword settings named like the scenario keys (:mod:`formation_opt.settings`),
+        with the same defaults.
+
+    Raises
+    ------
+    ValueError
+        For a bad argument or an unknown or invalid setting (one line naming it).
+    """
 
     #: Name used on the command line and in outputs.
-    name: str = "controller"
+    name: ClassVar[str] = "controller"
+    #: The settings dataclass of this controller.
+    settings_class: ClassVar[type]
 
-    def plan(self, scenario: Scenario) -> ApfPath:
-        """Plan the centroid path for ``scenario`` (default: the paper's APF)."""
-        centres, radii = scenario.obstacle_arrays()
-        return plan_path(
-            scenario.mission.start, scenario.mission.goal, centres, radii, scenario.apf
-        )
+    def __init__(self, formation: Formation, obstacles: Any, start: Any, goal: Any, **settings):
+        if not isinstance(formation, Formation):
+            raise ValueError(
+                f"formation: expected a formation_opt.Formation, got {type(formation).__name__}"
+            )
+        self.formation = formation
+        self.obstacles = check_obstacles(obstacles)
+        self.start = _point("start", start)
+        self.goal = _point("goal", goal)
+        self.settings = settings_from_keywords(self.settings_class, settings)
+        self._t_last: float | None = None
+        self._status = ControllerStatus()
+        self.path, self.path_planner = self._plan()
+        self._setup()
+
+    # -- to implement ------------------------------------------------------------------
+    @abc.abstractmethod
+    def _plan(self) -> tuple[ApfPath, str]:
+        """The centroid path and the planner's name."""
 
     @abc.abstractmethod
-    def reset(self, context: ControlContext) -> None:
-        """Prepare for a run (called once, before the first :meth:`command`)."""
+    def _setup(self) -> None:
+        """Prepare for the first :meth:`step` (after planning)."""
 
     @abc.abstractmethod
-    def command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> LeaderCommand:
-        """Leader targets for the measured state at time ``t`` (s).
-
-        Parameters
-        ----------
-        t
-            Time (s).
-        positions, velocities
-            ``(N, 2)`` measured positions (m) and velocities (m/s), leaders first.
-        """
+    def _command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> Command:
+        """The command for validated inputs; ``self._t_last`` is the previous call's
+        time (None at the first call)."""
 
     @property
     @abc.abstractmethod
     def path_done(self) -> bool:
-        """Whether the path index has reached the last path point."""
+        """Whether the command has reached the end of the path."""
+
+    # -- public ------------------------------------------------------------------------
+    def step(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> Command:
+        """Leader targets for the state measured at time ``t``.
+
+        Parameters
+        ----------
+        t
+            Time (s); never smaller than the previous call's.
+        positions, velocities
+            ``(N, 2)`` measured positions (m) and velocities (m/s), leaders first.
+
+        Raises
+        ------
+        ValueError
+            For a wrong shape, a non-finite value, or ``t`` going backwards.
+        """
+        if not isinstance(t, int | float | np.floating | np.integer) or not math.isfinite(t):
+            raise ValueError(f"t: must be a finite time in seconds, got {t!r}")
+        t = float(t)
+        if self._t_last is not None and t < self._t_last:
+            raise ValueError(f"t: went backwards ({t:g} s after {self._t_last:g} s)")
+        p = positions if isinstance(positions, np.ndarray) else np.asarray(positions, float)
+        v = velocities if isinstance(velocities, np.ndarray) else np.asarray(velocities, float)
+        n = self.formation.n_robots
+        if p.shape != (n, 2):
+            raise ValueError(f"positions: expected shape ({n}, 2), got {p.shape}")
+        if v.shape != (n, 2):
+            raise ValueError(f"velocities: expected shape ({n}, 2), got {v.shape}")
+        if not (np.isfinite(p).all() and np.isfinite(v).all()):
+            raise ValueError("positions/velocities: must be finite (no NaN or inf)")
+        cmd = self._command(t, p, v)
+        self._t_last = t
+        return cmd
+
+    def update_obstacles(self, obstacles: Any) -> None:
+        """Replace the obstacles the controller avoids from the next :meth:`step` on (the
+        planned path is kept)."""
+        self.obstacles = check_obstacles(obstacles)
+        self._obstacles_changed()
+
+    def _obstacles_changed(self) -> None:  # noqa: B027 (an optional hook)
+        """Hook: refresh cached obstacle data."""
 
     @property
     def status(self) -> ControllerStatus:
         """Blocked or not (a controller that cannot go on sets ``blocked``)."""
-        return ControllerStatus()
+        return self._status
 
     def stats(self) -> dict:
         """Controller-specific metrics for ``metrics.json`` (e.g. solve times)."""
-        return {}
+        return {"path_planner": self.path_planner}
 
-
-def leader_targets(
-    centre: np.ndarray,
-    offsets: np.ndarray,
-    theta: float,
-    s_par: float,
-    s_perp: float,
-) -> np.ndarray:
-    """``centre + R(θ) diag(s_par, s_perp) offsets`` for offsets ``(N_l, 2)`` (Eq. 25,
-    absolute form)."""
-    c, s = np.cos(theta), np.sin(theta)
-    x = offsets[:, 0] * s_par
-    y = offsets[:, 1] * s_perp
-    return np.column_stack([centre[0] + c * x - s * y, centre[1] + s * x + c * y])
+    def _done(self, positions: np.ndarray) -> bool:
+        if not (self.path.reached and self.path_done):
+            return False
+        c = positions[: self.formation.n_leaders].mean(axis=0)
+        return math.hypot(c[0] - self.goal[0], c[1] - self.goal[1]) <= self.settings.goal_tolerance

@@ -1,13 +1,19 @@
-"""The paper's heuristic affine parameters (Sec. 3.3, Eqs. 23–34; algorithm.md §4–5).
+"""The paper's heuristic affine parameters (``docs/method.md``, "The heuristic rule").
 
 Every step, with the measured leader centroid p_cm:
 
-- the path index advances when ‖P(if) − p_cm‖ < p_tar,min (Eq. 24);
+- the path index advances when ‖P(if) − p_cm‖ < p_tar,min, but not at the first step;
 - θ = atan2 of P(if) − p_cm (held when that vector is shorter than p_tar,min);
 - s = 1 if d ≥ k_dmax, else d / k_dmax, with d the distance from p_cm to the nearest
-  obstacle edge (uniform: ``s_par = s_perp = s``; the paper's rule has no lower bound,
-  ``affine.heuristic_bounds = true`` clips it to [s_min, s_max]);
-- leader targets ``P(if) + R(θ) diag(s, s) (r_l − r̄_l)`` (absolute form of Eq. 25).
+  obstacle edge at that time (uniform: ``s_par = s_perp = s``; the paper's rule has no
+  lower bound, ``heuristic_bounds = True`` clips it to [s_min, s_max]);
+- leader targets ``P(if) + R(θ) diag(s, s) (r_l − r̄_l)`` (absolute form of the
+  affine map).
+
+``heuristic_path = "formation"`` plans with the optimised controller's formation-aware
+planner instead of the paper's APF, and ``heuristic_radius_aware = True`` uses
+``k_dmax + robot_radius + margin`` as the threshold: the paper's rule given what the
+optimised controller gets.
 """
 
 from __future__ import annotations
@@ -17,107 +23,132 @@ import math
 import numba
 import numpy as np
 
-from formation_opt.controllers.base import (
-    ControlContext,
-    Controller,
-    LeaderCommand,
-    leader_targets,
-)
+from formation_opt.affine import affine_image, formation_offsets, max_reach
+from formation_opt.apf import ApfPath
+from formation_opt.controllers.base import Command, Controller
+from formation_opt.obstacles import min_clearance_kernel
+from formation_opt.planning import plan_apf, plan_for_formation
+from formation_opt.settings import HeuristicSettings
 
 
 @numba.njit(cache=True)
-def heuristic_parameters(
-    positions: np.ndarray,
-    n_leaders: int,
+def path_index_and_heading(
+    centroid_x: float,
+    centroid_y: float,
     path: np.ndarray,
     index: int,
     theta: float,
-    centres: np.ndarray,
-    radii: np.ndarray,
     ptar_min: float,
-    k_dmax: float,
     advance: bool,
-) -> tuple[int, float, float]:
-    """One step of the paper's rule.
+) -> tuple[int, float]:
+    """The paper's index advance and heading.
 
     Parameters
     ----------
-    positions
-        ``(N, 2)`` measured positions (m), leaders first.
-    n_leaders
-        N_l.
+    centroid_x, centroid_y
+        Measured leader centroid p_cm (m).
     path
         ``(K, 2)`` path points (m).
     index, theta
         Current path index and rotation θ (rad).
-    centres, radii
-        Obstacles ``(M, 2)``, ``(M,)`` (m).
-    ptar_min, k_dmax
-        Index-advance distance and the scale rule's threshold (m).
+    ptar_min
+        Index-advance distance (m).
     advance
-        Whether the index may advance (False at t = 0, Eq. 24).
+        Whether the index may advance (False at the first step).
 
     Returns
     -------
-    (index, theta, s)
-        New path index, θ (rad) and the unclipped scale s = min(1, d / k_dmax).
+    (index, theta)
+        New path index and θ (rad).
     """
-    cx = 0.0
-    cy = 0.0
-    for j in range(n_leaders):
-        cx += positions[j, 0]
-        cy += positions[j, 1]
-    cx /= n_leaders
-    cy /= n_leaders
     last = path.shape[0] - 1
-    if advance and index < last and math.hypot(path[index, 0] - cx, path[index, 1] - cy) < ptar_min:
+    if (
+        advance
+        and index < last
+        and math.hypot(path[index, 0] - centroid_x, path[index, 1] - centroid_y) < ptar_min
+    ):
         index += 1
-    dx = path[index, 0] - cx
-    dy = path[index, 1] - cy
+    dx = path[index, 0] - centroid_x
+    dy = path[index, 1] - centroid_y
     if math.hypot(dx, dy) >= ptar_min:
         theta = math.atan2(dy, dx)
-    d = np.inf
-    for o in range(centres.shape[0]):
-        c = math.hypot(cx - centres[o, 0], cy - centres[o, 1]) - radii[o]
-        if c < d:
-            d = c
-    s = 1.0 if d >= k_dmax else max(d, 0.0) / k_dmax
-    return index, theta, s
+    return index, theta
+
+
+def heuristic_scale(d: float, k_dmax: float) -> float:
+    """The paper's scale rule: ``s = 1`` if ``d ≥ k_dmax``, else ``d / k_dmax`` (no lower
+    bound; ``d < 0`` gives 0). ``d`` is the centroid's distance to the nearest obstacle
+    edge (m)."""
+    return 1.0 if d >= k_dmax else max(d, 0.0) / k_dmax
 
 
 class HeuristicController(Controller):
-    """The paper's update rules, faithfully (see module docstring)."""
+    """The paper's update rules, faithfully (see the module docstring).
+
+    Parameters are those of :class:`~formation_opt.controllers.base.Controller`; the
+    settings are :class:`~formation_opt.settings.HeuristicSettings`.
+    """
 
     name = "heuristic"
+    settings_class = HeuristicSettings
 
-    def reset(self, context: ControlContext) -> None:
-        """Start at path index 0 with θ = 0, s = 1."""
-        sc = context.scenario
-        self._n_leaders = sc.n_leaders
-        self._path = np.ascontiguousarray(context.path.points, dtype=float)
-        self._offsets = context.graph.nominal_leader_offsets
-        self._centres = np.ascontiguousarray(context.centres, dtype=float)
-        self._radii = np.ascontiguousarray(context.radii, dtype=float)
-        self._ptar_min = sc.control.ptar_min
-        self._k_dmax = sc.k_dmax
-        self._bounds = (sc.affine.s_min, sc.affine.s_max) if sc.affine.heuristic_bounds else None
+    def _plan(self) -> tuple[ApfPath, str]:
+        s = self.settings
+        if s.heuristic_path == "apf":
+            return plan_apf(self.start, self.goal, self.obstacles, s.planning), "apf"
+        return plan_for_formation(
+            self.start, self.goal, self.obstacles, self._offsets(), s.s_min, s.s_max,
+            self.formation.robot_radius, s.margin + s.lag_allowance, s.planning,
+        )  # fmt: skip
+
+    def _offsets(self) -> np.ndarray:
+        return formation_offsets(self.formation.nominal, self.formation.n_leaders)
+
+    def _setup(self) -> None:
+        s = self.settings
+        f = self.formation
+        self._points = np.ascontiguousarray(self.path.points, dtype=float)
+        offsets = self._offsets()
+        self._leader_offsets = np.ascontiguousarray(offsets[: f.n_leaders])
+        k = s.k_dmax if s.k_dmax is not None else max_reach(offsets)
+        if s.heuristic_radius_aware:
+            k += f.robot_radius + s.margin
+        self.k_dmax = k
+        self._bounds = (s.s_min, s.s_max) if s.heuristic_bounds else None
         self._index = 0
         self._theta = 0.0
+        self._obstacles_changed()
 
-    def command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> LeaderCommand:
-        """Leader targets from the paper's rule for the measured ``positions``."""
-        index, theta, s = heuristic_parameters(
-            positions, self._n_leaders, self._path, self._index, self._theta,
-            self._centres, self._radii, self._ptar_min, self._k_dmax, t > 0.0,
+    def _obstacles_changed(self) -> None:
+        o = self.obstacles
+        self._poly = (np.ascontiguousarray(o.poly_vertices), np.ascontiguousarray(o.poly_start))
+        self._radii = np.ascontiguousarray(o.radii)
+
+    def _command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> Command:
+        nl = self.formation.n_leaders
+        c = positions[:nl].mean(axis=0)
+        index, theta = path_index_and_heading(
+            c[0], c[1], self._points, self._index, self._theta, self.settings.ptar_min,
+            self._t_last is not None,
         )  # fmt: skip
+        o = self.obstacles
+        centres = o.centres if o.is_static else o.centres + o.velocities * (t - o.time)
+        d = min_clearance_kernel(
+            c[None, :], np.ascontiguousarray(centres), self._radii, *self._poly, 0.0
+        )
+        s = heuristic_scale(d, self.k_dmax)
         if self._bounds is not None:
             s = min(max(s, self._bounds[0]), self._bounds[1])
         self._index, self._theta = index, theta
-        centre = self._path[index]
-        targets = leader_targets(centre, self._offsets, theta, s, s)
-        return LeaderCommand(targets, centre, theta, s, s, index)
+        centre = self._points[index]
+        targets = affine_image(centre, self._leader_offsets, theta, s, s)
+        blocked = not self.path.reached
+        return Command(
+            targets, centre.copy(), theta, s, s, self._done(positions), blocked,
+            self.path.reason if blocked else "", index,
+        )  # fmt: skip
 
     @property
     def path_done(self) -> bool:
         """True once the index is at the last path point."""
-        return self._index == len(self._path) - 1
+        return self._index == len(self._points) - 1

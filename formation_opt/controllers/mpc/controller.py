@@ -8,10 +8,13 @@ inflated obstacles, and falls back to the grid shortest path of
 :mod:`formation_opt.grid_planner` when the APF needed a local-minimum escape (its
 boundary following walks around narrow passages instead of through them) or failed.
 
-Every simulator step (the QP runs at the simulator's rate, ``control.dt``):
+Every call of :meth:`~MpcController.step` at time t (any rate: everything follows the
+elapsed time):
 
 1. **progress**: the centre moves *continuously* along the path, by arc length
-   ``φ · affine.speed · dt`` (no path-point jumps: a jump of one path spacing in one
+   ``φ · speed · T`` per solve, T the time the solve covers (``control_period``, or the
+   interval since the last call when that is longer, at most ``horizon_dt``; no
+   path-point jumps: a jump of one path spacing in one
    control step needs a shape change far beyond the rate limits, which is what blocked
    the formation at the corridor exit);
 2. **lag governor**: φ ∈ [0, 1] is the smallest, over robots i, of
@@ -20,10 +23,12 @@ Every simulator step (the QP runs at the simulator's rate, ``control.dt``):
    targets (progress and step 0's rate windows) slow down and stop while a robot lags so
    far behind that the recorded robot could come nearer than ``margin`` to an obstacle;
    far from obstacles φ = 1;
-3. the horizon previews the path at ``speed`` (one step every ``horizon_dt``), obstacles
+3. every ``control_period`` the horizon previews the path at ``speed`` (one step every ``horizon_dt``), obstacles
    that can matter within the horizon are selected, and the QP
    (:mod:`~formation_opt.controllers.mpc.qp`) is linearised about the previous solution
-   (real-time iteration, shifted by one control step) and solved;
+   (real-time iteration, shifted by one control step) and solved; between solves the
+   command moves towards the accepted solution linearly in time, every intermediate
+   command verified exactly;
 4. the returned point is accepted only if the solver says optimal, every QP row holds
    within tolerance, and the exact (non-linearised) targets of all N robots keep
    ``robot_radius + margin + lag_allowance`` from every obstacle (and the envelope rule,
@@ -51,20 +56,12 @@ import time
 
 import numpy as np
 
-from formation_opt.apf import ApfPath, plan_path
-from formation_opt.controllers.base import (
-    ControlContext,
-    Controller,
-    ControllerStatus,
-    LeaderCommand,
-)
+from formation_opt.affine import affine_image, formation_offsets, max_reach
+from formation_opt.apf import ApfPath
+from formation_opt.controllers.base import Command, Controller, ControllerStatus
 from formation_opt.controllers.mpc.backends import QpResult, make_backend
 from formation_opt.controllers.mpc.geometry import (
-    affine_image,
     exact_clearance,
-    formation_offsets,
-    min_half_width,
-    plan_inflation,
     reach,
     robot_clearances,
     scale_profile,
@@ -80,8 +77,8 @@ from formation_opt.controllers.mpc.model import (
     shifted_plan,
 )
 from formation_opt.controllers.mpc.qp import QpConfig, QpData, QpLayout, StepState
-from formation_opt.grid_planner import plan_grid_path
-from formation_opt.scenario import Scenario
+from formation_opt.planning import plan_for_formation
+from formation_opt.settings import MpcSettings
 
 log = logging.getLogger(__name__)
 
@@ -91,53 +88,6 @@ ROW_TOLERANCE = 1e-5
 WAIT_BLOCK_FACTOR = 3.0
 #: Exact clearance tolerance of the accepted targets (m).
 CLEARANCE_TOLERANCE = 1e-9
-
-
-def _wrap_near(angle: float, ref: float) -> float:
-    """``angle`` shifted by a multiple of 2π to lie within π of ``ref``."""
-    return ref + math.remainder(angle - ref, 2.0 * math.pi)
-
-
-def plan_for_formation(scenario: Scenario) -> ApfPath:
-    """The mpc's centroid path for ``scenario`` (see module docstring: inflated
-    obstacles, APF first, grid shortest path as the fallback)."""
-    return _plan_named(scenario)[0]
-
-
-def _plan_named(scenario: Scenario) -> tuple[ApfPath, str]:
-    """:func:`plan_for_formation` and the planner that produced the path."""
-    centres, radii = scenario.obstacle_arrays()
-    a = scenario.affine
-    settings = scenario.apf
-    inflate = 0.0
-    if a.plan_inflate:
-        offsets = formation_offsets(np.asarray(scenario.formation.nominal), scenario.n_leaders)
-        inflate = plan_inflation(
-            offsets, a.s_min, scenario.formation.robot_radius, a.margin + a.lag_allowance
-        )
-        settings = settings.model_copy(update={"inflate": settings.inflate + inflate})
-    start, goal = scenario.mission.start, scenario.mission.goal
-    apf = None
-    if a.planner in ("auto", "apf"):
-        apf = plan_path(start, goal, centres, radii, settings)
-        if a.planner == "apf" or (apf.reached and apf.escapes == 0):
-            return apf, "apf"
-    hw = min_half_width(formation_offsets(np.asarray(scenario.formation.nominal),
-                                          scenario.n_leaders))  # fmt: skip
-    grid = plan_grid_path(
-        start, goal, centres, radii, settings.inflate, settings.step,
-        resolution=a.grid_resolution, centre_weight=a.grid_centre_weight,
-        clearance_pref=max((a.s_max - a.s_min) * hw, 1e-6),
-    )  # fmt: skip
-    if apf is not None:
-        log.info(
-            "mpc path: APF %s (%d escapes); grid path %s",
-            "reached the goal" if apf.reached else "failed", apf.escapes,
-            "reached the goal" if grid.reached else f"failed ({grid.reason})",
-        )  # fmt: skip
-        if not grid.reached and apf.reached:
-            return apf, "apf"
-    return grid, "grid"
 
 
 def _compile_kernels() -> None:
@@ -156,52 +106,69 @@ def _compile_kernels() -> None:
     affine_points(0.0, 0.0, z2, 0.0, 1.0, 1.0)
 
 
+#: Two call times closer than this are the same instant (s).
+TIME_EPS = 1e-9
+
+
+def _fraction(elapsed: float, remaining: float) -> float:
+    """The share of the remaining change to apply after ``elapsed`` of ``remaining``
+    seconds: exactly ``1 / n`` when ``remaining`` is ``n`` whole calls of ``elapsed``
+    (a regularly called controller), else the time ratio."""
+    if remaining <= elapsed + TIME_EPS:
+        return 1.0
+    n = remaining / elapsed
+    if abs(n - round(n)) < 1e-6:
+        return 1.0 / round(n)
+    return elapsed / remaining
+
+
 class MpcController(Controller):
-    """Receding-horizon QP choice of θ, s (or s_par, s_perp) and a centroid shift."""
+    """Receding-horizon QP choice of θ, s (or s_par, s_perp) and a centroid shift.
+
+    Parameters are those of :class:`~formation_opt.controllers.base.Controller`; the
+    settings are :class:`~formation_opt.settings.MpcSettings`.
+    """
 
     name = "mpc"
+    settings_class = MpcSettings
 
     # -- planning -------------------------------------------------------------------
-    def plan(self, scenario: Scenario) -> ApfPath:
-        """The path of :func:`plan_for_formation` (the planner used is reported in
-        ``stats()["path_planner"]``)."""
-        path, self._planner_used = _plan_named(scenario)
-        return path
+    def _plan(self) -> tuple[ApfPath, str]:
+        a = self.settings
+        self.offsets = formation_offsets(self.formation.nominal, self.formation.n_leaders)
+        return plan_for_formation(
+            self.start, self.goal, self.obstacles, self.offsets, a.s_min, a.s_max,
+            self.formation.robot_radius, a.margin + a.lag_allowance, a.planning,
+        )  # fmt: skip
 
     # -- set-up ---------------------------------------------------------------------
-    def reset(self, context: ControlContext) -> None:
+    def _setup(self) -> None:
         """Build the QP layout and the persistent solver for this run."""
-        sc = context.scenario
-        self.scenario = sc
-        self.cfg = QpConfig.from_scenario(sc)
-        self.n_leaders = sc.n_leaders
-        self.offsets = formation_offsets(context.graph.nominal, sc.n_leaders)
+        a = self.settings
+        f = self.formation
+        self._obstacles_changed()
+        self.k_dmax = a.k_dmax if a.k_dmax is not None else max_reach(self.offsets)
+        self.cfg = QpConfig.from_settings(a, f.n_robots, self.k_dmax, f.robot_radius)
+        self.n_leaders = f.n_leaders
         self.layout = QpLayout(self.cfg, self.offsets)
-        self.backend = make_backend(
-            sc.affine.qp_solver, self.layout, sc.affine.qp_eps, sc.affine.qp_max_iter,
-            sc.affine.qp_rescue,
-        )  # fmt: skip
+        self.backend = make_backend(a.qp_solver, self.layout, a.qp_eps, a.qp_max_iter,
+                                    a.qp_rescue)  # fmt: skip
         _compile_kernels()
-        path = np.asarray(context.path.points, dtype=float)
+        path = np.asarray(self.path.points, dtype=float)
         seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
         keep = np.r_[True, seg > 1e-12]
-        self.path = np.ascontiguousarray(path[keep])
+        self.path_points = np.ascontiguousarray(path[keep])
         self.arc = np.r_[0.0, np.cumsum(seg[seg > 1e-12])]
         self.length = float(self.arc[-1])
-        self.path_reached = context.path.reached
-        self.path_reason = context.path.reason
-        self.centres = np.ascontiguousarray(context.centres, dtype=float)
-        self.radii = np.ascontiguousarray(context.radii, dtype=float)
-        a = sc.affine
         self.speed = a.speed
-        self.tan_d = max(sc.apf.step, 1e-3)
-        self.need0 = sc.formation.robot_radius + a.margin
-        self.radius = sc.formation.robot_radius
+        self.tan_d = max(a.planning.step, 1e-3)
+        self.need0 = f.robot_radius + a.margin
+        self.radius = f.robot_radius
         self.allowance = a.lag_allowance
         self.reach = reach(self.offsets, self.cfg.s_max, self.cfg.tube, self.cfg.need) + (
             self.cfg.s_rate * self.cfg.h * self.cfg.horizon
         )
-        self.settle = sc.metrics.settle_time
+        self.settle = a.settle_time
         self.theta = 0.0
         self._scale_profile()
         h = self.cfg.horizon
@@ -213,22 +180,19 @@ class MpcController(Controller):
         self.shift = np.zeros(2)
         self.sigma = 0.0
         self.index = 0
-        self.centre = self.path[0].copy()
+        self.centre = self.path_points[0].copy()
         self.targets_all = affine_image(self.centre, self.offsets, 0.0, s0, s0)
         self.target_clear = robot_clearances(self.targets_all, self.centres, self.radii)
         self.t_wait: float | None = None  # since when the lag governor has been waiting
         self.prev: np.ndarray | None = None  # (H, nvk) previous solution
-        # affine.control_period: the QP runs every period_steps simulator steps
-        self.period_steps = self.cfg.period_steps
         self._goal: tuple | None = None  # last accepted command (θ, s, shift, c, x, C)
-        self._left = 0  # simulator steps until the command reaches _goal
+        self._t_goal = -math.inf  # when the command reaches _goal (s)
         self._solving = False
         self.solve_ms: list[float] = []
         self.interp_holds = 0
         self._no_plan = np.zeros((0, self.layout.nvk))
         self._h = h
         self.t_progress = 0.0
-        self._status = ControllerStatus()
         worst = int(np.argmin(self.target_clear)) if len(self.target_clear) else -1
         if worst >= 0 and self.target_clear[worst] - self.radius < a.margin:
             # the start command would be "the last safe targets" held on a failure: it
@@ -237,7 +201,7 @@ class MpcController(Controller):
                 f"the start shape is not safe: robot {worst}'s target at "
                 f"{np.round(self.targets_all[worst], 3).tolist()} keeps "
                 f"{self.target_clear[worst] - self.radius:.3f} m < margin {a.margin:g} m "
-                "from an obstacle; move mission.start"
+                "from an obstacle; move the start"
             )
         self.step_ms: list[float] = []
         self.iters: list[int] = []
@@ -263,7 +227,7 @@ class MpcController(Controller):
         tang = self.tangent(self.arc)
         nominal = min(cfg.s_max, max(1.0, cfg.s_min))  # never wish for more than s = 1
         fit = scale_profile(
-            self.path, tang, self.offsets, self.centres, self.radii, cfg.need + 1e-2,
+            self.path_points, tang, self.offsets, self.centres, self.radii, cfg.need + 1e-2,
             cfg.s_min, nominal, cfg.nonuniform,
         )  # fmt: skip
         ext = cfg.s_max * self.offsets[:, 0]
@@ -277,7 +241,10 @@ class MpcController(Controller):
         """Path points ``(K, 2)`` at arc lengths ``sigma (K,)`` (m), clipped to the path."""
         sg = np.clip(sigma, 0.0, self.length)
         return np.column_stack(
-            [np.interp(sg, self.arc, self.path[:, 0]), np.interp(sg, self.arc, self.path[:, 1])]
+            [
+                np.interp(sg, self.arc, self.path_points[:, 0]),
+                np.interp(sg, self.arc, self.path_points[:, 1]),
+            ]
         )
 
     def tangent(self, sigma: np.ndarray) -> np.ndarray:
@@ -290,9 +257,23 @@ class MpcController(Controller):
         return np.where(norm[:, None] > 1e-9, d / np.maximum(norm, 1e-12)[:, None], fallback)
 
     # -- one step -------------------------------------------------------------------
-    def command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> LeaderCommand:
+    def _obstacles_changed(self) -> None:
+        o = self.obstacles
+        if o.n_polygons or not o.is_static:
+            raise ValueError(
+                "obstacles: the optimised controller handles static circles only here; "
+                "polygons and moving circles need the obstacle-aware version"
+            )
+        self.centres = np.ascontiguousarray(o.centres, dtype=float)
+        self.radii = np.ascontiguousarray(o.radii, dtype=float)
+
+    def _command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> Command:
         """Leader targets for the measured ``positions`` (see module docstring)."""
         t0 = time.perf_counter()
+        if self._t_last is None:
+            elapsed = self.settings.dt or self.cfg.dt
+        else:
+            elapsed = t - self._t_last
         dev = np.linalg.norm(positions - self.targets_all, axis=1)
         bound = self.target_clear - dev - self.radius  # lower bound of the robots' clearance
         self.min_lag_bound = min(self.min_lag_bound, float(bound.min(initial=math.inf)))
@@ -302,16 +283,16 @@ class MpcController(Controller):
             )
             self.max_robot_deviation = max(self.max_robot_deviation, float(dev.max()))
         if not self._status.blocked:
-            if not self.path_reached:
-                self._block(f"no passage for the formation at s_min: {self.path_reason}")
-            else:
-                self._step(t, positions, self._throttle(dev))
+            if not self.path.reached:
+                self._block(f"no passage for the formation at s_min: {self.path.reason}")
+            elif elapsed > TIME_EPS or self._t_last is None:
+                self._step(t, elapsed, positions, self._throttle(dev))
         ms = (time.perf_counter() - t0) * 1e3
         self.step_ms.append(ms)
         if self._solving:
             self.solve_ms.append(ms)
             self._solving = False
-        return self._command()
+        return self._result(positions)
 
     def _throttle(self, dev: np.ndarray) -> float:
         """The lag governor's φ (module docstring, item 2)."""
@@ -332,47 +313,58 @@ class MpcController(Controller):
         elif waiting:
             if self.t_wait is None:
                 self.t_wait = t
-            if t - self.t_wait <= WAIT_BLOCK_FACTOR * self.scenario.affine.block_time:
+            if t - self.t_wait <= WAIT_BLOCK_FACTOR * self.settings.block_time:
                 self.t_progress = t
         else:
             self.t_wait = None
 
-    def _step(self, t: float, positions: np.ndarray, phi: float) -> None:
-        if phi <= 0.0 and t > 0.0:
-            # the governor stops the targets: hold them (no QP; the plan stays valid)
+    def _step(self, t: float, elapsed: float, positions: np.ndarray, phi: float) -> None:
+        first = self._t_last is None
+        t_prev = t - elapsed
+        if phi <= 0.0 and not first:
+            # the governor stops the targets: hold them (no QP; the plan stays valid,
+            # and the interpolation towards it pauses)
+            self._t_goal += elapsed
             self._progress(t, advanced=False, waiting=True)
-        elif self._left > 0:
-            # between two solves (affine.control_period): one verified sub-step; the
-            # progress it makes was booked when its solution was accepted
-            self._advance()
+        elif t_prev < self._t_goal - TIME_EPS:
+            # between two solves: one verified step towards the accepted solution; the
+            # progress it makes was booked when the solution was accepted
+            self._advance(_fraction(elapsed, self._t_goal - t_prev))
         else:
-            self._solve_step(t, positions, phi)
-        if not self.path_done and t - self.t_progress > self.scenario.affine.block_time:
+            self._solve_step(t, elapsed, positions, phi, first)
+        block_time = self.settings.block_time
+        if not self.path_done and t - self.t_progress > block_time:
             self._block(
-                f"no progress for {self.scenario.affine.block_time:g} s at arc length "
+                f"no progress for {block_time:g} s at arc length "
                 f"{self.sigma:.2f} of {self.length:.2f} m (path index {self.index}, "
                 f"t = {t:.2f} s; {self.qp_failures} failed QP solves, last failure: "
                 f"{self.last_status or 'none'}): no safe formation within the bounds moves on "
                 "along the path"
             )
 
-    def _solve_step(self, t: float, positions: np.ndarray, phi: float) -> None:
+    def _solve_step(
+        self, t: float, elapsed: float, positions: np.ndarray, phi: float, first: bool
+    ) -> None:
+        """Solve for the command at the end of the interval that started at the previous
+        call and lasts ``span`` = max(control_period, elapsed) (at most horizon_dt)."""
         self._solving = True
+        span = min(max(self.cfg.dt, elapsed), self.cfg.h)
         p_cm = positions[: self.n_leaders].mean(axis=0)
-        new = min(self.sigma + phi * self.speed * self.cfg.dt, self.length) if t > 0 else 0.0
+        new = self.sigma if first else min(self.sigma + phi * self.speed * span, self.length)
         attempts = [(new, False, False), (new, False, True)]
         if new != self.sigma:
             attempts.append((self.sigma, False, True))
         attempts.append((self.sigma, True, True))
         accepted = None
+        windows = phi * span / self.cfg.dt
         for sigma, short, soft in attempts:
-            st = self._state(sigma, p_cm, phi)
+            st = self._state(sigma, p_cm, windows, span)
             st.short, st.soft = short, soft
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.iters.append(res.iterations)
             self.rescues += res.rescued
-            accepted = self._accept(res, data, st)
+            accepted = self._accept(res, data, st, span)
             if accepted is not None:
                 break
             self.qp_failures += 1
@@ -382,8 +374,8 @@ class MpcController(Controller):
             self.held_steps += 1
             self.prev = None
         else:
-            self._left = self.period_steps
-            self._advance()
+            self._t_goal = t - elapsed + span
+            self._advance(_fraction(elapsed, span))
             if short:
                 self.fallback_steps += 1
                 self.prev = None
@@ -393,16 +385,21 @@ class MpcController(Controller):
             self.sigma = sigma
             self.index = int(np.searchsorted(self.arc, sigma + 1e-9, side="right") - 1)
             if sigma >= self.length:
-                self.index = len(self.path) - 1
+                self.index = len(self.path_points) - 1
 
-    def _state(self, sigma: float, p_cm: np.ndarray, phi: float = 1.0) -> StepState:
+    def _state(
+        self, sigma: float, p_cm: np.ndarray, windows: float = 1.0, span: float | None = None
+    ) -> StepState:
         """Preview, references and linearisation point of the step with the centre at
-        arc length ``sigma`` (m)."""
+        arc length ``sigma`` (m); ``windows`` scales step 0's rate windows (the lag
+        governor's φ times span / control_period), ``span`` the time the step covers
+        (s; default control_period)."""
+        span = self.cfg.dt if span is None else span
         h = self._h
         sig = sigma + self._step_ahead
         # points, tangents and heading references (the path's tangent, unwrapped): the
         # compiled equivalent of point() / tangent() / _wrap_near
-        preview, tang, ref = path_preview(self.arc, self.path, sig, self.tan_d, self.theta)
+        preview, tang, ref = path_preview(self.arc, self.path_points, sig, self.tan_d, self.theta)
         # applied command in the frame of step 0
         t0x, t0y = tang[0, 0], tang[0, 1]
         ns = self.layout.n_scale
@@ -415,17 +412,17 @@ class MpcController(Controller):
         prev = self.prev if self.prev is not None and h > 1 else self._no_plan
         if prev is self._no_plan and h > 1:
             prev = np.tile(applied, (h, 1))
-        lin = shifted_plan(prev, applied, min(self.cfg.dt / self.cfg.h, 1.0),
+        lin = shifted_plan(prev, applied, min(span / self.cfg.h, 1.0),
                            self.cfg.s_min, self.cfg.s_max, self.cfg.tube)  # fmt: skip
         cand = near_obstacles(preview, self.centres, self.radii, self.reach)
         sref = np.column_stack([np.interp(sig, self.arc, col) for col in self.scale_ref_profile.T])
         return StepState(
             lin=lin, preview=preview, tangents=tang, theta_ref=ref, applied=applied,
             centres=np.ascontiguousarray(self.centres[cand]),
-            radii=np.ascontiguousarray(self.radii[cand]), throttle=phi, scale_ref=sref,
+            radii=np.ascontiguousarray(self.radii[cand]), throttle=windows, scale_ref=sref,
         )  # fmt: skip
 
-    def _accept(self, res: QpResult, data: QpData, st: StepState) -> np.ndarray | None:
+    def _accept(self, res: QpResult, data: QpData, st: StepState, span: float) -> np.ndarray | None:
         """The solution ``(H, nvk)`` if it passes every check, applied; else None."""
         if not res.ok or res.dz is None or not np.all(np.isfinite(res.dz)):
             self.last_status = res.status
@@ -438,7 +435,7 @@ class MpcController(Controller):
         z = self.layout.unflatten(data.z_lin + res.dz)
         cfg, ns = self.cfg, self.layout.n_scale
         # project step 0 exactly into its windows (moves it by at most the tolerance)
-        w_th, w_s = cfg.theta_rate * cfg.dt, cfg.s_rate * cfg.dt
+        w_th, w_s = cfg.theta_rate * span, cfg.s_rate * span
         theta = min(max(float(z[0, 0]), self.theta - w_th), self.theta + w_th)
         scales = np.clip(z[0, 1 : 1 + ns], self.scales - w_s, self.scales + w_s)
         scales = np.clip(scales, cfg.s_min, cfg.s_max)
@@ -474,39 +471,38 @@ class MpcController(Controller):
                 return None
         return targets, clear
 
-    def _advance(self) -> bool:
-        """Move the command one simulator step towards the last accepted solution
-        (``self._goal``; reached after ``affine.control_period``): the remaining change
-        divided evenly over the remaining steps, so every step stays within the rate
-        limits. The last step applies the solution itself (verified in ``_accept``);
-        an intermediate command is verified exactly (:meth:`_verified`) and, if it fails,
-        the current (verified) command is held and the next step solves anew. Returns
-        whether the command moved."""
+    def _advance(self, fraction: float) -> bool:
+        """Move the command ``fraction`` of the way towards the last accepted solution
+        (``self._goal``), so every step stays within the rate limits; ``fraction = 1``
+        applies the solution itself (verified in ``_accept``). An intermediate command
+        is verified exactly (:meth:`_verified`) and, if it fails, the current (verified)
+        command is held and the next step solves anew. Returns whether the command
+        moved."""
         theta, scales, shift, centre, targets, clear = self._goal
-        if self._left > 1:
-            f = 1.0 / self._left
+        if fraction < 1.0:
+            f = fraction
             theta = self.theta + f * (theta - self.theta)
             scales = self.scales + f * (scales - self.scales)
             shift = self.shift + f * (shift - self.shift)
             centre = self.centre + f * (centre - self.centre)
             checked = self._verified(centre, theta, scales)
             if checked is None:
-                self._left = 0
+                self._t_goal = -math.inf
                 self.prev = None  # relinearise about the command actually held
                 self.interp_holds += 1
                 return False
             targets, clear = checked
         self.theta, self.scales, self.shift = theta, scales, shift
         self.centre, self.targets_all, self.target_clear = centre, targets, clear
-        self._left -= 1
         return True
 
-    def _command(self) -> LeaderCommand:
+    def _result(self, positions: np.ndarray) -> Command:
         nl = self.n_leaders
         s_par, s_perp = float(self.scales[0]), float(self.scales[-1])
-        return LeaderCommand(
+        st = self._status
+        return Command(
             self.targets_all[:nl].copy(), self.centre.copy(), float(self.theta), s_par,
-            s_perp, int(self.index),
+            s_perp, self._done(positions), st.blocked, st.reason, int(self.index),
         )  # fmt: skip
 
     def _block(self, reason: str) -> None:
@@ -518,11 +514,6 @@ class MpcController(Controller):
     def path_done(self) -> bool:
         """True once the centre is at the end of the path."""
         return self.sigma >= self.length
-
-    @property
-    def status(self) -> ControllerStatus:
-        """Blocked (with the reason) or not."""
-        return self._status
 
     def stats(self) -> dict:
         """``solve_time_ms`` (median, p99, max over the steps that solve the QP: data
@@ -559,6 +550,6 @@ class MpcController(Controller):
             "max_robot_deviation_m": float(self.max_robot_deviation),
             "min_lag_bound_clearance_m": float(self.min_lag_bound),
             "lag_throttled_steps": int(self.throttled_steps),
-            "path_planner": getattr(self, "_planner_used", "given"),
+            "path_planner": self.path_planner,
             "blocked_reason": self._status.reason,
         }

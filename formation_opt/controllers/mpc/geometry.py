@@ -8,41 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Directions sampled when looking for the formation's narrowest side.
-_N_DIRECTIONS = 360
-
-
-def formation_offsets(nominal: np.ndarray, n_leaders: int) -> np.ndarray:
-    """Every robot's nominal offset from the nominal leader centroid, ``(N, 2)`` (m).
-
-    All N robots' targets are the affine image ``c + R(θ) S r_i`` of these offsets: the
-    followers' targets ``G p_l`` are that same image because ``L r = 0`` is invariant
-    under affine maps (algorithm.md §1).
-    """
-    r = np.asarray(nominal, dtype=float)
-    return r - r[:n_leaders].mean(axis=0)
-
-
-def min_half_width(offsets: np.ndarray) -> float:
-    """Smallest one-sided extent of the formation about its leader centroid (m).
-
-    ``min over unit u of max_i |u · r_i|``: the formation placed on a path, rotated to
-    its best heading, reaches at least this far to one side of the path.
-    """
-    ang = np.linspace(0.0, np.pi, _N_DIRECTIONS, endpoint=False)
-    u = np.column_stack([np.cos(ang), np.sin(ang)])
-    return float(np.abs(offsets @ u.T).max(axis=0).min())
-
-
-def plan_inflation(offsets: np.ndarray, s_min: float, robot_radius: float, margin: float) -> float:
-    """Obstacle inflation for planning the mpc path (m): the formation's smallest
-    half-width at ``s_min`` plus ``robot_radius + margin``.
-
-    A path planned against obstacles inflated by this never threads a gap that no
-    formation within the scale bounds can pass.
-    """
-    return s_min * min_half_width(offsets) + robot_radius + margin
-
 
 def reach(offsets: np.ndarray, s_max: float, tube: float, need: float) -> float:
     """Farthest any target can be from the path point it is placed about (m), plus the
@@ -60,16 +25,6 @@ def candidate_obstacles(
         return np.zeros(0, dtype=np.int64)
     d = np.linalg.norm(preview[:, None, :] - centres[None], axis=-1) - radii[None]
     return np.flatnonzero((d <= distance).any(axis=0))
-
-
-def affine_image(
-    centre: np.ndarray, offsets: np.ndarray, theta: float, s_par: float, s_perp: float
-) -> np.ndarray:
-    """``centre + R(θ) diag(s_par, s_perp) offsets`` for offsets ``(K, 2)`` (m)."""
-    c, s = np.cos(theta), np.sin(theta)
-    x = offsets[:, 0] * s_par
-    y = offsets[:, 1] * s_perp
-    return np.column_stack([centre[0] + c * x - s * y, centre[1] + s * x + c * y])
 
 
 def exact_clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> float:

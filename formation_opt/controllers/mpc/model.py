@@ -31,6 +31,8 @@ import casadi as ca
 import numba
 import numpy as np
 
+from formation_opt.affine import affine_image_kernel
+
 #: Added under the square root of a distance so its derivative stays finite (m²).
 _DIST_EPS = 1e-12
 
@@ -258,15 +260,4 @@ def shifted_plan(prev: np.ndarray, applied: np.ndarray, f: float, s_min: float,
     return out
 
 
-@numba.njit(cache=True)
-def affine_points(cx: float, cy: float, offsets: np.ndarray, theta: float, s_par: float,
-                  s_perp: float) -> np.ndarray:  # fmt: skip
-    """``c + R(θ) diag(s_par, s_perp) r_i`` for offsets ``(K, 2)`` (m): the compiled
-    ``geometry.affine_image``."""
-    c, s = math.cos(theta), math.sin(theta)
-    out = np.empty((offsets.shape[0], 2))
-    for i in range(offsets.shape[0]):
-        x, y = offsets[i, 0] * s_par, offsets[i, 1] * s_perp
-        out[i, 0] = cx + c * x - s * y
-        out[i, 1] = cy + s * x + c * y
-    return out
+affine_points = affine_image_kernel

@@ -58,7 +58,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from formation_opt.controllers.mpc.model import clearance_rows
-from formation_opt.scenario import Scenario
+from formation_opt.settings import MpcSettings
 
 #: Quadratic weight of the slack relative to its linear penalty (1/m).
 SOFT_QUADRATIC = 0.01
@@ -71,7 +71,7 @@ QP_BACKOFF = 1e-3
 class QpConfig:
     """Everything about the QP that is fixed for a run (units in the names' docs).
 
-    Built from a scenario with :meth:`from_scenario`.
+    Built from the controller settings with :meth:`from_settings`.
     """
 
     horizon: int
@@ -80,11 +80,8 @@ class QpConfig:
     nonuniform: bool
     envelope: bool
     dt: float
-    """Control period: the time between two QP solves, ``period_steps · control.dt``
-    (s)."""
-    period_steps: int
-    """Simulator steps per QP solve (``affine.control_period / control.dt``, rounded,
-    at least 1)."""
+    """Control period: the time between two QP solves (s); the rate windows of step 0
+    span this time."""
     h: float
     """Horizon step (s)."""
     theta_rate: float
@@ -108,17 +105,17 @@ class QpConfig:
     """Exact-penalty weight of the predicted steps' clearance slack (per metre)."""
 
     @classmethod
-    def from_scenario(cls, sc: Scenario) -> QpConfig:
-        """The QP configuration of ``sc``."""
-        a = sc.affine
-        k = max(1, round((a.control_period or sc.control.dt) / sc.control.dt))
+    def from_settings(
+        cls, a: MpcSettings, n_robots: int, k_dmax: float, robot_radius: float
+    ) -> QpConfig:
+        """The QP configuration of an :class:`~formation_opt.settings.MpcSettings`."""
         return cls(
-            horizon=a.horizon, n_robots=sc.n_robots, slots=a.obstacle_slots,
-            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, dt=k * sc.control.dt, period_steps=k,
+            horizon=a.horizon, n_robots=n_robots, slots=a.obstacle_slots,
+            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, dt=a.control_period,
             h=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
             shift_rate=a.shift_rate_max, s_min=a.s_min, s_max=a.s_max, tube=a.tube,
-            trust=a.theta_trust, need=sc.formation.robot_radius + a.margin + a.lag_allowance,
-            k_dmax=sc.k_dmax,
+            trust=a.theta_trust, need=robot_radius + a.margin + a.lag_allowance,
+            k_dmax=k_dmax,
             w_heading=a.w_heading, w_scale=a.w_scale, w_shift=a.w_shift,
             w_dtheta=a.w_dtheta, w_dscale=a.w_dscale, w_dshift=a.w_dshift, w_soft=a.w_soft,
         )  # fmt: skip
