@@ -1,12 +1,64 @@
 """formation-opt: obstacle avoidance of multi-robot affine formations.
 
-Data flows one way: scenario file → :class:`~formation_opt.scenario.Scenario` → APF path →
-controller → :func:`~formation_opt.simulator.simulate` → :class:`SimResult` → metrics,
-outputs, figures.
+Two layers:
+
+- the **core** works on plain numpy arrays and small frozen settings, with no files:
+  :class:`Formation`, :class:`Obstacles`, the planners, the leader controllers
+  (:class:`HeuristicController`, :class:`MpcController`), the distributed
+  :class:`FollowerLaw`, the :class:`SafetyFilter` and the robot models
+  (:func:`unicycle_command`);
+- the **application** reads scenario files (:func:`load_scenario`), builds the core
+  objects from them (:func:`make_controller`), simulates, writes outputs and runs
+  studies, through the same calls a user makes from a robot loop.
+
+Data flows one way: scenario file → :class:`~formation_opt.scenario.Scenario` → core
+objects → :func:`~formation_opt.simulator.simulate` → metrics, outputs, figures.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from formation_opt.controllers import Command, HeuristicController
+from formation_opt.dynamics import FollowerLaw
+from formation_opt.formation import Formation
+from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import Scenario, load_scenario
+from formation_opt.settings import HeuristicSettings, MpcSettings, PlannerSettings
 
-__version__ = "0.1.0"
+if TYPE_CHECKING:
+    from formation_opt.controllers.mpc import MpcController
 
-__all__ = ["Scenario", "__version__", "load_scenario"]
+__version__ = "0.2.0"
+
+#: Imported on first use: the optimised controller loads CasADi and the QP solvers.
+_LAZY = {
+    "MpcController": ("formation_opt.controllers.mpc", "MpcController"),
+    "make_controller": ("formation_opt.build", "make_controller"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(module), attr)
+    raise AttributeError(f"module 'formation_opt' has no attribute {name!r}")
+
+
+__all__ = [
+    "Command",
+    "FollowerLaw",
+    "Formation",
+    "HeuristicController",
+    "HeuristicSettings",
+    "MpcController",
+    "MpcSettings",
+    "Obstacles",
+    "PlannerSettings",
+    "Scenario",
+    "__version__",
+    "load_scenario",
+    "make_controller",
+]

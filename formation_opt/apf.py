@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_opt.scenario import ApfSettings
+from formation_opt.settings import PlannerSettings
 
 #: ρ is clamped to this (m) so a point on or inside an edge gets a finite, huge push out.
 RHO_FLOOR = 1e-3
@@ -57,7 +57,7 @@ def apf_force(
     goal: np.ndarray,
     centres: np.ndarray,
     radii: np.ndarray,
-    settings: ApfSettings,
+    settings: PlannerSettings,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Attractive and total repulsive force at ``p``.
 
@@ -95,7 +95,7 @@ def plan_path(
     goal: np.ndarray | tuple[float, float],
     centres: np.ndarray,
     radii: np.ndarray,
-    settings: ApfSettings,
+    settings: PlannerSettings,
 ) -> ApfPath:
     """Plan the centroid path from ``start`` to ``goal`` (m) with stall escapes.
 

@@ -329,7 +329,12 @@ class MpcController(Controller):
         elif t_prev < self._t_goal - TIME_EPS:
             # between two solves: one verified step towards the accepted solution; the
             # progress it makes was booked when the solution was accepted
-            self._advance(_fraction(elapsed, self._t_goal - t_prev))
+            if t < self._t_goal - TIME_EPS:
+                self._advance(_fraction(elapsed, self._t_goal - t_prev))
+            elif self._advance(1.0) and t - self._t_goal > TIME_EPS:
+                # the call came after the solution's time: solve on from that time, so
+                # no elapsed time is lost between solves
+                self._solve_step(t, t - self._t_goal, positions, phi, False)
         else:
             self._solve_step(t, elapsed, positions, phi, first)
         block_time = self.settings.block_time
@@ -345,8 +350,10 @@ class MpcController(Controller):
     def _solve_step(
         self, t: float, elapsed: float, positions: np.ndarray, phi: float, first: bool
     ) -> None:
-        """Solve for the command at the end of the interval that started at the previous
-        call and lasts ``span`` = max(control_period, elapsed) (at most horizon_dt)."""
+        """Solve for the command at the end of the interval that started ``elapsed``
+        seconds ago (at the previous call, or when the previous solution was reached)
+        and lasts ``span`` = max(control_period, elapsed), at most horizon_dt; apply the
+        share of it that ``elapsed`` covers."""
         self._solving = True
         span = min(max(self.cfg.dt, elapsed), self.cfg.h)
         p_cm = positions[: self.n_leaders].mean(axis=0)
