@@ -131,7 +131,7 @@ def test_formation_api():
     assert f.neighbours(0) == []
     pl = f.nominal[:3] * 2.0 + [5.0, -1.0]  # an affine image of the leaders
     np.testing.assert_allclose(f.follower_targets(pl), f.nominal[3:] * 2.0 + [5.0, -1.0])
-    pos = np.vstack([pl, f.follower_targets(pl) + [0.3, 0.4]])
+    pos = np.vstack([pl, f.follower_targets(pl) + np.array([0.3, 0.4])])
     assert f.formation_error(pos) == pytest.approx(0.5)
     g = fo.Formation.grid(20)
     assert g.n_robots == 20
