@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import time
 
 import casadi as ca
@@ -29,7 +30,7 @@ import numpy as np
 
 from formation_opt.build import make_controller
 from formation_opt.controllers.mpc import MpcController
-from formation_opt.controllers.mpc.model import casadi_target
+from formation_opt.controllers.mpc.casadi_model import casadi_target
 from formation_opt.formations import grid_formation
 from formation_opt.random_field import random_scenario
 from formation_opt.scenario import load_scenario
@@ -72,6 +73,24 @@ def _capture(c: MpcController, out: list, every: int = 10, limit: int = 150) -> 
     out.append(c)  # first entry: the controller (layout and offsets)
 
 
+def targets_horizon(lin: np.ndarray, preview: np.ndarray, tangents: np.ndarray,
+                    offsets: np.ndarray) -> np.ndarray:  # fmt: skip
+    """Targets ``(H, N, 2)`` (m) at the points ``lin (H, 5)`` of z."""
+    h, n = lin.shape[0], offsets.shape[0]
+    out = np.empty((h, n, 2))
+    for k in range(h):
+        th, a, b, al, be = lin[k, 0], lin[k, 1], lin[k, 2], lin[k, 3], lin[k, 4]
+        c, s = math.cos(th), math.sin(th)
+        tx, ty = tangents[k, 0], tangents[k, 1]
+        bx = preview[k, 0] + al * tx - be * ty
+        by = preview[k, 1] + al * ty + be * tx
+        for i in range(n):
+            vx, vy = a * offsets[i, 0], b * offsets[i, 1]
+            out[k, i, 0] = bx + c * vx - s * vy
+            out[k, i, 1] = by + s * vx + c * vy
+    return out
+
+
 class IpoptBaseline:
     """The nonlinear step problem of a layout, built once (see module docstring)."""
 
@@ -112,7 +131,6 @@ class IpoptBaseline:
         h, n, sl = cfg.horizon, cfg.n_robots, cfg.slots
         lin5 = lay.to_lin5(st.lin)
         # the QP's obstacle slots: the `sl` nearest candidates of each robot at z̄
-        from formation_opt.controllers.mpc.model import targets_horizon
 
         tg = targets_horizon(lin5, st.preview, st.tangents, lay.offsets)
         obs = np.zeros((h * n * sl, 3))

@@ -35,11 +35,3 @@ class ScenarioError(FormationOptError, ValueError):
 
 class FormationGraphError(ScenarioError):
     """The formation's nominal shape or graph cannot realise affine formations."""
-
-
-class PlanningError(FormationOptError, RuntimeError):
-    """The path planner could not produce a path (the goal is unreachable)."""
-
-
-class SolverError(FormationOptError, RuntimeError):
-    """A QP solver is missing or failed in a way the controller cannot handle."""

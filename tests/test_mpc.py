@@ -17,8 +17,9 @@ from hypothesis import strategies as st
 from formation_opt.affine import affine_image
 from formation_opt.build import formation_of, make_controller
 from formation_opt.controllers.mpc.backends import DaqpBackend, OsqpBackend
+from formation_opt.controllers.mpc.casadi_model import casadi_row_function
 from formation_opt.controllers.mpc.geometry import exact_clearance
-from formation_opt.controllers.mpc.model import casadi_row_function, clearance_rows
+from formation_opt.controllers.mpc.model import clearance_rows
 from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import load_scenario, scenario_from_dict
 from formation_opt.simulator import initial_positions, simulate
@@ -130,8 +131,8 @@ def test_infeasible_layout_is_rejected():
     for k in range(n):
         cmd = c.step(k * sc.control.dt, p, np.zeros_like(p))
         np.testing.assert_array_equal(c.targets_all, before)
-    assert c.qp_failures >= 5
-    assert c.held_steps >= 5
+    assert c.counters.qp_failures >= 5
+    assert c.counters.held_steps >= 5
     assert cmd.blocked and c.status.blocked
     assert "no progress" in cmd.reason
 

@@ -53,6 +53,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -104,6 +105,53 @@ def _compile_kernels() -> None:
         shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
         shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
     affine_points(0.0, 0.0, z2, 0.0, 1.0, 1.0)
+
+
+@dataclass
+class MpcCounters:
+    """What the controller counts and measures over a run (reported by ``stats()``)."""
+
+    step_ms: list[float] = field(default_factory=list)
+    """Wall time of every call (ms)."""
+    solve_ms: list[float] = field(default_factory=list)
+    """Wall time of the calls that solved the QP (ms)."""
+    iters: list[int] = field(default_factory=list)
+    """Solver iterations of every solve."""
+    qp_failures: int = 0
+    """Solves whose point was not accepted."""
+    rescues: int = 0
+    """OSQP solves finished by the exact rescue."""
+    held_steps: int = 0
+    """Solving calls where every attempt failed (the last safe command held)."""
+    advance_refused: int = 0
+    """Failed attempts that wanted to advance along the path."""
+    fallback_steps: int = 0
+    """Accepted solves that needed the step-0-only fallback."""
+    interp_holds: int = 0
+    """Interpolated commands that failed their exact check (held instead)."""
+    throttled_steps: int = 0
+    """Calls at which the lag governor slowed the targets."""
+    max_deviation: float = 0.0
+    """Largest follower distance from its target after settle_time (m)."""
+    max_robot_deviation: float = 0.0
+    """Largest robot distance from its target after settle_time (m)."""
+    min_lag_bound: float = math.inf
+    """Smallest lower bound of a robot's clearance, C_i − ‖p_i − x_i‖ − radius (m)."""
+    last_status: str = ""
+    """Why the last failed solve failed."""
+
+
+@dataclass(frozen=True)
+class AcceptedCommand:
+    """A verified command: θ (rad), scales, shift (m, world frame), centre (m), and
+    the targets ``(N, 2)`` of all robots with their exact clearances ``(N,)`` (m)."""
+
+    theta: float
+    scales: np.ndarray
+    shift: np.ndarray
+    centre: np.ndarray
+    targets: np.ndarray
+    clearances: np.ndarray
 
 
 #: Two call times closer than this are the same instant (s).
@@ -166,13 +214,13 @@ class MpcController(Controller):
         self.radius = f.robot_radius
         self.allowance = a.lag_allowance
         self.reach = reach(self.offsets, self.cfg.s_max, self.cfg.tube, self.cfg.need) + (
-            self.cfg.s_rate * self.cfg.h * self.cfg.horizon
+            self.cfg.s_rate * self.cfg.horizon_dt * self.cfg.horizon
         )
         self.settle = a.settle_time
         self.theta = 0.0
         self._scale_profile()
         h = self.cfg.horizon
-        self._step_ahead = np.arange(h) * self.cfg.h * self.speed  # arc length ahead (m)
+        self._step_ahead = np.arange(h) * self.cfg.horizon_dt * self.speed  # arc length ahead (m)
         # applied command: θ, scale(s), world shift
         self.theta = 0.0
         s0 = min(max(1.0, a.s_min), a.s_max)  # nominal shape, or the bound nearest to it
@@ -185,13 +233,11 @@ class MpcController(Controller):
         self.target_clear = robot_clearances(self.targets_all, self.centres, self.radii)
         self.t_wait: float | None = None  # since when the lag governor has been waiting
         self.prev: np.ndarray | None = None  # (H, nvk) previous solution
-        self._goal: tuple | None = None  # last accepted command (θ, s, shift, c, x, C)
+        self._goal: AcceptedCommand | None = None  # the last accepted solution
         self._t_goal = -math.inf  # when the command reaches _goal (s)
         self._solving = False
-        self.solve_ms: list[float] = []
-        self.interp_holds = 0
+        self.counters = MpcCounters()
         self._no_plan = np.zeros((0, self.layout.nvk))
-        self._h = h
         self.t_progress = 0.0
         worst = int(np.argmin(self.target_clear)) if len(self.target_clear) else -1
         if worst >= 0 and self.target_clear[worst] - self.radius < a.margin:
@@ -203,18 +249,6 @@ class MpcController(Controller):
                 f"{self.target_clear[worst] - self.radius:.3f} m < margin {a.margin:g} m "
                 "from an obstacle; move the start"
             )
-        self.step_ms: list[float] = []
-        self.iters: list[int] = []
-        self.qp_failures = 0
-        self.rescues = 0
-        self.held_steps = 0
-        self.advance_refused = 0
-        self.fallback_steps = 0
-        self.max_deviation = 0.0
-        self.max_robot_deviation = 0.0
-        self.min_lag_bound = math.inf
-        self.throttled_steps = 0
-        self.last_status = ""
 
     def _scale_profile(self) -> None:
         """The cost's scale reference along the path: the largest scales at which the
@@ -271,26 +305,30 @@ class MpcController(Controller):
         """Leader targets for the measured ``positions`` (see module docstring)."""
         t0 = time.perf_counter()
         if self._t_last is None:
-            elapsed = self.settings.dt or self.cfg.dt
+            elapsed = self.settings.dt or self.cfg.period
         else:
             elapsed = t - self._t_last
         dev = np.linalg.norm(positions - self.targets_all, axis=1)
         bound = self.target_clear - dev - self.radius  # lower bound of the robots' clearance
-        self.min_lag_bound = min(self.min_lag_bound, float(bound.min(initial=math.inf)))
+        self.counters.min_lag_bound = min(
+            self.counters.min_lag_bound, float(bound.min(initial=math.inf))
+        )
         if t >= self.settle:
-            self.max_deviation = max(
-                self.max_deviation, float(dev[self.n_leaders :].max(initial=0.0))
+            self.counters.max_deviation = max(
+                self.counters.max_deviation, float(dev[self.n_leaders :].max(initial=0.0))
             )
-            self.max_robot_deviation = max(self.max_robot_deviation, float(dev.max()))
+            self.counters.max_robot_deviation = max(
+                self.counters.max_robot_deviation, float(dev.max())
+            )
         if not self._status.blocked:
             if not self.path.reached:
                 self._block(f"no passage for the formation at s_min: {self.path.reason}")
             elif elapsed > TIME_EPS or self._t_last is None:
                 self._step(t, elapsed, positions, self._throttle(dev))
         ms = (time.perf_counter() - t0) * 1e3
-        self.step_ms.append(ms)
+        self.counters.step_ms.append(ms)
         if self._solving:
-            self.solve_ms.append(ms)
+            self.counters.solve_ms.append(ms)
             self._solving = False
         return self._result(positions)
 
@@ -301,7 +339,7 @@ class MpcController(Controller):
         slack = float((self.target_clear - self.need0 - dev).min(initial=math.inf))
         phi = min(max(slack / self.allowance, 0.0), 1.0)
         if phi < 1.0:
-            self.throttled_steps += 1
+            self.counters.throttled_steps += 1
         return phi
 
     def _progress(self, t: float, advanced: bool, waiting: bool) -> None:
@@ -342,8 +380,8 @@ class MpcController(Controller):
             self._block(
                 f"no progress for {block_time:g} s at arc length "
                 f"{self.sigma:.2f} of {self.length:.2f} m (path index {self.index}, "
-                f"t = {t:.2f} s; {self.qp_failures} failed QP solves, last failure: "
-                f"{self.last_status or 'none'}): no safe formation within the bounds moves on "
+                f"t = {t:.2f} s; {self.counters.qp_failures} failed QP solves, last failure: "
+                f"{self.counters.last_status or 'none'}): no safe formation within the bounds moves on "
                 "along the path"
             )
 
@@ -355,7 +393,7 @@ class MpcController(Controller):
         and lasts ``span`` = max(control_period, elapsed), at most horizon_dt; apply the
         share of it that ``elapsed`` covers."""
         self._solving = True
-        span = min(max(self.cfg.dt, elapsed), self.cfg.h)
+        span = min(max(self.cfg.period, elapsed), self.cfg.horizon_dt)
         p_cm = positions[: self.n_leaders].mean(axis=0)
         new = self.sigma if first else min(self.sigma + phi * self.speed * span, self.length)
         attempts = [(new, False, False), (new, False, True)]
@@ -363,28 +401,28 @@ class MpcController(Controller):
             attempts.append((self.sigma, False, True))
         attempts.append((self.sigma, True, True))
         accepted = None
-        windows = phi * span / self.cfg.dt
+        windows = phi * span / self.cfg.period
         for sigma, short, soft in attempts:
             st = self._state(sigma, p_cm, windows, span)
             st.short, st.soft = short, soft
             data = self.layout.build(st)
             res = self.backend.solve(data)
-            self.iters.append(res.iterations)
-            self.rescues += res.rescued
+            self.counters.iters.append(res.iterations)
+            self.counters.rescues += res.rescued
             accepted = self._accept(res, data, st, span)
             if accepted is not None:
                 break
-            self.qp_failures += 1
+            self.counters.qp_failures += 1
             if sigma != self.sigma:
-                self.advance_refused += 1
+                self.counters.advance_refused += 1
         if accepted is None:
-            self.held_steps += 1
+            self.counters.held_steps += 1
             self.prev = None
         else:
             self._t_goal = t - elapsed + span
             self._advance(_fraction(elapsed, span))
             if short:
-                self.fallback_steps += 1
+                self.counters.fallback_steps += 1
                 self.prev = None
             else:
                 self.prev = accepted
@@ -401,8 +439,8 @@ class MpcController(Controller):
         arc length ``sigma`` (m); ``windows`` scales step 0's rate windows (the lag
         governor's φ times span / control_period), ``span`` the time the step covers
         (s; default control_period)."""
-        span = self.cfg.dt if span is None else span
-        h = self._h
+        span = self.cfg.period if span is None else span
+        h = self.cfg.horizon
         sig = sigma + self._step_ahead
         # points, tangents and heading references (the path's tangent, unwrapped): the
         # compiled equivalent of point() / tangent() / _wrap_near
@@ -419,7 +457,7 @@ class MpcController(Controller):
         prev = self.prev if self.prev is not None and h > 1 else self._no_plan
         if prev is self._no_plan and h > 1:
             prev = np.tile(applied, (h, 1))
-        lin = shifted_plan(prev, applied, min(span / self.cfg.h, 1.0),
+        lin = shifted_plan(prev, applied, min(span / self.cfg.horizon_dt, 1.0),
                            self.cfg.s_min, self.cfg.s_max, self.cfg.tube)  # fmt: skip
         cand = near_obstacles(preview, self.centres, self.radii, self.reach)
         sref = np.column_stack([np.interp(sig, self.arc, col) for col in self.scale_ref_profile.T])
@@ -432,12 +470,12 @@ class MpcController(Controller):
     def _accept(self, res: QpResult, data: QpData, st: StepState, span: float) -> np.ndarray | None:
         """The solution ``(H, nvk)`` if it passes every check, applied; else None."""
         if not res.ok or res.dz is None or not np.all(np.isfinite(res.dz)):
-            self.last_status = res.status
+            self.counters.last_status = res.status
             return None
         lay = self.layout
         if row_violation(data.a_csc, lay.csc_indices, lay.csc_indptr, res.dz, data.l,
                          data.u) > ROW_TOLERANCE:  # fmt: skip
-            self.last_status = f"{res.status}, rows violated"
+            self.counters.last_status = f"{res.status}, rows violated"
             return None
         z = self.layout.unflatten(data.z_lin + res.dz)
         cfg, ns = self.cfg, self.layout.n_scale
@@ -454,7 +492,7 @@ class MpcController(Controller):
         checked = self._verified(centre, theta, scales)
         if checked is None:
             return None
-        self._goal = (theta, scales, shift, centre, *checked)
+        self._goal = AcceptedCommand(theta, scales, shift, centre, *checked)
         return z
 
     def _verified(
@@ -469,12 +507,12 @@ class MpcController(Controller):
         targets = affine_points(centre[0], centre[1], self.offsets, theta, s_par, s_perp)
         clear = nearest_edge(targets, self.centres, self.radii)
         if clear.min(initial=math.inf) < cfg.need - CLEARANCE_TOLERANCE:
-            self.last_status = "exact clearance violated"
+            self.counters.last_status = "exact clearance violated"
             return None
         if cfg.envelope:
             d = exact_clearance(centre[None], self.centres, self.radii)
             if d < cfg.k_dmax * max(s_par, s_perp) - 1e-6:
-                self.last_status = "envelope violated"
+                self.counters.last_status = "envelope violated"
                 return None
         return targets, clear
 
@@ -485,7 +523,9 @@ class MpcController(Controller):
         is verified exactly (:meth:`_verified`) and, if it fails, the current (verified)
         command is held and the next step solves anew. Returns whether the command
         moved."""
-        theta, scales, shift, centre, targets, clear = self._goal
+        g = self._goal
+        theta, scales, shift, centre = g.theta, g.scales, g.shift, g.centre
+        targets, clear = g.targets, g.clearances
         if fraction < 1.0:
             f = fraction
             theta = self.theta + f * (theta - self.theta)
@@ -496,7 +536,7 @@ class MpcController(Controller):
             if checked is None:
                 self._t_goal = -math.inf
                 self.prev = None  # relinearise about the command actually held
-                self.interp_holds += 1
+                self.counters.interp_holds += 1
                 return False
             targets, clear = checked
         self.theta, self.scales, self.shift = theta, scales, shift
@@ -527,9 +567,9 @@ class MpcController(Controller):
         build, solve and checks), ``step_time_ms`` (the same over every controller step,
         including the cheap steps between solves when ``affine.control_period`` is longer
         than ``control.dt``), ``qp_failures`` and diagnostics."""
-        ms = np.asarray(self.step_ms) if self.step_ms else np.zeros(1)
-        qs = np.asarray(self.solve_ms) if self.solve_ms else np.zeros(1)
-        it = np.asarray(self.iters) if self.iters else np.zeros(1)
+        ms = np.asarray(self.counters.step_ms) if self.counters.step_ms else np.zeros(1)
+        qs = np.asarray(self.counters.solve_ms) if self.counters.solve_ms else np.zeros(1)
+        it = np.asarray(self.counters.iters) if self.counters.iters else np.zeros(1)
         return {
             "solve_time_ms": {
                 "median": float(np.median(qs)),
@@ -541,22 +581,22 @@ class MpcController(Controller):
                 "p99": float(np.percentile(ms, 99)),
                 "max": float(ms.max()),
             },
-            "qp_steps": len(self.solve_ms),
-            "control_period_s": float(self.cfg.dt),
-            "interp_holds": int(self.interp_holds),
-            "qp_failures": int(self.qp_failures),
-            "qp_rescues": int(self.rescues),
-            "qp_advance_refused": int(self.advance_refused),
-            "qp_held_steps": int(self.held_steps),
-            "qp_fallback_steps": int(self.fallback_steps),
+            "qp_steps": len(self.counters.solve_ms),
+            "control_period_s": float(self.cfg.period),
+            "interp_holds": int(self.counters.interp_holds),
+            "qp_failures": int(self.counters.qp_failures),
+            "qp_rescues": int(self.counters.rescues),
+            "qp_advance_refused": int(self.counters.advance_refused),
+            "qp_held_steps": int(self.counters.held_steps),
+            "qp_fallback_steps": int(self.counters.fallback_steps),
             "qp_iterations": {"median": float(np.median(it)), "max": int(it.max())},
             "qp_solver": self.backend.name,
             "qp_variables": int(self.layout.n_var),
             "qp_rows": int(self.layout.n_rows),
-            "max_follower_deviation_m": float(self.max_deviation),
-            "max_robot_deviation_m": float(self.max_robot_deviation),
-            "min_lag_bound_clearance_m": float(self.min_lag_bound),
-            "lag_throttled_steps": int(self.throttled_steps),
+            "max_follower_deviation_m": float(self.counters.max_deviation),
+            "max_robot_deviation_m": float(self.counters.max_robot_deviation),
+            "min_lag_bound_clearance_m": float(self.counters.min_lag_bound),
+            "lag_throttled_steps": int(self.counters.throttled_steps),
             "path_planner": self.path_planner,
             "blocked_reason": self._status.reason,
         }

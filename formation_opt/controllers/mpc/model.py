@@ -16,18 +16,18 @@ outside the circle, so a point satisfying it is collision-free (convex inner
 approximation). Linearised in z about z̄ the row is
 ``ν·J Δz ≥ R + need − ‖x̄ − c‖``.
 
-:func:`casadi_row_function` is the reference model (CasADi symbolics and automatic
-derivatives; also used by the IPOPT baseline). The loop evaluates the same formulas with
-the compiled kernel :func:`clearance_rows`, because a mapped CasADi ``SX`` function
-costs ≈ 0.27 ms for the 210 rows at N = 7 (≈ 1.8 ms at N = 50), more than the whole
-step budget; ``tests/test_mpc_model.py`` checks the two agree.
+:func:`~formation_opt.controllers.mpc.casadi_model.casadi_row_function` is the
+reference model (CasADi symbolics and automatic derivatives). The loop evaluates the
+same formulas with the compiled kernel :func:`clearance_rows`, checked against the
+CasADi model in the test suite, because evaluating the CasADi model costs more than the
+10 % of a step it may take (measured by ``benchmarks/bench_api.py``; numbers in the
+README). CasADi is therefore not imported at run time.
 """
 
 from __future__ import annotations
 
 import math
 
-import casadi as ca
 import numba
 import numpy as np
 
@@ -35,48 +35,6 @@ from formation_opt.affine import affine_image_kernel
 
 #: Added under the square root of a distance so its derivative stays finite (m²).
 _DIST_EPS = 1e-12
-
-
-def casadi_target(
-    z: ca.SX | ca.MX, centre: ca.SX | ca.MX, tangent: ca.SX | ca.MX, offset: ca.SX | ca.MX
-) -> ca.SX | ca.MX:
-    """Symbolic target ``x(z)`` of one robot (see module docstring)."""
-    th, a, b, al, be = z[0], z[1], z[2], z[3], z[4]
-    normal = ca.vertcat(-tangent[1], tangent[0])
-    c, s = ca.cos(th), ca.sin(th)
-    vx, vy = a * offset[0], b * offset[1]
-    return centre + al * tangent + be * normal + ca.vertcat(c * vx - s * vy, s * vx + c * vy)
-
-
-def casadi_row_function() -> ca.Function:
-    """CasADi ``Function`` ``(z̄ (5), geometry (9)) -> (gradient (5), slack)`` of one
-    clearance row, geometry = ``(P (2), t (2), r (2), c (2), R)``; slack = ‖x̄ − c‖ − R."""
-    z = ca.SX.sym("z", 5)
-    geo = ca.SX.sym("geo", 9)
-    x = casadi_target(z, geo[0:2], geo[2:4], geo[4:6])
-    d = x - geo[6:8]
-    dist = ca.sqrt(ca.dot(d, d) + _DIST_EPS)
-    grad = ca.mtimes((d / dist).T, ca.jacobian(x, z)).T
-    return ca.Function("clearance_row", [z, geo], [grad, dist - geo[8]])
-
-
-@numba.njit(cache=True)
-def targets_horizon(lin: np.ndarray, preview: np.ndarray, tangents: np.ndarray,
-                    offsets: np.ndarray) -> np.ndarray:  # fmt: skip
-    """Targets ``(H, N, 2)`` (m) at the points ``lin (H, 5)`` of z."""
-    h, n = lin.shape[0], offsets.shape[0]
-    out = np.empty((h, n, 2))
-    for k in range(h):
-        th, a, b, al, be = lin[k, 0], lin[k, 1], lin[k, 2], lin[k, 3], lin[k, 4]
-        c, s = math.cos(th), math.sin(th)
-        tx, ty = tangents[k, 0], tangents[k, 1]
-        bx = preview[k, 0] + al * tx - be * ty
-        by = preview[k, 1] + al * ty + be * tx
-        for i in range(n):
-            vx, vy = a * offsets[i, 0], b * offsets[i, 1]
-            out[k, i, 0] = bx + c * vx - s * vy
-            out[k, i, 1] = by + s * vx + c * vy
-    return out
 
 
 @numba.njit(cache=True)

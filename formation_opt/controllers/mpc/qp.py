@@ -79,10 +79,10 @@ class QpConfig:
     slots: int
     nonuniform: bool
     envelope: bool
-    dt: float
+    period: float
     """Control period: the time between two QP solves (s); the rate windows of step 0
     span this time."""
-    h: float
+    horizon_dt: float
     """Horizon step (s)."""
     theta_rate: float
     s_rate: float
@@ -111,8 +111,8 @@ class QpConfig:
         """The QP configuration of an :class:`~formation_opt.settings.MpcSettings`."""
         return cls(
             horizon=a.horizon, n_robots=n_robots, slots=a.obstacle_slots,
-            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, dt=a.control_period,
-            h=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
+            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, period=a.control_period,
+            horizon_dt=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
             shift_rate=a.shift_rate_max, s_min=a.s_min, s_max=a.s_max, tube=a.tube,
             trust=a.theta_trust, need=robot_radius + a.margin + a.lag_allowance,
             k_dmax=k_dmax,
@@ -209,14 +209,14 @@ class QpLayout:
         # the linearisation error of step 0's targets per robot, per unit |Δθ_0| (m/rad;
         # × φ with the throttle): |x(z̄+Δ) − x̄ − JΔ| ≤ ‖r_i‖ (0.51 s_max Δθ² + |Δθ| |Δs|)
         # ≤ ‖r_i‖ (0.51 s_max w_θ + w_s) |Δθ| within the windows w
-        dth = cfg.theta_rate * cfg.dt
-        ds = cfg.s_rate * cfg.dt
+        dth = cfg.theta_rate * cfg.period
+        ds = cfg.s_rate * cfg.period
         rn = np.linalg.norm(self.offsets, axis=1)
         self.lin_err0 = rn * (0.51 * cfg.s_max * dth + ds)
         # step 0's full rate windows (θ, scales, α, β) and the rate limits per horizon step
-        self.window = np.r_[dth, np.full(self.n_scale, ds), np.full(2, cfg.shift_rate * cfg.dt)]
+        self.window = np.r_[dth, np.full(self.n_scale, ds), np.full(2, cfg.shift_rate * cfg.period)]
         self.rate_lim = (
-            cfg.h
+            cfg.horizon_dt
             * np.r_[cfg.theta_rate, np.full(self.n_scale, cfg.s_rate), np.full(2, cfg.shift_rate)]
         )
         self._build_pattern()
