@@ -2,7 +2,10 @@
 
 The path is the paper's fixed-length gradient walk ``p ← p + Δ f/‖f‖`` with
 ``f = k_att (q_goal − p) + Σ_o k_obs (1/ρ − 1/μ) ρ⁻² ∇ρ`` (ρ: distance to the obstacle's
-edge, μ: influence range). Plain APF can stall in a local minimum or oscillate; the paper
+edge, minus ``inflate``; μ: influence range). The same formula holds for circles and
+convex polygons: ρ is measured to the nearest point of the edge and ∇ρ is the outward
+unit normal there (:meth:`formation_opt.obstacles.Obstacles.nearest_points`). The path is
+planned against the static obstacles only; moving circles are left to the controllers. Plain APF can stall in a local minimum or oscillate; the paper
 ignores that. Here a stall is detected (net progress over a window of steps below a
 fraction of the distance walked) and escaped by **boundary following**: the walk steps
 along the tangent of the repulsive field (around the obstacles, on the side that first
@@ -18,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import ApfSettings
 
 #: ρ is clamped to this (m) so a point on or inside an edge gets a finite, huge push out.
@@ -55,8 +59,7 @@ class ApfPath:
 def apf_force(
     p: np.ndarray,
     goal: np.ndarray,
-    centres: np.ndarray,
-    radii: np.ndarray,
+    obstacles: Obstacles,
     settings: ApfSettings,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Attractive and total repulsive force at ``p``.
@@ -65,8 +68,9 @@ def apf_force(
     ----------
     p, goal
         ``(2,)`` position and goal (m).
-    centres, radii
-        Obstacles ``(M, 2)``, ``(M,)`` (m); radii are grown by ``settings.inflate``.
+    obstacles
+        The obstacles (all of them, at their current positions); their edges are pushed
+        out by ``settings.inflate``.
     settings
         Gains k_att, k_obs and influence μ.
 
@@ -76,15 +80,14 @@ def apf_force(
         Two ``(2,)`` vectors (Eqs. 16 and 18).
     """
     f_att = settings.k_att * (goal - p)
-    if len(radii) == 0:
+    if obstacles.is_empty:
         return f_att, np.zeros(2)
-    diff = p - centres
-    dist = np.hypot(diff[:, 0], diff[:, 1])
-    rho = np.maximum(dist - radii - settings.inflate, RHO_FLOOR)
+    _, normal, signed = obstacles.nearest_points(p[None])
+    rho = np.maximum(signed[0] - settings.inflate, RHO_FLOOR)
     active = rho <= settings.influence
     if not active.any():
         return f_att, np.zeros(2)
-    grad = diff[active] / np.maximum(dist[active], 1e-12)[:, None]
+    grad = normal[0, active]
     r = rho[active]
     mag = settings.k_obs * (1.0 / r - 1.0 / settings.influence) / r**2
     return f_att, (mag[:, None] * grad).sum(axis=0)
@@ -93,8 +96,7 @@ def apf_force(
 def plan_path(
     start: np.ndarray | tuple[float, float],
     goal: np.ndarray | tuple[float, float],
-    centres: np.ndarray,
-    radii: np.ndarray,
+    obstacles: Obstacles,
     settings: ApfSettings,
 ) -> ApfPath:
     """Plan the centroid path from ``start`` to ``goal`` (m) with stall escapes.
@@ -103,8 +105,8 @@ def plan_path(
     ----------
     start, goal
         ``(2,)`` positions (m).
-    centres, radii
-        Obstacles ``(M, 2)`` and ``(M,)`` (m).
+    obstacles
+        The obstacles; only their static part (:meth:`Obstacles.static`) is used.
     settings
         The scenario's ``[apf]`` table.
 
@@ -115,6 +117,7 @@ def plan_path(
     """
     p = np.asarray(start, dtype=float).copy()
     q = np.asarray(goal, dtype=float)
+    obstacles = obstacles.static()
     step = settings.step
     window = settings.stall_window
     points = [p.copy()]
@@ -125,7 +128,7 @@ def plan_path(
         if np.linalg.norm(q - p) <= step:
             points.append(q.copy())
             return ApfPath(np.array(points), True, "", escapes)
-        f_att, f_rep = apf_force(p, q, centres, radii, settings)
+        f_att, f_rep = apf_force(p, q, obstacles, settings)
         f = f_att + f_rep
         norm = np.linalg.norm(f)
         stalled = norm < 1e-9
@@ -144,10 +147,10 @@ def plan_path(
                 )
             escapes += 1
             if side == 0.0:
-                side = _side_toward_goal(p, q, centres, radii, settings)
+                side = _side_toward_goal(p, q, obstacles, settings)
             else:
                 side = -side
-            p = _follow_boundary(p, q, centres, radii, settings, side, points)
+            p = _follow_boundary(p, q, obstacles, settings, side, points)
             since_escape = 0
             continue
         p = p + step * f / norm
@@ -165,21 +168,21 @@ def _tangent(f_rep: np.ndarray, side: float) -> np.ndarray:
     return t / np.linalg.norm(t)
 
 
-def _side_toward_goal(p, q, centres, radii, settings) -> float:
-    _, f_rep = apf_force(p, q, centres, radii, settings)
+def _side_toward_goal(p, q, obstacles, settings) -> float:
+    _, f_rep = apf_force(p, q, obstacles, settings)
     if np.linalg.norm(f_rep) < 1e-12:
         return 1.0
     return 1.0 if _tangent(f_rep, 1.0) @ (q - p) >= 0 else -1.0
 
 
-def _follow_boundary(p, q, centres, radii, settings, side, points) -> np.ndarray:
+def _follow_boundary(p, q, obstacles, settings, side, points) -> np.ndarray:
     """Walk along the repulsive field's tangent until closer to the goal than at the
     stall (by a step) with the gradient pointing goal-ward again; append to ``points``."""
     step = settings.step
     best = np.linalg.norm(q - p) - step
     budget = min(settings.max_points - len(points), 50 * settings.stall_window)
     for _ in range(max(budget, 0)):
-        f_att, f_rep = apf_force(p, q, centres, radii, settings)
+        f_att, f_rep = apf_force(p, q, obstacles, settings)
         if np.linalg.norm(f_rep) < 1e-9:
             direction = f_att / max(np.linalg.norm(f_att), 1e-12)
         else:

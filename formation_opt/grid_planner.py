@@ -11,13 +11,18 @@ passage whenever one exists at the grid's resolution, and reports the goal unrea
 
 Method
 ------
+Only the static obstacles are planned against (:meth:`Obstacles.static`); moving circles
+are left to the controllers.
+
 1. A grid of spacing ``resolution`` (m) covers the start, the goal and every obstacle,
    padded by ``inflate + pad`` so the way around the outside is on the grid; it is aligned
    so the start is a grid node.
-2. Clearance ``C(x) = min_o ‖x − c_o‖ − R_o`` (m) is evaluated exactly at every node (the
-   obstacles are circles, so no distance transform is needed; for circles this is the
-   signed Euclidean distance transform of the obstacle set). A node is free iff
-   ``C ≥ inflate``.
+2. Clearance ``C(x)``, the signed distance (m) from node x to the nearest obstacle edge
+   (circle or convex polygon, :meth:`formation_opt.obstacles.Obstacles.clearance`), is
+   evaluated exactly at every node: this rasterises every obstacle, and it is the
+   signed Euclidean distance transform of the obstacle set without a transform's
+   discretisation. A node is free iff ``C ≥ inflate``, so inflating works alike for
+   both kinds (a polygon grows by a disc: rounded corners).
 3. Free nodes form an 8-connected graph; an edge of length ℓ costs
    ``ℓ · (1 + w · max(0, 1 − e/pref)²)`` with ``e = C − inflate`` the excess clearance of
    the edge's midpoint (mean of its two nodes): paths prefer the middle of passages
@@ -44,6 +49,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from formation_opt.apf import ApfPath
+from formation_opt.obstacles import Obstacles
 
 log = logging.getLogger(__name__)
 
@@ -53,15 +59,6 @@ MAX_NODES = 2_000_000
 #: Laplacian smoothing: relaxation factor and number of sweeps.
 _SMOOTH_LAMBDA = 0.5
 _SMOOTH_SWEEPS = 60
-
-
-def clearance_field(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Distance from every point ``(K, 2)`` to the nearest obstacle edge (m; negative
-    inside); ``inf`` without obstacles."""
-    out = np.full(len(points), np.inf)
-    for c, r in zip(centres, radii, strict=True):
-        np.minimum(out, np.hypot(points[:, 0] - c[0], points[:, 1] - c[1]) - r, out=out)
-    return out
 
 
 def resample(points: np.ndarray, step: float) -> np.ndarray:
@@ -83,8 +80,7 @@ def resample(points: np.ndarray, step: float) -> np.ndarray:
 def plan_grid_path(
     start: np.ndarray | tuple[float, float],
     goal: np.ndarray | tuple[float, float],
-    centres: np.ndarray,
-    radii: np.ndarray,
+    obstacles: Obstacles,
     inflate: float,
     step: float,
     resolution: float = 0.25,
@@ -99,8 +95,8 @@ def plan_grid_path(
     ----------
     start, goal
         ``(2,)`` positions (m).
-    centres, radii
-        Obstacles ``(M, 2)``, ``(M,)`` (m).
+    obstacles
+        The obstacles; only their static part is used.
     inflate
         Clearance the path must keep from every obstacle edge (m).
     step
@@ -120,21 +116,21 @@ def plan_grid_path(
     """
     p0 = np.asarray(start, dtype=float)
     q = np.asarray(goal, dtype=float)
-    centres = np.asarray(centres, dtype=float).reshape(-1, 2)
-    radii = np.asarray(radii, dtype=float).ravel()
+    obstacles = obstacles.static()
     for name, p in (("start", p0), ("goal", q)):
-        c = float(clearance_field(p[None], centres, radii)[0])
+        c = float(obstacles.clearance(p[None])[0])
         if c < inflate:
             return ApfPath(
                 p0[None].copy(), False,
                 f"goal unreachable: the {name} ({p[0]:.2f}, {p[1]:.2f}) is {c:.2f} m from an "
                 f"obstacle edge, less than the formation needs ({inflate:.2f} m)",
             )  # fmt: skip
-    if len(radii) == 0:
+    if obstacles.is_empty:
         return ApfPath(resample(np.vstack([p0, q]), step), True)
     border = inflate + pad + 2 * resolution
-    lo = np.minimum(np.minimum(p0, q), (centres - radii[:, None]).min(axis=0)) - border
-    hi = np.maximum(np.maximum(p0, q), (centres + radii[:, None]).max(axis=0)) + border
+    box_lo, box_hi = obstacles.bounding_box()
+    lo = np.minimum(np.minimum(p0, q), box_lo) - border
+    hi = np.maximum(np.maximum(p0, q), box_hi) + border
     while np.prod(np.ceil((hi - lo) / resolution) + 1) > MAX_NODES:
         resolution *= 1.5
     # align the grid so the start is a node
@@ -145,7 +141,7 @@ def plan_grid_path(
     nx, ny = len(xs), len(ys)
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     nodes = np.column_stack([gx.ravel(), gy.ravel()])
-    clear = clearance_field(nodes, centres, radii)
+    clear = obstacles.clearance(nodes)
     free = clear >= inflate
     start_node = int(-i_lo[0]) * ny + int(-i_lo[1])
     goal_node = _nearest_free(nodes, free, q)
@@ -168,7 +164,7 @@ def plan_grid_path(
     while chain[-1] != start_node:
         chain.append(int(pred[chain[-1]]))
     pts = np.vstack([p0, nodes[chain[::-1]][1:-1], q])
-    pts = _smooth(resample(pts, step), centres, radii, inflate)
+    pts = _smooth(resample(pts, step), obstacles, inflate)
     pts = resample(pts, step)
     log.info(
         "grid path: %d points, %.1f m, resolution %.3g m, %d free of %d nodes",
@@ -210,17 +206,17 @@ def _grid_graph(free, excess, nx, ny, res, weight, pref) -> sp.csr_matrix:
     return g.tocsr()
 
 
-def _smooth(pts: np.ndarray, centres: np.ndarray, radii: np.ndarray, inflate: float) -> np.ndarray:
+def _smooth(pts: np.ndarray, obstacles: Obstacles, inflate: float) -> np.ndarray:
     """Laplacian relaxation of the interior points; a move that would leave the free
     space (clearance below ``inflate``, or below the point's own clearance when that is
     already lower) is not made."""
     p = pts.copy()
     if len(p) < 3:
         return p
-    floor = np.minimum(clearance_field(p, centres, radii), inflate)
+    floor = np.minimum(obstacles.clearance(p), inflate)
     for _ in range(_SMOOTH_SWEEPS):
         mid = 0.5 * (p[:-2] + p[2:])
         cand = p[1:-1] + _SMOOTH_LAMBDA * (mid - p[1:-1])
-        ok = clearance_field(cand, centres, radii) >= floor[1:-1]
+        ok = obstacles.clearance(cand) >= floor[1:-1]
         p[1:-1][ok] = cand[ok]
     return p

@@ -14,6 +14,7 @@ import numpy as np
 
 from formation_opt.apf import ApfPath, plan_path
 from formation_opt.formation import FormationGraph
+from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import Scenario
 
 
@@ -82,10 +83,8 @@ class Controller(abc.ABC):
 
     def plan(self, scenario: Scenario) -> ApfPath:
         """Plan the centroid path for ``scenario`` (default: the paper's APF)."""
-        centres, radii = scenario.obstacle_arrays()
-        return plan_path(
-            scenario.mission.start, scenario.mission.goal, centres, radii, scenario.apf
-        )
+        obstacles = Obstacles.from_arrays(*scenario.obstacle_arrays())
+        return plan_path(scenario.mission.start, scenario.mission.goal, obstacles, scenario.apf)
 
     @abc.abstractmethod
     def reset(self, context: ControlContext) -> None:

@@ -81,6 +81,7 @@ from formation_opt.controllers.mpc.model import (
 )
 from formation_opt.controllers.mpc.qp import QpConfig, QpData, QpLayout, StepState
 from formation_opt.grid_planner import plan_grid_path
+from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -106,7 +107,7 @@ def plan_for_formation(scenario: Scenario) -> ApfPath:
 
 def _plan_named(scenario: Scenario) -> tuple[ApfPath, str]:
     """:func:`plan_for_formation` and the planner that produced the path."""
-    centres, radii = scenario.obstacle_arrays()
+    obstacles = Obstacles.from_arrays(*scenario.obstacle_arrays())
     a = scenario.affine
     settings = scenario.apf
     inflate = 0.0
@@ -119,13 +120,13 @@ def _plan_named(scenario: Scenario) -> tuple[ApfPath, str]:
     start, goal = scenario.mission.start, scenario.mission.goal
     apf = None
     if a.planner in ("auto", "apf"):
-        apf = plan_path(start, goal, centres, radii, settings)
+        apf = plan_path(start, goal, obstacles, settings)
         if a.planner == "apf" or (apf.reached and apf.escapes == 0):
             return apf, "apf"
     hw = min_half_width(formation_offsets(np.asarray(scenario.formation.nominal),
                                           scenario.n_leaders))  # fmt: skip
     grid = plan_grid_path(
-        start, goal, centres, radii, settings.inflate, settings.step,
+        start, goal, obstacles, settings.inflate, settings.step,
         resolution=a.grid_resolution, centre_weight=a.grid_centre_weight,
         clearance_pref=max((a.s_max - a.s_min) * hw, 1e-6),
     )  # fmt: skip
