@@ -82,7 +82,7 @@ def apf_force(
     f_att = settings.k_att * (goal - p)
     if obstacles.is_empty:
         return f_att, np.zeros(2)
-    _, normal, signed = obstacles.nearest_points(p[None])
+    _, normal, signed = obstacles.nearest_points(p[None], np.arange(len(obstacles)))
     rho = np.maximum(signed[0] - settings.inflate, RHO_FLOOR)
     active = rho <= settings.influence
     if not active.any():

@@ -829,18 +829,38 @@ class Obstacles:
                 out[rows, m + j0 : m + j1] = polygon_signed_distance(p[rows], verts, start)
         return out
 
-    def nearest_points(self, points: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def nearest_points(
+        self, points: Any, index: Any = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nearest boundary point, outward unit normal and signed distance of every point
-        ``(P, 2)`` to every obstacle.
+        ``(P, 2)`` to every obstacle, or to the obstacles ``index``.
+
+        Parameters
+        ----------
+        points
+            ``(P, 2)`` points (m).
+        index
+            Optional ``(L,)`` obstacle indices (e.g. from :meth:`near`): only these
+            columns, in this order, computed by the compiled
+            :func:`nearest_points_kernel` (the per-step path of the controllers).
+            None: every obstacle, by the chunked numpy references.
 
         Returns
         -------
         (nearest, normal, signed)
             ``(P, K, 2)`` boundary points (m), ``(P, K, 2)`` outward unit normals (the
             gradient of the signed distance; for a point inside a polygon the normal of
-            its nearest edge) and ``(P, K)`` signed distances (m).
+            its nearest edge) and ``(P, K)`` signed distances (m); ``L`` columns with
+            ``index``.
         """
         p = _check_points(points)
+        if index is not None:
+            idx = np.ascontiguousarray(index, dtype=np.int64).ravel()
+            if len(idx) and (idx.min() < 0 or idx.max() >= len(self)):
+                raise ValueError(f"index: obstacle indices must lie in [0, {len(self)})")
+            return nearest_points_kernel(
+                p, self.centres, self.radii, self.poly_vertices, self.poly_start, idx
+            )
         m = self.n_circles
         n, k = len(p), len(self)
         nearest, normal, signed = np.empty((n, k, 2)), np.empty((n, k, 2)), np.empty((n, k))

@@ -142,6 +142,10 @@ def test_compiled_kernels_match_the_numpy_references():
     kq, kn, kd = nearest_points_kernel(pts, obs.centres, obs.radii, obs.poly_vertices,
                                        obs.poly_start, idx)  # fmt: skip
     np.testing.assert_allclose(kd, d[:, idx], atol=1e-12)
+    for a, b in zip(obs.nearest_points(pts, idx), (kq, kn, kd), strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="index"):
+        obs.nearest_points(pts, [len(obs)])
     np.testing.assert_allclose(kq, q[:, idx], atol=1e-9)
     np.testing.assert_allclose(kn, n[:, idx], atol=1e-9)
     for x, y in pts[:50]:
