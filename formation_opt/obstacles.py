@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from itertools import pairwise
 from typing import Any
 
 import numba
@@ -44,6 +45,12 @@ from scipy.spatial import cKDTree
 #: Elements of one ``(points × edges)`` or ``(points × circles)`` intermediate array in
 #: the chunked numpy paths (8 bytes each; about ten such arrays are alive at once).
 CHUNK_ELEMENTS = 1 << 16
+#: From this many obstacles on, :meth:`Obstacles.clearance` evaluates only the
+#: candidates found in KD-trees instead of every obstacle.
+TREE_MIN_OBSTACLES = 256
+#: Points per KD-tree query batch in :meth:`Obstacles.clearance` is
+#: :data:`CHUNK_ELEMENTS` divided by this.
+TREE_CHUNK_WIDTH = 16
 #: Two consecutive edges whose sine of turning angle is below this are one straight edge.
 COLLINEAR_SINE = 1e-9
 #: A point this close to a polygon's boundary (m) gets the nearest edge's normal.
@@ -428,6 +435,16 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _turns(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cross and dot products of the incoming and outgoing edge at every vertex of the
+    closed polygon ``v (V, 2)``, and the product of the two edge lengths."""
+    e_out = v[(np.arange(len(v)) + 1) % len(v)] - v
+    e_in = e_out[np.arange(len(v)) - 1]
+    cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
+    dot = e_in[:, 0] * e_out[:, 0] + e_in[:, 1] * e_out[:, 1]
+    return cross, dot, np.sqrt((e_in * e_in).sum(axis=1) * (e_out * e_out).sum(axis=1))
+
+
 def _clean_polygon(name: str, raw: Any) -> np.ndarray:
     """The polygon ``raw`` as a ``(V, 2)`` counter-clockwise convex array (see the module
     docstring for the rules); ValueError naming ``name`` otherwise."""
@@ -441,28 +458,21 @@ def _clean_polygon(name: str, raw: Any) -> np.ndarray:
         raise ValueError(f"{name}: vertices must be finite")
     if len(v) < 3:
         raise ValueError(f"{name}: at least 3 vertices needed, got {len(v)}")
-    keep = np.any(v != np.roll(v, 1, axis=0), axis=1)
-    if not keep.any():
-        keep[0] = True
+    keep = (v != v[np.arange(len(v)) - 1]).any(axis=1)
+    keep[0] |= not keep.any()
     v = v[keep]
     if len(v) >= 3:
-        e_in = v - np.roll(v, 1, axis=0)
-        e_out = np.roll(v, -1, axis=0) - v
-        cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
-        dot = (e_in * e_out).sum(axis=1)
-        scale = np.hypot(*e_in.T) * np.hypot(*e_out.T)
-        straight = (np.abs(cross) <= COLLINEAR_SINE * scale) & (dot > 0)
-        v = v[~straight]
-    extent = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
-    area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        cross, dot, scale = _turns(v)
+        v = v[(np.abs(cross) > COLLINEAR_SINE * scale) | (dot <= 0)]
+    if len(v) >= 3:
+        nxt = v[(np.arange(len(v)) + 1) % len(v)]
+        area = 0.5 * float((v[:, 0] * nxt[:, 1] - nxt[:, 0] * v[:, 1]).sum())
+        extent = float((v.max(axis=0) - v.min(axis=0)).max())
     if len(v) < 3 or abs(area) <= AREA_TOLERANCE * extent**2:
         raise ValueError(f"{name}: degenerate (fewer than 3 distinct corners or zero area)")
     if area < 0:
         v = v[::-1].copy()
-    e_in = v - np.roll(v, 1, axis=0)
-    e_out = np.roll(v, -1, axis=0) - v
-    cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
-    dot = (e_in * e_out).sum(axis=1)
+    cross, dot, _ = _turns(v)
     turning = float(np.arctan2(cross, dot).sum())
     if (cross <= 0).any() or abs(turning - 2 * math.pi) > 1e-6:
         raise ValueError(f"{name}: not convex")
@@ -573,9 +583,7 @@ class Obstacles:
     """
 
     __slots__ = (
-        "_circle_tree",
-        "_poly_bound",
-        "_poly_tree",
+        "_index",
         "centres",
         "poly_start",
         "poly_vertices",
@@ -626,28 +634,32 @@ class Obstacles:
         velocities: np.ndarray,
         polygons: Sequence[np.ndarray],
         time: float,
+        packed: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Obstacles:
-        """Build from already validated parts (no checks)."""
+        """Build from already validated parts (no checks); ``packed``: the polygons'
+        ``(poly_vertices, poly_start)`` when already known."""
         obj = cls.__new__(cls)
-        obj._set(centres, radii, velocities, polygons, time)
+        obj._set(centres, radii, velocities, polygons, time, packed)
         return obj
 
-    def _set(self, centres, radii, velocities, polygons, time) -> None:
+    def _set(self, centres, radii, velocities, polygons, time, packed=None) -> None:
         put = object.__setattr__
         put(self, "centres", _readonly(np.asarray(centres, dtype=float).reshape(-1, 2)))
         put(self, "radii", _readonly(np.asarray(radii, dtype=float).ravel()))
         put(self, "velocities", _readonly(np.asarray(velocities, dtype=float).reshape(-1, 2)))
-        polys = tuple(_readonly(np.asarray(p, dtype=float)) for p in polygons)
+        if packed is None:  # pack, and make the polygons read-only views of the pack
+            polys = [np.asarray(p, dtype=float) for p in polygons]
+            start = np.zeros(len(polys) + 1, dtype=np.int64)
+            start[1:] = np.cumsum([len(p) for p in polys])
+            verts = _readonly(np.concatenate(polys) if polys else np.zeros((0, 2)))
+            polys = tuple(verts[a:b] for a, b in pairwise(start.tolist()))
+        else:  # the read-only polygons of another Obstacles
+            polys, (verts, start) = tuple(polygons), packed
         put(self, "polygons", polys)
-        start = np.zeros(len(polys) + 1, dtype=np.int64)
-        start[1:] = np.cumsum([len(p) for p in polys])
-        verts = np.concatenate(polys) if polys else np.zeros((0, 2))
         put(self, "poly_vertices", _readonly(verts))
         put(self, "poly_start", _readonly(start))
         put(self, "time", float(time))
-        put(self, "_circle_tree", None)
-        put(self, "_poly_tree", None)
-        put(self, "_poly_bound", None)
+        put(self, "_index", None)
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(f"Obstacles is immutable: cannot set {name!r}")
@@ -723,7 +735,12 @@ class Obstacles:
         centres = self.centres
         if not self.is_static:
             centres = self.centres + self.velocities * (t - self.time)
-        return Obstacles._trusted(centres, self.radii, self.velocities, self.polygons, t)
+        moved = Obstacles._trusted(
+            centres, self.radii, self.velocities, self.polygons, t,
+            (self.poly_vertices, self.poly_start),
+        )  # fmt: skip
+        object.__setattr__(moved, "_index", self._index)  # the static part is the same
+        return moved
 
     def static(self) -> Obstacles:
         """Only the static obstacles (non-moving circles and every polygon)."""
@@ -731,8 +748,9 @@ class Obstacles:
         if keep.all():
             return self
         return Obstacles._trusted(
-            self.centres[keep], self.radii[keep], self.velocities[keep], self.polygons, self.time
-        )
+            self.centres[keep], self.radii[keep], self.velocities[keep], self.polygons,
+            self.time, (self.poly_vertices, self.poly_start),
+        )  # fmt: skip
 
     def moving(self) -> Obstacles:
         """Only the moving circles."""
@@ -771,17 +789,14 @@ class Obstacles:
     def clearance(self, points: Any, robot_radius: float = 0.0) -> np.ndarray:
         """``(P,)`` min over all obstacles of the signed edge distance of every point
         ``(P, 2)`` minus ``robot_radius`` (m): negative inside (or within
-        ``robot_radius`` of) an obstacle, +inf when there is none."""
-        p = _check_points(points)
-        return clearance_kernel(
-            p, self.centres, self.radii, self.poly_vertices, self.poly_start, float(robot_radius)
-        )
+        ``robot_radius`` of) an obstacle, +inf when there is none.
 
-    def min_clearance(self, points: Any, robot_radius: float = 0.0) -> float:
-        """``min`` of :meth:`clearance` (m); +inf without obstacles or points."""
+        From :data:`TREE_MIN_OBSTACLES` obstacles on, only the obstacles that can be the
+        nearest are evaluated (KD-trees of the static circles and the polygons' bounding
+        circles; moving circles all); the result is the same minimum."""
         p = _check_points(points)
-        return float(
-            min_clearance_kernel(
+        if len(self) < TREE_MIN_OBSTACLES or len(p) == 0:
+            return clearance_kernel(
                 p,
                 self.centres,
                 self.radii,
@@ -789,7 +804,62 @@ class Obstacles:
                 self.poly_start,
                 float(robot_radius),
             )
-        )
+        out = np.empty(len(p))
+        for rows in self._rows(len(p), TREE_CHUNK_WIDTH):
+            out[rows] = self._tree_clearance(p[rows])
+        return out - float(robot_radius)
+
+    def min_clearance(self, points: Any, robot_radius: float = 0.0) -> float:
+        """``min`` of :meth:`clearance` (m); +inf without obstacles or points."""
+        p = _check_points(points)
+        if len(self) < TREE_MIN_OBSTACLES or len(p) == 0:
+            return float(
+                min_clearance_kernel(
+                    p,
+                    self.centres,
+                    self.radii,
+                    self.poly_vertices,
+                    self.poly_start,
+                    float(robot_radius),
+                )
+            )
+        return float(self.clearance(p, robot_radius).min())
+
+    def _spatial_index(self) -> _StaticIndex:
+        if self._index is None:
+            object.__setattr__(self, "_index", _StaticIndex(self))
+        return self._index
+
+    def _tree_clearance(self, p: np.ndarray) -> np.ndarray:
+        """Exact ``min`` signed edge distance of points ``(P, 2)`` over all obstacles,
+        evaluating only the candidates that can attain it."""
+        ix = self._spatial_index()
+        no_poly = (np.zeros((0, 2)), np.zeros(1, dtype=np.int64))
+        best = np.full(len(p), np.inf)
+        if len(ix.moving_ids):
+            mov = ix.moving_ids
+            best = clearance_kernel(p, self.centres[mov], self.radii[mov], *no_poly, 0.0)
+        rows = np.arange(len(p))
+        if ix.circle_tree is not None:  # upper bound from the circle with the nearest centre
+            _, j = ix.circle_tree.query(p)
+            np.minimum(best, _pair_circle_distances(p, rows, ix.static_ids[j], self), out=best)
+        if ix.poly_tree is not None:  # ... and from the polygon with the nearest bound centre
+            _, j = ix.poly_tree.query(p)
+            d = _pair_polygon_distances(p, rows, j, self.poly_vertices, self.poly_start)
+            np.minimum(best, d, out=best)
+        # a circle or polygon can only beat ``best`` if its centre (bound centre) is
+        # within best + its radius (bound radius)
+        if ix.circle_tree is not None:
+            pi, cj = _ball_pairs(ix.circle_tree, p, _reach(best, ix.circle_rmax))
+            if len(pi):
+                d = _pair_circle_distances(p, pi, ix.static_ids[cj], self)
+                np.minimum.at(best, pi, d)
+        if ix.poly_tree is not None:
+            pi, qj = _ball_pairs(ix.poly_tree, p, _reach(best, ix.poly_rmax))
+            if len(pi):
+                d = _pair_polygon_distances(p, pi, qj, self.poly_vertices, self.poly_start)
+                np.minimum.at(best, pi, d)
+        return best
 
     @staticmethod
     def _rows(n_points: int, width: int) -> Iterable[slice]:
@@ -883,46 +953,81 @@ class Obstacles:
     def near(self, points: Any, radius: float) -> np.ndarray:
         """Sorted ``int64`` indices (obstacle numbering of the class notes) of the
         obstacles whose edge is within ``radius`` (m, ≥ 0) of at least one point
-        ``(P, 2)`` (an obstacle containing a point is included)."""
+        ``(P, 2)`` (an obstacle containing a point is included).
+
+        Static circles and polygons are looked up in KD-trees (of the centres and of the
+        polygons' bounding circles; built once and shared with :meth:`at`), moving
+        circles are checked directly."""
         p = _check_points(points)
         radius = float(radius)
         if not radius >= 0.0:
             raise ValueError(f"radius: must be >= 0, got {radius}")
         if len(p) == 0 or self.is_empty:
             return np.zeros(0, dtype=np.int64)
-        found = []
-        if self.n_circles:
-            if self._circle_tree is None:
-                object.__setattr__(self, "_circle_tree", cKDTree(self.centres))
-            pi, cj = _ball_pairs(self._circle_tree, p, radius + float(self.radii.max()))
+        ix = self._spatial_index()
+        found = [np.zeros(0, dtype=np.int64)]
+        if len(ix.moving_ids):
+            mov = ix.moving_ids
+            hit = np.zeros(len(mov), dtype=bool)
+            for rows in self._rows(len(p), len(mov)):
+                d = circle_signed_distance(p[rows], self.centres[mov], self.radii[mov])
+                hit |= (d <= radius).any(axis=0)
+            found.append(mov[hit])
+        if ix.circle_tree is not None:
+            pi, cj = _ball_pairs(ix.circle_tree, p, _reach(radius, ix.circle_rmax))
             if len(pi):
-                dx = p[pi, 0] - self.centres[cj, 0]
-                dy = p[pi, 1] - self.centres[cj, 1]
-                ok = np.sqrt(dx * dx + dy * dy) - self.radii[cj] <= radius
-                found.append(np.unique(cj[ok]))
-        if self.n_polygons:
-            if self._poly_tree is None:
-                centre, bound = self._polygon_bounds()
-                object.__setattr__(self, "_poly_bound", bound)
-                object.__setattr__(self, "_poly_tree", cKDTree(centre))
-            pi, qj = _ball_pairs(self._poly_tree, p, radius + float(self._poly_bound.max()))
+                ids = ix.static_ids[cj]
+                ok = _pair_circle_distances(p, pi, ids, self) <= radius
+                found.append(ids[ok])
+        if ix.poly_tree is not None:
+            pi, qj = _ball_pairs(ix.poly_tree, p, _reach(radius, ix.poly_rmax))
             if len(pi):
                 d = _pair_polygon_distances(p, pi, qj, self.poly_vertices, self.poly_start)
-                found.append(np.unique(qj[d <= radius]) + self.n_circles)
-        if not found:
-            return np.zeros(0, dtype=np.int64)
-        return np.concatenate(found).astype(np.int64)
+                found.append(qj[d <= radius] + self.n_circles)
+        return np.unique(np.concatenate(found)).astype(np.int64)
 
-    def _polygon_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding circles of the polygons: centres ``(Q, 2)`` (box middles) and radii
-        ``(Q,)`` (m)."""
-        first = self.poly_start[:-1]
-        lo = np.minimum.reduceat(self.poly_vertices, first, axis=0)
-        hi = np.maximum.reduceat(self.poly_vertices, first, axis=0)
-        centre = 0.5 * (lo + hi)
-        owner = np.repeat(np.arange(self.n_polygons), np.diff(self.poly_start))
-        dist = np.hypot(*(self.poly_vertices - centre[owner]).T)
-        return centre, np.maximum.reduceat(dist, first) * (1 + 1e-12) + 1e-12
+
+class _StaticIndex:
+    """KD-trees of an obstacle set's static part: the static circles' centres and the
+    polygons' bounding circles (box middles); the moving circles' indices."""
+
+    def __init__(self, obs: Obstacles) -> None:
+        moving = np.any(obs.velocities != 0.0, axis=1)
+        self.moving_ids = np.flatnonzero(moving)
+        self.static_ids = np.flatnonzero(~moving)
+        self.circle_tree = None
+        self.circle_rmax = 0.0
+        if len(self.static_ids):
+            self.circle_tree = cKDTree(obs.centres[self.static_ids])
+            self.circle_rmax = float(obs.radii[self.static_ids].max())
+        self.poly_tree = None
+        self.poly_rmax = 0.0
+        if obs.n_polygons:
+            first = obs.poly_start[:-1]
+            lo = np.minimum.reduceat(obs.poly_vertices, first, axis=0)
+            hi = np.maximum.reduceat(obs.poly_vertices, first, axis=0)
+            centre = 0.5 * (lo + hi)
+            owner = np.repeat(np.arange(obs.n_polygons), np.diff(obs.poly_start))
+            dist = np.hypot(*(obs.poly_vertices - centre[owner]).T)
+            self.poly_tree = cKDTree(centre)
+            self.poly_rmax = float(dist.max())
+
+
+def _reach(distance: np.ndarray | float, rmax: float) -> np.ndarray | float:
+    """Search radius (m) around a point that holds every centre of an obstacle of radius
+    at most ``rmax`` whose edge is within ``distance``, with a rounding allowance."""
+    r = np.maximum(np.asarray(distance, dtype=float) + rmax, 0.0)
+    return r + 1e-9 * (1.0 + r)
+
+
+def _pair_circle_distances(
+    points: np.ndarray, pi: np.ndarray, cj: np.ndarray, obs: Obstacles
+) -> np.ndarray:
+    """Signed distance (m) of ``points[pi]`` to circles ``cj`` (the same formula as
+    :func:`circle_signed_distance`)."""
+    dx = points[pi, 0] - obs.centres[cj, 0]
+    dy = points[pi, 1] - obs.centres[cj, 1]
+    return np.sqrt(dx * dx + dy * dy) - obs.radii[cj]
 
 
 def _ball_pairs(tree: cKDTree, points: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:

@@ -54,7 +54,9 @@ def convex_polygons(draw) -> np.ndarray:
     return v
 
 
-def _random_obstacles(rng, n_circles: int, n_polygons: int, span: float = 30.0) -> Obstacles:
+def _random_obstacles(
+    rng, n_circles: int, n_polygons: int, span: float = 30.0, n_moving: int = 0
+) -> Obstacles:
     circles = [((float(x), float(y)), float(r)) for x, y, r in zip(
         rng.uniform(-span, span, n_circles), rng.uniform(-span, span, n_circles),
         rng.uniform(0.2, 3.0, n_circles), strict=True)]  # fmt: skip
@@ -63,7 +65,9 @@ def _random_obstacles(rng, n_circles: int, n_polygons: int, span: float = 30.0) 
         v = _hull(rng.uniform(-span, span, 2) + rng.uniform(0.3, 4.0) * rng.standard_normal((6, 2)))
         if v is not None:
             polys.append(v if rng.random() < 0.5 else v[::-1])
-    return Obstacles(circles=circles, polygons=polys)
+    vel = np.zeros((n_circles, 2))
+    vel[:n_moving] = rng.uniform(-1, 1, (min(n_moving, n_circles), 2))
+    return Obstacles(circles=circles, polygons=polys, circle_velocities=vel)
 
 
 # -- point–polygon against shapely --------------------------------------------------------
@@ -281,13 +285,37 @@ def test_clearance_is_negative_inside_and_infinite_without_obstacles():
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.floats(0.0, 6.0))
-def test_near_equals_brute_force(seed, radius):
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 6.0), st.floats(0.0, 5.0))
+def test_near_equals_brute_force(seed, radius, t):
     rng = np.random.default_rng(seed)
-    obs = _random_obstacles(rng, int(rng.integers(0, 60)), int(rng.integers(0, 30)))
+    n = int(rng.integers(0, 60))
+    obs = _random_obstacles(rng, n, int(rng.integers(0, 30)), n_moving=int(rng.integers(0, 5)))
     pts = rng.uniform(-35, 35, (int(rng.integers(1, 20)), 2))
     brute = np.flatnonzero((obs.signed_distances(pts) <= radius).any(axis=0))
     np.testing.assert_array_equal(obs.near(pts, radius), brute)
+    later = obs.at(t)  # shares the static trees; the moving circles have moved
+    brute = np.flatnonzero((later.signed_distances(pts) <= radius).any(axis=0))
+    np.testing.assert_array_equal(later.near(pts, radius), brute)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_tree_clearance_equals_every_obstacle_kernel(seed):
+    """Above TREE_MIN_OBSTACLES only KD-tree candidates are evaluated: same minimum as
+    the kernel over every obstacle, also inside obstacles, far away and after at(t)."""
+    rng = np.random.default_rng(seed)
+    obs = _random_obstacles(rng, 400, 150, span=60.0, n_moving=20)
+    assert len(obs) >= obs_mod.TREE_MIN_OBSTACLES
+    pts = np.vstack([rng.uniform(-70, 70, (300, 2)), rng.uniform(-300, 300, (20, 2)),
+                     obs.centres[:30], obs.poly_vertices[:30]])  # fmt: skip
+    for o in (obs, obs.at(3.0)):
+        args = (o.centres, o.radii, o.poly_vertices, o.poly_start, 0.25)
+        np.testing.assert_allclose(
+            o.clearance(pts, 0.25), clearance_kernel(pts, *args), rtol=0, atol=1e-12
+        )
+        assert o.min_clearance(pts, 0.25) == pytest.approx(
+            min_clearance_kernel(pts, *args), abs=1e-12
+        )
 
 
 def test_subset_keeps_the_obstacle_numbering_order():
