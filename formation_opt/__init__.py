@@ -5,8 +5,9 @@ controller → :func:`~formation_opt.simulator.simulate` → :class:`SimResult` 
 outputs, figures.
 """
 
+from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import Scenario, load_scenario
 
 __version__ = "0.1.0"
 
-__all__ = ["Scenario", "__version__", "load_scenario"]
+__all__ = ["Obstacles", "Scenario", "__version__", "load_scenario"]

@@ -1,7 +1,7 @@
 """Obstacle geometry: circles (static or moving at constant velocity) and static convex
 polygons, and the distance from points to them.
 
-Every distance in the package goes through this module:
+The obstacle distances are defined here, once:
 
 - **point–circle**: signed distance ``‖p − c‖ − R`` (negative inside), nearest boundary
   point ``c + R u`` and outward unit normal ``u = (p − c)/‖p − c‖``;
@@ -63,55 +63,53 @@ AREA_TOLERANCE = 1e-12
 def circle_signed_distance(
     points: np.ndarray, centres: np.ndarray, radii: np.ndarray
 ) -> np.ndarray:
-    """Signed distance ``‖p − c‖ − R`` (m) of every point to every circle's edge.
+    """Signed distance ``‖p − c‖ − R`` (m) of points to circle edges, broadcasting.
 
     Parameters
     ----------
     points
-        ``(P, 2)`` points (m).
+        ``(..., 2)`` points (m).
     centres, radii
-        ``(M, 2)`` circle centres and ``(M,)`` radii (m).
+        ``(..., 2)`` circle centres and ``(...)`` radii (m), broadcast against the points
+        (``points[:, None]``, ``centres[None]``, ``radii[None]`` for every pair).
 
     Returns
     -------
     np.ndarray
-        ``(P, M)``; negative inside a circle.
+        The broadcast shape; negative inside a circle.
     """
-    dx = points[:, 0, None] - centres[None, :, 0]
-    dy = points[:, 1, None] - centres[None, :, 1]
-    return np.sqrt(dx * dx + dy * dy) - radii[None, :]
+    return _centre_distance(points, centres)[2] - radii
+
+
+def _centre_distance(
+    points: np.ndarray, centres: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``p − c`` components and ``‖p − c‖`` (m), broadcasting."""
+    dx = points[..., 0] - centres[..., 0]
+    dy = points[..., 1] - centres[..., 1]
+    return dx, dy, np.sqrt(dx * dx + dy * dy)
 
 
 def circle_nearest(
     points: np.ndarray, centres: np.ndarray, radii: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nearest boundary point, outward unit normal and signed distance of every point to
-    every circle.
-
-    Parameters
-    ----------
-    points
-        ``(P, 2)`` points (m).
-    centres, radii
-        ``(M, 2)`` circle centres and ``(M,)`` radii (m).
+    """Nearest boundary point, outward unit normal and signed distance of points to
+    circles, broadcasting as :func:`circle_signed_distance`.
 
     Returns
     -------
     (nearest, normal, signed)
-        ``(P, M, 2)`` boundary points (m), ``(P, M, 2)`` unit normals ``(p − c)/‖p − c‖``
-        (``(1, 0)`` for a point at the centre) and ``(P, M)`` signed distances (m).
+        Boundary points ``(..., 2)`` (m), unit normals ``(p − c)/‖p − c‖`` ``(..., 2)``
+        (``(1, 0)`` for a point at the centre) and signed distances ``(...)`` (m).
     """
-    dx = points[:, 0, None] - centres[None, :, 0]
-    dy = points[:, 1, None] - centres[None, :, 1]
-    dist = np.sqrt(dx * dx + dy * dy)
-    signed = dist - radii[None, :]
+    dx, dy, dist = _centre_distance(points, centres)
     at_centre = dist == 0.0
     safe = np.where(at_centre, 1.0, dist)
     normal = np.stack(
         [np.where(at_centre, 1.0, dx / safe), np.where(at_centre, 0.0, dy / safe)], axis=-1
     )
-    nearest = centres[None] + radii[None, :, None] * normal
-    return nearest, normal, signed
+    nearest = centres + radii[..., None] * normal
+    return nearest, normal, dist - radii
 
 
 def _next_vertex(start: np.ndarray) -> np.ndarray:
@@ -551,7 +549,8 @@ class Obstacles:
     Parameters
     ----------
     circles
-        ``[((x, y), r), ...]`` centres and radii (m), ``r > 0``.
+        ``[((x, y), r), ...]`` centres and radii (m), ``r > 0`` (``(x, y, r)`` rows are
+        accepted too).
     polygons
         ``[[(x, y), ...], ...]`` convex polygons (m); clockwise lists are reversed,
         repeated and straight-edge vertices dropped (module docstring).
@@ -595,13 +594,14 @@ class Obstacles:
 
     def __init__(
         self,
-        circles: Iterable[Any] = (),
-        polygons: Iterable[Any] = (),
+        circles: Iterable[Any] | None = (),
+        polygons: Iterable[Any] | None = (),
         circle_velocities: Any = None,
         *,
         time: float = 0.0,
     ) -> None:
-        centres, radii = _parse_circles(circles)
+        centres, radii = _parse_circles(() if circles is None else circles)
+        polygons = () if polygons is None else polygons
         self._set(*_validated(centres, radii, circle_velocities, polygons, time))
 
     @classmethod
@@ -610,7 +610,7 @@ class Obstacles:
         centres: np.ndarray,
         radii: np.ndarray,
         velocities: np.ndarray | None = None,
-        polygons: Iterable[Any] = (),
+        polygons: Iterable[Any] | None = (),
         time: float = 0.0,
     ) -> Obstacles:
         """Build from circle arrays ``(M, 2)``, ``(M,)`` (m) and optional velocities
@@ -623,7 +623,7 @@ class Obstacles:
         if len(c) != len(r):
             raise ValueError(f"radii: {len(c)} expected (one per centre), got {len(r)}")
         obj = cls.__new__(cls)
-        obj._set(*_validated(c, r, velocities, polygons, time))
+        obj._set(*_validated(c, r, velocities, () if polygons is None else polygons, time))
         return obj
 
     @classmethod
@@ -892,7 +892,9 @@ class Obstacles:
         out = np.empty((len(p), len(self)))
         for a, b in self._circle_groups():
             for rows in self._rows(len(p), b - a):
-                out[rows, a:b] = circle_signed_distance(p[rows], self.centres[a:b], self.radii[a:b])
+                out[rows, a:b] = circle_signed_distance(
+                    p[rows, None], self.centres[None, a:b], self.radii[None, a:b]
+                )
         for j0, j1 in self._poly_groups():
             verts, start = self._packed(j0, j1)
             for rows in self._rows(len(p), len(verts)):
@@ -936,7 +938,9 @@ class Obstacles:
         nearest, normal, signed = np.empty((n, k, 2)), np.empty((n, k, 2)), np.empty((n, k))
         for a, b in self._circle_groups():
             for rows in self._rows(n, b - a):
-                q, u, d = circle_nearest(p[rows], self.centres[a:b], self.radii[a:b])
+                q, u, d = circle_nearest(
+                    p[rows, None], self.centres[None, a:b], self.radii[None, a:b]
+                )
                 nearest[rows, a:b], normal[rows, a:b], signed[rows, a:b] = q, u, d
         for j0, j1 in self._poly_groups():
             verts, start = self._packed(j0, j1)
@@ -970,7 +974,9 @@ class Obstacles:
             mov = ix.moving_ids
             hit = np.zeros(len(mov), dtype=bool)
             for rows in self._rows(len(p), len(mov)):
-                d = circle_signed_distance(p[rows], self.centres[mov], self.radii[mov])
+                d = circle_signed_distance(
+                    p[rows, None], self.centres[None, mov], self.radii[None, mov]
+                )
                 hit |= (d <= radius).any(axis=0)
             found.append(mov[hit])
         if ix.circle_tree is not None:
@@ -1025,9 +1031,7 @@ def _pair_circle_distances(
 ) -> np.ndarray:
     """Signed distance (m) of ``points[pi]`` to circles ``cj`` (the same formula as
     :func:`circle_signed_distance`)."""
-    dx = points[pi, 0] - obs.centres[cj, 0]
-    dy = points[pi, 1] - obs.centres[cj, 1]
-    return np.sqrt(dx * dx + dy * dy) - obs.radii[cj]
+    return circle_signed_distance(points[pi], obs.centres[cj], obs.radii[cj])
 
 
 def _ball_pairs(tree: cKDTree, points: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:

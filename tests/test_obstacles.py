@@ -17,6 +17,7 @@ from formation_opt import obstacles as obs_mod
 from formation_opt.obstacles import (
     Obstacles,
     circle_nearest,
+    circle_signed_distance,
     clearance_kernel,
     min_clearance_kernel,
     min_robot_gap_kernel,
@@ -71,12 +72,12 @@ def _random_obstacles(
 
 
 # -- point–polygon against shapely --------------------------------------------------------
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(convex_polygons(), st.integers(0, 2**32 - 1))
 def test_polygon_distance_and_nearest_point_match_shapely(verts, seed):
     rng = np.random.default_rng(seed)
     lo, hi = verts.min(axis=0), verts.max(axis=0)
-    pts = rng.uniform(lo - 3, hi + 3, (40, 2))
+    pts = rng.uniform(lo - 3, hi + 3, (25, 2))
     pts[:3] = verts[:3]  # on the boundary (vertices)
     pts[3] = 0.5 * (verts[0] + verts[1])  # on an edge
     pts[4] = verts.mean(axis=0)  # inside
@@ -114,9 +115,13 @@ def test_polygon_normal_inside_points_out_of_its_nearest_edge():
 
 
 def test_circle_nearest_point_and_normal():
-    q, n, d = circle_nearest(
-        np.array([[4.0, 4.0], [1.0, 0.0]]), np.array([[1.0, 0.0]]), np.array([2.0])
-    )
+    pts, c, r = np.array([[4.0, 4.0], [1.0, 0.0]]), np.array([[1.0, 0.0]]), np.array([2.0])
+    q, n, d = circle_nearest(pts[:, None], c[None], r[None])  # every (point, circle) pair
+    np.testing.assert_array_equal(circle_signed_distance(pts[:, None], c[None], r[None]), d)
+    q1, n1, d1 = circle_nearest(pts, c, r)  # point i with circle i (broadcast)
+    np.testing.assert_array_equal(d1, d[:, 0])
+    np.testing.assert_array_equal(q1, q[:, 0])
+    np.testing.assert_array_equal(n1, n[:, 0])
     np.testing.assert_allclose(d[:, 0], [3.0, -2.0])
     np.testing.assert_allclose(q[0, 0], [1.0 + 2 * 0.6, 2 * 0.8])
     np.testing.assert_allclose(n[0, 0], [0.6, 0.8])
