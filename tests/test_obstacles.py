@@ -349,9 +349,11 @@ def test_ten_thousand_obstacles_stay_small_in_memory():
         near = obs.near(pts, 3.0)
         few = pts[:40]
         d = obs.signed_distances(few)  # output (40, 10000): 3.2 MB
+        _, normal, _ = obs.nearest_points(few)  # outputs 16 MB; unchunked: ~75 MB peak
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     assert peak < 50e6, f"peak {peak / 1e6:.1f} MB"
     np.testing.assert_allclose(clear[:40], d.min(axis=1) - 0.5, atol=1e-12)
     assert set(np.flatnonzero((d <= 3.0).any(axis=0))) <= set(near)
+    np.testing.assert_allclose(np.linalg.norm(normal, axis=-1), 1.0)
