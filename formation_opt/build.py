@@ -24,7 +24,9 @@ def formation_of(scenario: Scenario) -> Formation:
 def obstacles_of(scenario: Scenario) -> Obstacles:
     """The scenario's ``[[obstacles]]`` as :class:`Obstacles` (at t = 0)."""
     centres, radii = scenario.obstacle_arrays()
-    return Obstacles.from_arrays(centres, radii)
+    return Obstacles.from_arrays(
+        centres, radii, scenario.obstacle_velocities(), scenario.obstacle_polygons()
+    )
 
 
 def _lookup(scenario: Scenario, name: str) -> Any:

@@ -390,36 +390,6 @@ def formation_error(p: np.ndarray, n_leaders: int, target_map: np.ndarray) -> fl
     return total / nf
 
 
-@numba.njit(cache=True)
-def min_clearance(
-    p: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float
-) -> float:
-    """min over robots and obstacles of ‖p_i − c_o‖ − R_o − robot_radius (m); inf if none."""
-    best = np.inf
-    for i in range(p.shape[0]):
-        for o in range(centres.shape[0]):
-            dx = p[i, 0] - centres[o, 0]
-            dy = p[i, 1] - centres[o, 1]
-            c = np.sqrt(dx * dx + dy * dy) - radii[o] - robot_radius
-            if c < best:
-                best = c
-    return best
-
-
-@numba.njit(cache=True)
-def min_robot_gap(p: np.ndarray, robot_radius: float) -> float:
-    """min over pairs i < j of ‖p_i − p_j‖ − 2·robot_radius (m)."""
-    best = np.inf
-    for i in range(p.shape[0]):
-        for j in range(i + 1, p.shape[0]):
-            dx = p[i, 0] - p[j, 0]
-            dy = p[i, 1] - p[j, 1]
-            g = np.sqrt(dx * dx + dy * dy) - 2.0 * robot_radius
-            if g < best:
-                best = g
-    return best
-
-
 # -- closed-form step limits (also the stability report's cross-checks) ---------------
 def exact_law_dt_limit(kp: float, kv: float) -> float | None:
     """Largest stable step (s) of the exact law under semi-implicit Euler: the Jury

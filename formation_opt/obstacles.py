@@ -443,7 +443,7 @@ def _turns(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return cross, dot, np.sqrt((e_in * e_in).sum(axis=1) * (e_out * e_out).sum(axis=1))
 
 
-def _clean_polygon(name: str, raw: Any) -> np.ndarray:
+def clean_polygon(name: str, raw: Any) -> np.ndarray:
     """The polygon ``raw`` as a ``(V, 2)`` counter-clockwise convex array (see the module
     docstring for the rules); ValueError naming ``name`` otherwise."""
     try:
@@ -524,7 +524,7 @@ def _validated(
     """Checked constructor arguments (ValueError naming the first bad one)."""
     _check_circles(centres, radii)
     v = _check_velocities(velocities, len(radii))
-    polys = [_clean_polygon(f"polygons[{j}]", p) for j, p in enumerate(polygons)]
+    polys = [clean_polygon(f"polygons[{j}]", p) for j, p in enumerate(polygons)]
     try:
         t = float(time)
     except (TypeError, ValueError):

@@ -8,7 +8,6 @@ field and the rule (:class:`~formation_opt.errors.ScenarioError`).
 
 from __future__ import annotations
 
-import math
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -98,12 +97,37 @@ class MissionSettings(_Section):
 
 
 class Obstacle(_Section):
-    """``[[obstacles]]``: a static circular obstacle."""
+    """``[[obstacles]]``: a circle (``center``, ``radius``; optionally moving at constant
+    ``velocity``) or a static convex ``polygon`` (vertices; a clockwise list is
+    reordered counter-clockwise)."""
 
-    center: Point
-    """Centre (m)."""
-    radius: PositiveFloat
+    center: Point | None = None
+    """Centre at t = 0 (m)."""
+    radius: PositiveFloat | None = None
     """Radius (m)."""
+    velocity: Point | None = None
+    """Constant velocity of a circle (m/s); default static."""
+    polygon: list[Point] | None = None
+    """Vertices of a convex polygon (m), at least 3."""
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Obstacle:
+        if self.polygon is not None:
+            if self.center is not None or self.radius is not None or self.velocity is not None:
+                raise ValueError("a polygon has only `polygon` (no center, radius or velocity)")
+            from formation_opt.obstacles import clean_polygon
+
+            ccw = clean_polygon("polygon", self.polygon)
+            object.__setattr__(self, "polygon", [tuple(map(float, v)) for v in ccw])
+            return self
+        if self.center is None or self.radius is None:
+            raise ValueError("give `center` and `radius` (a circle) or `polygon`")
+        return self
+
+    @property
+    def is_circle(self) -> bool:
+        """A circle (moving or not), not a polygon."""
+        return self.polygon is None
 
 
 class ApfSettings(_Section):
@@ -319,25 +343,29 @@ class Scenario(_Section):
                 f"control.t_max / control.dt = {steps:.3g} steps exceeds {MAX_STEPS:.0e}; "
                 "raise control.dt or lower control.t_max"
             )
+        from formation_opt.obstacles import Obstacles
+
+        obs = Obstacles.from_arrays(*self.obstacle_arrays(), self.obstacle_velocities(),
+                                    self.obstacle_polygons())  # fmt: skip
+        names = [k for k, o in enumerate(self.obstacles) if o.is_circle]
+        names += [k for k, o in enumerate(self.obstacles) if not o.is_circle]
         for key in ("start", "goal"):
             p = getattr(self.mission, key)
-            for k, ob in enumerate(self.obstacles):
-                if math.dist(p, ob.center) <= ob.radius:
-                    raise ValueError(
-                        f"mission.{key} {list(p)} lies inside obstacles[{k}] "
-                        f"(center {list(ob.center)}, radius {ob.radius})"
-                    )
+            d = obs.signed_distances(np.asarray([p], dtype=float))[0]
+            if len(d) and d.min() <= 0:
+                k = names[int(np.argmin(d))]
+                raise ValueError(f"mission.{key} {list(p)} lies inside obstacles[{k}]")
         nominal = np.asarray(self.formation.nominal, dtype=float)
         leaders = nominal[: self.formation.leaders]
         slots = np.asarray(self.mission.start) + leaders - leaders.mean(axis=0)
-        for j, slot in enumerate(slots):
-            for k, ob in enumerate(self.obstacles):
-                if math.dist(slot, ob.center) <= ob.radius + self.formation.robot_radius:
-                    raise ValueError(
-                        f"mission.start puts leader {j} at {slot.round(3).tolist()}, "
-                        f"overlapping obstacles[{k}] (center {list(ob.center)}, radius "
-                        f"{ob.radius}); move the start"
-                    )
+        if len(obs):
+            d = obs.signed_distances(slots) - self.formation.robot_radius
+            j, m = np.unravel_index(int(np.argmin(d)), d.shape)
+            if d[j, m] <= 0:
+                raise ValueError(
+                    f"mission.start puts leader {j} at {slots[j].round(3).tolist()}, "
+                    f"overlapping obstacles[{names[m]}]; move the start"
+                )
         return self
 
     # -- derived values ------------------------------------------------------------
@@ -361,12 +389,23 @@ class Scenario(_Section):
         return float(np.max(np.linalg.norm(r - centre, axis=1)))
 
     def obstacle_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Obstacle centres ``(M, 2)`` and radii ``(M,)`` in metres."""
-        if not self.obstacles:
+        """Circle centres at t = 0 ``(M, 2)`` and radii ``(M,)`` in metres (circles only,
+        in file order; polygons: :meth:`obstacle_polygons`)."""
+        circles = [o for o in self.obstacles if o.is_circle]
+        if not circles:
             return np.zeros((0, 2)), np.zeros(0)
-        centres = np.array([o.center for o in self.obstacles], dtype=float)
-        radii = np.array([o.radius for o in self.obstacles], dtype=float)
+        centres = np.array([o.center for o in circles], dtype=float)
+        radii = np.array([o.radius for o in circles], dtype=float)
         return centres, radii
+
+    def obstacle_velocities(self) -> np.ndarray:
+        """Circle velocities ``(M, 2)`` (m/s), zeros for static circles."""
+        circles = [o for o in self.obstacles if o.is_circle]
+        return np.array([o.velocity or (0.0, 0.0) for o in circles], dtype=float).reshape(-1, 2)
+
+    def obstacle_polygons(self) -> list[np.ndarray]:
+        """The polygons' counter-clockwise vertices, each ``(V, 2)`` (m)."""
+        return [np.asarray(o.polygon, dtype=float) for o in self.obstacles if not o.is_circle]
 
     def resolved(self) -> Scenario:
         """The same scenario with derived defaults written out (``affine.k_dmax``)."""

@@ -18,18 +18,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation_opt.apf import ApfPath
-from formation_opt.build import formation_of
+from formation_opt.build import formation_of, obstacles_of
 from formation_opt.controllers.base import Controller
 from formation_opt.dynamics import (
     LawMatrices,
     formation_error,
     make_follower_law,
-    min_clearance,
-    min_robot_gap,
     plant_step,
 )
 from formation_opt.errors import ScenarioError
 from formation_opt.formation import Formation
+from formation_opt.obstacles import Obstacles, min_clearance_kernel, min_robot_gap_kernel
 from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -105,11 +104,11 @@ def initial_positions(scenario: Scenario, graph: Formation) -> np.ndarray:
     slots = start + graph.nominal - graph.nominal[:nl].mean(axis=0)
     p = slots.copy()
     radius = scenario.formation.robot_radius
-    centres, radii = scenario.obstacle_arrays()
+    obstacles = obstacles_of(scenario)
     fs = scenario.mission.followers_start
     if not isinstance(fs, str):
         p[nl:] = np.asarray(fs, dtype=float)
-        if not _clear(p, centres, radii, radius):
+        if not _clear(p, obstacles, radius):
             raise ScenarioError(
                 "mission.followers_start", "robots overlap each other or an obstacle"
             )
@@ -118,7 +117,7 @@ def initial_positions(scenario: Scenario, graph: Formation) -> np.ndarray:
     spread = scenario.mission.followers_spread
     for _ in range(1000):
         p[nl:] = slots[nl:] + rng.uniform(-spread, spread, size=(graph.n_followers, 2))
-        if _clear(p, centres, radii, radius):
+        if _clear(p, obstacles, radius):
             return p
     raise ScenarioError(
         "mission.followers_spread",
@@ -127,10 +126,11 @@ def initial_positions(scenario: Scenario, graph: Formation) -> np.ndarray:
     )
 
 
-def _clear(p: np.ndarray, centres: np.ndarray, radii: np.ndarray, radius: float) -> bool:
-    if min_robot_gap(p, radius) < 0.1:
+def _clear(p: np.ndarray, obstacles: Obstacles, radius: float) -> bool:
+    """Robots at least 0.1 m apart and from every obstacle (at t = 0), edge to edge."""
+    if min_robot_gap_kernel(p, radius) < 0.1:
         return False
-    return len(radii) == 0 or min_clearance(p, centres, radii, radius) > 0.1
+    return obstacles.is_empty or obstacles.min_clearance(p, radius) > 0.1
 
 
 def simulate(scenario: Scenario, controller: Controller) -> SimResult:
@@ -154,7 +154,12 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     cs = scenario.control
     graph = formation_of(scenario)
     law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv))
-    centres, radii = scenario.obstacle_arrays()
+    obstacles = obstacles_of(scenario)
+    centres0 = np.ascontiguousarray(obstacles.centres)
+    radii = np.ascontiguousarray(obstacles.radii)
+    velocities = np.ascontiguousarray(obstacles.velocities)
+    poly_v, poly_s = obstacles.poly_vertices, obstacles.poly_start
+    moving = not obstacles.is_static
     path = controller.path
 
     n, nl = graph.n_robots, graph.n_leaders
@@ -184,9 +189,10 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         t = k * h
         cmd = controller.step(t, p, v)
         err = formation_error(p, nl, gmap)
-        clear = min_clearance(p, centres, radii, robot_radius)
+        centres = centres0 + velocities * t if moving else centres0
+        clear = min_clearance_kernel(p, centres, radii, poly_v, poly_s, robot_radius)
         worst_clear = min(worst_clear, clear)
-        worst_gap = min(worst_gap, min_robot_gap(p, robot_radius))
+        worst_gap = min(worst_gap, min_robot_gap_kernel(p, robot_radius))
         if k % every == 0:
             logs.record(t, p, v, a[:nl], cmd, err, clear)
         status = controller.status
