@@ -1,0 +1,450 @@
+"""Compiled pieces of the safety filter (:mod:`formation_opt.safety` holds the maths
+and the public class): the barrier bound of one contact, the rows of every contact, the
+exact two-variable QP, and the centralised QP of fixed sparsity.
+
+Notation (see :mod:`formation_opt.safety`): a contact has unit normal ``n`` (from the
+other body to the robot), gap ``g`` to the closest allowed distance, relative velocity
+``w`` and braking deceleration ``β``; its row is ``−nᵀ(a − a_other) <= b``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: A row whose bound is relaxed (it cannot bind, or it is not used).
+FREE = math.inf
+
+
+@numba.njit(cache=True)
+def barrier_bound(nx, ny, gap, wx, wy, beta, gamma, cap):
+    """Bound ``b`` of the row ``−nᵀ(a − a_other) <= b`` of one contact with ``gap > 0``:
+    ``b = α(h) + β nᵀw / sqrt(2βg)``, ``h = sqrt(2βg) + nᵀw``,
+    ``α(h) = sign(h) min(γ|h|³, cap |h|)``."""
+    s = nx * wx + ny * wy
+    r = math.sqrt(2.0 * beta * gap)
+    h = r + s
+    ah = min(gamma * abs(h) ** 3, cap * abs(h))
+    if h < 0.0:
+        ah = -ah
+    return ah + beta * s / r
+
+
+@numba.njit(cache=True)
+def brake(vx, vy, a_max, dt):
+    """Largest deceleration against the velocity that stops rather than reverses:
+    ``−v̂ min(a_max, ‖v‖/Δt)``."""
+    speed = math.hypot(vx, vy)
+    if speed == 0.0:
+        return 0.0, 0.0
+    mag = min(a_max, speed / dt)
+    return -mag * vx / speed, -mag * vy / speed
+
+
+@numba.njit(cache=True)
+def solve_2d(x0, y0, gx, gy, hb, m, eps):
+    """Exact minimiser of ``‖a − a0‖²`` subject to ``g_k · a <= h_k`` (``k < m``, unit
+    ``g_k``), by the incremental method: when the optimum over the first ``k`` rows
+    violates row ``k``, the optimum over ``k + 1`` rows lies on row ``k``'s line (the
+    objective is strictly convex), where it is the point closest to ``a0`` within the
+    interval the earlier rows leave. ``O(m²)`` at worst.
+
+    Returns ``(ax, ay, feasible)``.
+    """
+    ax, ay = x0, y0
+    for k in range(m):
+        if gx[k] * ax + gy[k] * ay <= hb[k] + eps:
+            continue
+        px, py = gx[k] * hb[k], gy[k] * hb[k]  # a point of the line
+        dx, dy = -gy[k], gx[k]  # its direction
+        lo, hi = -math.inf, math.inf
+        for j in range(k):
+            den = gx[j] * dx + gy[j] * dy
+            num = hb[j] - (gx[j] * px + gy[j] * py)
+            if abs(den) < 1e-12:
+                if num < -eps:
+                    return ax, ay, False
+                continue
+            t = num / den
+            if den > 0.0:
+                hi = min(hi, t)
+            else:
+                lo = max(lo, t)
+        if lo > hi + eps:
+            return ax, ay, False
+        t = min(max(dx * (x0 - px) + dy * (y0 - py), lo), hi)
+        ax, ay = px + t * dx, py + t * dy
+    return ax, ay, True
+
+
+@numba.njit(cache=True)
+def pair_rows(pos, vel, d_pair, beta, gamma, cap, bound_cap, pn, pb, overlap):
+    """Rows of every pair ``i < j`` (row-major pair order): normal into ``pn (P, 2)``,
+    bound of the joint row ``−nᵀ(a_i − a_j) <= b`` into ``pb (P,)`` (``FREE`` when
+    ``b >= bound_cap``, i.e. it cannot bind); robots closer than ``d_pair`` are flagged in
+    ``overlap`` and their row is ``FREE``. Returns whether any row binds."""
+    n = pos.shape[0]
+    r = 0
+    finite = False
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx, dy = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]
+            dist = math.hypot(dx, dy)
+            nx, ny = (dx / dist, dy / dist) if dist > 0.0 else (1.0, 0.0)
+            pn[r, 0], pn[r, 1] = nx, ny
+            gap = dist - d_pair
+            pb[r] = FREE
+            if gap <= 0.0:
+                overlap[i] = True
+                overlap[j] = True
+            else:
+                b = barrier_bound(nx, ny, gap, vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1],
+                                  beta, gamma, cap)  # fmt: skip
+                if b < bound_cap:
+                    pb[r] = b
+                    finite = True
+            r += 1
+    return finite
+
+
+@numba.njit(cache=True)
+def obstacle_rows(vel, on, og, ov, use, beta, gamma, cap, bound_cap, ob, overlap):
+    """Rows ``−nᵀa_i <= b`` of robot ``i`` and its obstacle slot ``k`` (normal ``on[i,
+    k]``, gap ``og[i, k]``, obstacle velocity ``ov[i, k]``; slots with ``use`` false are
+    ``FREE``): bounds into ``ob (N, K)``; robots inside an obstacle's allowed distance are
+    flagged in ``overlap``. Returns whether any row binds."""
+    n, k_slots = og.shape
+    finite = False
+    for i in range(n):
+        for k in range(k_slots):
+            ob[i, k] = FREE
+            if not use[i, k]:
+                continue
+            if og[i, k] <= 0.0:
+                overlap[i] = True
+                continue
+            b = barrier_bound(on[i, k, 0], on[i, k, 1], og[i, k], vel[i, 0] - ov[i, k, 0],
+                              vel[i, 1] - ov[i, k, 1], beta, gamma, cap)  # fmt: skip
+            if b < bound_cap:
+                ob[i, k] = b
+                finite = True
+    return finite
+
+
+@numba.njit(cache=True)
+def _pair_index(i, j, n):
+    """Row-major index of pair ``i < j`` among ``n`` robots."""
+    return i * n - i * (i + 1) // 2 + (j - i - 1)
+
+
+@numba.njit(cache=True)
+def robot_rows_hold(i, x, pn, pb, on, ob, tol):
+    """Whether accelerations ``x (N, 2)`` satisfy every joint pair row and obstacle row
+    of robot ``i`` within ``tol``."""
+    n = x.shape[0]
+    for j in range(n):
+        if j == i:
+            continue
+        a, c = (i, j) if i < j else (j, i)
+        r = _pair_index(a, c, n)
+        if pb[r] == FREE:
+            continue
+        lhs = -(pn[r, 0] * (x[a, 0] - x[c, 0]) + pn[r, 1] * (x[a, 1] - x[c, 1]))
+        if lhs > pb[r] + tol:
+            return False
+    for k in range(ob.shape[1]):
+        if ob[i, k] != FREE and -(on[i, k, 0] * x[i, 0] + on[i, k, 1] * x[i, 1]) > ob[i, k] + tol:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def all_rows_hold(x, pn, pb, on, ob, tol):
+    """Whether ``x (N, 2)`` satisfies every joint pair row and obstacle row within ``tol``."""
+    n = x.shape[0]
+    r = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if pb[r] != FREE:
+                lhs = -(pn[r, 0] * (x[i, 0] - x[j, 0]) + pn[r, 1] * (x[i, 1] - x[j, 1]))
+                if lhs > pb[r] + tol:
+                    return False
+            r += 1
+    for i in range(n):
+        for k in range(ob.shape[1]):
+            if (
+                ob[i, k] != FREE
+                and -(on[i, k, 0] * x[i, 0] + on[i, k, 1] * x[i, 1]) > ob[i, k] + tol
+            ):
+                return False
+    return True
+
+
+@numba.njit(cache=True)
+def give_back(x, a_ref, pn, pb, on, ob, skip, tol, active_tol, active):
+    """Robot by robot, replace ``x[i]`` by the limited nominal command ``a_ref[i]``
+    wherever every row of ``i`` still holds (robots in ``skip`` keep ``x``); flags in
+    ``active`` the robots whose command stays changed by more than ``active_tol``."""
+    n = x.shape[0]
+    for i in range(n):
+        if skip[i]:
+            active[i] = True
+            continue
+        kx, ky = x[i, 0], x[i, 1]
+        x[i, 0], x[i, 1] = a_ref[i, 0], a_ref[i, 1]
+        if robot_rows_hold(i, x, pn, pb, on, ob, tol):
+            active[i] = False
+        else:
+            x[i, 0], x[i, 1] = kx, ky
+            active[i] = math.hypot(kx - a_ref[i, 0], ky - a_ref[i, 1]) > active_tol
+
+
+@numba.njit(cache=True)
+def robot_qp(
+    i, pos, vel, a_nom_x, a_nom_y, a_ref_x, a_ref_y, d_pair, beta_pair, on, og, ov, use,
+    beta_obs, gamma, cap, a_max, a_bound, poly_x, poly_y, v_bound, dt, sensing_range,
+    gx, gy, hb,
+):  # fmt: skip
+    """Robot ``i``'s own QP (decentralised): half of each pair's bound against the robots
+    within ``sensing_range`` (their accelerations taken as zero), its obstacle rows, the
+    acceleration polygon and the speed row. ``gx, gy, hb`` are work arrays of at least
+    ``N + K + M + 1`` entries.
+
+    Returns ``(ax, ay, infeasible, active)``: the limited nominal command when it already
+    satisfies the barrier rows; braking when the robot overlaps a body or no command
+    satisfies the rows.
+    """
+    n = pos.shape[0]
+    m = 0
+    overlap = False
+    r2 = sensing_range * sensing_range
+    for j in range(n):
+        if j == i:
+            continue
+        dx, dy = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1]
+        d2 = dx * dx + dy * dy
+        if d2 > r2:
+            continue
+        dist = math.sqrt(d2)
+        gap = dist - d_pair
+        if gap <= 0.0:
+            overlap = True
+            continue
+        nx, ny = dx / dist, dy / dist
+        b = barrier_bound(nx, ny, gap, vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1],
+                          beta_pair, gamma, cap)  # fmt: skip
+        gx[m], gy[m], hb[m] = -nx, -ny, 0.5 * b
+        m += 1
+    for k in range(og.shape[1]):
+        if not use[i, k]:
+            continue
+        if og[i, k] <= 0.0:
+            overlap = True
+            continue
+        b = barrier_bound(on[i, k, 0], on[i, k, 1], og[i, k], vel[i, 0] - ov[i, k, 0],
+                          vel[i, 1] - ov[i, k, 1], beta_obs, gamma, cap)  # fmt: skip
+        gx[m], gy[m], hb[m] = -on[i, k, 0], -on[i, k, 1], b
+        m += 1
+    if overlap:
+        bx, by = brake(vel[i, 0], vel[i, 1], a_max, dt)
+        return bx, by, True, True
+    safe = True
+    for k in range(m):
+        if gx[k] * a_ref_x + gy[k] * a_ref_y > hb[k]:
+            safe = False
+            break
+    if safe:
+        return a_ref_x, a_ref_y, False, False
+    for k in range(poly_x.shape[0]):
+        gx[m], gy[m], hb[m] = poly_x[k], poly_y[k], a_bound
+        m += 1
+    speed = math.hypot(vel[i, 0], vel[i, 1])
+    if speed > 0.0 and speed + a_max * dt > v_bound:
+        gx[m], gy[m], hb[m] = vel[i, 0] / speed, vel[i, 1] / speed, (v_bound - speed) / dt
+        m += 1
+    ax, ay, feasible = solve_2d(a_nom_x, a_nom_y, gx, gy, hb, m, 1e-12)
+    if not feasible:
+        bx, by = brake(vel[i, 0], vel[i, 1], a_max, dt)
+        return bx, by, True, True
+    return ax, ay, False, True
+
+
+@numba.njit(cache=True)
+def decentralised(
+    pos, vel, a_nom, a_ref, d_pair, beta_pair, on, og, ov, use, beta_obs, gamma, cap,
+    a_max, a_bound, poly_x, poly_y, v_bound, dt, sensing_range, out, infeasible, active,
+):  # fmt: skip
+    """:func:`robot_qp` for every robot, into ``out``, ``infeasible``, ``active``."""
+    n = pos.shape[0]
+    size = n + og.shape[1] + poly_x.shape[0] + 1
+    gx, gy, hb = np.empty(size), np.empty(size), np.empty(size)
+    for i in range(n):
+        ax, ay, inf, act = robot_qp(
+            i, pos, vel, a_nom[i, 0], a_nom[i, 1], a_ref[i, 0], a_ref[i, 1], d_pair,
+            beta_pair, on, og, ov, use, beta_obs, gamma, cap, a_max, a_bound, poly_x,
+            poly_y, v_bound, dt, sensing_range, gx, gy, hb,
+        )  # fmt: skip
+        out[i, 0], out[i, 1] = ax, ay
+        infeasible[i], active[i] = inf, act
+
+
+@numba.njit(cache=True)
+def speed_rows(vel, a_max, dt, v_bound, coef, upper):
+    """Speed rows ``v̂ᵀa <= (v_bound − ‖v‖)/Δt`` into ``coef (N, 2)`` and ``upper (N,)``
+    (``FREE``, coefficients ``(1, 0)``, when one step cannot reach ``v_bound``)."""
+    for i in range(vel.shape[0]):
+        speed = math.hypot(vel[i, 0], vel[i, 1])
+        if speed > 0.0 and speed + a_max * dt > v_bound:
+            coef[i, 0], coef[i, 1] = vel[i, 0] / speed, vel[i, 1] / speed
+            upper[i] = (v_bound - speed) / dt
+        else:
+            coef[i, 0], coef[i, 1] = 1.0, 0.0
+            upper[i] = FREE
+
+
+class CentralQp:
+    """The centralised QP of one filter: ``min Σ‖a_i − a_nom,i‖²`` over ``x = (a_0x,
+    a_0y, a_1x, …)`` subject to, in this row order,
+
+    - ``N(N−1)/2`` joint pair rows ``−nᵀa_i + nᵀa_j <= b_ij − backoff`` (i < j),
+    - ``N K`` obstacle rows ``−nᵀa_i <= b_ik − backoff`` (``K`` obstacle slots per robot),
+    - ``N M`` polygon rows ``m_kᵀ a_i <= a_bound``,
+    - ``N`` speed rows,
+    - ``2N`` identity rows (``±inf``, or pinned to the braking command of a robot that
+      overlaps a body),
+
+    rows that do not apply having infinite bounds, so that the sparsity never changes.
+    ``solver = "osqp"`` keeps one OSQP problem, updated (values of A, q, l, u) and
+    warm-started every call; ``"daqp"`` solves the rows that apply densely each call.
+
+    Parameters
+    ----------
+    n, k
+        Robots and obstacle slots per robot.
+    poly_x, poly_y
+        Normals of the acceleration polygon.
+    a_bound
+        Its inner radius (m/s²).
+    solver
+        ``"osqp"`` or ``"daqp"``.
+    backoff
+        Amount (m/s²) subtracted from every barrier bound, so that a solution within the
+        solver's tolerance satisfies the exact rows.
+    eps
+        OSQP's absolute and relative tolerance.
+    """
+
+    def __init__(self, n, k, poly_x, poly_y, a_bound, solver, backoff, eps) -> None:
+        import scipy.sparse as sp
+
+        self.n, self.k, self.solver, self.backoff, self.eps = n, k, solver, backoff, eps
+        m_poly = poly_x.shape[0]
+        self.n_pair = n * (n - 1) // 2
+        self.r_obs = self.n_pair
+        self.r_poly = self.r_obs + n * k
+        self.r_speed = self.r_poly + n * m_poly
+        self.r_ident = self.r_speed + n
+        self.n_rows = self.r_ident + 2 * n
+        rows, cols = [], []
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+        for r, (i, j) in enumerate(pairs):
+            rows += [r] * 4
+            cols += [2 * i, 2 * i + 1, 2 * j, 2 * j + 1]
+        for start, per_robot in ((self.r_obs, k), (self.r_poly, m_poly), (self.r_speed, 1)):
+            for i in range(n):
+                for s in range(per_robot):
+                    rows += [start + i * per_robot + s] * 2
+                    cols += [2 * i, 2 * i + 1]
+        rows += list(range(self.r_ident, self.n_rows))
+        cols += list(range(2 * n))
+        self._rows, self._cols = np.asarray(rows), np.asarray(cols)
+        nnz = self._rows.size
+        tag = sp.coo_matrix((np.arange(1, nnz + 1, dtype=float), (self._rows, self._cols)),
+                            shape=(self.n_rows, 2 * n)).tocsc()  # fmt: skip
+        self._perm = tag.data.astype(np.int64) - 1  # CSC slot -> COO entry
+        self._indptr, self._indices = tag.indptr.copy(), tag.indices.copy()
+        self.off_obs = 4 * self.n_pair
+        self.off_poly = self.off_obs + 2 * n * k
+        self.off_speed = self.off_poly + 2 * n * m_poly
+        self.off_ident = self.off_speed + 2 * n
+        self.vals = np.zeros(nnz)
+        poly = np.column_stack([poly_x, poly_y]).ravel()
+        self.vals[self.off_poly : self.off_speed] = np.tile(poly, n)
+        self.vals[self.off_speed : self.off_ident] = np.tile([1.0, 0.0], n)
+        self.vals[self.off_ident :] = 1.0
+        self.lower = np.full(self.n_rows, -np.inf)
+        self.upper = np.full(self.n_rows, np.inf)
+        self.upper[self.r_poly : self.r_speed] = a_bound
+        self._p = sp.identity(2 * n, format="csc")
+        self._sp = sp
+        self._osqp = None
+        self.iterations = 0
+
+    def solve(self, a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value):
+        """Solve with the given rows; ``(N, 2)`` accelerations, or None when the solver
+        reports no solution."""
+        n, k = self.n, self.k
+        v = self.vals
+        _fill_pair_values(pn, v[: self.off_obs])
+        if k:
+            v[self.off_obs : self.off_poly] = -on.reshape(-1)
+        v[self.off_speed : self.off_ident] = speed_coef.reshape(-1)
+        up = self.upper
+        up[: self.n_pair] = pb - self.backoff
+        if k:
+            up[self.r_obs : self.r_poly] = ob.reshape(-1) - self.backoff
+        up[self.r_speed : self.r_ident] = speed_upper
+        lo = self.lower
+        flat_pin = np.repeat(pinned, 2)
+        lo[self.r_ident :] = np.where(flat_pin, pin_value.reshape(-1), -np.inf)
+        up[self.r_ident :] = np.where(flat_pin, pin_value.reshape(-1), np.inf)
+        q = -a_nom.reshape(-1)
+        x = self._solve_osqp(q) if self.solver == "osqp" else self._solve_daqp(q)
+        return None if x is None else x.reshape(n, 2)
+
+    def _solve_osqp(self, q):
+        import osqp
+
+        if self._osqp is None:
+            a = self._sp.csc_matrix((self.vals[self._perm], self._indices, self._indptr),
+                                    shape=(self.n_rows, 2 * self.n))  # fmt: skip
+            self._osqp = osqp.OSQP()
+            self._osqp.setup(
+                self._p, q, a, self.lower, self.upper, eps_abs=self.eps, eps_rel=self.eps,
+                max_iter=1000, polishing=False, warm_starting=True, adaptive_rho=True,
+                adaptive_rho_interval=25, check_termination=5, scaling=0, verbose=False,
+            )  # fmt: skip
+        else:
+            self._osqp.update(q=q, l=self.lower, u=self.upper, Ax=self.vals[self._perm])
+        res = self._osqp.solve(raise_error=False)
+        self.iterations = int(res.info.iter)
+        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or res.x is None:
+            return None
+        return np.array(res.x)
+
+    def _solve_daqp(self, q):
+        import daqp
+
+        keep = np.flatnonzero(np.isfinite(self.upper) | np.isfinite(self.lower))
+        a = np.zeros((self.n_rows, 2 * self.n))
+        a[self._rows, self._cols] = self.vals
+        big = 1e30
+        x, _f, flag, info = daqp.solve(
+            np.identity(2 * self.n), q, np.ascontiguousarray(a[keep]),
+            np.minimum(self.upper[keep], big), np.maximum(self.lower[keep], -big),
+            np.zeros(keep.size, dtype=np.int32),
+        )  # fmt: skip
+        self.iterations = int(info.get("iterations", 0))
+        if flag != 1:
+            return None
+        return np.asarray(x, dtype=float).copy()
+
+
+@numba.njit(cache=True)
+def _fill_pair_values(pn, out):
+    """COO values of the pair rows: ``(−n_x, −n_y, n_x, n_y)`` per pair."""
+    for r in range(pn.shape[0]):
+        out[4 * r], out[4 * r + 1] = -pn[r, 0], -pn[r, 1]
+        out[4 * r + 2], out[4 * r + 3] = pn[r, 0], pn[r, 1]

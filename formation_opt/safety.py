@@ -1,0 +1,459 @@
+"""Safety filter: control-barrier-function (CBF) quadratic programs on double-integrator
+robots with bounded acceleration — braking-distance barriers (safety barrier
+certificates, Wang, Ames & Egerstedt, IEEE T-RO 2017).
+
+The robots integrate ``v⁺ = v + a Δt``, ``p⁺ = p + v⁺ Δt`` (semi-implicit Euler) with
+``‖a‖ <= a_max`` and ``‖v‖ <= v_max``. The filter returns the accelerations closest to
+the nominal ones that keep every pair of robots, and every robot and obstacle, at least
+``separation`` apart edge to edge.
+
+Barrier
+-------
+Every contact (a pair of robots, or a robot and an obstacle) has the unit normal ``n``
+pointing from the other body to the robot, the distance ``d`` from the robot's centre to
+the other body (the other robot's centre; the obstacle's nearest point), the relative
+velocity ``w = v − v_other`` (an obstacle point moves with its circle, a polygon is
+static) and the braking deceleration ``β`` the barrier counts on. With the gap
+``g = d − D`` to the closest allowed distance ``D`` (``2r + separation + δ`` for pairs,
+``r + separation + δ`` for obstacles; ``r`` the robot radius, ``δ`` the discretisation
+margin below), the barrier is
+
+.. math::
+
+    h = \\sqrt{2 \\beta g} + n^\\top w ,
+
+the closing speed ``−nᵀw`` is at most the speed from which braking at ``β`` stops within
+the gap; ``h >= 0`` needs ``g >= 0``. For pairs ``β = 2ψ a_b`` (both robots brake, so
+``2β = 4ψ a_b``), for obstacles ``β = ψ a_b``, where ``a_b = a_max cos(π/M)`` is what the
+acceleration polygon (below) guarantees in every direction and ``ψ`` is
+``braking_fraction``: the barrier plans with that fraction of the braking capacity and
+keeps the rest for the other contacts a robot may have at the same time (with ``ψ = 1``
+seven robots converging on one point already leave each other no common solution). Since
+``ḋ = nᵀw`` and ``d̈ = nᵀ(a − a_other) + wᵀ∇²d\\,w`` with ``∇²d ⪰ 0`` (the distance to a
+point or a convex set is convex),
+
+.. math::
+
+    \\dot h \\ \\ge\\ \\frac{\\beta\\, n^\\top w}{\\sqrt{2 \\beta g}} + n^\\top (a - a_{other}),
+
+and the filter imposes ``ḣ >= −α(h)`` through this lower bound, a row linear in the
+accelerations:
+
+.. math::
+
+    -n^\\top (a - a_{other}) \\ \\le\\ b = \\alpha(h) +
+        \\frac{\\beta\\, n^\\top w}{\\sqrt{2\\beta g}},
+    \\qquad
+    \\alpha(h) = \\operatorname{sign}(h)\\,
+        \\min\\left(\\gamma |h|^3,\\ \\frac{\\lambda |h|}{\\Delta t}\\right).
+
+The cubic class-K function is the paper's; the cap ``λ|h|/Δt`` (``λ = 1/2``) keeps one
+sampled step from spending more than half of ``h``. The curvature term
+``wᵀ∇²d w = (‖w‖² − (nᵀw)²)/d`` of the exact ``ḣ`` is left out on purpose: in the
+sampled plant an acceleration moves the position by ``a Δt²``, twice the continuous
+amount, so the credit it gives for sliding past a body lets robots creep into each other
+by about ``(‖w‖Δt)²/(2d)`` per step; without it, sliding only ever opens the gap.
+
+A pair's row holds both robots' accelerations in the centralised QP (which then decides
+how they share the effort); in the decentralised one each robot takes half of ``b``
+against the other's acceleration taken as zero (the responsibility split half/half:
+``−nᵀa_i <= b/2`` and ``nᵀa_j <= b/2`` add up to the joint row). An obstacle row is the
+robot's alone. A row whose ``b`` exceeds the largest possible ``−nᵀ(a − a_other)``
+(``2 a_max``, ``a_max``) cannot bind and is relaxed to ``+inf``.
+
+Limits
+------
+``‖a‖ <= a_max`` is the inscribed regular ``M``-gon ``m_kᵀ a <= a_max cos(π/M)``,
+``m_k = (cos 2πk/M, sin 2πk/M)``, ``M = 16`` (98 % of the radius). The speed limit is the
+half-plane tangent to the speed circle along the current velocity, moved in so that it
+lies inside the disc wherever one step of acceleration can take the velocity:
+
+.. math::
+
+    \\hat v^\\top (v + a\\,\\Delta t) \\ \\le\\ \\sqrt{v_{max}^2 - (a_{max}\\Delta t)^2} .
+
+Discrete time
+-------------
+The rows are conditions on the continuous flow, applied for one step of the sampled
+plant. In one dimension the set ``h >= 0`` is invariant under full braking even when
+sampled (from ``s² <= 2βg``, one braking step gives ``2βg⁺ − s⁺² >= β²Δt²``); near the
+boundary a sampled step overshoots by a distance of order ``a_max Δt²``. The margin
+``δ = 2 a_max Δt²`` for pairs, ``a_max Δt²`` for obstacles (2.4 mm and 1.2 mm at
+``a_max = 3 m/s²``, ``Δt = 0.02 s``) is added to ``D``; the tests check, step by step,
+that no robot ever touches a robot or an obstacle.
+
+Infeasible steps
+----------------
+A robot closer to a body than ``D`` (e.g. started overlapping) or whose rows admit no
+acceleration (too fast for the gap left, conflicting rows) brakes at the largest
+deceleration, ``a = −v̂ min(a_max, ‖v‖/Δt)`` (it stops, it never reverses), never the
+unfiltered command; each such robot-step is counted. When the centralised QP has no
+usable solution, every robot solves its own (decentralised) QP instead.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import Literal
+
+import numpy as np
+
+from formation_opt import cbf, checks
+from formation_opt.robots import limit_acceleration_into, saturate_norm
+
+log = logging.getLogger(__name__)
+
+#: Fraction λ of the barrier value one sampled step may spend (cap of α).
+STEP_FRACTION = 0.5
+#: Sides M of the polygon that approximates ``‖a‖ <= a_max`` from inside.
+POLYGON_SIDES = 16
+#: Obstacle rows per robot in the centralised problem (its nearest obstacles).
+MAX_OBSTACLE_ROWS = 8
+#: OSQP's absolute and relative tolerance.
+OSQP_EPS = 1e-4
+#: A centralised solution may exceed an exact row by this much (m/s²).
+ROW_TOLERANCE = 1e-9
+#: A command moved by more than this (m/s²) counts as changed by the filter.
+ACTIVE_TOLERANCE = 1e-6
+
+
+class SafetyFilter:
+    """CBF safety filter for double-integrator robots (maths in the module docstring).
+
+    Parameters
+    ----------
+    robot_radius
+        Radius of every robot's disc (m), > 0.
+    a_max
+        Acceleration limit (m/s²), > 0 and finite (the barriers brake at it).
+    v_max
+        Speed limit (m/s), > 0; ``inf`` for none.
+    separation
+        Edge-to-edge gap kept between robots and between a robot and an obstacle (m),
+        >= 0.
+    mode
+        ``"centralized"``: one QP over all robots' accelerations with joint pair rows;
+        ``"decentralized"``: each robot solves its own two-variable QP (exact, compiled)
+        from the robots and obstacles within ``range``, taking half of each pair's
+        bound — what a robot computes on board.
+    range
+        Sensing range of the decentralised mode (m; centre to centre for robots, centre
+        to surface for obstacles), > 0. The centralised mode sees every robot and each
+        robot's ``MAX_OBSTACLE_ROWS`` nearest obstacles.
+    dt
+        Integration step of the plant (s), > 0.
+    gamma
+        Gain γ of the class-K function ``γ h³`` (s/m²), > 0.
+    solver
+        Centralised QP solver: ``"osqp"`` (one persistent problem of fixed sparsity,
+        updated and warm-started every call) or ``"daqp"`` (dense active set on the rows
+        that apply, every call).
+    braking_fraction
+        ψ in ``(0, 1]``: share of the braking capacity a barrier plans with.
+
+    Attributes
+    ----------
+    last_active
+        ``(N,)`` bool: whose command the last call changed beyond what the limits alone
+        change (a command inside the limits that satisfies the rows is returned as is).
+    last_infeasible
+        ``(N,)`` bool: who braked on the last call because no safe command existed.
+
+    Raises
+    ------
+    ValueError
+        For a NaN, out-of-range or otherwise invalid argument, naming it.
+    """
+
+    def __init__(
+        self,
+        robot_radius: float,
+        a_max: float,
+        v_max: float,
+        separation: float = 0.1,
+        mode: Literal["centralized", "decentralized"] = "centralized",
+        range: float = 15.0,
+        dt: float = 0.02,
+        gamma: float = 10.0,
+        solver: Literal["osqp", "daqp"] = "osqp",
+        braking_fraction: float = 0.5,
+    ) -> None:
+        self.robot_radius = checks.scalar(
+            "robot_radius", robot_radius, positive=True, allow_inf=False
+        )
+        self.a_max = checks.scalar("a_max", a_max, positive=True, allow_inf=False)
+        self.v_max = checks.scalar("v_max", v_max, positive=True)
+        self.separation = checks.scalar("separation", separation, allow_inf=False)
+        if mode not in ("centralized", "decentralized"):
+            raise ValueError(f"mode: must be 'centralized' or 'decentralized', got {mode!r}")
+        self.mode = mode
+        self.range = checks.scalar("range", range, positive=True)
+        self.dt = checks.scalar("dt", dt, positive=True, allow_inf=False)
+        self.gamma = checks.scalar("gamma", gamma, positive=True, allow_inf=False)
+        if solver not in ("osqp", "daqp"):
+            raise ValueError(f"solver: must be 'osqp' or 'daqp', got {solver!r}")
+        self.solver = solver
+        psi = checks.scalar("braking_fraction", braking_fraction, positive=True)
+        if psi > 1.0:
+            raise ValueError(f"braking_fraction: must be in (0, 1], got {psi}")
+        self.braking_fraction = psi
+
+        angles = 2.0 * np.pi * np.arange(POLYGON_SIDES) / POLYGON_SIDES
+        self._poly_x, self._poly_y = np.cos(angles), np.sin(angles)
+        #: Acceleration the polygon guarantees in every direction (m/s²).
+        self.a_bound = self.a_max * math.cos(math.pi / POLYGON_SIDES)
+        self.beta_pair = 2.0 * psi * self.a_bound
+        self.beta_obstacle = psi * self.a_bound
+        self.margin_pair = 2.0 * self.a_max * self.dt**2
+        self.margin_obstacle = self.a_max * self.dt**2
+        #: Closest allowed centre distances (m): robot to robot, robot to obstacle.
+        self.d_pair = 2.0 * self.robot_radius + self.separation + self.margin_pair
+        self.d_obstacle = self.robot_radius + self.separation + self.margin_obstacle
+        rho = self.a_max * self.dt
+        self.v_bound = (
+            math.sqrt(max(self.v_max**2 - rho**2, 0.0)) if math.isfinite(self.v_max)
+            else math.inf
+        )  # fmt: skip
+        self._cap = STEP_FRACTION / self.dt
+        # subtracted from the centralised QP's barrier bounds (m/s²): twice OSQP's residual
+        # tolerance eps (1 + ‖Ax‖), so that its solutions satisfy the exact rows
+        self._backoff = 2.0 * OSQP_EPS * (1.0 + 2.0 * self.a_max)
+        self.reset()
+
+    # ------------------------------------------------------------------ bookkeeping
+    def reset(self) -> None:
+        """Forget the statistics and the centralised solver (and its warm start)."""
+        self._qp: cbf.CentralQp | None = None
+        self._times: list[float] = []
+        self._calls = 0
+        self._robot_steps = 0
+        self._active_steps = 0
+        self._infeasible_steps = 0
+        self._infeasible_robot_steps = 0
+        self._qp_solves = 0
+        self._qp_failures = 0
+        self.last_active = np.zeros(0, dtype=bool)
+        self.last_infeasible = np.zeros(0, dtype=bool)
+
+    def stats(self) -> dict:
+        """Statistics of the :meth:`filter` calls since construction or :meth:`reset`.
+
+        Returns
+        -------
+        dict
+            ``filter_time_ms``: ``median``, ``p99`` and ``max`` wall time of a call (ms);
+            ``filter_infeasible_steps``: calls in which at least one robot braked;
+            ``filter_infeasible_robot_steps``: robot-steps that braked;
+            ``filter_active_fraction``: robot-steps whose command was changed / all
+            robot-steps; ``filter_calls``; ``qp_solves``: centralised calls that solved
+            the joint QP; ``qp_failures``: of those, the ones without a usable solution
+            (the per-robot QPs were used).
+        """
+        t = np.asarray(self._times) * 1e3
+        if t.size:
+            times = {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)),
+                     "max": float(t.max())}  # fmt: skip
+        else:
+            times = {"median": math.nan, "p99": math.nan, "max": math.nan}
+        return {
+            "filter_time_ms": times,
+            "filter_infeasible_steps": self._infeasible_steps,
+            "filter_infeasible_robot_steps": self._infeasible_robot_steps,
+            "filter_active_fraction": (
+                self._active_steps / self._robot_steps if self._robot_steps else 0.0
+            ),
+            "filter_calls": self._calls,
+            "qp_solves": self._qp_solves,
+            "qp_failures": self._qp_failures,
+        }
+
+    # ------------------------------------------------------------------------ filter
+    def filter(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        a_nominal: np.ndarray,
+        obs=None,
+        t: float = 0.0,
+    ) -> np.ndarray:
+        """Safe accelerations closest to ``a_nominal``.
+
+        Parameters
+        ----------
+        positions
+            ``(N, 2)`` robot centres (m).
+        velocities
+            ``(N, 2)`` robot velocities (m/s).
+        a_nominal
+            ``(N, 2)`` commanded accelerations (m/s²).
+        obs
+            :class:`~formation_opt.obstacles.Obstacles` (their state at time ``t`` is
+            used), or ``None``.
+        t
+            Time (s).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(N, 2)`` accelerations with ``‖a‖ <= a_max`` and ``‖v + a Δt‖ <= v_max``.
+            A robot whose nominal command, limited to ``a_max`` and ``v_max``, satisfies
+            all its rows gets that command.
+
+        Raises
+        ------
+        ValueError
+            For wrong shapes or non-finite entries, naming the argument.
+        """
+        t0 = time.perf_counter()
+        p = checks.array("positions", positions, 2)
+        n = p.shape[0]
+        v = checks.array("velocities", velocities, 2, rows=n)
+        a_nom = checks.array("a_nominal", a_nominal, 2, rows=n)
+        a_ref = np.empty((n, 2))
+        limit_acceleration_into(v, a_nom, self.a_max, self.v_max, self.dt, a_ref)
+        contacts = self._obstacle_contacts(p, obs, float(t))
+        out = np.empty((n, 2))
+        infeasible = np.zeros(n, dtype=bool)
+        active = np.zeros(n, dtype=bool)
+        if self.mode == "decentralized":
+            self._decentralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
+        else:
+            self._centralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
+        out = saturate_norm(out, self.a_max)  # rounding guard
+        self.last_active, self.last_infeasible = active, infeasible
+        self._calls += 1
+        self._robot_steps += n
+        self._active_steps += int(active.sum())
+        self._infeasible_robot_steps += int(infeasible.sum())
+        self._infeasible_steps += bool(infeasible.any())
+        self._times.append(time.perf_counter() - t0)
+        return out
+
+    def filter_robot(
+        self,
+        i: int,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        a_nominal_i,
+        obs=None,
+        t: float = 0.0,
+    ) -> tuple[np.ndarray, bool]:
+        """Robot ``i``'s own decentralised QP (what robot ``i`` computes on board),
+        whatever ``mode`` is; the statistics are not updated.
+
+        Parameters
+        ----------
+        i
+            The robot.
+        positions, velocities
+            ``(N, 2)`` as the robot senses them (m, m/s).
+        a_nominal_i
+            ``(2,)`` its commanded acceleration (m/s²).
+        obs, t
+            As for :meth:`filter`.
+
+        Returns
+        -------
+        a : numpy.ndarray
+            ``(2,)`` its safe acceleration.
+        infeasible : bool
+            Whether it brakes because no safe command exists.
+        """
+        p = checks.array("positions", positions, 2)
+        n = p.shape[0]
+        if not (isinstance(i, int | np.integer) and 0 <= i < n):
+            raise ValueError(f"i: must be a robot index in [0, {n}), got {i!r}")
+        v = checks.array("velocities", velocities, 2, rows=n)
+        a_i = checks.array("a_nominal_i", np.reshape(a_nominal_i, (1, -1)), 2, rows=1)
+        a_ref = np.empty((1, 2))
+        limit_acceleration_into(v[i : i + 1], a_i, self.a_max, self.v_max, self.dt, a_ref)
+        on, og, ov, use = self._obstacle_contacts(p, obs, float(t), decentralised=True)
+        size = n + og.shape[1] + POLYGON_SIDES + 1
+        gx, gy, hb = np.empty(size), np.empty(size), np.empty(size)
+        ax, ay, infeasible, _active = cbf.robot_qp(
+            int(i), p, v, a_i[0, 0], a_i[0, 1], a_ref[0, 0], a_ref[0, 1], self.d_pair,
+            self.beta_pair, on, og, ov, use, self.beta_obstacle, self.gamma, self._cap,
+            self.a_max, self.a_bound, self._poly_x, self._poly_y, self.v_bound, self.dt,
+            self.range, gx, gy, hb,
+        )  # fmt: skip
+        return saturate_norm(np.array([[ax, ay]]), self.a_max)[0], bool(infeasible)
+
+    # ------------------------------------------------------------------- internals
+    def _obstacle_contacts(self, p: np.ndarray, obs, t: float, decentralised: bool | None = None):
+        """Per-robot obstacle contacts ``(normals (N,K,2), gaps (N,K), velocities
+        (N,K,2), use (N,K))``: every obstacle, used within ``range`` (decentralised), or
+        each robot's ``K`` nearest (centralised)."""
+        n = p.shape[0]
+        if decentralised is None:
+            decentralised = self.mode == "decentralized"
+        if obs is None:
+            return (np.zeros((n, 0, 2)), np.zeros((n, 0)), np.zeros((n, 0, 2)),
+                    np.zeros((n, 0), dtype=bool))  # fmt: skip
+        now = obs.at(t)
+        _nearest, normals, signed = now.nearest_points(p)
+        normals = np.ascontiguousarray(normals, dtype=float)
+        signed = np.asarray(signed, dtype=float)
+        m_circ = len(now.radii)
+        vel = np.zeros(normals.shape)
+        if m_circ:
+            vel[:, :m_circ] = np.asarray(now.velocities, dtype=float)[None, :, :]
+        gaps = signed - self.d_obstacle
+        if decentralised:
+            return normals, gaps, vel, signed - self.robot_radius <= self.range
+        k = min(MAX_OBSTACLE_ROWS, signed.shape[1])
+        if k == signed.shape[1]:
+            return normals, gaps, vel, np.ones(gaps.shape, dtype=bool)
+        order = np.argsort(signed, axis=1, kind="stable")[:, :k]
+        take = np.take_along_axis
+        return (
+            np.ascontiguousarray(take(normals, order[:, :, None], axis=1)),
+            take(gaps, order, axis=1),
+            np.ascontiguousarray(take(vel, order[:, :, None], axis=1)),
+            np.ones((n, k), dtype=bool),
+        )
+
+    def _decentralised(self, p, v, a_nom, a_ref, contacts, out, infeasible, active):
+        on, og, ov, use = contacts
+        cbf.decentralised(
+            p, v, a_nom, a_ref, self.d_pair, self.beta_pair, on, og, ov, use,
+            self.beta_obstacle, self.gamma, self._cap, self.a_max, self.a_bound,
+            self._poly_x, self._poly_y, self.v_bound, self.dt, self.range, out, infeasible,
+            active,
+        )  # fmt: skip
+
+    def _centralised(self, p, v, a_nom, a_ref, contacts, out, infeasible, active):
+        n = p.shape[0]
+        on, og, ov, use = contacts
+        k = og.shape[1]
+        overlap = np.zeros(n, dtype=bool)
+        pn = np.empty((n * (n - 1) // 2, 2))
+        pb = np.empty(n * (n - 1) // 2)
+        ob = np.empty((n, k))
+        binds = cbf.pair_rows(p, v, self.d_pair, self.beta_pair, self.gamma, self._cap,
+                              2.0 * self.a_max, pn, pb, overlap)  # fmt: skip
+        binds |= cbf.obstacle_rows(v, on, og, ov, use, self.beta_obstacle, self.gamma,
+                                   self._cap, self.a_max, ob, overlap)  # fmt: skip
+        if not overlap.any() and (not binds or cbf.all_rows_hold(a_ref, pn, pb, on, ob, 0.0)):
+            out[:] = a_ref  # the limited nominal command is safe
+            return
+        pin = np.zeros((n, 2))
+        for i in np.flatnonzero(overlap):
+            pin[i] = cbf.brake(v[i, 0], v[i, 1], self.a_max, self.dt)
+        if self._qp is None or self._qp.n != n or self._qp.k != k:
+            self._qp = cbf.CentralQp(n, k, self._poly_x, self._poly_y, self.a_bound,
+                                     self.solver, self._backoff, OSQP_EPS)  # fmt: skip
+        coef, upper = np.empty((n, 2)), np.empty(n)
+        cbf.speed_rows(v, self.a_max, self.dt, self.v_bound, coef, upper)
+        self._qp_solves += 1
+        x = self._qp.solve(a_nom, pn, pb, on, ob, coef, upper, overlap, pin)
+        if x is None or not cbf.all_rows_hold(x, pn, pb, on, ob, ROW_TOLERANCE):
+            self._qp_failures += 1
+            log.debug("centralised safety QP without a usable solution: per-robot QPs")
+            self._decentralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
+            return
+        out[:] = x
+        infeasible[:] = overlap
+        cbf.give_back(out, a_ref, pn, pb, on, ob, overlap, ROW_TOLERANCE, ACTIVE_TOLERANCE,
+                      active)  # fmt: skip
