@@ -286,11 +286,12 @@ class FollowerLaw:
 
 
 @numba.njit(cache=True, fastmath=False)
-def plant_step(
+def follower_accelerations(
     p: np.ndarray,
     v: np.ndarray,
     a_prev: np.ndarray,
-    targets: np.ndarray,
+    leader_acc: np.ndarray,
+    leader_v_next: np.ndarray,
     n_leaders: int,
     lff: np.ndarray,
     lfl: np.ndarray,
@@ -300,46 +301,44 @@ def plant_step(
     impulse: bool,
     kp: float,
     kv: float,
-    kj: float,
     h: float,
+    out: np.ndarray,
 ) -> None:
-    """Advance all robots one step in place (integration: module docstring).
+    """The followers' commanded accelerations ``(N_f, 2)`` (m/s²) into ``out``: the
+    compiled twin of :meth:`FollowerLaw.accelerations`, with the leaders' accelerations
+    of this step and their velocities after it, and the exact law's feedforward taken as
+    the velocity jump it is before ``ė`` is evaluated.
 
     Parameters
     ----------
     p, v
-        ``(N, 2)`` positions (m) and velocities (m/s), updated in place; on entry the
-        leader rows of ``v`` hold last step's leader velocity, on exit this step's.
+        ``(N, 2)`` positions (m) and velocities (m/s).
     a_prev
-        ``(N, 2)`` last step's accelerations (m/s²; leader rows measured, follower rows
-        applied), overwritten with this step's.
-    targets
-        ``(N_l, 2)`` leader targets p_l^tar (m).
+        ``(N, 2)`` last step's accelerations (m/s²); the follower rows are used.
+    leader_acc, leader_v_next
+        ``(N_l, 2)`` the leaders' accelerations this step (m/s²) and velocities after it
+        (m/s).
     n_leaders
         N_l.
     lff, lfl
         Blocks L_ff ``(N_f, N_f)`` and L_fl ``(N_f, N_l)`` of the signed Laplacian.
     gain, ff_l, ff_f, impulse
-        The law's M, F_l, F_f and impulse flag (:class:`FollowerLaw`).
-    kp, kv, kj
-        Gains k_p (1/s²), k_v (1/s), k_j (1/s).
+        The law's M, F_l, F_f and impulse flag (:class:`LawMatrices`).
+    kp, kv
+        Gains k_p (1/s²), k_v (1/s).
     h
         Step (s).
+    out
+        ``(N_f, 2)`` output.
     """
     n = p.shape[0]
     nf = n - n_leaders
-    vl = np.empty((n_leaders, 2))
-    al = np.empty((n_leaders, 2))
-    for j in range(n_leaders):
-        for d in range(2):
-            vl[j, d] = -kj * (p[j, d] - targets[j, d])
-            al[j, d] = (vl[j, d] - v[j, d]) / h
     ff = np.zeros((nf, 2))
     for i in range(nf):
         for d in range(2):
             acc = 0.0
             for j in range(n_leaders):
-                acc += ff_l[i, j] * al[j, d]
+                acc += ff_l[i, j] * leader_acc[j, d]
             for j in range(nf):
                 acc += ff_f[i, j] * a_prev[n_leaders + j, d]
             ff[i, d] = acc
@@ -357,16 +356,76 @@ def plant_step(
                 de += lff[i, j] * vplus[j, d]
             for j in range(n_leaders):
                 e += lfl[i, j] * p[j, d]
-                de += lfl[i, j] * vl[j, d]
+                de += lfl[i, j] * leader_v_next[j, d]
             err[i, d] = kp * e + kv * de
     for i in range(nf):
         for d in range(2):
             fb = 0.0
             for j in range(nf):
                 fb -= gain[i, j] * err[j, d]
-            a = ff[i, d] + fb
-            a_prev[n_leaders + i, d] = a
-            v[n_leaders + i, d] += h * a
+            out[i, d] = ff[i, d] + fb
+
+
+@numba.njit(cache=True)
+def leader_velocities(p: np.ndarray, targets: np.ndarray, kj: float) -> np.ndarray:
+    """The leaders' law ``v_l = −k_j (p_l − p_l^tar)``, ``(N_l, 2)`` (m/s)."""
+    nl = targets.shape[0]
+    vl = np.empty((nl, 2))
+    for j in range(nl):
+        for d in range(2):
+            vl[j, d] = -kj * (p[j, d] - targets[j, d])
+    return vl
+
+
+@numba.njit(cache=True, fastmath=False)
+def plant_step(
+    p: np.ndarray,
+    v: np.ndarray,
+    a_prev: np.ndarray,
+    targets: np.ndarray,
+    n_leaders: int,
+    lff: np.ndarray,
+    lfl: np.ndarray,
+    gain: np.ndarray,
+    ff_l: np.ndarray,
+    ff_f: np.ndarray,
+    impulse: bool,
+    kp: float,
+    kv: float,
+    kj: float,
+    h: float,
+) -> None:
+    """Advance all robots one step in place, without limits (the paper's ideal model;
+    integration: module docstring).
+
+    Parameters
+    ----------
+    p, v
+        ``(N, 2)`` positions (m) and velocities (m/s), updated in place; on entry the
+        leader rows of ``v`` hold last step's leader velocity, on exit this step's.
+    a_prev
+        ``(N, 2)`` last step's accelerations (m/s²; leader rows measured, follower rows
+        applied), overwritten with this step's.
+    targets
+        ``(N_l, 2)`` leader targets p_l^tar (m).
+    n_leaders, lff, lfl, gain, ff_l, ff_f, impulse, kp, kv, h
+        As :func:`follower_accelerations`.
+    kj
+        Leader gain k_j (1/s).
+    """
+    n = p.shape[0]
+    vl = leader_velocities(p, targets, kj)
+    al = np.empty((n_leaders, 2))
+    for j in range(n_leaders):
+        for d in range(2):
+            al[j, d] = (vl[j, d] - v[j, d]) / h
+    af = np.empty((n - n_leaders, 2))
+    follower_accelerations(p, v, a_prev, al, vl, n_leaders, lff, lfl, gain, ff_l, ff_f,
+                           impulse, kp, kv, h, af)  # fmt: skip
+    for i in range(n - n_leaders):
+        for d in range(2):
+            a_prev[n_leaders + i, d] = af[i, d]
+            v[n_leaders + i, d] += h * af[i, d]
             p[n_leaders + i, d] += h * v[n_leaders + i, d]
     for j in range(n_leaders):
         for d in range(2):

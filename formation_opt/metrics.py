@@ -8,24 +8,34 @@ from typing import Any
 
 import numpy as np
 
+from formation_opt.build import obstacles_of
+from formation_opt.obstacles import min_clearance_kernel, min_robot_gap_kernel
 from formation_opt.simulator import SimResult
 
 
-def clearances(
-    positions: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float
-) -> np.ndarray:
-    """``(K, N, M)`` clearance ‖p_i − c_o‖ − R_o − robot_radius (m)."""
-    return (
-        np.linalg.norm(positions[:, :, None, :] - centres[None, None], axis=-1)
-        - radii
-        - robot_radius
-    )
+def sample_clearances(result: SimResult) -> np.ndarray:
+    """``(K,)`` min over robots and obstacles of the edge-to-edge clearance at each logged
+    sample (m): moving circles at the sample's time, polygons by their signed distance;
+    one sample at a time (memory O(N + M))."""
+    sc = result.scenario
+    obs = obstacles_of(sc)
+    out = np.full(len(result.t), math.inf)
+    if obs.is_empty:
+        return out
+    radii, pv, ps = np.ascontiguousarray(obs.radii), obs.poly_vertices, obs.poly_start
+    c0, vel = np.ascontiguousarray(obs.centres), np.ascontiguousarray(obs.velocities)
+    moving = not obs.is_static
+    radius = sc.formation.robot_radius
+    for k, t in enumerate(result.t):
+        centres = c0 + vel * t if moving else c0
+        out[k] = min_clearance_kernel(result.positions[k], centres, radii, pv, ps, radius)
+    return out
 
 
-def inter_robot_gaps(positions: np.ndarray, robot_radius: float) -> np.ndarray:
-    """``(K, P)`` gap ‖p_i − p_j‖ − 2·robot_radius over robot pairs i < j (m)."""
-    iu, ju = np.triu_indices(positions.shape[1], 1)
-    return np.linalg.norm(positions[:, iu] - positions[:, ju], axis=-1) - 2 * robot_radius
+def sample_robot_gaps(result: SimResult) -> np.ndarray:
+    """``(K,)`` min over robot pairs of the edge-to-edge gap at each logged sample (m)."""
+    radius = result.scenario.formation.robot_radius
+    return np.array([min_robot_gap_kernel(p, radius) for p in result.positions])
 
 
 def theta_rate(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -49,15 +59,10 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost).
     """
     sc = result.scenario
-    centres, radii = sc.obstacle_arrays()
-    radius = sc.formation.robot_radius
     nl = sc.n_leaders
     t = result.t
-    if len(radii):
-        min_clear = float(clearances(result.positions, centres, radii, radius).min())
-    else:
-        min_clear = math.inf
-    gaps = inter_robot_gaps(result.positions, radius)
+    min_clear = float(sample_clearances(result).min())
+    gaps = sample_robot_gaps(result)
     settle = t >= sc.metrics.settle_time
     err = result.formation_error
     centroid = result.positions[:, :nl].mean(axis=1)
@@ -108,8 +113,35 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "max_deformation": float(deformation.max()),
         "k_dmax": sc.k_dmax,
     }
+    metrics.update(robot_metrics(result))
     metrics.update(result.controller_stats)
     return metrics
+
+
+def robot_metrics(result: SimResult) -> dict[str, Any]:
+    """The robots' limits and the safety filter: ``max_speed`` (m/s), ``max_acceleration``
+    (m/s², applied), ``saturated_fraction`` (robot-steps whose applied acceleration
+    differs from the command), ``robot_contact`` (robots closer than 0 edge to edge at
+    any step), ``control_effort`` (∑ over robots of ∫‖a‖² dt, m²/s³), ``max_omega``
+    (rad/s, unicycles) and, with the filter, ``filter_active_fraction``,
+    ``filter_time_ms`` and ``filter_infeasible_steps``."""
+    ps = result.plant_stats
+    out: dict[str, Any] = {
+        "robot_model": result.scenario.robots.model,
+        "max_speed": ps.max_speed,
+        "max_acceleration": ps.max_acceleration,
+        "saturated_fraction": ps.saturated / ps.robot_steps if ps.robot_steps else 0.0,
+        "robot_contact": bool(result.min_robot_gap_all_steps < 0),
+        "control_effort": ps.effort,
+    }
+    if result.scenario.robots.model == "unicycle":
+        out["max_omega"] = ps.max_omega
+    fs = result.filter_stats
+    if fs is not None:
+        out["filter_active_fraction"] = fs.get("filter_active_fraction")
+        out["filter_time_ms"] = fs.get("filter_time_ms")
+        out["filter_infeasible_steps"] = fs.get("filter_infeasible_steps")
+    return out
 
 
 def exit_status(metrics: dict[str, Any]) -> int:

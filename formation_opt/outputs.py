@@ -159,7 +159,9 @@ def remove_if_empty(folder: Path) -> None:
 
 
 def write_trajectory_csv(path: Path, result: SimResult) -> None:
-    """``t,robot,role,x,y,vx,vy``, one row per robot per logged sample."""
+    """``t,robot,role,x,y,vx,vy,heading``, one row per robot per logged sample: the
+    robot's centre (a unicycle's axle centre) and velocity (a unicycle's look-ahead
+    point's), and a unicycle's heading (rad; empty for double integrators)."""
     nl = result.scenario.n_leaders
     k, n = result.positions.shape[:2]
     roles = ["leader" if i < nl else "follower" for i in range(n)]
@@ -167,11 +169,12 @@ def write_trajectory_csv(path: Path, result: SimResult) -> None:
     robot = np.tile(np.arange(n), k)
     pos = result.positions.reshape(-1, 2)
     vel = result.velocities.reshape(-1, 2)
+    head = None if result.headings is None else result.headings.reshape(-1)
     with atomic_open(path) as fh:
-        fh.write("t,robot,role,x,y,vx,vy\n")
+        fh.write("t,robot,role,x,y,vx,vy,heading\n")
         fh.writelines(
             f"{t[r]:.15g},{robot[r]},{roles[robot[r]]},{pos[r, 0]:.10g},{pos[r, 1]:.10g},"
-            f"{vel[r, 0]:.8g},{vel[r, 1]:.8g}\n"
+            f"{vel[r, 0]:.8g},{vel[r, 1]:.8g},{'' if head is None else f'{head[r]:.10g}'}\n"
             for r in range(k * n)
         )
 

@@ -8,6 +8,7 @@ field and the rule (:class:`~formation_opt.errors.ScenarioError`).
 
 from __future__ import annotations
 
+import math
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -302,6 +303,54 @@ class MetricsSettings(_Section):
     """The formation error is averaged over t ≥ settle_time (s)."""
 
 
+#: A limit: positive, ``inf`` allowed (no limit), NaN not.
+PositiveLimit = Annotated[float, Strict(), Field(gt=0)]
+
+
+class RobotSettings(_Section):
+    """``[robots]``: the robots' model and limits, the same for leaders and followers.
+
+    The defaults are sized for the paper's 100 m field, crossed at about 1 m/s: 2 m/s
+    leaves the formation room to catch up and to turn (the outer robots of a rotating
+    formation move faster than its centre), and 3 m/s² lets a robot stop from v_max
+    within 0.7 m, less than the margin the optimised controller keeps. ``inf`` gives the
+    paper's ideal model (no limit)."""
+
+    model: Literal["double_integrator", "unicycle"] = "double_integrator"
+    """``"double_integrator"`` (omnidirectional, the paper's platform) or ``"unicycle"``
+    (differential drive: the point ``lookahead`` ahead of the axle is controlled)."""
+    v_max: PositiveLimit = 2.0
+    """No robot's speed ever exceeds this (m/s; inf: no limit)."""
+    a_max: PositiveLimit = 3.0
+    """No robot's applied acceleration ever exceeds this (m/s²; inf: no limit)."""
+    omega_max: PositiveLimit = 4.0
+    """Turn-rate limit of a unicycle (rad/s)."""
+    lookahead: PositiveFloat = 0.2
+    """Unicycle: distance of the controlled point ahead of the axle (m), below
+    robot_radius."""
+
+    @field_validator("v_max", "a_max", "omega_max")
+    @classmethod
+    def _not_nan(cls, value: float) -> float:
+        if math.isnan(value):
+            raise ValueError("must be a positive number or inf, not NaN")
+        return value
+
+
+class SafetySettings(_Section):
+    """``[safety]``: the control-barrier-function filter on every robot's command."""
+
+    filter: Literal["none", "cbf"] = "none"
+    """``"cbf"`` filters every command (robot–robot and robot–obstacle)."""
+    separation: NonNegativeFloat = 0.1
+    """Edge-to-edge gap the filter keeps (m)."""
+    mode: Literal["centralized", "decentralized"] = "centralized"
+    """One QP for all robots, or one per robot from what it senses within ``range``."""
+    range: PositiveFloat = 15.0
+    """What a robot considers in decentralized mode (m, centre to obstacle edge or robot
+    centre)."""
+
+
 class Scenario(_Section):
     """A complete, validated scenario. Build with :func:`load_scenario` or
     :func:`scenario_from_dict`."""
@@ -316,6 +365,8 @@ class Scenario(_Section):
     control: ControlSettings = Field(default_factory=ControlSettings)
     affine: AffineSettings = Field(default_factory=AffineSettings)
     metrics: MetricsSettings = Field(default_factory=MetricsSettings)
+    robots: RobotSettings = Field(default_factory=RobotSettings)
+    safety: SafetySettings = Field(default_factory=SafetySettings)
 
     @field_validator("name")
     @classmethod
@@ -343,6 +394,21 @@ class Scenario(_Section):
                 f"control.t_max / control.dt = {steps:.3g} steps exceeds {MAX_STEPS:.0e}; "
                 "raise control.dt or lower control.t_max"
             )
+        if self.robots.lookahead >= self.formation.robot_radius:
+            raise ValueError(
+                f"robots.lookahead ({self.robots.lookahead}) must be below "
+                f"formation.robot_radius ({self.formation.robot_radius})"
+            )
+        if not isinstance(fs, str):
+            starts = np.asarray(fs, dtype=float)
+            gap = np.linalg.norm(starts[:, None] - starts[None], axis=-1)
+            gap += np.diag(np.full(len(starts), np.inf))
+            worst = gap.min() - 2 * self.formation.robot_radius if len(starts) > 1 else np.inf
+            if worst < self.safety.separation:
+                raise ValueError(
+                    f"mission.followers_start: two followers start {worst:.3f} m apart edge "
+                    f"to edge, closer than safety.separation ({self.safety.separation} m)"
+                )
         from formation_opt.obstacles import Obstacles
 
         obs = Obstacles.from_arrays(*self.obstacle_arrays(), self.obstacle_velocities(),

@@ -12,6 +12,7 @@ reached); when the controller reports itself blocked; when a robot diverges; or 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -24,14 +25,18 @@ from formation_opt.dynamics import (
     LawMatrices,
     formation_error,
     make_follower_law,
-    plant_step,
 )
 from formation_opt.errors import ScenarioError
 from formation_opt.formation import Formation
 from formation_opt.obstacles import Obstacles, min_clearance_kernel, min_robot_gap_kernel
+from formation_opt.plant import Plant, PlantStats, RobotModel
+from formation_opt.safety import SafetyFilter
 from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
+
+#: Braking capacity the safety filter assumes when robots.a_max is inf (m/s²).
+DEFAULT_FILTER_A_MAX = 3.0
 
 
 @dataclass
@@ -82,6 +87,10 @@ class SimResult:
     min_clearance_all_steps: float = np.inf
     min_robot_gap_all_steps: float = np.inf
     controller_stats: dict = field(default_factory=dict)
+    plant_stats: PlantStats = field(default_factory=PlantStats)
+    filter_stats: dict | None = None
+    headings: np.ndarray | None = None
+    """``(K, N)`` unicycle headings (rad), or None for double integrators."""
 
     @property
     def time_to_goal(self) -> float | None:
@@ -169,10 +178,8 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     n_log = n_steps // every + 2
     logs = _Logs(n_log, n, nl)
 
-    p = initial_positions(scenario, graph)
-    v = np.zeros((n, 2))
-    a = np.zeros((n, 2))
-    lff, lfl = np.ascontiguousarray(graph.l_ff), np.ascontiguousarray(graph.l_fl)
+    plant = make_plant(scenario, graph, law, obstacles, initial_positions(scenario, graph))
+    p, v, a = plant.p, plant.v, plant.a
     gmap = np.ascontiguousarray(graph.target_map)
     path_end = path.points[-1]  # the goal, when the planner reached it
     tol_goal, tol_err = scenario.mission.goal_tolerance, scenario.mission.formation_tolerance
@@ -190,11 +197,12 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         cmd = controller.step(t, p, v)
         err = formation_error(p, nl, gmap)
         centres = centres0 + velocities * t if moving else centres0
-        clear = min_clearance_kernel(p, centres, radii, poly_v, poly_s, robot_radius)
+        discs = plant.centres
+        clear = min_clearance_kernel(discs, centres, radii, poly_v, poly_s, robot_radius)
         worst_clear = min(worst_clear, clear)
-        worst_gap = min(worst_gap, min_robot_gap_kernel(p, robot_radius))
+        worst_gap = min(worst_gap, min_robot_gap_kernel(discs, robot_radius))
         if k % every == 0:
-            logs.record(t, p, v, a[:nl], cmd, err, clear)
+            logs.record(t, discs, v, a[:nl], cmd, err, clear, plant.headings)
         status = controller.status
         if status.blocked:
             reason = status.reason
@@ -214,12 +222,12 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
             if not reason:
                 reason = f"goal not reached within control.t_max = {cs.t_max:g} s"
             break
-        plant_step(p, v, a, cmd.targets, nl, lff, lfl, law.gain, law.ff_leaders,
-                   law.ff_followers, law.impulse, cs.kp, cs.kv, cs.kj, h)  # fmt: skip
+        plant.step(t, cmd.targets)
+        p, v, a = plant.p, plant.v, plant.a
         k += 1
     loop_time = time.perf_counter() - loop0
     if k % every != 0:  # always keep the final state
-        logs.record(t, p, v, a[:nl], cmd, err, clear)
+        logs.record(t, plant.centres, v, a[:nl], cmd, err, clear, plant.headings)
     status = controller.status
     return SimResult(
         scenario=scenario,
@@ -238,7 +246,29 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         min_clearance_all_steps=float(worst_clear),
         min_robot_gap_all_steps=float(worst_gap),
         controller_stats=controller.stats(),
+        plant_stats=plant.stats,
+        filter_stats=plant.safety.stats() if plant.safety is not None else None,
     )
+
+
+def make_plant(
+    scenario: Scenario, graph: Formation, law: LawMatrices, obstacles: Obstacles,
+    positions: np.ndarray,
+) -> Plant:  # fmt: skip
+    """The robots of ``scenario`` (``[robots]``, ``[safety]``) at ``positions``."""
+    r, sf = scenario.robots, scenario.safety
+    cs = scenario.control
+    model = RobotModel(r.model, r.v_max, r.a_max, r.omega_max, r.lookahead)
+    safety = None
+    if sf.filter == "cbf":
+        # a unicycle's disc lies within `lookahead` of the point the filter acts on
+        grow = r.lookahead if r.model == "unicycle" else 0.0
+        a_max = r.a_max if math.isfinite(r.a_max) else DEFAULT_FILTER_A_MAX
+        safety = SafetyFilter(
+            scenario.formation.robot_radius + grow, a_max, r.v_max, sf.separation, sf.mode,
+            sf.range, cs.dt,
+        )  # fmt: skip
+    return Plant(graph, law, (cs.kp, cs.kv, cs.kj), cs.dt, model, safety, obstacles, positions)
 
 
 class _Logs:
@@ -254,8 +284,9 @@ class _Logs:
         self.centroid_target = np.empty((size, 2))
         self.err = np.empty(size)
         self.clear = np.empty(size)
+        self.headings: np.ndarray | None = None
 
-    def record(self, t, p, v, al, cmd, err, clear) -> None:
+    def record(self, t, p, v, al, cmd, err, clear, headings=None) -> None:
         k = self.k
         self.t[k] = t
         self.positions[k] = p
@@ -265,6 +296,10 @@ class _Logs:
         self.centroid_target[k] = cmd.centroid
         self.err[k] = err
         self.clear[k] = clear
+        if headings is not None:
+            if self.headings is None:
+                self.headings = np.empty((len(self.t), len(headings)))
+            self.headings[k] = headings
         self.k += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -281,4 +316,5 @@ class _Logs:
             "centroid_target": self.centroid_target[:k].copy(),
             "formation_error": self.err[:k].copy(),
             "min_clearance": self.clear[:k].copy(),
+            "headings": None if self.headings is None else self.headings[:k].copy(),
         }

@@ -1,0 +1,214 @@
+"""The simulated robots: the leaders' and followers' laws, the optional safety filter,
+the limits, and the robot model, one step at a time (``docs/method.md``, "Robots").
+
+Every step at time t with leader targets p_l^tar:
+
+1. every robot's commanded acceleration: the leaders' ``(v_l − v)/h`` towards their
+   law's velocity ``v_l = −k_j (p − p^tar)`` — with a finite ``a_max`` capped at
+   ``sqrt(2 a_max ‖p − p^tar‖)``, the speed from which the leader can still stop at its
+   target, so it never overshoots — limited (step 3), then the followers'
+   distributed law (:func:`~formation_opt.dynamics.follower_accelerations`) with those
+   leader accelerations as the measured ones;
+2. the safety filter, if any, changes it as little as possible to keep every pair and
+   every robot–obstacle pair ``separation`` apart (:class:`~formation_opt.safety.
+   SafetyFilter`);
+3. the limits: the applied acceleration is the command norm-saturated to ``a_max`` and
+   such that the next speed stays within ``v_max``
+   (:func:`~formation_opt.robots.limit_acceleration`) — a commanded value beyond a limit
+   is never applied;
+4. the robot model moves: a double integrator ``v ← v + h a``, ``p ← p + h v``
+   (semi-implicit Euler); a unicycle turns the look-ahead point's new velocity into
+   (v, ω) (:func:`~formation_opt.robots.unicycle_command`, limited to v_max and
+   omega_max) and moves along the arc (:func:`~formation_opt.robots.unicycle_step`); the
+   controllers and the follower law see the look-ahead points.
+
+With no limit (``inf``), no filter and double integrators this is exactly
+:func:`~formation_opt.dynamics.plant_step`, the paper's ideal model, which is used then.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formation_opt.dynamics import (
+    LawMatrices,
+    follower_accelerations,
+    leader_velocities,
+    plant_step,
+)
+from formation_opt.formation import Formation
+from formation_opt.obstacles import Obstacles
+from formation_opt.robots import (
+    limit_acceleration,
+    lookahead_points,
+    unicycle_command,
+    unicycle_step,
+)
+from formation_opt.safety import SafetyFilter
+
+#: An applied acceleration further than this from the command counts as saturated (m/s²).
+SATURATION_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """The robots' model and limits (the scenario's ``[robots]``)."""
+
+    model: str = "double_integrator"
+    v_max: float = math.inf
+    a_max: float = math.inf
+    omega_max: float = math.inf
+    lookahead: float = 0.2
+
+    @property
+    def ideal(self) -> bool:
+        """Double integrators without limits: the paper's model."""
+        return (
+            self.model == "double_integrator" and math.isinf(self.v_max) and math.isinf(self.a_max)
+        )
+
+
+@dataclass
+class PlantStats:
+    """What the plant measured over a run."""
+
+    max_speed: float = 0.0
+    """Largest robot speed (m/s; a unicycle's axle speed)."""
+    max_acceleration: float = 0.0
+    """Largest applied acceleration (m/s²; a unicycle's look-ahead point)."""
+    max_omega: float = 0.0
+    """Largest unicycle turn rate (rad/s)."""
+    saturated: int = 0
+    """Robot-steps whose applied acceleration differs from the command."""
+    robot_steps: int = 0
+    """Robot-steps simulated."""
+    effort: float = 0.0
+    """∑ ‖a‖² h over robots and steps (m²/s³)."""
+    filter_ms: list[float] = field(default_factory=list)
+
+
+class Plant:
+    """The robots of one run, their state and their laws (see the module docstring).
+
+    Parameters
+    ----------
+    formation
+        The formation.
+    law
+        The follower law's matrices.
+    gains
+        ``(k_p, k_v, k_j)``.
+    dt
+        Step h (s).
+    robots
+        Model and limits.
+    safety
+        The safety filter, or None.
+    obstacles
+        The obstacles (at t = 0; moving circles are moved to each step's time).
+    positions
+        ``(N, 2)`` start positions of the robots' centres (m); unicycles start heading
+        along +x, their look-ahead point ``lookahead`` ahead.
+    """
+
+    def __init__(
+        self,
+        formation: Formation,
+        law: LawMatrices,
+        gains: tuple[float, float, float],
+        dt: float,
+        robots: RobotModel,
+        safety: SafetyFilter | None,
+        obstacles: Obstacles,
+        positions: np.ndarray,
+    ) -> None:
+        self.formation, self.law, self.dt = formation, law, dt
+        self.kp, self.kv, self.kj = gains
+        self.robots, self.safety, self.obstacles = robots, safety, obstacles
+        n = formation.n_robots
+        self.unicycle = robots.model == "unicycle"
+        self.ideal = robots.ideal and safety is None
+        if self.unicycle:
+            self.poses = np.column_stack([positions, np.zeros(n)])
+            self.p = lookahead_points(self.poses, robots.lookahead)
+        else:
+            self.poses = None
+            self.p = np.array(positions, dtype=float)
+        self.v = np.zeros((n, 2))
+        self.a = np.zeros((n, 2))
+        self._a_nom = np.zeros((n, 2))
+        self._lff = np.ascontiguousarray(formation.l_ff)
+        self._lfl = np.ascontiguousarray(formation.l_fl)
+        self.stats = PlantStats()
+
+    @property
+    def centres(self) -> np.ndarray:
+        """``(N, 2)`` the robots' disc centres (m): the axle centre of a unicycle."""
+        return self.p if self.poses is None else self.poses[:, :2]
+
+    @property
+    def headings(self) -> np.ndarray | None:
+        """``(N,)`` unicycle headings (rad), or None."""
+        return None if self.poses is None else self.poses[:, 2]
+
+    def step(self, t: float, targets: np.ndarray) -> None:
+        """Advance all robots by one step from time ``t`` towards leader ``targets``."""
+        m, h = self.law, self.dt
+        st = self.stats
+        n = len(self.p)
+        st.robot_steps += n
+        if self.ideal:
+            plant_step(self.p, self.v, self.a, targets, self.formation.n_leaders, self._lff,
+                       self._lfl, m.gain, m.ff_leaders, m.ff_followers, m.impulse, self.kp,
+                       self.kv, self.kj, h)  # fmt: skip
+            self._record(self.v, self.a)
+            return
+        r = self.robots
+        nl = self.formation.n_leaders
+        vl = leader_velocities(self.p, targets, self.kj)
+        if math.isfinite(r.a_max):
+            # no faster than a leader can still stop at its target: no overshoot
+            d = np.sqrt(((self.p[:nl] - targets) ** 2).sum(axis=1))
+            cap = np.sqrt(2.0 * r.a_max * d)
+            speed = np.sqrt((vl**2).sum(axis=1))
+            vl = vl * np.minimum(1.0, cap / np.maximum(speed, 1e-12))[:, None]
+        wanted = (vl - self.v[:nl]) / h
+        al = limit_acceleration(self.v[:nl], wanted, r.a_max, r.v_max, h)
+        st.saturated += int((np.abs(al - wanted).max(axis=1) > SATURATION_TOLERANCE).sum())
+        self._a_nom[:nl] = al
+        follower_accelerations(self.p, self.v, self.a, al, self.v[:nl] + h * al, nl,
+                               self._lff, self._lfl, m.gain, m.ff_leaders, m.ff_followers,
+                               m.impulse, self.kp, self.kv, h, self._a_nom[nl:])  # fmt: skip
+        command = self._a_nom
+        if self.safety is not None:
+            t0 = time.perf_counter()
+            command = self.safety.filter(self.p, self.v, command, self.obstacles, t=t)
+            st.filter_ms.append((time.perf_counter() - t0) * 1e3)
+        applied = limit_acceleration(self.v, command, r.a_max, r.v_max, h)
+        st.saturated += int((np.abs(applied - command).max(axis=1) > SATURATION_TOLERANCE).sum())
+        if not self.unicycle:
+            self.v = self.v + h * applied
+            self.p = self.p + h * self.v
+            self.a = applied
+            self._record(self.v, applied)
+            return
+        wanted = self.v + h * applied
+        lin, omega = unicycle_command(self.poses, wanted, r.lookahead, r.v_max, r.omega_max)
+        self.poses = unicycle_step(self.poses, lin, omega, h)
+        p_new = lookahead_points(self.poses, r.lookahead)
+        v_new = (p_new - self.p) / h
+        self.a = (v_new - self.v) / h
+        self.p, self.v = p_new, v_new
+        st.max_omega = max(st.max_omega, float(np.abs(omega).max(initial=0.0)))
+        self._record(np.column_stack([lin, np.zeros_like(lin)]), self.a)
+
+    def _record(self, speed_vectors: np.ndarray, accelerations: np.ndarray) -> None:
+        st = self.stats
+        st.max_speed = max(st.max_speed, float(np.sqrt((speed_vectors**2).sum(axis=1)).max()))
+        a2 = (accelerations**2).sum(axis=1)
+        st.max_acceleration = max(st.max_acceleration, float(np.sqrt(a2.max())))
+        st.effort += float(a2.sum()) * self.dt
