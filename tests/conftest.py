@@ -29,11 +29,13 @@ def cli(*args: str, cwd: Path | None = None, timeout: float = 300) -> subprocess
 
 
 def make_scenario(**tables) -> Scenario:
-    """A small valid scenario (paper formation, free field) with tables overridden."""
+    """A small valid scenario (paper formation, free field, the paper's ideal robots
+    without limits) with tables overridden."""
     data = {
         "name": "test",
         "formation": paper_formation().as_table(),
         "mission": {"start": [0.0, 0.0], "goal": [40.0, 0.0]},
+        "robots": {"v_max": float("inf"), "a_max": float("inf")},
     }
     for key, value in tables.items():
         if isinstance(value, dict) and isinstance(data.get(key), dict):

@@ -27,6 +27,7 @@ def negative_scenario(**control):
             "formation": {"nominal": paper_formation().nominal, "leaders": 3, "edges": NEG_EDGES},
             "mission": {"start": [0.0, 0.0], "goal": [1.0, 0.0]},
             "control": {"t_max": 30.0, **control},
+            "robots": {"v_max": float("inf"), "a_max": float("inf")},  # the linear model
         }
     )
 
