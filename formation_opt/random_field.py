@@ -7,6 +7,7 @@ seed (:class:`numpy.random.Generator` on :class:`numpy.random.SeedSequence`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +97,9 @@ def random_scenario(
         "formation": formation.as_table(),
         "mission": {"start": start.round(3).tolist(), "goal": goal.round(3).tolist()},
         "obstacles": obstacles,
+        # the paper's ideal robots, as in its simulation; limits and the safety filter
+        # are study arms (``mpc-cbf``) or overrides (``--set robots.a_max=3``)
+        "robots": {"v_max": math.inf, "a_max": math.inf},
     }
     for table, values in (base or {}).items():
         if isinstance(values, dict):

@@ -23,7 +23,7 @@ def _recompute(run: Path) -> dict:
     """Contract definitions recomputed from the CSVs alone (independent of the package)."""
     sc = tomllib.loads((run / "scenario.toml").read_text())
     header, rows = _read_csv(run / "trajectory.csv")
-    assert header == ["t", "robot", "role", "x", "y", "vx", "vy"]
+    assert header == ["t", "robot", "role", "x", "y", "vx", "vy", "heading"]
     n = len(sc["formation"]["nominal"])
     t = np.array([float(r["t"]) for r in rows[::n]])
     xy = np.array([[float(r["x"]), float(r["y"])] for r in rows]).reshape(len(t), n, 2)
