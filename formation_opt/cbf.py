@@ -16,6 +16,24 @@ import numpy as np
 
 #: A row whose bound is relaxed (it cannot bind, or it is not used).
 FREE = math.inf
+#: Settings of the persistent OSQP problem: no polishing (OSQP 1.1 prints to stdout
+#: while polishing, even quietly); warm start from the previous call; a fixed step
+#: ``rho = 1`` with no adaptation (deterministic iterates, hence runs; on these problems
+#: it needs fewer iterations than adaptation every 25, and every change of rho costs a
+#: refactorisation); no rescaling (the rows are unit normals and P = I, already well
+#: scaled, and rescaling would cost time at every update).
+OSQP_SETTINGS = {
+    "max_iter": 1000,
+    "polishing": False,
+    "warm_starting": True,
+    "rho": 1.0,
+    "adaptive_rho": False,
+    "check_termination": 5,
+    "scaling": 0,
+    "verbose": False,
+}
+#: Speed (m/s) added to both robots' closing speeds in :func:`responsibility`.
+SHARE_SPEED = 0.05
 
 
 @numba.njit(cache=True)
@@ -30,6 +48,25 @@ def barrier_bound(nx, ny, gap, wx, wy, beta, gamma, cap):
     if h < 0.0:
         ah = -ah
     return ah + beta * s / r
+
+
+@numba.njit(cache=True)
+def responsibility(nx, ny, vix, viy, vjx, vjy, b):
+    """Robot ``i``'s share of the bound ``b`` of its pair with ``j`` (normal ``n`` from
+    ``j`` to ``i``) in the decentralised QP; ``j``'s share, computed from the same data,
+    is one minus it, so the two rows add up to the joint row.
+
+    A pair with slack (``b >= 0``) splits it half/half. A pair that needs pushing apart
+    (``b < 0``) splits the push in proportion to each robot's speed towards the other,
+    ``σ_i = max(−nᵀv_i, 0) + c``, ``σ_j = max(nᵀv_j, 0) + c`` (``c = SHARE_SPEED``): the
+    robot closing the gap does the braking (a robot catching up with a slower one takes
+    nearly all of it), two robots meeting head-on split it half/half.
+    """
+    if b >= 0.0:
+        return 0.5
+    si = max(-(nx * vix + ny * viy), 0.0) + SHARE_SPEED
+    sj = max(nx * vjx + ny * vjy, 0.0) + SHARE_SPEED
+    return si / (si + sj)
 
 
 @numba.njit(cache=True)
@@ -207,8 +244,9 @@ def robot_qp(
     beta_obs, gamma, cap, a_max, a_bound, poly_x, poly_y, v_bound, dt, sensing_range,
     gx, gy, hb,
 ):  # fmt: skip
-    """Robot ``i``'s own QP (decentralised): half of each pair's bound against the robots
-    within ``sensing_range`` (their accelerations taken as zero), its obstacle rows, the
+    """Robot ``i``'s own QP (decentralised): its :func:`responsibility` share of each
+    pair's bound against the robots within ``sensing_range`` (their accelerations taken
+    as zero), its obstacle rows, the
     acceleration polygon and the speed row. ``gx, gy, hb`` are work arrays of at least
     ``N + K + M + 1`` entries.
 
@@ -235,7 +273,8 @@ def robot_qp(
         nx, ny = dx / dist, dy / dist
         b = barrier_bound(nx, ny, gap, vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1],
                           beta_pair, gamma, cap)  # fmt: skip
-        gx[m], gy[m], hb[m] = -nx, -ny, 0.5 * b
+        share = responsibility(nx, ny, vel[i, 0], vel[i, 1], vel[j, 0], vel[j, 1], b)
+        gx[m], gy[m], hb[m] = -nx, -ny, share * b
         m += 1
     for k in range(og.shape[1]):
         if not use[i, k]:
@@ -374,17 +413,23 @@ class CentralQp:
         self.vals[self.off_poly : self.off_speed] = np.tile(poly, n)
         self.vals[self.off_speed : self.off_ident] = np.tile([1.0, 0.0], n)
         self.vals[self.off_ident :] = 1.0
+        self.a_bound = a_bound
         self.lower = np.full(self.n_rows, -np.inf)
         self.upper = np.full(self.n_rows, np.inf)
-        self.upper[self.r_poly : self.r_speed] = a_bound
         self._p = sp.identity(2 * n, format="csc")
         self._sp = sp
         self._osqp = None
         self.iterations = 0
 
-    def solve(self, a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value):
+    def solve(self, a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value, involved):
         """Solve with the given rows; ``(N, 2)`` accelerations, or None when the solver
-        reports no solution."""
+        reports no solution.
+
+        Only the robots in ``involved`` (those with a barrier row that can bind, and
+        pinned ones) keep their polygon and speed rows; every row of the others is free,
+        so their variables equal their nominal commands and do not slow the solver (the
+        caller gives them their limited nominal command, which no row can forbid).
+        """
         n, k = self.n, self.k
         v = self.vals
         _fill_pair_values(pn, v[: self.off_obs])
@@ -395,13 +440,19 @@ class CentralQp:
         up[: self.n_pair] = pb - self.backoff
         if k:
             up[self.r_obs : self.r_poly] = ob.reshape(-1) - self.backoff
-        up[self.r_speed : self.r_ident] = speed_upper
+        m_poly = (self.r_speed - self.r_poly) // n
+        up[self.r_poly : self.r_speed] = np.where(np.repeat(involved, m_poly), self.a_bound,
+                                                  np.inf)  # fmt: skip
+        up[self.r_speed : self.r_ident] = np.where(involved, speed_upper, np.inf)
         lo = self.lower
         flat_pin = np.repeat(pinned, 2)
         lo[self.r_ident :] = np.where(flat_pin, pin_value.reshape(-1), -np.inf)
         up[self.r_ident :] = np.where(flat_pin, pin_value.reshape(-1), np.inf)
         q = -a_nom.reshape(-1)
-        x = self._solve_osqp(q) if self.solver == "osqp" else self._solve_daqp(q)
+        if self.solver == "osqp":
+            x = self._solve_osqp(q)
+        else:
+            x = self._solve_daqp(q, np.repeat(involved, 2))
         return None if x is None else x.reshape(n, 2)
 
     def _solve_osqp(self, q):
@@ -411,11 +462,8 @@ class CentralQp:
             a = self._sp.csc_matrix((self.vals[self._perm], self._indices, self._indptr),
                                     shape=(self.n_rows, 2 * self.n))  # fmt: skip
             self._osqp = osqp.OSQP()
-            self._osqp.setup(
-                self._p, q, a, self.lower, self.upper, eps_abs=self.eps, eps_rel=self.eps,
-                max_iter=1000, polishing=False, warm_starting=True, adaptive_rho=True,
-                adaptive_rho_interval=25, check_termination=5, scaling=0, verbose=False,
-            )  # fmt: skip
+            self._osqp.setup(self._p, q, a, self.lower, self.upper, **OSQP_SETTINGS,
+                             eps_abs=self.eps, eps_rel=self.eps)  # fmt: skip
         else:
             self._osqp.update(q=q, l=self.lower, u=self.upper, Ax=self.vals[self._perm])
         res = self._osqp.solve(raise_error=False)
@@ -424,22 +472,50 @@ class CentralQp:
             return None
         return np.array(res.x)
 
-    def _solve_daqp(self, q):
+    def _solve_daqp(self, q, var_mask):
+        """Dense DAQP on the involved variables and the rows that apply."""
         import daqp
 
+        cols = np.flatnonzero(var_mask)
+        x = -q.copy()  # uninvolved variables: their (unconstrained) nominal command
+        if cols.size == 0:
+            return x
+        col_of = np.full(2 * self.n, -1)
+        col_of[cols] = np.arange(cols.size)
         keep = np.flatnonzero(np.isfinite(self.upper) | np.isfinite(self.lower))
-        a = np.zeros((self.n_rows, 2 * self.n))
-        a[self._rows, self._cols] = self.vals
+        row_of = np.full(self.n_rows, -1)
+        row_of[keep] = np.arange(keep.size)
+        sel = (row_of[self._rows] >= 0) & (col_of[self._cols] >= 0)
+        a = np.zeros((keep.size, cols.size))
+        a[row_of[self._rows[sel]], col_of[self._cols[sel]]] = self.vals[sel]
         big = 1e30
-        x, _f, flag, info = daqp.solve(
-            np.identity(2 * self.n), q, np.ascontiguousarray(a[keep]),
-            np.minimum(self.upper[keep], big), np.maximum(self.lower[keep], -big),
-            np.zeros(keep.size, dtype=np.int32),
+        xs, _f, flag, info = daqp.solve(
+            np.identity(cols.size), q[cols], a, np.minimum(self.upper[keep], big),
+            np.maximum(self.lower[keep], -big), np.zeros(keep.size, dtype=np.int32),
         )  # fmt: skip
         self.iterations = int(info.get("iterations", 0))
         if flag != 1:
             return None
-        return np.asarray(x, dtype=float).copy()
+        x[cols] = xs
+        return x
+
+
+@numba.njit(cache=True)
+def involved_robots(pb, ob, pinned, out):
+    """Flag in ``out`` the robots with a pair or obstacle row that can bind, or pinned."""
+    n = out.shape[0]
+    r = 0
+    for i in range(n):
+        out[i] = pinned[i]
+    for i in range(n):
+        for j in range(i + 1, n):
+            if pb[r] != FREE:
+                out[i] = True
+                out[j] = True
+            r += 1
+        for k in range(ob.shape[1]):
+            if ob[i, k] != FREE:
+                out[i] = True
 
 
 @numba.njit(cache=True)

@@ -54,12 +54,17 @@ sampled plant an acceleration moves the position by ``a Δt²``, twice the conti
 amount, so the credit it gives for sliding past a body lets robots creep into each other
 by about ``(‖w‖Δt)²/(2d)`` per step; without it, sliding only ever opens the gap.
 
-A pair's row holds both robots' accelerations in the centralised QP (which then decides
-how they share the effort); in the decentralised one each robot takes half of ``b``
-against the other's acceleration taken as zero (the responsibility split half/half:
-``−nᵀa_i <= b/2`` and ``nᵀa_j <= b/2`` add up to the joint row). An obstacle row is the
-robot's alone. A row whose ``b`` exceeds the largest possible ``−nᵀ(a − a_other)``
-(``2 a_max``, ``a_max``) cannot bind and is relaxed to ``+inf``.
+A pair's row holds both robots' accelerations in the centralised QP, which then decides
+how they share the effort. In the decentralised QP each robot takes a share of ``b``
+against the other's acceleration taken as zero, ``−nᵀa_i <= σ_i b`` and
+``nᵀa_j <= (1 − σ_i) b``, which add up to the joint row: half/half while the pair has
+slack (``b >= 0``, the split of the paper), and when it needs pushing apart (``b < 0``)
+in proportion to each robot's speed towards the other (plus 0.05 m/s each), so that a
+robot catching up with a slower one does the braking instead of counting on the one in
+front to speed away (which may be braking for a robot ahead of it); robots meeting
+head-on still split it half/half. An obstacle row is the robot's alone. A row whose
+``b`` exceeds the largest possible ``−nᵀ(a − a_other)`` (``2 a_max``, ``a_max``) cannot
+bind and is relaxed to ``+inf``.
 
 Limits
 ------
@@ -112,7 +117,7 @@ POLYGON_SIDES = 16
 #: Obstacle rows per robot in the centralised problem (its nearest obstacles).
 MAX_OBSTACLE_ROWS = 8
 #: OSQP's absolute and relative tolerance.
-OSQP_EPS = 1e-4
+OSQP_EPS = 1e-3
 #: A centralised solution may exceed an exact row by this much (m/s²).
 ROW_TOLERANCE = 1e-9
 #: A command moved by more than this (m/s²) counts as changed by the filter.
@@ -136,7 +141,7 @@ class SafetyFilter:
     mode
         ``"centralized"``: one QP over all robots' accelerations with joint pair rows;
         ``"decentralized"``: each robot solves its own two-variable QP (exact, compiled)
-        from the robots and obstacles within ``range``, taking half of each pair's
+        from the robots and obstacles within ``range``, taking its share of each pair's
         bound — what a robot computes on board.
     range
         Sensing range of the decentralised mode (m; centre to centre for robots, centre
@@ -176,7 +181,7 @@ class SafetyFilter:
         mode: Literal["centralized", "decentralized"] = "centralized",
         range: float = 15.0,
         dt: float = 0.02,
-        gamma: float = 10.0,
+        gamma: float = 1.0,
         solver: Literal["osqp", "daqp"] = "osqp",
         braking_fraction: float = 0.5,
     ) -> None:
@@ -382,36 +387,44 @@ class SafetyFilter:
 
     # ------------------------------------------------------------------- internals
     def _obstacle_contacts(self, p: np.ndarray, obs, t: float, decentralised: bool | None = None):
-        """Per-robot obstacle contacts ``(normals (N,K,2), gaps (N,K), velocities
-        (N,K,2), use (N,K))``: every obstacle, used within ``range`` (decentralised), or
-        each robot's ``K`` nearest (centralised)."""
+        """Per-robot obstacle contacts ``(normals (N,K,2), gaps (N,K), velocities (N,K,2),
+        use (N,K))`` with the obstacles (at time ``t``) whose edge is within ``range`` of
+        some robot: all of them, used by the robots within ``range`` (decentralised), or
+        each robot's ``MAX_OBSTACLE_ROWS`` nearest (centralised)."""
         n = p.shape[0]
         if decentralised is None:
             decentralised = self.mode == "decentralized"
-        if obs is None:
-            return (np.zeros((n, 0, 2)), np.zeros((n, 0)), np.zeros((n, 0, 2)),
-                    np.zeros((n, 0), dtype=bool))  # fmt: skip
-        now = obs.at(t)
-        _nearest, normals, signed = now.nearest_points(p)
-        normals = np.ascontiguousarray(normals, dtype=float)
-        signed = np.asarray(signed, dtype=float)
-        m_circ = len(now.radii)
+        idx = np.zeros(0, dtype=np.int64)
+        if obs is not None and not obs.is_empty:
+            now = obs if obs.is_static else obs.at(t)
+            idx = now.near(p, self.range + self.robot_radius)
+        if idx.size == 0:
+            k = 0 if decentralised or obs is None else min(MAX_OBSTACLE_ROWS, len(obs))
+            return (np.zeros((n, k, 2)), np.ones((n, k)), np.zeros((n, k, 2)),
+                    np.zeros((n, k), dtype=bool))  # fmt: skip
+        _nearest, normals, signed = now.nearest_points(p, idx)
         vel = np.zeros(normals.shape)
-        if m_circ:
-            vel[:, :m_circ] = np.asarray(now.velocities, dtype=float)[None, :, :]
+        circ = idx < now.n_circles
+        vel[:, circ] = now.velocities[idx[circ]][None, :, :]
         gaps = signed - self.d_obstacle
+        use = signed - self.robot_radius <= self.range
         if decentralised:
-            return normals, gaps, vel, signed - self.robot_radius <= self.range
-        k = min(MAX_OBSTACLE_ROWS, signed.shape[1])
-        if k == signed.shape[1]:
-            return normals, gaps, vel, np.ones(gaps.shape, dtype=bool)
+            return normals, gaps, vel, use
+        k = min(MAX_OBSTACLE_ROWS, len(obs))  # fixed per obstacle set: fixed sparsity
+        if idx.size < k:  # pad with unused slots
+            pad = k - idx.size
+            normals = np.concatenate([normals, np.zeros((n, pad, 2))], axis=1)
+            gaps = np.concatenate([gaps, np.ones((n, pad))], axis=1)
+            vel = np.concatenate([vel, np.zeros((n, pad, 2))], axis=1)
+            use = np.concatenate([use, np.zeros((n, pad), dtype=bool)], axis=1)
+            return normals, gaps, vel, use
         order = np.argsort(signed, axis=1, kind="stable")[:, :k]
         take = np.take_along_axis
         return (
             np.ascontiguousarray(take(normals, order[:, :, None], axis=1)),
             take(gaps, order, axis=1),
             np.ascontiguousarray(take(vel, order[:, :, None], axis=1)),
-            np.ones((n, k), dtype=bool),
+            take(use, order, axis=1),
         )
 
     def _decentralised(self, p, v, a_nom, a_ref, contacts, out, infeasible, active):
@@ -447,7 +460,9 @@ class SafetyFilter:
         coef, upper = np.empty((n, 2)), np.empty(n)
         cbf.speed_rows(v, self.a_max, self.dt, self.v_bound, coef, upper)
         self._qp_solves += 1
-        x = self._qp.solve(a_nom, pn, pb, on, ob, coef, upper, overlap, pin)
+        involved = np.empty(n, dtype=bool)
+        cbf.involved_robots(pb, ob, overlap, involved)
+        x = self._qp.solve(a_nom, pn, pb, on, ob, coef, upper, overlap, pin, involved)
         if x is None or not cbf.all_rows_hold(x, pn, pb, on, ob, ROW_TOLERANCE):
             self._qp_failures += 1
             log.debug("centralised safety QP without a usable solution: per-robot QPs")
