@@ -175,8 +175,10 @@ def main() -> None:
         gap, _ = closed_loop(flt, n, args.steps, record)
         t = np.asarray(flt._times) / n
         st = flt.stats()
-        print(f"{f'N={n} decentralized, call / N':40s} {ms(t)}   min gap {gap:.3f} m, "
-              f"{st['filter_infeasible_robot_steps']} braking robot-steps")
+        print(
+            f"{f'N={n} decentralized, call / N':40s} {ms(t)}   min gap {gap:.3f} m, "
+            f"{st['filter_infeasible_robot_steps']} braking robot-steps"
+        )
         one = []
         for k, (p, v, a_nom) in enumerate(record):
             i = k % n

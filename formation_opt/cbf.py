@@ -430,24 +430,12 @@ class CentralQp:
         so their variables equal their nominal commands and do not slow the solver (the
         caller gives them their limited nominal command, which no row can forbid).
         """
-        n, k = self.n, self.k
-        v = self.vals
-        _fill_pair_values(pn, v[: self.off_obs])
-        if k:
-            v[self.off_obs : self.off_poly] = -on.reshape(-1)
-        v[self.off_speed : self.off_ident] = speed_coef.reshape(-1)
-        up = self.upper
-        up[: self.n_pair] = pb - self.backoff
-        if k:
-            up[self.r_obs : self.r_poly] = ob.reshape(-1) - self.backoff
-        m_poly = (self.r_speed - self.r_poly) // n
-        up[self.r_poly : self.r_speed] = np.where(np.repeat(involved, m_poly), self.a_bound,
-                                                  np.inf)  # fmt: skip
-        up[self.r_speed : self.r_ident] = np.where(involved, speed_upper, np.inf)
-        lo = self.lower
-        flat_pin = np.repeat(pinned, 2)
-        lo[self.r_ident :] = np.where(flat_pin, pin_value.reshape(-1), -np.inf)
-        up[self.r_ident :] = np.where(flat_pin, pin_value.reshape(-1), np.inf)
+        _fill_problem(
+            pn, on, speed_coef, pb, ob, speed_upper, involved, pinned, pin_value,
+            self.a_bound, self.backoff, self.vals, self.lower, self.upper, self.off_obs,
+            self.off_speed, self.r_obs, self.r_poly, self.r_speed, self.r_ident,
+        )  # fmt: skip
+        n = self.n
         q = -a_nom.reshape(-1)
         if self.solver == "osqp":
             x = self._solve_osqp(q)
@@ -519,8 +507,32 @@ def involved_robots(pb, ob, pinned, out):
 
 
 @numba.njit(cache=True)
-def _fill_pair_values(pn, out):
-    """COO values of the pair rows: ``(−n_x, −n_y, n_x, n_y)`` per pair."""
+def _fill_problem(
+    pn, on, speed_coef, pb, ob, speed_upper, involved, pinned, pin_value, a_bound, backoff,
+    vals, lower, upper, off_obs, off_speed, r_obs, r_poly, r_speed, r_ident,
+):  # fmt: skip
+    """Write the data of one call into the COO values and the bounds of :class:`CentralQp`
+    (layout in its docstring)."""
+    n = pinned.shape[0]
+    k = ob.shape[1]
+    m_poly = (r_speed - r_poly) // n
     for r in range(pn.shape[0]):
-        out[4 * r], out[4 * r + 1] = -pn[r, 0], -pn[r, 1]
-        out[4 * r + 2], out[4 * r + 3] = pn[r, 0], pn[r, 1]
+        vals[4 * r], vals[4 * r + 1] = -pn[r, 0], -pn[r, 1]
+        vals[4 * r + 2], vals[4 * r + 3] = pn[r, 0], pn[r, 1]
+        upper[r] = pb[r] - backoff
+    for i in range(n):
+        for s in range(k):
+            e = off_obs + 2 * (i * k + s)
+            vals[e], vals[e + 1] = -on[i, s, 0], -on[i, s, 1]
+            upper[r_obs + i * k + s] = ob[i, s] - backoff
+        for s in range(m_poly):
+            upper[r_poly + i * m_poly + s] = a_bound if involved[i] else FREE
+        vals[off_speed + 2 * i], vals[off_speed + 2 * i + 1] = speed_coef[i, 0], speed_coef[i, 1]
+        upper[r_speed + i] = speed_upper[i] if involved[i] else FREE
+        for c in range(2):
+            if pinned[i]:
+                lower[r_ident + 2 * i + c] = pin_value[i, c]
+                upper[r_ident + 2 * i + c] = pin_value[i, c]
+            else:
+                lower[r_ident + 2 * i + c] = -FREE
+                upper[r_ident + 2 * i + c] = FREE

@@ -46,10 +46,10 @@ def array(name: str, value, columns: int, rows: int | None = None) -> np.ndarray
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"{name}: must be a numeric array of shape (N, {columns})") from None
-    want = f"({'N' if rows is None else rows}, {columns})"
     if a.ndim != 2 or a.shape[1] != columns or (rows is not None and a.shape[0] != rows):
+        want = f"({'N' if rows is None else rows}, {columns})"
         raise ValueError(f"{name}: must have shape {want}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name}: must be finite (no NaN or inf)")
     return a
 
@@ -70,6 +70,6 @@ def vector(name: str, value, rows: int) -> np.ndarray:
         a = np.full(rows, float(a))
     if a.shape != (rows,):
         raise ValueError(f"{name}: must have shape ({rows},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name}: must be finite (no NaN or inf)")
     return a

@@ -243,12 +243,23 @@ def saturate_norm(x: np.ndarray, limit: float) -> np.ndarray:
         A new ``(N, 2)`` array.
     """
     out = np.array(x, dtype=float)
-    if math.isinf(limit):
-        return out
-    norm = np.linalg.norm(out, axis=1)
-    big = norm > limit
-    out[big] *= (limit / norm[big])[:, None]
+    saturate_norm_into(out, float(limit))
     return out
+
+
+@numba.njit(cache=True)
+def _saturate(x, y, limit):
+    norm = math.hypot(x, y)
+    if norm > limit:
+        return x * limit / norm, y * limit / norm
+    return x, y
+
+
+@numba.njit(cache=True)
+def saturate_norm_into(x, limit):
+    """:func:`saturate_norm` in place on an ``(N, 2)`` float array (compiled)."""
+    for i in range(x.shape[0]):
+        x[i, 0], x[i, 1] = _saturate(x[i, 0], x[i, 1], limit)
 
 
 @numba.njit(cache=True)
@@ -257,10 +268,7 @@ def limit_acceleration_into(v, a, a_max, v_max, dt, out):
     the one implementation of the limits)."""
     rho = a_max * dt
     for i in range(v.shape[0]):
-        ax, ay = a[i, 0], a[i, 1]
-        norm = math.hypot(ax, ay)
-        if norm > a_max:
-            ax, ay = ax * a_max / norm, ay * a_max / norm
+        ax, ay = _saturate(a[i, 0], a[i, 1], a_max)
         wx, wy = v[i, 0] + dt * ax, v[i, 1] + dt * ay
         speed = math.hypot(wx, wy)
         if speed > v_max:

@@ -106,7 +106,7 @@ from typing import Literal
 import numpy as np
 
 from formation_opt import cbf, checks
-from formation_opt.robots import limit_acceleration_into, saturate_norm
+from formation_opt.robots import limit_acceleration_into, saturate_norm, saturate_norm_into
 
 log = logging.getLogger(__name__)
 
@@ -326,7 +326,7 @@ class SafetyFilter:
             self._decentralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
         else:
             self._centralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
-        out = saturate_norm(out, self.a_max)  # rounding guard
+        saturate_norm_into(out, self.a_max)  # rounding guard
         self.last_active, self.last_infeasible = active, infeasible
         self._calls += 1
         self._robot_steps += n

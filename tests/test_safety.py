@@ -1,0 +1,284 @@
+"""CBF safety filter: no contact at any step of the sampled plant, limits never exceeded,
+infeasible steps brake and are counted, both modes agree on safety."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formation_opt.obstacles import Obstacles
+from formation_opt.robots import limit_acceleration
+from formation_opt.safety import SafetyFilter
+
+R, A_MAX, V_MAX, DT, SEP = 0.5, 3.0, 2.0, 0.02, 0.1
+MODES = ["centralized", "decentralized"]
+
+
+def nominal(p, v, goals):
+    """Full speed straight at the goal (a stiff velocity loop)."""
+    d = goals - p
+    dist = np.linalg.norm(d, axis=1, keepdims=True)
+    want = d / np.maximum(dist, 1e-9) * np.minimum(V_MAX, 2.0 * dist)
+    return 10.0 * (want - v)
+
+
+def run(p, v, goals, flt=None, obs=None, steps=700):
+    """Semi-implicit Euler plant with the limits; the smallest robot-robot and
+    robot-obstacle edge-to-edge gaps over every step, and the final positions."""
+    p, v = np.array(p, float), np.array(v, float)
+    iu = np.triu_indices(len(p), 1)
+    gap = clear = math.inf
+    for k in range(steps):
+        a = nominal(p, v, goals)
+        if flt is not None:
+            a = flt.filter(p, v, a, obs, t=k * DT)
+        a = limit_acceleration(v, a, A_MAX, V_MAX, DT)
+        v = v + DT * a
+        p = p + DT * v
+        if len(p) > 1:
+            d = np.linalg.norm(p[:, None] - p[None], axis=2)[iu] - 2 * R
+            gap = min(gap, float(d.min()))
+        if obs is not None:
+            clear = min(clear, float(obs.at((k + 1) * DT).clearance(p, R).min()))
+    return gap, clear, p
+
+
+def head_on():
+    p = np.array([[-6.0, 0.0], [6.0, 0.05]])
+    return p, np.array([[V_MAX, 0.0], [-V_MAX, 0.0]]), p[::-1] * [1, 0] + [0, 0]
+
+
+def four_crossing():
+    ang = np.array([0.0, 0.5, 1.0, 1.5]) * math.pi + 0.01
+    p = 6.0 * np.column_stack([np.cos(ang), np.sin(ang)])
+    return p, -p / 6.0 * V_MAX, -p
+
+
+def make(mode, **kw):
+    return SafetyFilter(R, A_MAX, V_MAX, separation=SEP, mode=mode, dt=DT, **kw)
+
+
+@pytest.mark.parametrize("case", [head_on, four_crossing])
+def test_robots_touch_without_the_filter(case):
+    gap, _, _ = run(*case(), steps=400)
+    assert gap < 0
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("case", [head_on, four_crossing])
+def test_robots_at_full_speed_never_touch_with_the_filter(case, mode):
+    flt = make(mode)
+    gap, _, _ = run(*case(), flt=flt)
+    assert gap >= SEP  # the separation is kept, so no contact at any step
+    st = flt.stats()
+    assert st["filter_active_fraction"] > 0
+    assert st["filter_infeasible_steps"] == 0
+
+
+def obstacle_cases():
+    return {
+        "circle": (
+            [[0.0, 0.0]], [[V_MAX, 0.0]], [[20.0, 0.1]], Obstacles(circles=[((8.0, 0.0), 2.0)])
+        ),
+        "polygon": (
+            [[0.0, 0.0]], [[V_MAX, 0.0]], [[20.0, 0.3]],
+            Obstacles(polygons=[[(6, -3), (10, -3), (10, 3), (6, 3)]]),
+        ),
+        "polygon corner": (
+            [[0.0, 0.0]], [[1.4, 1.4]], [[20.0, 20.0]],
+            Obstacles(polygons=[[(6, 3), (10, 6), (7, 10)]]),
+        ),
+        "moving circle crossing": (
+            [[0.0, 0.0]], [[V_MAX, 0.0]], [[20.0, 0.0]],
+            Obstacles(circles=[((8.0, -6.0), 1.0)], circle_velocities=[(0.0, 1.5)]),
+        ),
+        "robots and obstacles": (
+            [[0.0, 0.0], [0.0, 2.0], [0.0, -2.0]], [[V_MAX, 0.0]] * 3,
+            [[20.0, 0.0], [20.0, 2.0], [20.0, -2.0]],
+            Obstacles(circles=[((8.0, 0.0), 1.5)], polygons=[[(12, 1), (14, 1), (14, 5), (12, 5)]]),
+        ),
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize("name", list(obstacle_cases()))
+def test_obstacles_are_hit_without_the_filter(name):
+    p, v, g, obs = obstacle_cases()[name]
+    _, clear, _ = run(p, v, np.array(g), obs=obs, steps=500)
+    assert clear < 0
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", list(obstacle_cases()))
+def test_obstacles_never_touched_with_the_filter(name, mode):
+    p, v, g, obs = obstacle_cases()[name]
+    gap, clear, _ = run(p, v, np.array(g), flt=make(mode), obs=obs, steps=500)
+    assert clear >= SEP
+    assert gap >= SEP
+
+
+def test_moving_circle_gets_out_of_the_way_of_a_robot_at_rest():
+    """A robot that cannot outrun the circle still moves away from it."""
+    obs = Obstacles(circles=[((0.0, -6.0), 1.0)], circle_velocities=[(0.0, 1.0)])
+    p = np.array([[0.0, 0.0]])
+    flt = make("centralized")
+    _, clear, final = run(p, np.zeros((1, 2)), p.copy(), flt=flt, obs=obs, steps=500)
+    assert clear >= SEP
+    assert final[0, 1] > 1.0  # it was pushed ahead of the circle
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(1, 6),
+    mode=st.sampled_from(MODES),
+    scale=st.floats(0.1, 100.0),
+)
+def test_filter_output_within_limits_whatever_the_command(seed, n, mode, scale):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-4, 4, size=(n, 2))
+    speed = rng.uniform(0, V_MAX, size=(n, 1))
+    ang = rng.uniform(0, 2 * np.pi, size=n)
+    v = speed * np.column_stack([np.cos(ang), np.sin(ang)])
+    a_nom = scale * rng.normal(size=(n, 2))
+    obs = Obstacles(circles=[((0.0, 5.0), 1.0)], polygons=[[(-6, -6), (-4, -6), (-5, -4)]])
+    flt = make(mode)
+    a = flt.filter(p, v, a_nom, obs)
+    assert np.all(np.linalg.norm(a, axis=1) <= A_MAX * (1 + 1e-12))
+    assert np.all(np.linalg.norm(v + DT * a, axis=1) <= V_MAX + 1e-9)
+    # the plant's own limits never have to change the filtered command
+    np.testing.assert_allclose(limit_acceleration(v, a, A_MAX, V_MAX, DT), a, atol=1e-12)
+    assert flt.last_active.shape == flt.last_infeasible.shape == (n,)
+
+
+def test_far_apart_robots_get_their_limited_command_unchanged():
+    p = np.array([[0.0, 0.0], [30.0, 0.0]])
+    v = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    a_nom = np.array([[50.0, 0.0], [0.5, 0.2]])
+    for mode in MODES:
+        flt = make(mode)
+        a = flt.filter(p, v, a_nom)
+        np.testing.assert_array_equal(a, limit_acceleration(v, a_nom, A_MAX, V_MAX, DT))
+        assert not flt.last_active.any()
+        assert flt.stats()["filter_active_fraction"] == 0.0
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_overlapping_start_is_counted_and_brakes(mode):
+    p = np.array([[0.0, 0.0], [0.8, 0.0], [10.0, 0.0]])  # robots 0 and 1 overlap
+    v = np.array([[1.0, 0.0], [0.0, 0.01], [0.0, 1.0]])
+    flt = make(mode)
+    a = flt.filter(p, v, np.array([[3.0, 0.0], [-3.0, 0.0], [0.0, 0.0]]))
+    np.testing.assert_array_equal(flt.last_infeasible, [True, True, False])
+    np.testing.assert_allclose(a[0], [-A_MAX, 0.0])  # full braking against v
+    np.testing.assert_allclose(a[1], [0.0, -0.01 / DT])  # stops, does not reverse
+    st = flt.stats()
+    assert st["filter_infeasible_steps"] == 1
+    assert st["filter_infeasible_robot_steps"] == 2
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_too_fast_start_is_counted_and_brakes(mode):
+    # 1.3 m between edges closing at 4 m/s: no acceleration within a_max can stop them
+    p = np.array([[0.0, 0.0], [2.3, 0.0]])
+    v = np.array([[V_MAX, 0.0], [-V_MAX, 0.0]])
+    flt = make(mode)
+    a = flt.filter(p, v, np.zeros((2, 2)))
+    assert flt.last_infeasible.all()
+    np.testing.assert_allclose(a, [[-A_MAX, 0.0], [A_MAX, 0.0]])
+    assert flt.stats()["filter_infeasible_robot_steps"] == 2
+
+
+def test_robot_inside_an_obstacle_brakes():
+    obs = Obstacles(polygons=[[(0, -1), (2, -1), (2, 1), (0, 1)]])
+    flt = make("centralized")
+    a = flt.filter(np.array([[0.2, 0.0], [8.0, 0.0]]), np.array([[1.0, 0.0], [0, 0]]),
+                   np.ones((2, 2)), obs)  # fmt: skip
+    np.testing.assert_array_equal(flt.last_infeasible, [True, False])
+    np.testing.assert_allclose(a[0], [-A_MAX, 0.0])
+
+
+def test_centralised_solvers_agree_and_runs_are_deterministic():
+    p, v, g = four_crossing()
+    outs = {}
+    for solver in ("osqp", "daqp"):
+        flt = make("centralized", solver=solver)
+        pp, vv = p.copy(), v.copy()
+        for _ in range(150):
+            a = flt.filter(pp, vv, nominal(pp, vv, g))
+            vv = vv + DT * a
+            pp = pp + DT * vv
+        outs[solver] = pp
+        assert flt.stats()["qp_solves"] > 0
+    np.testing.assert_allclose(outs["osqp"], outs["daqp"], atol=0.05)
+    again = make("centralized")
+    pp, vv = p.copy(), v.copy()
+    for _ in range(150):
+        a = again.filter(pp, vv, nominal(pp, vv, g))
+        vv = vv + DT * a
+        pp = pp + DT * vv
+    np.testing.assert_array_equal(pp, outs["osqp"])
+
+
+def test_filter_robot_is_the_decentralised_row():
+    p, v, g = four_crossing()
+    p = p * 0.45  # close enough for the filter to act
+    a_nom = nominal(p, v, g)
+    flt = make("decentralized")
+    a = flt.filter(p, v, a_nom)
+    assert flt.last_active.any()
+    for i in range(len(p)):
+        ai, infeasible = flt.filter_robot(i, p, v, a_nom[i])
+        np.testing.assert_allclose(ai, a[i], atol=1e-12)
+        assert infeasible == flt.last_infeasible[i]
+
+
+def test_stats_keys():
+    flt = make("centralized")
+    run(*head_on(), flt=flt, steps=50)
+    st = flt.stats()
+    assert set(st["filter_time_ms"]) == {"median", "p99", "max"}
+    assert st["filter_calls"] == 50
+    assert 0.0 <= st["filter_active_fraction"] <= 1.0
+    flt.reset()
+    assert flt.stats()["filter_calls"] == 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"robot_radius": 0.0}, "robot_radius"),
+        ({"a_max": math.inf}, "a_max"),
+        ({"a_max": -1.0}, "a_max"),
+        ({"v_max": math.nan}, "v_max"),
+        ({"separation": -0.1}, "separation"),
+        ({"mode": "swarm"}, "mode"),
+        ({"range": 0.0}, "range"),
+        ({"dt": 0.0}, "dt"),
+        ({"gamma": -1.0}, "gamma"),
+        ({"solver": "cvxopt"}, "solver"),
+        ({"braking_fraction": 1.5}, "braking_fraction"),
+    ],
+)
+def test_bad_filter_arguments_raise_one_line(kwargs, name):
+    args = {"robot_radius": R, "a_max": A_MAX, "v_max": V_MAX, **kwargs}
+    with pytest.raises(ValueError) as err:
+        SafetyFilter(**args)
+    assert str(err.value).startswith(f"{name}:")
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        ((np.zeros((2, 3)), np.zeros((2, 2)), np.zeros((2, 2))), "positions"),
+        ((np.zeros((2, 2)), np.zeros((3, 2)), np.zeros((2, 2))), "velocities"),
+        ((np.zeros((2, 2)), np.zeros((2, 2)), np.full((2, 2), math.nan)), "a_nominal"),
+    ],
+)
+def test_bad_filter_inputs_raise_one_line(args, name):
+    with pytest.raises(ValueError, match=f"^{name}:"):
+        make("centralized").filter(*args)
