@@ -85,6 +85,7 @@ class _Capture:
 
     def __init__(self) -> None:
         self.times: list[float] = []
+        self.iterations: list[int] = []
         self.problems: list[tuple] = []
         self._orig = cbf.CentralQp.solve
 
@@ -95,6 +96,7 @@ class _Capture:
             t0 = time.perf_counter()
             x = cap._orig(qp, *args)
             cap.times.append(time.perf_counter() - t0)
+            cap.iterations.append(qp.iterations)
             cap.problems.append((qp, -args[0].reshape(-1), qp.vals.copy(), qp.lower.copy(),
                                  qp.upper.copy()))  # fmt: skip
             return x
@@ -167,7 +169,9 @@ def main() -> None:
                 ours = cap.times
                 theirs = qpsolvers_times(cap.problems)
                 ratio = np.median(theirs) / np.median(ours[: len(theirs)])
-                print(f"{f'N={n} qp only, persistent osqp':40s} {ms(ours)}")
+                print(f"{f'N={n} qp only, persistent osqp':40s} {ms(ours)}   "
+                      f"{np.median(cap.iterations):.0f} iterations (median), "
+                      f"{max(cap.iterations)} max")  # fmt: skip
                 print(f"{f'N={n} qp only, qpsolvers osqp per call':40s} {ms(theirs)}   "
                       f"{ratio:.1f}x slower (median, same {len(theirs)} QPs)")  # fmt: skip
         flt = make("decentralized")

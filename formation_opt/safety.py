@@ -80,12 +80,20 @@ lies inside the disc wherever one step of acceleration can take the velocity:
 Discrete time
 -------------
 The rows are conditions on the continuous flow, applied for one step of the sampled
-plant. In one dimension the set ``h >= 0`` is invariant under full braking even when
-sampled (from ``s² <= 2βg``, one braking step gives ``2βg⁺ − s⁺² >= β²Δt²``); near the
-boundary a sampled step overshoots by a distance of order ``a_max Δt²``. The margin
-``δ = 2 a_max Δt²`` for pairs, ``a_max Δt²`` for obstacles (2.4 mm and 1.2 mm at
-``a_max = 3 m/s²``, ``Δt = 0.02 s``) is added to ``D``; the tests check, step by step,
-that no robot ever touches a robot or an obstacle.
+plant. In one dimension, braking keeps the sampled state inside ``h >= 0``: with closing
+speed ``s >= 0``, ``s² <= 2βg`` and one step of braking at ``c``,
+
+.. math::
+
+    2\\beta g^+ - (s^+)^2 = (2\\beta g - s^2) + 2\\Delta t\\, s\\,(c - \\beta)
+        + \\Delta t^2 c\\,(2\\beta - c) \\ \\ge\\ 0
+    \\quad\\text{for } \\beta \\le c \\le 2\\beta
+
+(full braking with ``ψ = 1/2`` is ``c = 2β``). Near the boundary a sampled step still
+overshoots by a distance of order ``a_max Δt²``, so the margin ``δ = 2 a_max Δt²`` for
+pairs and ``a_max Δt²`` for obstacles (2.4 mm and 1.2 mm at ``a_max = 3 m/s²``,
+``Δt = 0.02 s``) is added to ``D``; the tests check, step by step, that no robot ever
+comes closer than ``separation`` to a robot or an obstacle.
 
 Infeasible steps
 ----------------
