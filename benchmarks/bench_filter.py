@@ -22,12 +22,15 @@ Rows:
   QPs in one call), and ``filter_robot`` (one robot's QP through the Python API, what a
   robot calls on board) on states recorded from the run.
 
-The machine is shared: compare figures measured in the same run.
+Times are CPU time of this process (``time.process_time``), which a shared machine
+inflates much less than wall time; the wall-time median of each whole call is printed
+beside it. Compare figures measured in the same run.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -63,21 +66,25 @@ def nominal(p, v, goals):
 
 
 def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None):
-    """Run; returns the smallest edge-to-edge gap (m) and per-call flags of QP solves."""
+    """Run; returns the smallest edge-to-edge gap (m), per-call flags of QP solves and
+    the CPU time of each ``filter`` call (s)."""
     p, v, goals = crossing(n)
     iu = np.triu_indices(n, 1)
-    gap, solved = np.inf, []
+    gap, solved, cpu = np.inf, [], []
     for _ in range(steps):
         a_nom = nominal(p, v, goals)
         if record is not None:
             record.append((p.copy(), v.copy(), a_nom.copy()))
-        before = flt.stats()["qp_solves"]
-        a = limit_acceleration(v, flt.filter(p, v, a_nom), A_MAX, V_MAX, DT)
-        solved.append(flt.stats()["qp_solves"] > before)
+        before = flt._qp_solves
+        c0 = time.process_time()
+        a_safe = flt.filter(p, v, a_nom)
+        cpu.append(time.process_time() - c0)
+        a = limit_acceleration(v, a_safe, A_MAX, V_MAX, DT)
+        solved.append(flt._qp_solves > before)
         v = v + DT * a
         p = p + DT * v
         gap = min(gap, float((np.linalg.norm(p[:, None] - p[None], axis=2)[iu] - 2 * R).min()))
-    return gap, np.array(solved)
+    return gap, np.array(solved), np.array(cpu)
 
 
 class _Capture:
@@ -93,11 +100,12 @@ class _Capture:
         cap = self
 
         def solve(qp, *args):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             x = cap._orig(qp, *args)
-            cap.times.append(time.perf_counter() - t0)
+            cap.times.append(time.process_time() - t0)
             cap.iterations.append(qp.iterations)
-            cap.problems.append((qp, -args[0].reshape(-1), qp.vals.copy(), qp.lower.copy(),
+            cap.problems.append((qp._rows, qp._cols, qp.n_rows, qp.r_ident, qp.s, qp.eps,
+                                 qp.q.copy(), qp.vals.copy(), qp.lower.copy(),
                                  qp.upper.copy()))  # fmt: skip
             return x
 
@@ -114,30 +122,27 @@ def qpsolvers_times(problems, limit: int = 300) -> list[float]:
     import scipy.sparse as sp
 
     out = []
-    for qp, q, vals, lo, up in problems[:limit]:
-        t0 = time.perf_counter()
-        n_var = 2 * qp.n
-        a = sp.csr_matrix((vals, (qp._rows, qp._cols)), shape=(qp.n_rows, n_var))
-        rows = slice(0, qp.r_ident)
-        fu = np.isfinite(up[rows])
-        g = a[rows][fu]
-        h = up[rows][fu]
-        lb = np.where(np.isfinite(lo[qp.r_ident :]), lo[qp.r_ident :], -np.inf)
-        ub = np.where(np.isfinite(up[qp.r_ident :]), up[qp.r_ident :], np.inf)
+    for rows_i, cols_i, n_rows, r_ident, slots, eps, q, vals, lo, up in problems[:limit]:
+        t0 = time.process_time()
+        n_var = 2 * slots
+        a = sp.csr_matrix((vals, (rows_i, cols_i)), shape=(n_rows, n_var))
+        fu = np.isfinite(up[:r_ident])
+        g = a[:r_ident][fu]
+        h = up[:r_ident][fu]
         qpsolvers.solve_qp(
-            sp.identity(n_var, format="csc"), q, sp.csc_matrix(g), h, lb=lb, ub=ub,
-            solver="osqp", eps_abs=qp.eps, eps_rel=qp.eps, polishing=False,
-            adaptive_rho_interval=25, scaling=0, verbose=False,
+            sp.identity(n_var, format="csc"), q, sp.csc_matrix(g), h, lb=lo[r_ident:],
+            ub=up[r_ident:], solver="osqp", eps_abs=eps, eps_rel=eps, polishing=False,
+            rho=1.0, adaptive_rho=False, scaling=0, verbose=False,
         )  # fmt: skip
-        out.append(time.perf_counter() - t0)
+        out.append(time.process_time() - t0)
     return out
 
 
 def ms(values) -> str:
     t = np.asarray(values) * 1e3
     if t.size == 0:
-        return "        –        –"
-    return f"{np.median(t):9.3f} {np.percentile(t, 99):8.3f}"
+        return f"{'–':>8s} {'–':>8s}"
+    return f"{np.median(t):8.3f} {np.percentile(t, 99):8.3f}"
 
 
 def main() -> None:
@@ -152,44 +157,49 @@ def main() -> None:
 
     closed_loop(make("centralized"), 4, 50)  # warm-up: compile
     closed_loop(make("decentralized"), 4, 50)
-    print(f"{'case':40s} {'median ms':>9s} {'p99 ms':>8s}   notes")
+    load = os.getloadavg()[0]
+    print(f"load average {load:.1f} on {os.cpu_count()} cores; times in ms, CPU time "
+          "(wall time in brackets: inflated by the other processes)")  # fmt: skip
+    print(f"{'case':40s} {'median':>8s} {'p99':>8s} {'wall med':>9s}   notes")
     for n in sizes:
         for solver in ("osqp", "daqp"):
             flt = make("centralized", solver)
             with _Capture() as cap:
-                gap, solved = closed_loop(flt, n, args.steps)
-            t = np.asarray(flt._times)
+                gap, solved, cpu = closed_loop(flt, n, args.steps)
+            wall = np.asarray(flt._times)
             st = flt.stats()
+            slots = flt._qp.s if flt._qp is not None else 0
             note = (f"min gap {gap:.3f} m, QP in {solved.mean():.0%} of calls, "
-                    f"{st['qp_failures']} failures, {st['filter_infeasible_robot_steps']} "
-                    "braking robot-steps")  # fmt: skip
-            print(f"{f'N={n} centralized {solver}, every call':40s} {ms(t)}   {note}")
-            print(f"{f'N={n} centralized {solver}, QP calls':40s} {ms(t[solved])}")
+                    f"{slots} slots, {st['qp_failures']} failures, "
+                    f"{st['filter_infeasible_robot_steps']} braking robot-steps")  # fmt: skip
+            label = f"N={n} centralized {solver}"
+            print(f"{label + ', every call':40s} {ms(cpu)} ({np.median(wall) * 1e3:7.3f})   {note}")
+            print(f"{label + ', QP calls':40s} {ms(cpu[solved])} "
+                  f"({np.median(wall[solved]) * 1e3:7.3f})")  # fmt: skip
             if solver == "osqp":
-                ours = cap.times
                 theirs = qpsolvers_times(cap.problems)
-                ratio = np.median(theirs) / np.median(ours[: len(theirs)])
-                print(f"{f'N={n} qp only, persistent osqp':40s} {ms(ours)}   "
+                ratio = np.median(theirs) / np.median(cap.times[: len(theirs)])
+                print(f"{f'N={n} qp only, persistent osqp':40s} {ms(cap.times)}{'':12s}"
                       f"{np.median(cap.iterations):.0f} iterations (median), "
                       f"{max(cap.iterations)} max")  # fmt: skip
-                print(f"{f'N={n} qp only, qpsolvers osqp per call':40s} {ms(theirs)}   "
+                print(f"{f'N={n} qp only, qpsolvers osqp per call':40s} {ms(theirs)}{'':12s}"
                       f"{ratio:.1f}x slower (median, same {len(theirs)} QPs)")  # fmt: skip
         flt = make("decentralized")
         record: list = []
-        gap, _ = closed_loop(flt, n, args.steps, record)
-        t = np.asarray(flt._times) / n
+        gap, _, cpu = closed_loop(flt, n, args.steps, record)
         st = flt.stats()
-        print(
-            f"{f'N={n} decentralized, call / N':40s} {ms(t)}   min gap {gap:.3f} m, "
-            f"{st['filter_infeasible_robot_steps']} braking robot-steps"
-        )
+        print(f"{f'N={n} decentralized, call / N':40s} {ms(cpu / n)}{'':12s}min gap "
+              f"{gap:.3f} m, {st['filter_infeasible_robot_steps']} braking robot-steps")  # fmt: skip
         one = []
         for k, (p, v, a_nom) in enumerate(record):
             i = k % n
-            t0 = time.perf_counter()
+            c0 = time.process_time()
             flt.filter_robot(i, p, v, a_nom[i])
-            one.append(time.perf_counter() - t0)
-        print(f"{f'N={n} decentralized, filter_robot':40s} {ms(one)}   one robot, Python API")
+            one.append(time.process_time() - c0)
+        print(
+            f"{f'N={n} decentralized, filter_robot':40s} {ms(one)}{'':12s}"
+            "one robot, through the Python API"
+        )
 
 
 if __name__ == "__main__":

@@ -344,19 +344,27 @@ def speed_rows(vel, a_max, dt, v_bound, coef, upper):
 
 
 class CentralQp:
-    """The centralised QP of one filter: ``min Σ‖a_i − a_nom,i‖²`` over ``x = (a_0x,
-    a_0y, a_1x, …)`` subject to, in this row order,
+    """The centralised QP of one filter, over the robots that take part in it.
 
-    - ``N(N−1)/2`` joint pair rows ``−nᵀa_i + nᵀa_j <= b_ij − backoff`` (i < j),
-    - ``N K`` obstacle rows ``−nᵀa_i <= b_ik − backoff`` (``K`` obstacle slots per robot),
-    - ``N M`` polygon rows ``m_kᵀ a_i <= a_bound``,
-    - ``N`` speed rows,
-    - ``2N`` identity rows (``±inf``, or pinned to the braking command of a robot that
-      overlaps a body),
+    A robot takes part when it has a barrier row that can bind (or is pinned to its
+    braking command); every other robot's rows are all free, so its variables would equal
+    its nominal command and it is left out. The ``S`` participants sit in slots
+    ``0 … S−1`` (a robot keeps its slot while it takes part, which keeps the warm start
+    meaningful); the problem is ``min Σ‖a_s − a_nom,s‖²`` over ``x = (a_0x, a_0y, a_1x,
+    …)`` subject to, in this row order,
 
-    rows that do not apply having infinite bounds, so that the sparsity never changes.
-    ``solver = "osqp"`` keeps one OSQP problem, updated (values of A, q, l, u) and
-    warm-started every call; ``"daqp"`` solves the rows that apply densely each call.
+    - ``S(S−1)/2`` joint pair rows ``−nᵀa_s + nᵀa_u <= b − backoff`` (slots s < u),
+    - ``S K`` obstacle rows ``−nᵀa_s <= b − backoff`` (``K`` obstacle slots per robot),
+    - ``S M`` polygon rows ``m_kᵀ a_s <= a_bound``,
+    - ``S`` speed rows,
+    - ``2S`` identity rows (``±inf``, or pinned to the braking command of a robot that
+      overlaps a body);
+
+    rows that do not apply (free rows, empty slots) have infinite bounds, so that the
+    sparsity never changes. ``solver = "osqp"`` keeps one OSQP problem, updated (values of
+    A, q, l, u) and warm-started every call, and rebuilt only when more robots take part
+    than it has slots (it then grows to the next power of two, at most N); ``"daqp"``
+    solves the rows that apply densely every call.
 
     Parameters
     ----------
@@ -376,99 +384,107 @@ class CentralQp:
     """
 
     def __init__(self, n, k, poly_x, poly_y, a_bound, solver, backoff, eps) -> None:
+        self.n, self.k, self.solver, self.backoff, self.eps = n, k, solver, backoff, eps
+        self.poly_x, self.poly_y, self.a_bound = poly_x, poly_y, a_bound
+        self.slot_of = np.full(n, -1, dtype=np.int64)
+        self.iterations = 0
+        self.rebuilds = 0
+        self._layout(min(n, 8))
+
+    def _layout(self, s: int) -> None:
+        """(Re)build the problem for ``s`` slots (fixed sparsity; a new OSQP problem)."""
         import scipy.sparse as sp
 
-        self.n, self.k, self.solver, self.backoff, self.eps = n, k, solver, backoff, eps
-        m_poly = poly_x.shape[0]
-        self.n_pair = n * (n - 1) // 2
+        k, m_poly = self.k, self.poly_x.shape[0]
+        self.s = s
+        self.robot_in = np.full(s, -1, dtype=np.int64)
+        self.slot_of[:] = -1
+        self.n_pair = s * (s - 1) // 2
         self.r_obs = self.n_pair
-        self.r_poly = self.r_obs + n * k
-        self.r_speed = self.r_poly + n * m_poly
-        self.r_ident = self.r_speed + n
-        self.n_rows = self.r_ident + 2 * n
+        self.r_poly = self.r_obs + s * k
+        self.r_speed = self.r_poly + s * m_poly
+        self.r_ident = self.r_speed + s
+        self.n_rows = self.r_ident + 2 * s
         rows, cols = [], []
-        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+        pairs = [(i, j) for i in range(s) for j in range(i + 1, s)]
         for r, (i, j) in enumerate(pairs):
             rows += [r] * 4
             cols += [2 * i, 2 * i + 1, 2 * j, 2 * j + 1]
-        for start, per_robot in ((self.r_obs, k), (self.r_poly, m_poly), (self.r_speed, 1)):
-            for i in range(n):
-                for s in range(per_robot):
-                    rows += [start + i * per_robot + s] * 2
+        for start, per_slot in ((self.r_obs, k), (self.r_poly, m_poly), (self.r_speed, 1)):
+            for i in range(s):
+                for t in range(per_slot):
+                    rows += [start + i * per_slot + t] * 2
                     cols += [2 * i, 2 * i + 1]
         rows += list(range(self.r_ident, self.n_rows))
-        cols += list(range(2 * n))
+        cols += list(range(2 * s))
         self._rows, self._cols = np.asarray(rows), np.asarray(cols)
         nnz = self._rows.size
         tag = sp.coo_matrix((np.arange(1, nnz + 1, dtype=float), (self._rows, self._cols)),
-                            shape=(self.n_rows, 2 * n)).tocsc()  # fmt: skip
+                            shape=(self.n_rows, 2 * s)).tocsc()  # fmt: skip
         self._perm = tag.data.astype(np.int64) - 1  # CSC slot -> COO entry
         self._indptr, self._indices = tag.indptr.copy(), tag.indices.copy()
         self.off_obs = 4 * self.n_pair
-        self.off_poly = self.off_obs + 2 * n * k
-        self.off_speed = self.off_poly + 2 * n * m_poly
-        self.off_ident = self.off_speed + 2 * n
+        self.off_poly = self.off_obs + 2 * s * k
+        self.off_speed = self.off_poly + 2 * s * m_poly
         self.vals = np.zeros(nnz)
-        poly = np.column_stack([poly_x, poly_y]).ravel()
-        self.vals[self.off_poly : self.off_speed] = np.tile(poly, n)
-        self.vals[self.off_speed : self.off_ident] = np.tile([1.0, 0.0], n)
-        self.vals[self.off_ident :] = 1.0
-        self.a_bound = a_bound
+        poly = np.column_stack([self.poly_x, self.poly_y]).ravel()
+        self.vals[self.off_poly : self.off_speed] = np.tile(poly, s)
+        self.vals[self.off_speed + 2 * s :] = 1.0  # identity rows
         self.lower = np.full(self.n_rows, -np.inf)
         self.upper = np.full(self.n_rows, np.inf)
-        self._p = sp.identity(2 * n, format="csc")
+        self.q = np.zeros(2 * s)
+        self._p = sp.identity(2 * s, format="csc")
         self._sp = sp
         self._osqp = None
-        self.iterations = 0
 
     def solve(self, a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value, involved):
-        """Solve with the given rows; ``(N, 2)`` accelerations, or None when the solver
-        reports no solution.
-
-        Only the robots in ``involved`` (those with a barrier row that can bind, and
-        pinned ones) keep their polygon and speed rows; every row of the others is free,
-        so their variables equal their nominal commands and do not slow the solver (the
-        caller gives them their limited nominal command, which no row can forbid).
-        """
+        """Solve over the ``involved`` robots; ``(N, 2)`` accelerations (the nominal
+        command for the others), or None when the solver reports no solution."""
+        count = int(involved.sum())
+        if count > self.s:
+            self.rebuilds += 1
+            self._layout(min(self.n, 1 << (count - 1).bit_length()))
+        _assign_slots(involved, self.slot_of, self.robot_in)
         _fill_problem(
-            pn, on, speed_coef, pb, ob, speed_upper, involved, pinned, pin_value,
-            self.a_bound, self.backoff, self.vals, self.lower, self.upper, self.off_obs,
-            self.off_speed, self.r_obs, self.r_poly, self.r_speed, self.r_ident,
+            self.robot_in, a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value,
+            self.a_bound, self.backoff, self.vals, self.lower, self.upper, self.q,
+            self.off_obs, self.off_speed, self.r_obs, self.r_poly, self.r_speed, self.r_ident,
         )  # fmt: skip
-        n = self.n
-        q = -a_nom.reshape(-1)
-        if self.solver == "osqp":
-            x = self._solve_osqp(q)
-        else:
-            x = self._solve_daqp(q, np.repeat(involved, 2))
-        return None if x is None else x.reshape(n, 2)
+        used = np.repeat(self.robot_in >= 0, 2)
+        x = self._solve_osqp() if self.solver == "osqp" else self._solve_daqp(used)
+        if x is None:
+            return None
+        out = a_nom.copy()
+        busy = self.robot_in >= 0
+        out[self.robot_in[busy]] = x.reshape(self.s, 2)[busy]
+        return out
 
-    def _solve_osqp(self, q):
+    def _solve_osqp(self):
         import osqp
 
         if self._osqp is None:
             a = self._sp.csc_matrix((self.vals[self._perm], self._indices, self._indptr),
-                                    shape=(self.n_rows, 2 * self.n))  # fmt: skip
+                                    shape=(self.n_rows, 2 * self.s))  # fmt: skip
             self._osqp = osqp.OSQP()
-            self._osqp.setup(self._p, q, a, self.lower, self.upper, **OSQP_SETTINGS,
+            self._osqp.setup(self._p, self.q, a, self.lower, self.upper, **OSQP_SETTINGS,
                              eps_abs=self.eps, eps_rel=self.eps)  # fmt: skip
         else:
-            self._osqp.update(q=q, l=self.lower, u=self.upper, Ax=self.vals[self._perm])
+            self._osqp.update(q=self.q, l=self.lower, u=self.upper, Ax=self.vals[self._perm])
         res = self._osqp.solve(raise_error=False)
         self.iterations = int(res.info.iter)
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or res.x is None:
             return None
         return np.array(res.x)
 
-    def _solve_daqp(self, q, var_mask):
-        """Dense DAQP on the involved variables and the rows that apply."""
+    def _solve_daqp(self, var_mask):
+        """Dense DAQP on the used slots' variables and the rows that apply."""
         import daqp
 
         cols = np.flatnonzero(var_mask)
-        x = -q.copy()  # uninvolved variables: their (unconstrained) nominal command
+        x = -self.q.copy()
         if cols.size == 0:
             return x
-        col_of = np.full(2 * self.n, -1)
+        col_of = np.full(2 * self.s, -1)
         col_of[cols] = np.arange(cols.size)
         keep = np.flatnonzero(np.isfinite(self.upper) | np.isfinite(self.lower))
         row_of = np.full(self.n_rows, -1)
@@ -478,7 +494,7 @@ class CentralQp:
         a[row_of[self._rows[sel]], col_of[self._cols[sel]]] = self.vals[sel]
         big = 1e30
         xs, _f, flag, info = daqp.solve(
-            np.identity(cols.size), q[cols], a, np.minimum(self.upper[keep], big),
+            np.identity(cols.size), self.q[cols], a, np.minimum(self.upper[keep], big),
             np.maximum(self.lower[keep], -big), np.zeros(keep.size, dtype=np.int32),
         )  # fmt: skip
         self.iterations = int(info.get("iterations", 0))
@@ -486,6 +502,24 @@ class CentralQp:
             return None
         x[cols] = xs
         return x
+
+
+@numba.njit(cache=True)
+def _assign_slots(involved, slot_of, robot_in):
+    """Free the slots of robots no longer involved, then give each newly involved robot
+    the first free slot (robots keep their slots; there are enough slots)."""
+    for s in range(robot_in.shape[0]):
+        r = robot_in[s]
+        if r >= 0 and not involved[r]:
+            robot_in[s] = -1
+            slot_of[r] = -1
+    free = 0
+    for r in range(involved.shape[0]):
+        if involved[r] and slot_of[r] < 0:
+            while robot_in[free] >= 0:
+                free += 1
+            robot_in[free] = r
+            slot_of[r] = free
 
 
 @numba.njit(cache=True)
@@ -508,31 +542,60 @@ def involved_robots(pb, ob, pinned, out):
 
 @numba.njit(cache=True)
 def _fill_problem(
-    pn, on, speed_coef, pb, ob, speed_upper, involved, pinned, pin_value, a_bound, backoff,
-    vals, lower, upper, off_obs, off_speed, r_obs, r_poly, r_speed, r_ident,
+    robot_in, a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value, a_bound,
+    backoff, vals, lower, upper, q, off_obs, off_speed, r_obs, r_poly, r_speed, r_ident,
 ):  # fmt: skip
-    """Write the data of one call into the COO values and the bounds of :class:`CentralQp`
-    (layout in its docstring)."""
-    n = pinned.shape[0]
+    """Write the data of one call into the COO values, bounds and linear cost of
+    :class:`CentralQp` (layout in its docstring); slot ``s`` holds robot ``robot_in[s]``
+    (``-1``: empty, every row free)."""
+    s_count = robot_in.shape[0]
+    n = a_nom.shape[0]
     k = ob.shape[1]
-    m_poly = (r_speed - r_poly) // n
-    for r in range(pn.shape[0]):
-        vals[4 * r], vals[4 * r + 1] = -pn[r, 0], -pn[r, 1]
-        vals[4 * r + 2], vals[4 * r + 3] = pn[r, 0], pn[r, 1]
-        upper[r] = pb[r] - backoff
-    for i in range(n):
-        for s in range(k):
-            e = off_obs + 2 * (i * k + s)
-            vals[e], vals[e + 1] = -on[i, s, 0], -on[i, s, 1]
-            upper[r_obs + i * k + s] = ob[i, s] - backoff
-        for s in range(m_poly):
-            upper[r_poly + i * m_poly + s] = a_bound if involved[i] else FREE
-        vals[off_speed + 2 * i], vals[off_speed + 2 * i + 1] = speed_coef[i, 0], speed_coef[i, 1]
-        upper[r_speed + i] = speed_upper[i] if involved[i] else FREE
-        for c in range(2):
-            if pinned[i]:
-                lower[r_ident + 2 * i + c] = pin_value[i, c]
-                upper[r_ident + 2 * i + c] = pin_value[i, c]
+    m_poly = (r_speed - r_poly) // s_count
+    r = 0
+    for a in range(s_count):
+        for b in range(a + 1, s_count):
+            i, j = robot_in[a], robot_in[b]
+            nx = ny = 0.0
+            bound = FREE
+            if i >= 0 and j >= 0:
+                if i < j:
+                    p = _pair_index(i, j, n)
+                    nx, ny = pn[p, 0], pn[p, 1]
+                else:
+                    p = _pair_index(j, i, n)
+                    nx, ny = -pn[p, 0], -pn[p, 1]
+                bound = pb[p] - backoff
+            vals[4 * r], vals[4 * r + 1] = -nx, -ny
+            vals[4 * r + 2], vals[4 * r + 3] = nx, ny
+            upper[r] = bound
+            r += 1
+    for a in range(s_count):
+        i = robot_in[a]
+        used = i >= 0
+        for t in range(k):
+            e = off_obs + 2 * (a * k + t)
+            if used:
+                vals[e], vals[e + 1] = -on[i, t, 0], -on[i, t, 1]
+                upper[r_obs + a * k + t] = ob[i, t] - backoff
             else:
-                lower[r_ident + 2 * i + c] = -FREE
-                upper[r_ident + 2 * i + c] = FREE
+                vals[e], vals[e + 1] = 0.0, 0.0
+                upper[r_obs + a * k + t] = FREE
+        for t in range(m_poly):
+            upper[r_poly + a * m_poly + t] = a_bound if used else FREE
+        e = off_speed + 2 * a
+        if used:
+            vals[e], vals[e + 1] = speed_coef[i, 0], speed_coef[i, 1]
+            upper[r_speed + a] = speed_upper[i]
+            q[2 * a], q[2 * a + 1] = -a_nom[i, 0], -a_nom[i, 1]
+        else:
+            vals[e], vals[e + 1] = 1.0, 0.0
+            upper[r_speed + a] = FREE
+            q[2 * a], q[2 * a + 1] = 0.0, 0.0
+        for c in range(2):
+            if used and pinned[i]:
+                lower[r_ident + 2 * a + c] = pin_value[i, c]
+                upper[r_ident + 2 * a + c] = pin_value[i, c]
+            else:
+                lower[r_ident + 2 * a + c] = -FREE
+                upper[r_ident + 2 * a + c] = FREE

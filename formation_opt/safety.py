@@ -462,7 +462,7 @@ class SafetyFilter:
         pin = np.zeros((n, 2))
         for i in np.flatnonzero(overlap):
             pin[i] = cbf.brake(v[i, 0], v[i, 1], self.a_max, self.dt)
-        if self._qp is None or self._qp.n != n or self._qp.k != k:
+        if self._qp is None or self._qp.n != n or self._qp.k != k:  # new robots or obstacles
             self._qp = cbf.CentralQp(n, k, self._poly_x, self._poly_y, self.a_bound,
                                      self.solver, self._backoff, OSQP_EPS)  # fmt: skip
         coef, upper = np.empty((n, 2)), np.empty(n)

@@ -282,3 +282,17 @@ def test_bad_filter_arguments_raise_one_line(kwargs, name):
 def test_bad_filter_inputs_raise_one_line(args, name):
     with pytest.raises(ValueError, match=f"^{name}:"):
         make("centralized").filter(*args)
+
+
+def test_centralised_problem_grows_with_the_robots_taking_part():
+    """12 robots crossing: more take part than the first problem has slots, it is
+    rebuilt larger, and the run stays contact-free with both solvers."""
+    ang = 2 * np.pi * (np.arange(12) + 0.1) / 12
+    p = 7.0 * np.column_stack([np.cos(ang), np.sin(ang)])
+    v = -p / 7.0 * V_MAX
+    for solver in ("osqp", "daqp"):
+        flt = make("centralized", solver=solver)
+        gap, _, _ = run(p, v, -p, flt=flt, steps=300)
+        assert gap >= SEP
+        assert flt._qp.rebuilds >= 1
+        assert flt._qp.s > 8
