@@ -147,7 +147,9 @@ class SafetyFilter:
         Edge-to-edge gap kept between robots and between a robot and an obstacle (m),
         >= 0.
     mode
-        ``"centralized"``: one QP over all robots' accelerations with joint pair rows;
+        ``"centralized"``: one QP with joint pair rows over the accelerations of the
+        robots that have a row that can bind (no row constrains the others: they keep
+        their nominal command limited to ``a_max`` and ``v_max``);
         ``"decentralized"``: each robot solves its own two-variable QP (exact, compiled)
         from the robots and obstacles within ``range``, taking its share of each pair's
         bound — what a robot computes on board.
