@@ -23,11 +23,13 @@ from formation_opt.controllers import Command, HeuristicController
 from formation_opt.dynamics import FollowerLaw
 from formation_opt.formation import Formation
 from formation_opt.obstacles import Obstacles
+from formation_opt.robots import unicycle_command
 from formation_opt.scenario import Scenario, load_scenario
 from formation_opt.settings import HeuristicSettings, MpcSettings, PlannerSettings
 
 if TYPE_CHECKING:
     from formation_opt.controllers.mpc import MpcController
+    from formation_opt.safety import SafetyFilter
 
 __version__ = "0.2.0"
 
@@ -35,6 +37,7 @@ __version__ = "0.2.0"
 _LAZY = {
     "MpcController": ("formation_opt.controllers.mpc", "MpcController"),
     "make_controller": ("formation_opt.build", "make_controller"),
+    "SafetyFilter": ("formation_opt.safety", "SafetyFilter"),
 }
 
 
@@ -57,8 +60,10 @@ __all__ = [
     "MpcSettings",
     "Obstacles",
     "PlannerSettings",
+    "SafetyFilter",
     "Scenario",
     "__version__",
     "load_scenario",
     "make_controller",
+    "unicycle_command",
 ]

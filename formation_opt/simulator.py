@@ -35,6 +35,9 @@ from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
 
+#: The centralised filter's QP solver: DAQP (exact, dense) is faster than a persistent
+#: OSQP on these small problems (``benchmarks/bench_filter.py``).
+FILTER_SOLVER = "daqp"
 #: Braking capacity the safety filter assumes when robots.a_max is inf (m/s²).
 DEFAULT_FILTER_A_MAX = 3.0
 
@@ -266,7 +269,7 @@ def make_plant(
         a_max = r.a_max if math.isfinite(r.a_max) else DEFAULT_FILTER_A_MAX
         safety = SafetyFilter(
             scenario.formation.robot_radius + grow, a_max, r.v_max, sf.separation, sf.mode,
-            sf.range, cs.dt,
+            sf.range, cs.dt, solver=FILTER_SOLVER,
         )  # fmt: skip
     return Plant(graph, law, (cs.kp, cs.kv, cs.kj), cs.dt, model, safety, obstacles, positions)
 
