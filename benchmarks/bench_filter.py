@@ -1,0 +1,206 @@
+"""Benchmark of the CBF safety filter (prints a table; not a timed test).
+
+    python benchmarks/bench_filter.py [--steps 800] [--n 7,50]
+
+Closed loop per case: ``N`` robots (radius 0.5 m, ``v_max = 2 m/s``, ``a_max = 3 m/s²``,
+``Δt = 0.02 s``) start on a circle (jittered, spacing about 2.5 m) at full speed towards
+the antipodal point, so that they all meet in the middle; the nominal command drives each
+robot at full speed to its goal. The plant is :func:`~formation_opt.robots.limit_acceleration`
+and the semi-implicit Euler step. One warm-up run triggers numba's compilation (cached on
+disk afterwards).
+
+Rows:
+
+- ``centralized osqp`` / ``centralized daqp``: wall time of a whole ``filter`` call
+  (checks, limits, rows, QP, give-back), over every call and over the calls that solved
+  the joint QP (the others return the nominal command after the row check);
+- ``qp only, persistent osqp``: the QP step inside those calls (update of values and
+  bounds, warm-started solve) against ``qpsolvers.solve_qp(..., solver="osqp")`` on the
+  same QPs (captured from the run; ``G x <= h`` of the finite rows plus the identity rows
+  as bounds, same tolerances), one fresh problem per call, and the ratio of medians;
+- ``decentralized``: a whole ``filter`` call divided by ``N`` (the compiled per-robot
+  QPs in one call), and ``filter_robot`` (one robot's QP through the Python API, what a
+  robot calls on board) on states recorded from the run.
+
+Times are CPU time of this process (``time.process_time``), which a shared machine
+inflates much less than wall time; the wall-time median of each whole call is printed
+beside it. Compare figures measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from formation_opt import cbf
+from formation_opt.robots import limit_acceleration
+from formation_opt.safety import SafetyFilter
+
+R, V_MAX, A_MAX, DT = 0.5, 2.0, 3.0, 0.02
+
+
+def crossing(n: int, seed: int = 1):
+    """Two platoons of ``n/2`` robots (grids at 2.5 m, jittered) 20 m apart, at full
+    speed towards each other; each robot's goal is its mirror image beyond the other."""
+    rng = np.random.default_rng(seed)
+    half = n // 2
+    cols = max(1, int(np.ceil(np.sqrt(half))))
+    k = np.arange(n)
+    side = np.where(k < half, -1.0, 1.0)
+    j = np.where(k < half, k, k - half)
+    x = side * (10.0 + 2.5 * (j // cols))
+    y = 2.5 * (j % cols - (cols - 1) / 2) + 0.25 * rng.standard_normal(n)
+    p = np.column_stack([x, y])
+    v = np.column_stack([-side * V_MAX, np.zeros(n)])
+    return p, v, np.column_stack([-x, y])
+
+
+def nominal(p, v, goals):
+    d = goals - p
+    dist = np.linalg.norm(d, axis=1, keepdims=True)
+    v_want = d / np.maximum(dist, 1e-9) * np.minimum(V_MAX, 2.0 * dist)
+    return 10.0 * (v_want - v)
+
+
+def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None):
+    """Run; returns the smallest edge-to-edge gap (m), per-call flags of QP solves and
+    the CPU time of each ``filter`` call (s)."""
+    p, v, goals = crossing(n)
+    iu = np.triu_indices(n, 1)
+    gap, solved, cpu = np.inf, [], []
+    for _ in range(steps):
+        a_nom = nominal(p, v, goals)
+        if record is not None:
+            record.append((p.copy(), v.copy(), a_nom.copy()))
+        before = flt._qp_solves
+        c0 = time.process_time()
+        a_safe = flt.filter(p, v, a_nom)
+        cpu.append(time.process_time() - c0)
+        a = limit_acceleration(v, a_safe, A_MAX, V_MAX, DT)
+        solved.append(flt._qp_solves > before)
+        v = v + DT * a
+        p = p + DT * v
+        gap = min(gap, float((np.linalg.norm(p[:, None] - p[None], axis=2)[iu] - 2 * R).min()))
+    return gap, np.array(solved), np.array(cpu)
+
+
+class _Capture:
+    """Wraps ``CentralQp.solve`` to time it and keep each solved problem's data."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.iterations: list[int] = []
+        self.problems: list[tuple] = []
+        self._orig = cbf.CentralQp.solve
+
+    def __enter__(self):
+        cap = self
+
+        def solve(qp, *args):
+            t0 = time.process_time()
+            x = cap._orig(qp, *args)
+            cap.times.append(time.process_time() - t0)
+            cap.iterations.append(qp.iterations)
+            cap.problems.append((qp._rows, qp._cols, qp.n_rows, qp.r_ident, qp.s, qp.eps,
+                                 qp.q.copy(), qp.vals.copy(), qp.lower.copy(),
+                                 qp.upper.copy()))  # fmt: skip
+            return x
+
+        cbf.CentralQp.solve = solve
+        return self
+
+    def __exit__(self, *exc) -> None:
+        cbf.CentralQp.solve = self._orig
+
+
+def qpsolvers_times(problems, limit: int = 300) -> list[float]:
+    """Time ``qpsolvers.solve_qp(solver="osqp")`` on captured problems, per call."""
+    import qpsolvers
+    import scipy.sparse as sp
+
+    out = []
+    for rows_i, cols_i, n_rows, r_ident, slots, eps, q, vals, lo, up in problems[:limit]:
+        t0 = time.process_time()
+        n_var = 2 * slots
+        a = sp.csr_matrix((vals, (rows_i, cols_i)), shape=(n_rows, n_var))
+        fu = np.isfinite(up[:r_ident])
+        g = a[:r_ident][fu]
+        h = up[:r_ident][fu]
+        qpsolvers.solve_qp(
+            sp.identity(n_var, format="csc"), q, sp.csc_matrix(g), h, lb=lo[r_ident:],
+            ub=up[r_ident:], solver="osqp", eps_abs=eps, eps_rel=eps, polishing=False,
+            rho=1.0, adaptive_rho=False, scaling=0, verbose=False,
+        )  # fmt: skip
+        out.append(time.process_time() - t0)
+    return out
+
+
+def ms(values) -> str:
+    t = np.asarray(values) * 1e3
+    if t.size == 0:
+        return f"{'–':>8s} {'–':>8s}"
+    return f"{np.median(t):8.3f} {np.percentile(t, 99):8.3f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=800)
+    ap.add_argument("--n", default="7,50")
+    args = ap.parse_args()
+    sizes = [int(x) for x in args.n.split(",")]
+
+    def make(mode, solver="osqp"):
+        return SafetyFilter(R, A_MAX, V_MAX, mode=mode, dt=DT, solver=solver)
+
+    closed_loop(make("centralized"), 4, 50)  # warm-up: compile
+    closed_loop(make("decentralized"), 4, 50)
+    load = os.getloadavg()[0]
+    print(f"load average {load:.1f} on {os.cpu_count()} cores; times in ms, CPU time "
+          "(wall time in brackets: inflated by the other processes)")  # fmt: skip
+    print(f"{'case':40s} {'median':>8s} {'p99':>8s} {'wall med':>9s}   notes")
+    for n in sizes:
+        for solver in ("osqp", "daqp"):
+            flt = make("centralized", solver)
+            with _Capture() as cap:
+                gap, solved, cpu = closed_loop(flt, n, args.steps)
+            wall = np.asarray(flt._times)
+            st = flt.stats()
+            slots = flt._qp.s if flt._qp is not None else 0
+            note = (f"min gap {gap:.3f} m, QP in {solved.mean():.0%} of calls, "
+                    f"{slots} slots, {st['qp_failures']} failures, "
+                    f"{st['filter_infeasible_robot_steps']} braking robot-steps")  # fmt: skip
+            label = f"N={n} centralized {solver}"
+            print(f"{label + ', every call':40s} {ms(cpu)} ({np.median(wall) * 1e3:7.3f})   {note}")
+            print(f"{label + ', QP calls':40s} {ms(cpu[solved])} "
+                  f"({np.median(wall[solved]) * 1e3:7.3f})")  # fmt: skip
+            if solver == "osqp":
+                theirs = qpsolvers_times(cap.problems)
+                ratio = np.median(theirs) / np.median(cap.times[: len(theirs)])
+                print(f"{f'N={n} qp only, persistent osqp':40s} {ms(cap.times)}{'':12s}"
+                      f"{np.median(cap.iterations):.0f} iterations (median), "
+                      f"{max(cap.iterations)} max")  # fmt: skip
+                print(f"{f'N={n} qp only, qpsolvers osqp per call':40s} {ms(theirs)}{'':12s}"
+                      f"{ratio:.1f}x slower (median, same {len(theirs)} QPs)")  # fmt: skip
+        flt = make("decentralized")
+        record: list = []
+        gap, _, cpu = closed_loop(flt, n, args.steps, record)
+        st = flt.stats()
+        print(f"{f'N={n} decentralized, call / N':40s} {ms(cpu / n)}{'':12s}min gap "
+              f"{gap:.3f} m, {st['filter_infeasible_robot_steps']} braking robot-steps")  # fmt: skip
+        one = []
+        for k, (p, v, a_nom) in enumerate(record):
+            i = k % n
+            c0 = time.process_time()
+            flt.filter_robot(i, p, v, a_nom[i])
+            one.append(time.process_time() - c0)
+        print(
+            f"{f'N={n} decentralized, filter_robot':40s} {ms(one)}{'':12s}"
+            "one robot, through the Python API"
+        )
+
+
+if __name__ == "__main__":
+    main()
