@@ -69,7 +69,7 @@ from formation_opt.obstacles import Obstacles, min_robot_gap_kernel
 from formation_opt.robots import limit_acceleration, lookahead_points, unicycle_command
 from formation_opt.safety import SafetyFilter
 from formation_opt.scenario import Scenario
-from formation_opt.simulator import DEFAULT_FILTER_A_MAX, initial_positions
+from formation_opt.simulator import initial_positions, make_plant
 
 log = logging.getLogger(__name__)
 
@@ -324,21 +324,18 @@ def make_env(scenario: Scenario, positions: np.ndarray, stop_at_collision: bool 
 
 
 def make_safety_filter(scenario: Scenario) -> SafetyFilter:
-    """The scenario's ``[safety]`` filter for the controlled points: a diff-drive robot's
-    disc lies within ``lookahead`` of its look-ahead point, so the filter's radius grows
-    by it; ``a_max = inf`` brakes at :data:`~formation_opt.simulator.DEFAULT_FILTER_A_MAX`."""
-    r, sf = scenario.robots, scenario.safety
-    grow = r.lookahead if r.model == "unicycle" else 0.0
-    a_max = r.a_max if math.isfinite(r.a_max) else DEFAULT_FILTER_A_MAX
-    return SafetyFilter(
-        robot_radius=scenario.formation.robot_radius + grow,
-        a_max=a_max,
-        v_max=r.v_max,
-        separation=sf.separation,
-        mode=sf.mode,
-        range=sf.range,
-        dt=scenario.control.dt,
+    """The CBF filter formation-opt's own simulator uses for ``scenario`` with
+    ``safety.filter = "cbf"`` (:func:`~formation_opt.simulator.make_plant`): its
+    ``[safety]`` settings, the radius grown by ``lookahead`` for diff-drive robots (the
+    filter acts on the look-ahead point), the braking capacity and the QP solver."""
+    if scenario.safety.filter != "cbf":
+        scenario = scenario.with_overrides(["safety.filter=cbf"])
+    formation = build.formation_of(scenario)
+    law = FollowerLaw(formation, scenario.control.kp, scenario.control.kv, kind="delayed")
+    plant = make_plant(
+        scenario, formation, law.matrices, build.obstacles_of(scenario), formation.nominal
     )
+    return plant.safety
 
 
 def leader_accelerations(
