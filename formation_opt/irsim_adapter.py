@@ -64,8 +64,9 @@ from typing import Any, Literal
 import numpy as np
 
 from formation_opt import build
-from formation_opt.dynamics import FollowerLaw, leader_velocities
+from formation_opt.dynamics import FollowerLaw
 from formation_opt.obstacles import Obstacles, min_robot_gap_kernel
+from formation_opt.plant import leader_accelerations
 from formation_opt.robots import limit_acceleration, lookahead_points, unicycle_command
 from formation_opt.safety import SafetyFilter
 from formation_opt.scenario import Scenario
@@ -336,45 +337,6 @@ def make_safety_filter(scenario: Scenario) -> SafetyFilter:
         scenario, formation, law.matrices, build.obstacles_of(scenario), formation.nominal
     )
     return plant.safety
-
-
-def leader_accelerations(
-    positions: np.ndarray,
-    velocities: np.ndarray,
-    targets: np.ndarray,
-    kj: float,
-    a_max: float,
-    v_max: float,
-    dt: float,
-) -> np.ndarray:
-    """The leaders' accelerations ``(N_l, 2)`` (m/s²) towards their targets.
-
-    Each leader wants ``v_l = −k_j (p − p^tar)``; with a finite ``a_max`` no faster than
-    ``sqrt(2 a_max ‖p − p^tar‖)`` (it can still stop at the target: no overshoot). The
-    acceleration ``(v_l − v)/dt`` is limited by
-    :func:`~formation_opt.robots.limit_acceleration`.
-
-    Parameters
-    ----------
-    positions, velocities
-        ``(N_l, 2)`` the leaders' positions (m) and velocities (m/s).
-    targets
-        ``(N_l, 2)`` their targets (m).
-    kj
-        Leader gain k_j (1/s).
-    a_max, v_max
-        Limits (m/s², m/s; ``inf`` for none).
-    dt
-        Step (s).
-    """
-    p = np.ascontiguousarray(positions, dtype=float)
-    tar = np.ascontiguousarray(targets, dtype=float)
-    vl = leader_velocities(p, tar, float(kj))
-    if math.isfinite(a_max):
-        cap = np.sqrt(2.0 * a_max * np.sqrt(((p - tar) ** 2).sum(axis=1)))
-        speed = np.sqrt((vl**2).sum(axis=1))
-        vl = vl * np.minimum(1.0, cap / np.maximum(speed, 1e-12))[:, None]
-    return limit_acceleration(velocities, (vl - velocities) / dt, a_max, v_max, dt)
 
 
 class _Robots:

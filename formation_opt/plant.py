@@ -91,6 +91,50 @@ class PlantStats:
     filter_ms: list[float] = field(default_factory=list)
 
 
+def leader_accelerations(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    targets: np.ndarray,
+    kj: float,
+    a_max: float,
+    v_max: float,
+    dt: float,
+    wanted: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """The leaders' accelerations ``(N_l, 2)`` (m/s²) towards their targets.
+
+    Each leader wants ``v_l = −k_j (p − p^tar)``; with a finite ``a_max`` no faster than
+    ``sqrt(2 a_max ‖p − p^tar‖)`` (it can still stop at the target: no overshoot). The
+    acceleration ``(v_l − v)/dt`` is limited by
+    :func:`~formation_opt.robots.limit_acceleration`.
+
+    Parameters
+    ----------
+    positions, velocities
+        ``(N_l, 2)`` the leaders' positions (m) and velocities (m/s).
+    targets
+        ``(N_l, 2)`` their targets (m).
+    kj
+        Leader gain k_j (1/s).
+    a_max, v_max
+        Limits (m/s², m/s; ``inf`` for none).
+    dt
+        Step (s).
+    wanted
+        Also return the accelerations before the limits (to count saturation).
+    """
+    p = np.ascontiguousarray(positions, dtype=float)
+    tar = np.ascontiguousarray(targets, dtype=float)
+    vl = leader_velocities(p, tar, float(kj))
+    if math.isfinite(a_max):
+        cap = np.sqrt(2.0 * a_max * np.sqrt(((p - tar) ** 2).sum(axis=1)))
+        speed = np.sqrt((vl**2).sum(axis=1))
+        vl = vl * np.minimum(1.0, cap / np.maximum(speed, 1e-12))[:, None]
+    command = (vl - velocities) / dt
+    applied = limit_acceleration(velocities, command, a_max, v_max, dt)
+    return (applied, command) if wanted else applied
+
+
 class Plant:
     """The robots of one run, their state and their laws (see the module docstring).
 
@@ -169,15 +213,9 @@ class Plant:
             return
         r = self.robots
         nl = self.formation.n_leaders
-        vl = leader_velocities(self.p, targets, self.kj)
-        if math.isfinite(r.a_max):
-            # no faster than a leader can still stop at its target: no overshoot
-            d = np.sqrt(((self.p[:nl] - targets) ** 2).sum(axis=1))
-            cap = np.sqrt(2.0 * r.a_max * d)
-            speed = np.sqrt((vl**2).sum(axis=1))
-            vl = vl * np.minimum(1.0, cap / np.maximum(speed, 1e-12))[:, None]
-        wanted = (vl - self.v[:nl]) / h
-        al = limit_acceleration(self.v[:nl], wanted, r.a_max, r.v_max, h)
+        al, wanted = leader_accelerations(
+            self.p[:nl], self.v[:nl], targets, self.kj, r.a_max, r.v_max, h, wanted=True
+        )
         st.saturated += int((np.abs(al - wanted).max(axis=1) > SATURATION_TOLERANCE).sum())
         self._a_nom[:nl] = al
         follower_accelerations(self.p, self.v, self.a, al, self.v[:nl] + h * al, nl,
