@@ -1,4 +1,4 @@
-"""Closed-loop stability analysis of formation-opt scenarios (issue 4).
+"""Closed-loop stability analysis of formation-opt scenarios.
 
 Modules, one job each:
 

@@ -91,7 +91,7 @@ def distinct_poles(poles: np.ndarray, digits: int = 4, rel_tol: float = 1e-4) ->
 
 # -- JSON ---------------------------------------------------------------------------
 def stability_json(analysis: StabilityAnalysis, extra: dict | None = None) -> dict:
-    """The ``stability.json`` dict (contract shape plus this package's additions)."""
+    """The ``stability.json`` dict (the README's shape plus this package's additions)."""
     sc, cs = analysis.scenario, analysis.scenario.control
     stab = analysis.stabilisation
     d = analysis.d_used

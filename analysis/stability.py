@@ -218,7 +218,7 @@ def sigma_max(sys: control.StateSpace, omega: np.ndarray) -> np.ndarray:
 # -- one loop ---------------------------------------------------------------------
 @dataclass
 class LoopResult:
-    """Analysis of one closed loop in one time domain (JSON keys per the contract)."""
+    """Analysis of one closed loop in one time domain (the keys of a ``stability.json`` loop entry)."""
 
     name: str
     law: str
@@ -239,7 +239,7 @@ class LoopResult:
     note: str = ""
 
     def to_json(self) -> dict:
-        """The contract's loop entry (strict JSON: non-finite numbers become null)."""
+        """The ``stability.json`` loop entry (strict JSON: non-finite numbers become null)."""
         out = {
             "name": self.name,
             "law": self.law,

@@ -1,4 +1,4 @@
-"""The ``formation-opt`` command line (contract: "Command line").
+"""The ``formation-opt`` command line (README, "Command line").
 
 Exit status: 0 success; 1 the run finished but the mission failed (collision, goal not
 reached, blocked); 2 bad input (one line naming the field and the rule, no traceback);
@@ -186,7 +186,7 @@ def demo(
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console-script entry point: maps errors to the contract's exit statuses."""
+    """Console-script entry point: maps errors to the exit statuses above."""
     logging.basicConfig(
         level=os.environ.get("FORMATION_OPT_LOG", "WARNING"),
         format="%(levelname)s %(name)s: %(message)s",

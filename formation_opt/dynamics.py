@@ -1,5 +1,6 @@
 """Robot dynamics and their integration: single-integrator leaders, double-integrator
-followers under one of three distributed laws (algorithm.md §2, §4).
+followers under one of three distributed laws (``docs/method.md``, "Follower laws",
+"Leader law", "Integration").
 
 Every law is written in one form, with the follower block of the signed Laplacian:
 

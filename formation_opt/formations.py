@@ -13,7 +13,7 @@ import numpy as np
 
 from formation_opt.formation import FormationGraph
 
-#: The paper's 7-robot formation: Zhao (IEEE TAC 2018) scaled by 5 (algorithm.md §1).
+#: The paper's 7-robot formation: Zhao (IEEE TAC 2018) scaled by 5 (``docs/method.md``, "Formation").
 PAPER_NOMINAL = [[10, 0], [5, 5], [5, -5], [0, 5], [0, -5], [-5, 5], [-5, -5]]
 #: A directed graph for it in which every follower has three affinely independent
 #: neighbours and L_ff is nonsingular (the paper's Fig. 6 is not in the text).

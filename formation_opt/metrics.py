@@ -1,4 +1,4 @@
-"""Run metrics, computed from the logged samples exactly as the contract defines them,
+"""Run metrics, computed from the logged samples exactly as the README ("Outputs of a run") defines them,
 so that a checker recomputing them from the CSVs gets the same numbers."""
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def _finite(x: float) -> float | None:
 
 
 def compute_metrics(result: SimResult) -> dict[str, Any]:
-    """The ``metrics.json`` dictionary of a run (contract keys first, then extras).
+    """The ``metrics.json`` dictionary of a run (the README's keys first, then extras).
 
     Definitions: clearance and inter-robot distance over all logged samples;
     formation error = mean over followers of ‖δp_f,i‖, averaged (``mean_formation_error``)

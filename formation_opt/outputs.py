@@ -1,4 +1,4 @@
-"""Run outputs (contract: "Run outputs"), each written under a temporary name in the
+"""Run outputs (README, "Outputs of a run"), each written under a temporary name in the
 target folder and renamed when complete, so an interrupted run never leaves a
 half-written file that looks complete."""
 

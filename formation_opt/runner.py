@@ -42,7 +42,7 @@ def run_scenario(
     controller
         ``"heuristic"`` or ``"mpc"``.
     out_dir
-        Existing folder for the contract's run outputs, or None to write nothing.
+        Existing folder for the run outputs (README, "Outputs of a run"), or None to write nothing.
     plots, animate
         Also write the PNG figures / ``animation.gif``.
     """

@@ -1,6 +1,6 @@
 """Scenario files: TOML in, validated immutable :class:`Scenario` out.
 
-The format is the project's outer contract (see README, "Scenario file"). Every key has a
+The format is documented in the README ("Scenario file"). Every key has a
 default except ``formation``, ``mission.start`` and ``mission.goal``; unknown keys, wrong
 types, non-finite numbers and physically meaningless values are errors that name the
 field and the rule (:class:`~formation_opt.errors.ScenarioError`).
@@ -145,7 +145,7 @@ class ControlSettings(_Section):
     t_max: PositiveFloat = 400.0
     """Simulation stops at this time if the goal is not reached (s)."""
     follower_law: Literal["exact", "delayed", "no_feedforward"] = "exact"
-    """Follower law (algorithm.md §2)."""
+    """Follower law (``docs/method.md``, "Follower laws")."""
     d_gains: list[FiniteFloat] | None = None
     """Diagonal D of the no-feedforward law, one per follower; default: constructed."""
     log_every: Annotated[StrictInt, Field(ge=1)] = 1

@@ -54,7 +54,7 @@ class SimResult:
     path_index
         ``(K,)`` path index.
     formation_error, min_clearance
-        ``(K,)`` (m); clearance per contract (robot radius included).
+        ``(K,)`` (m); clearance edge to edge (robot radius included).
     """
 
     scenario: Scenario

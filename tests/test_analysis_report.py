@@ -1,4 +1,4 @@
-"""stability.json / stability.md: contract shape, strict JSON, the comparison section."""
+"""stability.json / stability.md: documented shape, strict JSON, the comparison section."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`formation-opt stability` through the console script: contract JSON shape, exit codes."""
+"""`formation-opt stability` through the console script: stability.json shape, exit codes."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ def _read_csv(path: Path) -> tuple[list[str], list[dict]]:
 
 
 def _recompute(run: Path) -> dict:
-    """Contract definitions recomputed from the CSVs alone (independent of the package)."""
+    """The README's metric definitions recomputed from the CSVs alone (independent of the package)."""
     sc = tomllib.loads((run / "scenario.toml").read_text())
     header, rows = _read_csv(run / "trajectory.csv")
     assert header == ["t", "robot", "role", "x", "y", "vx", "vy"]

@@ -188,7 +188,7 @@ def _run(tmp_path, scenario, *extra):
 
 
 def _check_run(out):
-    """Recompute the contract's checks from the CSVs of a finished run; returns the
+    """Recompute the README's metric definitions from the CSVs of a finished run; returns the
     scenario, the metrics, the centroid trajectory ``(K, 2)`` and the recorded min
     clearance (m)."""
     sc = load_scenario(out / "scenario.toml")

@@ -1,5 +1,5 @@
 """The optimised controller (``--controller mpc``): the paper's affine parameters chosen
-by a receding-horizon QP (algorithm.md §6, issue 3).
+by a receding-horizon QP (``docs/method.md``, "The receding-horizon QP").
 
 Modules, one job each:
 

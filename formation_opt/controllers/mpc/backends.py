@@ -6,7 +6,7 @@
   is the previous solution) with the previous duals. ``adaptive_rho_interval`` is fixed
   so results do not depend on timing (studies need identical results on any worker).
   **Rescue** (``affine.qp_rescue = "daqp"``, the default): ADMM needs 400–2600
-  iterations (2–10 ms at N = 7, the p99 spikes of issue 3) on the steps where the
+  iterations (2–10 ms at N = 7: the p99 spikes) on the steps where the
   rate-limit chain of the rotation is active over the horizon (the initial turn) and hits
   its limit on some N = 50 steps, while the median step takes 5 iterations. OSQP
   therefore runs with a low iteration limit (``affine.qp_max_iter``, default 50); a

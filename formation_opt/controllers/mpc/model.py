@@ -20,7 +20,7 @@ approximation). Linearised in z about z̄ the row is
 derivatives; also used by the IPOPT baseline). The loop evaluates the same formulas with
 the compiled kernel :func:`clearance_rows`, because a mapped CasADi ``SX`` function
 costs ≈ 0.27 ms for the 210 rows at N = 7 (≈ 1.8 ms at N = 50), more than the whole
-step budget; ``tests/test_mpc_model.py`` checks the two agree.
+step budget; ``tests/test_mpc.py`` checks the two agree.
 """
 
 from __future__ import annotations

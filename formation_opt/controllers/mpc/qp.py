@@ -6,7 +6,7 @@ formation's own axes; ``affine.scaling = "nonuniform"``), and the centroid shift
 ``α_k, β_k`` (m) along / across the path. The QP is written in offsets Δz = z − z̄
 from the linearisation point z̄ (the previous solution; the applied command at k = 0),
 so every row is of order one: in absolute world coordinates OSQP's tolerances showed
-up as centimetre violations (issue 3).
+up as centimetre violations.
 
 .. math::
 
