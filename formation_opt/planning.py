@@ -37,8 +37,7 @@ def plan_inflation(offsets: np.ndarray, s_min: float, robot_radius: float, margi
 
 def plan_apf(start, goal, obstacles, settings: PlannerSettings) -> ApfPath:
     """The paper's APF path from ``start`` to ``goal`` (m) around the static obstacles."""
-    static = obstacles.static()
-    return plan_path(start, goal, static.centres, static.radii, settings)
+    return plan_path(start, goal, obstacles, settings)
 
 
 def plan_for_formation(
@@ -70,19 +69,17 @@ def plan_for_formation(
     settings
         Planner settings.
     """
-    static = obstacles.static()
-    centres, radii = static.centres, static.radii
     if settings.plan_inflate:
         inflate = plan_inflation(offsets, s_min, robot_radius, clearance)
         settings = dataclasses.replace(settings, inflate=settings.inflate + inflate)
     apf = None
     if settings.planner in ("auto", "apf"):
-        apf = plan_path(start, goal, centres, radii, settings)
+        apf = plan_path(start, goal, obstacles, settings)
         if settings.planner == "apf" or (apf.reached and apf.escapes == 0):
             return apf, "apf"
     hw = min_half_width(offsets)
     grid = plan_grid_path(
-        start, goal, centres, radii, settings.inflate, settings.step,
+        start, goal, obstacles, settings.inflate, settings.step,
         resolution=settings.grid_resolution, centre_weight=settings.grid_centre_weight,
         clearance_pref=max((s_max - s_min) * hw, 1e-6),
     )  # fmt: skip
