@@ -39,6 +39,104 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+def sample_accelerations(t: np.ndarray, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Accelerations of every robot between logged samples.
+
+    Parameters
+    ----------
+    t
+        ``(K,)`` sample times (s).
+    velocities
+        ``(K, N, 2)`` velocities (m/s).
+
+    Returns
+    -------
+    dt, accel
+        ``(K-1,)`` sample intervals (s) and ``(K-1, N, 2)`` accelerations
+        a_k = (v_k − v_{k−1}) / (t_k − t_{k−1}) (m/s²), over intervals with t_k > t_{k−1}.
+    """
+    dt = np.diff(t)
+    ok = dt > 0
+    return dt[ok], np.diff(velocities, axis=0)[ok] / dt[ok, None, None]
+
+
+def control_effort(t: np.ndarray, velocities: np.ndarray) -> float:
+    """Control effort (m²/s³): mean over robots of ∫ ‖a_i‖² dt, with the accelerations of
+    :func:`sample_accelerations` and the integral as Σ_k ‖a_k‖² Δt_k."""
+    dt, acc = sample_accelerations(t, velocities)
+    if dt.size == 0:
+        return 0.0
+    return float(((acc**2).sum(axis=-1) * dt[:, None]).sum(axis=0).mean())
+
+
+def jerk_rms(t: np.ndarray, velocities: np.ndarray) -> float:
+    """RMS jerk (m/s³): sqrt of the mean over robots and intervals of ‖j‖², with
+    j = Δa / Δt between consecutive accelerations of :func:`sample_accelerations`
+    (Δt the mean of the two intervals they span)."""
+    dt, acc = sample_accelerations(t, velocities)
+    if dt.size < 2:
+        return 0.0
+    jerk = np.diff(acc, axis=0) / (0.5 * (dt[1:] + dt[:-1]))[:, None, None]
+    return float(np.sqrt((jerk**2).sum(axis=-1).mean()))
+
+
+def time_saturated(
+    t: np.ndarray,
+    velocities: np.ndarray,
+    v_max: float = math.inf,
+    a_max: float = math.inf,
+    rel_tol: float = 1e-6,
+) -> float:
+    """Time (s) during which at least one robot is at a limit: its speed ≥ v_max or its
+    acceleration (:func:`sample_accelerations`) ≥ a_max, within ``rel_tol``. Each sample
+    interval counts with its length; 0 when both limits are infinite."""
+    dt, acc = sample_accelerations(t, velocities)
+    if dt.size == 0 or (math.isinf(v_max) and math.isinf(a_max)):
+        return 0.0
+    keep = np.diff(t) > 0
+    speed = np.linalg.norm(velocities[1:][keep], axis=-1)
+    at_limit = np.linalg.norm(acc, axis=-1) >= a_max * (1 - rel_tol)
+    at_limit |= speed >= v_max * (1 - rel_tol)
+    return float(dt[at_limit.any(axis=1)].sum())
+
+
+def robot_limits(scenario: Any) -> tuple[float, float] | None:
+    """``(v_max, a_max)`` of the scenario's robots (m/s, m/s²), or None when the scenario
+    sets no finite limit (no ``[robots]`` table, or both limits infinite)."""
+    robots = getattr(scenario, "robots", None)
+    if robots is None:
+        return None
+    v_max = float(getattr(robots, "v_max", math.inf))
+    a_max = float(getattr(robots, "a_max", math.inf))
+    return None if math.isinf(v_max) and math.isinf(a_max) else (v_max, a_max)
+
+
+def leader_independent_error(scenario: Any) -> bool:
+    """Whether the formation error of a run cannot depend on the leaders' motion.
+
+    True for the ``exact`` follower law with exact measurements, unbounded
+    double-integrator robots and no safety filter: the error dynamics then do not depend
+    on the leaders at all, so every leader controller gives the same error trajectory and
+    only the run's length changes its mean. Any sensing noise, delay or dropout, robot
+    limit, other robot model or safety filter (when the scenario has those tables) makes
+    it False.
+    """
+    if scenario.control.follower_law != "exact":
+        return False
+    sensing = getattr(scenario, "sensing", None)
+    if sensing is not None and any(
+        getattr(sensing, k, 0) for k in ("position_noise", "velocity_noise", "delay", "dropout")
+    ):
+        return False
+    if robot_limits(scenario) is not None:
+        return False
+    robots = getattr(scenario, "robots", None)
+    if getattr(robots, "model", "double_integrator") != "double_integrator":
+        return False
+    safety = getattr(scenario, "safety", None)
+    return getattr(safety, "filter", "none") == "none"
+
+
 def compute_metrics(result: SimResult) -> dict[str, Any]:
     """The ``metrics.json`` dictionary of a run (contract keys first, then extras).
 
@@ -46,7 +144,10 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     formation error = mean over followers of ‖δp_f,i‖, averaged (``mean_formation_error``)
     and maximised (``max_formation_error``) over samples with t ≥ ``metrics.settle_time``;
     ``path_length`` is the distance the leader centroid travelled (the APF path's own
-    length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost).
+    length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost);
+    ``control_effort``, ``jerk_rms`` and (with robot limits) ``time_saturated_s`` from the
+    logged velocities (:func:`control_effort`, :func:`jerk_rms`, :func:`time_saturated`);
+    ``mission_heading_deg`` is the heading of the straight start → goal line.
     """
     sc = result.scenario
     centres, radii = sc.obstacle_arrays()
@@ -65,6 +166,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     theta_deg = np.degrees(np.unwrap(result.theta))
     deformation = 1.0 - result.s_par * result.s_perp
     goal = np.asarray(sc.mission.goal, dtype=float)
+    heading = math.atan2(*(goal - np.asarray(sc.mission.start, dtype=float))[::-1])
     collision = min_clear < 0
     metrics: dict[str, Any] = {
         "scenario": sc.name,
@@ -107,7 +209,18 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "mean_deformation": float(deformation.mean()),
         "max_deformation": float(deformation.max()),
         "k_dmax": sc.k_dmax,
+        "s_par_min": float(result.s_par.min()),
+        "s_par_max": float(result.s_par.max()),
+        "s_perp_min": float(result.s_perp.min()),
+        "s_perp_max": float(result.s_perp.max()),
+        "mission_heading_deg": math.degrees(heading),
+        "control_effort": control_effort(t, result.velocities),
+        "jerk_rms": jerk_rms(t, result.velocities),
+        "formation_error_leader_independent": leader_independent_error(sc),
     }
+    limits = robot_limits(sc)
+    if limits is not None:
+        metrics["time_saturated_s"] = time_saturated(t, result.velocities, *limits)
     metrics.update(result.controller_stats)
     return metrics
 
@@ -122,18 +235,39 @@ def exit_status(metrics: dict[str, Any]) -> int:
     return 0 if ok else 1
 
 
+def _range_text(lo: Any, hi: Any) -> str:
+    return "–" if lo is None or hi is None else f"[{lo:.3f}, {hi:.3f}]"
+
+
 def summary_line(m: dict[str, Any]) -> str:
-    """One line a person reads: OK/FAILED, goal, collision, error, clearance, scale."""
+    """One line a person reads: OK/FAILED, goal, collision, error, clearance, scale.
+
+    Missing values are said in words (goal not reached: the time the run ended; no
+    formation error when the run ended before ``settle_time``; no clearance without
+    obstacles); non-uniform runs give the ranges of both scales."""
     status = "OK" if exit_status(m) == 0 else "FAILED"
-    ttg = f"{m['time_to_goal']:.2f} s" if m["time_to_goal"] is not None else "-"
-    err = m["mean_formation_error"]
-    clear = m["min_clearance"]
+    if m["reached_goal"] and m.get("time_to_goal") is not None:
+        goal = f"goal reached in {m['time_to_goal']:.2f} s"
+    else:
+        t_end = m.get("t_end")
+        goal = "goal NOT reached" + ("" if t_end is None else f" (run ended at {t_end:.2f} s)")
+    err = m.get("mean_formation_error")
+    err_text = (
+        f"mean formation error {err:.4f} m"
+        if err is not None
+        else "no formation error (the run ended before metrics.settle_time)"
+    )
+    clear = m.get("min_clearance")
+    clear_text = f"min clearance {clear:.3f} m" if clear is not None else "no obstacles"
+    par = (m.get("s_par_min"), m.get("s_par_max"))
+    perp = (m.get("s_perp_min"), m.get("s_perp_max"))
+    if None not in par and None not in perp and par != perp:
+        scale = f"s_par in {_range_text(*par)}, s_perp in {_range_text(*perp)}"
+    else:
+        scale = f"s in {_range_text(m.get('scale_min'), m.get('scale_max'))}"
     return (
-        f"{status}  {m['scenario']}/{m['controller']}: goal {'reached' if m['reached_goal'] else 'NOT reached'}"
-        f" in {ttg}, collision {m['collision'] or m.get('collision_all_steps', False)}, "
+        f"{status}  {m['scenario']}/{m['controller']}: {goal}, "
+        f"collision {m['collision'] or m.get('collision_all_steps', False)}, "
         f"blocked {m['blocked']}, robots overlap {m.get('robot_overlap', False)}, "
-        f"mean formation error {err if err is None else f'{err:.4f}'} m, "
-        f"min clearance {clear if clear is None else f'{clear:.3f}'} m, "
-        f"s in [{m['scale_min']:.3f}, {m['scale_max']:.3f}]"
-        + (f"  ({m['reason']})" if m["reason"] else "")
+        f"{err_text}, {clear_text}, {scale}" + (f"  ({m['reason']})" if m.get("reason") else "")
     )

@@ -13,6 +13,7 @@ from formation_opt.metrics import compute_metrics
 from formation_opt.outputs import write_run
 from formation_opt.scenario import Scenario
 from formation_opt.simulator import SimResult, simulate
+from formation_opt.warmup import warm_up
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +46,11 @@ def run_scenario(
         Existing folder for the contract's run outputs, or None to write nothing.
     plots, animate
         Also write the PNG figures / ``animation.gif``.
+
+    The numba kernels are warmed up first (:func:`formation_opt.warmup.warm_up`), so
+    ``wall_time_s`` never counts their compilation.
     """
+    warm_up(scenario, controller)
     result = simulate(scenario, make_controller(controller))
     metrics = compute_metrics(result)
     files: list[Path] = []
