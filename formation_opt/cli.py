@@ -107,11 +107,24 @@ def study(
     random: Annotated[int, typer.Option("--random", help="Number of random scenarios.")] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the random scenario set.")] = 0,
     scenarios: Annotated[
-        list[str] | None, typer.Option("--scenarios", help="Scenario files or built-in names.")
+        list[str] | None,
+        typer.Option("--scenarios", help="Scenario files or built-in names (FILE ...)."),
     ] = None,
     controllers: Annotated[
-        str, typer.Option("--controllers", help="Comma-separated controllers.")
-    ] = "heuristic,mpc",
+        str | None,
+        typer.Option(
+            "--controllers",
+            help="Comma-separated controllers or built-in arms (heuristic, mpc, heuristic-fair, "
+            "heuristic-bounded, …); default heuristic,mpc, or only the --arms file's arms.",
+        ),
+    ] = None,
+    arms_file: Annotated[
+        Path | None, typer.Option("--arms", help="TOML file of [[arm]] tables.")
+    ] = None,
+    sweeps: Annotated[
+        list[str] | None,
+        typer.Option("--sweep", help="KEY=V1,V2,...: run the grid of values (repeatable)."),
+    ] = None,
     workers: Annotated[
         int | None, typer.Option("--workers", help="Local worker processes (default: cores).")
     ] = None,
@@ -126,24 +139,37 @@ def study(
     no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress bar.")] = False,
     force: ForceOption = False,
 ) -> None:
-    """Comparative Monte-Carlo study: every scenario with every controller."""
-    from formation_opt.controllers import CONTROLLERS
+    """Comparative Monte-Carlo study: every scenario (at every sweep point) with every arm."""
     from formation_opt.study import collect_scenarios, run_study
+    from formation_opt.study.arms import load_arms, resolve_arms
+    from formation_opt.study.design import design_study, parse_sweeps
 
+    file_arms = load_arms(arms_file) if arms_file is not None else []
+    if controllers is None:
+        controllers = "" if file_arms else "heuristic,mpc"
     names = [c.strip() for c in controllers.split(",") if c.strip()]
-    bad = [c for c in names if c not in CONTROLLERS]
-    if not names or bad:
-        raise ScenarioError("--controllers", f"must list controllers from {', '.join(CONTROLLERS)}")
+    arms = resolve_arms(names, file_arms)
+    sweep = parse_sweeps(sweeps or [])
     if workers is not None and workers < 1:
         raise ScenarioError("--workers", "must be at least 1")
     if random < 0:
         raise ScenarioError("--random", "must be at least 0")
     scs = collect_scenarios(random, seed, scenarios or [], sets or [])
+    design_study(scs[:1], arms, sweep)  # bad arm or sweep overrides: refused before any output
+    if out is not None and out.is_dir() and any(out.iterdir()) and not (force or resume):
+        raise ScenarioError(
+            "--out", f"{out} exists and is not empty; use --resume to continue the study in it, "
+            "or --force to write into it",
+        )  # fmt: skip
     out_dir = prepare_out_dir(out, "study", force or resume)
-    summary = run_study(
-        scs, names, out_dir, workers=workers, scheduler=scheduler, resume=resume,
-        progress=not no_progress,
-    )  # fmt: skip
+    try:
+        summary = run_study(
+            scs, arms, out_dir, workers=workers, scheduler=scheduler, resume=resume,
+            progress=not no_progress, sweep=sweep,
+        )  # fmt: skip
+    except ScenarioError:
+        remove_if_empty(out_dir)
+        raise
     typer.echo(summary.to_text())
     typer.echo(f"study in {out_dir}")
     raise typer.Exit(0)
@@ -185,14 +211,45 @@ def demo(
     raise typer.Exit(0)
 
 
+MULTI_VALUE_OPTIONS = {"study": ("--scenarios",)}
+"""Options that take several space-separated values (``--scenarios a.toml b.toml``)."""
+
+
+def spread_values(argv: list[str]) -> list[str]:
+    """Rewrite ``--scenarios a b c`` as ``--scenarios a --scenarios b --scenarios c``
+    (the parser takes one value per option) for the commands of
+    :data:`MULTI_VALUE_OPTIONS`; these commands have no positional arguments, so every
+    bare word after such an option is one of its values."""
+    command = next((a for a in argv if not a.startswith("-")), None)
+    options = MULTI_VALUE_OPTIONS.get(command or "", ())
+    if not options:
+        return list(argv)
+    out: list[str] = []
+    current: str | None = None  # the multi-value option whose values are being read
+    first = False  # the next word is the option's own (first) value
+    for arg in argv:
+        if arg.startswith("-"):
+            name, eq, _ = arg.partition("=")
+            current = name if name in options else None
+            first = current is not None and not eq
+            out.append(arg)
+        elif current is not None and not first:
+            out += [current, arg]
+        else:
+            first = False
+            out.append(arg)
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: maps errors to the contract's exit statuses."""
     logging.basicConfig(
         level=os.environ.get("FORMATION_OPT_LOG", "WARNING"),
         format="%(levelname)s %(name)s: %(message)s",
     )
+    args = spread_values(sys.argv[1:] if argv is None else list(argv))
     try:
-        code = app(args=argv, prog_name="formation-opt", standalone_mode=False)
+        code = app(args=args, prog_name="formation-opt", standalone_mode=False)
     except TyperException as exc:  # usage errors: unknown option, missing argument, ...
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
         if type(exc).__name__ == "NoArgsIsHelpError":  # bare `formation-opt`: show help

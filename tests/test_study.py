@@ -110,14 +110,17 @@ def test_every_row_can_be_rerun_alone_from_its_saved_scenario(four, one_worker):
 
 
 def test_failed_run_becomes_an_error_row_not_an_exception(four, tmp_path):
+    from formation_opt.study.arms import Arm
+
     row = run_task(four[0], "no-such-controller")
     assert row["error"].startswith("ValueError")
-    summary = run_study(four[:2], ["heuristic", "no-such-controller"], tmp_path, workers=2,
+    broken = Arm("no-such-controller", "no-such-controller")  # an arm whose runs all raise
+    summary = run_study(four[:2], ["heuristic", broken], tmp_path, workers=2,
                         progress=False, figures=False)  # fmt: skip
     rows = read_runs(tmp_path / "runs.csv")
     assert len(rows) == 4
     assert [bool(r["error"]) for r in rows] == [False, True, False, True]
-    per = {s["controller"]: s for s in summary.per_controller}
+    per = {s["arm"]: s for s in summary.per_arm}
     assert per["no-such-controller"]["errors"] == 2
     assert per["heuristic"]["errors"] == 0
     assert "failed" in summary.to_text()

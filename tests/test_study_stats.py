@@ -7,7 +7,13 @@ import pytest
 from scipy import stats
 
 from formation_opt.study import evaluate_claims, paper_claims_markdown
-from formation_opt.study.summary import compare, comparisons, describe, wilson_interval
+from formation_opt.study.summary import (
+    PAIRED_METRICS,
+    compare,
+    comparisons,
+    describe,
+    wilson_interval,
+)
 
 
 def _rows(a: np.ndarray, b: np.ndarray, metric: str) -> list[dict]:
@@ -51,7 +57,7 @@ def test_mcnemar_on_success():
     assert res["test"] == "mcnemar-exact"
     assert res["p_value"] == pytest.approx(stats.binomtest(0, 10, 0.5).pvalue)
     assert res["better"] == "mpc"
-    assert len(comparisons(_rows(a, b, "success"), ["heuristic", "mpc"])) == 8
+    assert len(comparisons(_rows(a, b, "success"), ["heuristic", "mpc"])) == len(PAIRED_METRICS)
 
 
 def test_describe_and_wilson():

@@ -14,7 +14,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from formation_opt.study.tasks import Task, one_line, run_task_obj, scenario_columns
+from formation_opt.study.tasks import Task, one_line, run_task_obj
 
 log = logging.getLogger(__name__)
 
@@ -39,8 +39,8 @@ def default_workers() -> int:
 
 def error_row(task: Task, message: str) -> dict[str, Any]:
     """The row of a task the engine could not run (e.g. its worker died)."""
-    row = scenario_columns(task.scenario)
-    row.update(controller=task.controller, error=one_line(message), task_wall_s=None)
+    row = task.columns()
+    row.update(error=one_line(message), task_wall_s=None)
     return row
 
 

@@ -1,5 +1,11 @@
-"""The study's tables: ``summary.csv``, ``comparisons.csv``, ``summary.json`` and the
-human-readable ``summary.md``; each written atomically."""
+"""The study's tables: ``summary.csv``, ``comparisons.csv``, ``ablation.csv``,
+``sweep.csv`` (with a sweep), ``summary.json``, the human-readable ``summary.md`` and
+``timings.md``; each written atomically.
+
+Every number measured on the wall clock (run wall time, QP solve times) goes to
+``timings.md`` (and the CSV/JSON tables), never to ``summary.md``: re-running a study
+gives the same ``summary.md`` byte for byte.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +16,7 @@ from typing import Any
 from formation_opt.outputs import atomic_write_text, write_json
 from formation_opt.study.store import _line, encode
 from formation_opt.study.summary import (
+    ABLATION_COLUMNS,
     ALPHA,
     BOOTSTRAP_RESAMPLES,
     BOOTSTRAP_SEED,
@@ -53,11 +60,20 @@ MD_METRICS = (
     ("path_length", "path length (m)"),
     ("mean_deformation", "mean deformation 1 − s∥s⊥"),
     ("scale_min", "min scale"),
+    ("control_effort", "control effort ∫‖a‖² dt, mean over robots (m²/s³)"),
+    ("jerk_rms", "jerk RMS (m/s³)"),
+    ("time_saturated_s", "time at a robot limit (s)"),
+    ("qp_failures", "QP failures"),
+)
+"""Metric rows of ``summary.md`` (deterministic: no wall-clock numbers)."""
+
+TIMING_METRICS = (
     ("solve_time_ms_median", "solve time median (ms)"),
     ("solve_time_ms_p99", "solve time p99 (ms)"),
     ("solve_time_ms_max", "solve time max (ms)"),
     ("wall_time_s", "wall time per run (s)"),
 )
+"""Metric rows of ``timings.md`` (measured on the wall clock)."""
 
 
 def _md_table(header: Sequence[str], body: Sequence[Sequence[str]]) -> str:
@@ -66,69 +82,180 @@ def _md_table(header: Sequence[str], body: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def summary_markdown(
-    per_controller: Sequence[Mapping[str, Any]],
-    comps: Sequence[Mapping[str, Any]],
-    by_density: Sequence[Mapping[str, Any]],
-    n_scenarios: int,
-    figures: Sequence[Path] = (),
-) -> str:
-    """``summary.md``: the per-controller table, the paired tests and the figures."""
-    ctrls = [s["controller"] for s in per_controller]
-    out = [f"# Study summary\n\n{n_scenarios} scenarios × {len(ctrls)} controllers "
-           f"({', '.join(ctrls)}). Rates are over completed runs (rows without an error); "
-           "success = goal reached and no collision; metric cells are "
-           "mean ± std, median [min, max] (n).\n"]  # fmt: skip
-    body = [
-        ["runs"] + [str(s["runs"]) for s in per_controller],
-        ["errors"] + [str(s["errors"]) for s in per_controller],
-        ["success rate (95 % Wilson CI)"] + [
-            f"{_pct(s['success_rate'])} ({_pct(s['success_ci_low'])}–{_pct(s['success_ci_high'])})"
-            for s in per_controller
-        ],
-        ["success over all runs (errors = failures)"]
-        + [_pct(s["success_rate_all_runs"]) for s in per_controller],
-        ["goal reached"] + [_pct(s["reached_goal_rate"]) for s in per_controller],
-        ["collision rate"] + [_pct(s["collision_rate"]) for s in per_controller],
-        ["blocked rate"] + [_pct(s["blocked_rate"]) for s in per_controller],
-        ["diverged rate"] + [_pct(s["diverged_rate"]) for s in per_controller],
-        ["robot–robot overlap rate (not prevented by the method)"]
-        + [_pct(s["robot_overlap_rate"]) for s in per_controller],
-    ]  # fmt: skip
-    for key, label in MD_METRICS:
-        if all(s[f"{key}_n"] == 0 for s in per_controller):
+def _stat_rows(per_arm: Sequence[Mapping[str, Any]], metrics: Sequence[tuple[str, str]]) -> list:
+    body = []
+    for key, label in metrics:
+        if all(s.get(f"{key}_n", 0) == 0 for s in per_arm):
             continue
         body.append([label] + [
             f"{_fmt(s[f'{key}_mean'])} ± {_fmt(s[f'{key}_std'])}, {_fmt(s[f'{key}_median'])} "
             f"[{_fmt(s[f'{key}_min'])}, {_fmt(s[f'{key}_max'])}] ({s[f'{key}_n']})"
-            for s in per_controller
+            for s in per_arm
         ])  # fmt: skip
-    out.append(_md_table(["", *ctrls], body))
+    return body
+
+
+def _arms_section(arms: Sequence[Any], names: Sequence[str]) -> str:
+    from formation_opt.study.arms import factors
+
+    by_name = {a.name: a for a in arms}
+    body = []
+    for name in names:
+        arm = by_name.get(name)
+        if arm is None:
+            body.append([f"`{name}`", "–", "–", "–"])
+            continue
+        sets = " ".join(f"`--set {s}`" for s in arm.set_strings) or "–"
+        fs = factors(arm)
+        body.append([f"`{name}`", arm.controller, sets,
+                     "–" if fs is None else (", ".join(sorted(fs)) or "none")])  # fmt: skip
+    return ("\n## Arms\n\nThe first arm is the reference of the paired comparisons. Re-run a "
+            "row with `formation-opt run scenarios/<name>.toml --controller <controller>` and "
+            "the arm's `--set` options (and, in a sweep, the row's swept values).\n\n"
+            + _md_table(["arm", "controller", "overrides", "ablation factors"], body))  # fmt: skip
+
+
+def _ablation_section(abl: Sequence[Mapping[str, Any]]) -> str:
+    from formation_opt.study.arms import FACTORS
+
+    if not abl:
+        return ""
+
+    def diff(e: Mapping[str, Any]) -> str:
+        if e["diff"] is None:
+            return "–"
+        return (f"{100 * e['diff']:+.1f} pp [{_pct_signed(e['ci_low'])}, "
+                f"{_pct_signed(e['ci_high'])}]")  # fmt: skip
+
+    labels = "; ".join(f"**{f.name}**: {f.label}" for f in FACTORS)
+    steps = [e for e in abl if e["kind"] in ("step", "total")]
+    alone = [e for e in abl if e["kind"] == "alone"]
+    n = steps[-1]["n_pairs"] if steps else 0
+    text = [
+        "\n## Ablation: what explains the success gap\n\n"
+        f"From the paper's heuristic to the mpc, one factor at a time ({labels}). Over the "
+        f"{n} units every arm of the chain completed, so the steps add up to the total. "
+        "Difference = success rate of the step's arm − the previous arm's, in percentage "
+        f"points, with a paired BCa bootstrap 95 % CI (by scenario; {BOOTSTRAP_RESAMPLES} "
+        f"resamples, seed {BOOTSTRAP_SEED}) and the exact McNemar p (Holm-adjusted over this "
+        "table). The share of the gap is the step's difference / the total difference; the "
+        "order of the steps matters where factors interact.\n\n",
+        _md_table(
+            ["step", "adds", "success before → after", "difference [95 % CI]", "p (Holm)",
+             "share of the gap"],
+            [[f"{e['from_arm']} → {e['to_arm']}" if e["kind"] == "step"
+              else f"**total: {e['from_arm']} → {e['to_arm']}**", e["adds"],
+              f"{_pct(e['from_success'])} → {_pct(e['to_success'])}", diff(e),
+              _fmt(e["p_holm"]), _pct(e["share_of_gap"])] for e in steps],
+        ),
+    ]  # fmt: skip
+    if alone:
+        text.append(
+            "\nEach factor alone, added to the paper's heuristic (paired on the units both "
+            "completed):\n\n"
+            + _md_table(
+                ["arm", "adds", "success before → after", "difference [95 % CI]", "p (Holm)"],
+                [[e["to_arm"], e["adds"], f"{_pct(e['from_success'])} → {_pct(e['to_success'])}",
+                  diff(e), _fmt(e["p_holm"])] for e in alone],
+            )
+        )  # fmt: skip
+    return "".join(text)
+
+
+def _pct_signed(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:+.1f}"
+
+
+def _sweep_section(sweep: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> str:
+    if not sweep:
+        return ""
+    return (
+        "\n## Sweep\n\nPer sweep point and arm (completed runs): success and collision "
+        "rates and the mean formation error (mean, median over runs). Heat maps: "
+        "`sweep_*.png`.\n\n"
+        + _md_table(
+            [*keys, "arm", "runs", "success", "collision", "mean formation error (m)"],
+            [[_fmt(e[k]) if not isinstance(e[k], str) else e[k] for k in keys]
+             + [e["arm"], str(e["completed"]), _pct(e["success_rate"]), _pct(e["collision_rate"]),
+                f"{_fmt(e['mean_formation_error_mean'], 4)} ({_fmt(e['mean_formation_error_median'], 4)})"]
+             for e in sweep],
+        )
+    )  # fmt: skip
+
+
+def summary_markdown(
+    tables: Mapping[str, Any], n_scenarios: int, figures: Sequence[Path] = ()
+) -> str:
+    """``summary.md``: the arms, the per-arm table, the ablation, the paired tests, the
+    sweep, success by density and the figures (no wall-clock numbers).
+
+    ``tables`` holds ``per_arm``, ``comparisons``, ``ablation``, ``sweep``,
+    ``by_density`` and ``arms`` (see :func:`~formation_opt.study.runner.finish_study`).
+    """
+    per_arm = tables["per_arm"]
+    comps = tables["comparisons"]
+    by_density = tables["by_density"]
+    ctrls = [s["arm"] for s in per_arm]
+    keys = [k for k in (tables["sweep"][0] if tables["sweep"] else {}) if "." in k]
+    points = len({tuple(e[k] for k in keys) for e in tables["sweep"]}) if keys else 1
+    grid = f" × {points} sweep points ({', '.join(keys)})" if keys else ""
+    out = [f"# Study summary\n\n{n_scenarios} scenarios{grid} × {len(ctrls)} arms "
+           f"({', '.join(ctrls)}). Rates are over completed runs (rows without an error); "
+           "success = goal reached and no collision; metric cells are "
+           "mean ± std, median [min, max] (n). Wall-clock numbers (run and solve times) are "
+           "in [timings.md](timings.md).\n"]  # fmt: skip
+    out.append(_arms_section(tables.get("arms", ()), ctrls))
+    body = [
+        ["runs"] + [str(s["runs"]) for s in per_arm],
+        ["errors"] + [str(s["errors"]) for s in per_arm],
+        ["success rate (95 % Wilson CI)"] + [
+            f"{_pct(s['success_rate'])} ({_pct(s['success_ci_low'])}–{_pct(s['success_ci_high'])})"
+            for s in per_arm
+        ],
+        ["success over all runs (errors = failures)"]
+        + [_pct(s["success_rate_all_runs"]) for s in per_arm],
+        ["goal reached"] + [_pct(s["reached_goal_rate"]) for s in per_arm],
+        ["collision rate"] + [_pct(s["collision_rate"]) for s in per_arm],
+        ["blocked rate"] + [_pct(s["blocked_rate"]) for s in per_arm],
+        ["diverged rate"] + [_pct(s["diverged_rate"]) for s in per_arm],
+        ["robot–robot overlap rate (not prevented by the method)"]
+        + [_pct(s["robot_overlap_rate"]) for s in per_arm],
+    ]  # fmt: skip
+    body += _stat_rows(per_arm, MD_METRICS)
+    out.append("\n## Per arm\n\n" + _md_table(["", *ctrls], body))
+    out.append(_ablation_section(tables["ablation"]))
     if comps:
         out.append(
-            "\n## Paired comparisons\n\nOn the scenarios both controllers completed; "
-            "difference = other − baseline. Continuous metrics: Wilcoxon signed-rank test and "
+            "\n## Paired comparisons\n\nEach arm against the reference arm "
+            f"`{comps[0]['baseline']}`, on the units (scenario, sweep point) both completed; "
+            "difference = other − reference. Continuous metrics: Wilcoxon signed-rank test and "
             f"BCa bootstrap 95 % CI of the mean difference ({BOOTSTRAP_RESAMPLES} resamples, "
-            f"seed {BOOTSTRAP_SEED}); binary metrics: exact McNemar test. 'better' names the "
-            f"controller significantly better at α = {ALPHA}, else 'none'.\n"
+            f"seed {BOOTSTRAP_SEED}); binary metrics: exact McNemar test. p (Holm): the "
+            "p-value adjusted by Holm's step-down method over every test of this table "
+            f"(family-wise error rate α = {ALPHA}); 'better' names the arm significantly better "
+            "by the adjusted p, else 'none'. 'not run': the metric cannot differ between the "
+            "arms (see the note below).\n"
         )
         out.append(_md_table(
-            ["metric", "baseline", "other", "pairs", "baseline mean", "other mean",
-             "mean diff [95 % CI]", "test", "p", "better"],
+            ["metric", "reference", "other", "pairs", "reference mean", "other mean",
+             "mean diff [95 % CI]", "test", "p", "p (Holm)", "better"],
             [[c["metric"], c["baseline"], c["other"], str(c["n_pairs"]),
               _fmt(c["baseline_mean"]), _fmt(c["other_mean"]),
               f"{_fmt(c['mean_diff'])} [{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}]",
-              c["test"], _fmt(c["p_value"]), c["better"]] for c in comps],
+              c["test"], _fmt(c["p_value"]), _fmt(c["p_holm"]), c["better"]] for c in comps],
         ))  # fmt: skip
         out.append(
-            "\nReading the formation-error rows: under the `exact` follower law the "
-            "formation error does not depend on what the leaders do (the stability report "
-            "shows a gain of exactly 0 from leader acceleration to formation error), so it "
-            "is the followers' initial error decaying. `mean_formation_error` (averaged "
-            "over t ≥ settle_time) is then lower for the controller whose runs last longer, "
-            "and `max_formation_error` is the same for both: neither says which controller "
-            "keeps the formation better.\n"
+            "\nReading the formation-error rows: under the `exact` follower law, with exact "
+            "sensing, no robot limits and no safety filter, the formation error does not "
+            "depend on what the leaders do (the stability report shows a gain of exactly 0 "
+            "from leader acceleration to formation error): it is the followers' initial error "
+            "decaying, the same for every arm. `mean_formation_error` (averaged over t ≥ "
+            "settle_time) is then lower for the arm whose runs last longer, and "
+            "`max_formation_error` is the same for all: no test is run on them (`not run`). "
+            "Where the error can depend on the leaders (the `delayed` law, noise, delays, "
+            "limits, a filter) they are tested like the other metrics.\n"
         )
+    out.append(_sweep_section(tables["sweep"], keys))
     if by_density:
         out.append("\n## Success by obstacle density\n\nDensity = obstacle area / area of "
                    "the start–goal box widened by the APF influence range; bins are "
@@ -141,32 +268,48 @@ def summary_markdown(
         ))  # fmt: skip
     if figures:
         out.append("\n## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n\n" for p in figures))
-    out.append("\nRows: `runs.csv`; re-run any row alone with "
-               "`formation-opt run scenarios/<name>.toml --controller <controller>`.\n")  # fmt: skip
+    out.append("\nRows: `runs.csv`; tables: `summary.csv`, `comparisons.csv`, `ablation.csv`"
+               + (", `sweep.csv`" if tables["sweep"] else "") + ", `summary.json`.\n")  # fmt: skip
     return "\n".join(out)
+
+
+def timings_markdown(per_arm: Sequence[Mapping[str, Any]]) -> str:
+    """``timings.md``: the wall-clock numbers of a study, per arm."""
+    ctrls = [s["arm"] for s in per_arm]
+    body = _stat_rows(per_arm, TIMING_METRICS)
+    return (
+        "# Study timings\n\nMeasured on the wall clock, so they differ from run to run "
+        "(the rest of the study does not; see [summary.md](summary.md)). Cells: mean ± std, "
+        "median [min, max] (n). The numba kernels are compiled before a run is timed.\n\n"
+        + (_md_table(["", *ctrls], body) if body else "No timings recorded.\n")
+    )
 
 
 def write_tables(
     out_dir: Path,
-    per_controller: Sequence[Mapping[str, Any]],
-    comps: Sequence[Mapping[str, Any]],
-    by_density: Sequence[Mapping[str, Any]],
+    tables: Mapping[str, Any],
     n_scenarios: int,
     figures: Sequence[Path] = (),
+    rows: Sequence[Mapping[str, Any]] = (),
     meta: Mapping[str, Any] | None = None,
 ) -> list[Path]:
-    """Write ``summary.csv``, ``comparisons.csv``, ``summary.json`` and ``summary.md``."""
+    """Write ``summary.csv``, ``comparisons.csv``, ``ablation.csv``, ``sweep.csv`` (with
+    a sweep), ``summary.json``, ``summary.md`` and ``timings.md``; returns their paths."""
     out_dir = Path(out_dir)
-    files = [write_csv(out_dir / "summary.csv", summary_columns(), per_controller),
-             write_csv(out_dir / "comparisons.csv", COMPARISON_COLUMNS, comps)]  # fmt: skip
+    per = tables["per_arm"]
+    files = [write_csv(out_dir / "summary.csv", summary_columns(), per),
+             write_csv(out_dir / "comparisons.csv", COMPARISON_COLUMNS, tables["comparisons"]),
+             write_csv(out_dir / "ablation.csv", ABLATION_COLUMNS, tables["ablation"])]  # fmt: skip
+    if tables["sweep"]:
+        cols = list(tables["sweep"][0])
+        files.append(write_csv(out_dir / "sweep.csv", cols, tables["sweep"]))
     write_json(out_dir / "summary.json", {
-        "meta": dict(meta or {}), "controllers": list(per_controller),
-        "comparisons": list(comps), "success_by_density": list(by_density),
+        "meta": dict(meta or {}), "arms": list(per), "comparisons": list(tables["comparisons"]),
+        "ablation": list(tables["ablation"]), "sweep": list(tables["sweep"]),
+        "success_by_density": list(tables["by_density"]),
     })  # fmt: skip
     files.append(out_dir / "summary.json")
-    atomic_write_text(
-        out_dir / "summary.md",
-        summary_markdown(per_controller, comps, by_density, n_scenarios, figures),
-    )
-    files.append(out_dir / "summary.md")
+    atomic_write_text(out_dir / "summary.md", summary_markdown(tables, n_scenarios, figures))
+    atomic_write_text(out_dir / "timings.md", timings_markdown(per))
+    files += [out_dir / "summary.md", out_dir / "timings.md"]
     return files

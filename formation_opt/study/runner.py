@@ -1,5 +1,5 @@
-"""``run_study``: save the scenarios, run every (scenario, controller) task on the chosen
-engine while appending rows to ``runs.csv``, then write the tables and figures."""
+"""``run_study``: save the scenarios, run every (scenario, sweep point, arm) task on the
+chosen engine while appending rows to ``runs.csv``, then write the tables and figures."""
 
 from __future__ import annotations
 
@@ -14,11 +14,19 @@ from typing import Any
 from formation_opt.errors import ScenarioError
 from formation_opt.outputs import atomic_write_text
 from formation_opt.scenario import Scenario
+from formation_opt.study.arms import Arm, resolve_arms
+from formation_opt.study.design import design_study
 from formation_opt.study.engines import default_workers, run_dask, run_local
 from formation_opt.study.scenarios import check_unique_names
 from formation_opt.study.store import RunLog, read_runs, row_key, write_table
-from formation_opt.study.summary import comparisons, controller_summary, success_by_density
-from formation_opt.study.tasks import Task
+from formation_opt.study.summary import (
+    ablation,
+    arm_summary,
+    comparisons,
+    success_by_density,
+    sweep_keys,
+    sweep_summary,
+)
 
 log = logging.getLogger(__name__)
 
@@ -31,16 +39,18 @@ class StudySummary:
     ----------
     out_dir
         The study folder.
-    controllers
-        Controllers, baseline first.
+    arms
+        Arm names, reference arm first.
     n_scenarios
         Number of scenarios.
-    per_controller
-        One ``summary.csv`` row per controller.
+    per_arm
+        One ``summary.csv`` row per arm.
     comparisons
         The paired comparisons (``comparisons.csv``).
     rows
-        Every row of ``runs.csv``, sorted by (scenario, controller).
+        Every row of ``runs.csv``, sorted by (scenario, arm, sweep point).
+    ablation
+        The ablation table (empty when the arms hold no ablation chain).
     ran, skipped
         Tasks run by this call / rows kept from a previous run (``--resume``).
     elapsed_s
@@ -50,18 +60,20 @@ class StudySummary:
     """
 
     out_dir: Path
-    controllers: list[str]
+    arms: list[str]
     n_scenarios: int
-    per_controller: list[dict[str, Any]]
+    per_arm: list[dict[str, Any]]
     comparisons: list[dict[str, Any]]
     rows: list[dict[str, Any]]
     ran: int
     skipped: int
     elapsed_s: float
+    ablation: list[dict[str, Any]] = field(default_factory=list)
     files: list[Path] = field(default_factory=list)
 
     def to_text(self) -> str:
-        """A few lines for the terminal: per-controller rates and the paired verdicts."""
+        """A few lines for the terminal: per-arm rates, the ablation and the paired
+        verdicts."""
 
         def pct(v: float | None) -> str:
             return "   –  " if v is None else f"{100 * v:5.1f}%"
@@ -69,31 +81,38 @@ class StudySummary:
         def num(v: float | None, fmt: str = ".3f") -> str:
             return "–" if v is None else format(v, fmt)
 
+        width = max([12, *(len(a) for a in self.arms)])
         lines = [
-            f"study: {self.n_scenarios} scenarios × {len(self.controllers)} controllers; "
+            f"study: {self.n_scenarios} scenarios × {len(self.arms)} arms; "
             f"ran {self.ran}, kept {self.skipped} from runs.csv, in {self.elapsed_s:.1f} s",
-            f"{'controller':12s} {'runs':>5s} {'errors':>6s} {'success':>7s} "
+            f"{'arm':{width}s} {'runs':>5s} {'errors':>6s} {'success':>7s} "
             f"{'collide':>7s} {'blocked':>7s} {'err med':>8s} {'clear med':>9s} {'ttg med':>8s}",
         ]
-        for s in self.per_controller:
+        for s in self.per_arm:
             lines.append(
-                f"{s['controller']:12s} {s['runs']:5d} {s['errors']:6d} "
+                f"{s['arm']:{width}s} {s['runs']:5d} {s['errors']:6d} "
                 f"{pct(s['success_rate']):>7s} {pct(s['collision_rate']):>7s} "
                 f"{pct(s['blocked_rate']):>7s} {num(s['mean_formation_error_median'], '.4f'):>8s} "
                 f"{num(s['min_clearance_median']):>9s} {num(s['time_to_goal_median'], '.1f'):>8s}"
             )
+        for e in self.ablation:
+            lines.append(
+                f"  ablation {e['kind']}: {e['from_arm']} → {e['to_arm']} ({e['adds']}): success "
+                f"{num(e['diff'], '+.3f')} [{num(e['ci_low'], '+.3f')}, {num(e['ci_high'], '+.3f')}]"
+                f" (n={e['n_pairs']})"
+            )
         for c in self.comparisons:
             if c["n_pairs"] and (c["better"] != "none" or c["metric"] in ("success", "collision")):
-                p = "–" if c["p_value"] is None else f"{c['p_value']:.3g}"
+                p = "–" if c["p_holm"] is None else f"{c['p_holm']:.3g}"
                 lines.append(
                     f"  {c['metric']}: {c['other']} − {c['baseline']} = {num(c['mean_diff'], '.4g')}"
-                    f" (n={c['n_pairs']}, {c['test']} p={p}); better: {c['better']}"
+                    f" (n={c['n_pairs']}, {c['test']} Holm p={p}); better: {c['better']}"
                 )
-        errors = [s["errors"] for s in self.per_controller]
+        errors = [s["errors"] for s in self.per_arm]
         if any(errors):
             first = next(r for r in self.rows if r.get("error"))
             lines.append(f"{sum(errors)} runs failed, e.g. {first['scenario']}/"
-                         f"{first['controller']}: {first['error']}")  # fmt: skip
+                         f"{first.get('arm') or first['controller']}: {first['error']}")  # fmt: skip
         return "\n".join(lines)
 
 
@@ -122,17 +141,17 @@ def save_scenarios(scenarios: Sequence[Scenario], out_dir: Path, resume: bool) -
 
 
 def _rows_to_keep(
-    existing: Sequence[Mapping[str, Any]], keys: set[tuple[str, str]], retry_errors: bool
+    existing: Sequence[Mapping[str, Any]], keys: set[tuple[str, ...]], retry_errors: bool
 ) -> list[dict[str, Any]]:
     foreign = sorted({row_key(r) for r in existing} - keys)
     if foreign:
-        shown = ", ".join("/".join(k) for k in foreign[:5])
+        shown = ", ".join("/".join(p for p in k if p) for k in foreign[:5])
         raise ScenarioError(
             "--resume", f"runs.csv has {len(foreign)} rows that are not part of this study "
             f"({shown}{', …' if len(foreign) > 5 else ''}); resume with the same scenario "
-            "set and controllers, or use a new --out",
+            "set, arms and sweep, or use a new --out",
         )  # fmt: skip
-    kept: dict[tuple[str, str], dict[str, Any]] = {}
+    kept: dict[tuple[str, ...], dict[str, Any]] = {}
     for r in existing:
         if retry_errors and r.get("error"):
             continue
@@ -142,7 +161,7 @@ def _rows_to_keep(
 
 def run_study(
     scenarios: Sequence[Scenario],
-    controllers: Sequence[str],
+    controllers: Sequence[str | Arm],
     out_dir: Path,
     workers: int | None = None,
     scheduler: Any = None,
@@ -150,15 +169,19 @@ def run_study(
     progress: bool = True,
     retry_errors: bool = True,
     figures: bool = True,
+    sweep: Mapping[str, Sequence[Any]] | None = None,
 ) -> StudySummary:
-    """Run every scenario with every controller and write the study outputs.
+    """Run every scenario at every sweep point with every arm and write the study outputs.
 
     Parameters
     ----------
     scenarios
         Scenarios with unique names (see :func:`~formation_opt.study.collect_scenarios`).
     controllers
-        Controller names; the first is the baseline of the paired comparisons.
+        Arms: built-in arm names (``"heuristic"``, ``"mpc"``, ``"heuristic-fair"``, …;
+        :data:`~formation_opt.study.arms.BUILTIN_ARMS`) or
+        :class:`~formation_opt.study.arms.Arm` objects; the first is the reference arm of
+        the paired comparisons.
     out_dir
         Study folder (created); gets ``runs.csv``, ``summary.csv``, ``summary.md``,
         ``comparisons.csv``, ``summary.json``, ``scenarios/*.toml`` and PNG figures.
@@ -175,6 +198,10 @@ def run_study(
         was not installed, or a worker that died).
     figures
         Also write the PNG figures.
+    sweep
+        ``{dotted key: values}``: run the grid of their combinations
+        (:func:`~formation_opt.study.design.parse_sweeps` parses ``--sweep``); rows get
+        one column per swept key and a ``sweep_point``.
 
     Returns
     -------
@@ -183,20 +210,20 @@ def run_study(
     Raises
     ------
     ScenarioError
-        Duplicate scenario names; with ``resume``, a ``runs.csv`` or saved scenario that
-        belongs to a different study.
+        Duplicate scenario names; an unknown arm, or an arm or sweep override that does
+        not validate; with ``resume``, a ``runs.csv`` or saved scenario that belongs to a
+        different study.
     """
     from tqdm import tqdm
 
     t0 = time.perf_counter()
-    controllers = list(dict.fromkeys(controllers))
-    if not controllers:
-        raise ScenarioError("--controllers", "give at least one controller")
+    arms = resolve_arms(list(dict.fromkeys(controllers)))
     check_unique_names(scenarios)
+    design = design_study(scenarios, arms, sweep)
+    tasks = design.tasks
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     save_scenarios(scenarios, out_dir, resume)
-    tasks = sorted((Task(sc, c) for sc in scenarios for c in controllers), key=lambda t: t.key)
     runs_path = out_dir / "runs.csv"
     kept = (
         _rows_to_keep(read_runs(runs_path), {t.key for t in tasks}, retry_errors) if resume else []
@@ -226,7 +253,8 @@ def run_study(
         bar.close()
     rows = sorted(read_runs(runs_path), key=row_key)
     write_table(runs_path, rows)
-    summary = finish_study(rows, controllers, out_dir, len(scenarios), figures=figures)
+    summary = finish_study(rows, arms, out_dir, len(scenarios), figures=figures,
+                           sweep=design.sweep)  # fmt: skip
     summary.ran, summary.skipped = len(todo), len(kept)
     summary.elapsed_s = time.perf_counter() - t0
     return summary
@@ -234,32 +262,52 @@ def run_study(
 
 def finish_study(
     rows: Sequence[Mapping[str, Any]],
-    controllers: Sequence[str],
+    arms: Sequence[str | Arm],
     out_dir: Path,
     n_scenarios: int,
     figures: bool = True,
+    sweep: Mapping[str, Sequence[Any]] | None = None,
 ) -> StudySummary:
     """Tables (and figures) of a study from its rows; also usable on a ``runs.csv`` read
-    back with :func:`~formation_opt.study.store.read_runs`."""
+    back with :func:`~formation_opt.study.store.read_runs`. ``arms`` are names (built-in
+    arms, or arms found in the rows) or :class:`~formation_opt.study.arms.Arm` objects,
+    the reference arm first; ``sweep`` gives the swept keys and the order of their
+    values (default: the rows' dotted columns, values sorted)."""
     from formation_opt.study.report import write_tables
 
-    per = [controller_summary(rows, c) for c in controllers]
-    comps = comparisons(rows, controllers)
+    arm_objs = _arm_objects(arms)
+    names = [a.name if isinstance(a, Arm) else a for a in arms]
+    per = [arm_summary(rows, a) for a in names]
+    comps = comparisons(rows, names)
+    abl = ablation(rows, arm_objs)
+    keys = list(sweep) if sweep else sweep_keys(rows)
+    by_point = sweep_summary(rows, names, keys, sweep)
     n_bins = 5 if n_scenarios >= 50 else 3 if n_scenarios >= 6 else 1
-    by_density = success_by_density(rows, controllers, n_bins)
-    meta = {"controllers": list(controllers), "scenarios": n_scenarios, "rows": len(rows)}
-    files = write_tables(out_dir, per, comps, by_density, n_scenarios, meta=meta)
+    by_density = success_by_density(rows, names, n_bins)
+    meta = {"arms": names, "scenarios": n_scenarios, "rows": len(rows), "sweep_keys": keys}
+    tables = {"per_arm": per, "comparisons": comps, "ablation": abl, "sweep": by_point,
+              "by_density": by_density, "arms": arm_objs}  # fmt: skip
+    files = write_tables(out_dir, tables, n_scenarios, rows=rows, meta=meta)
     figs: list[Path] = []
     if figures:
         from formation_opt.study.figures import write_figures
 
         try:
-            figs = write_figures(rows, controllers, out_dir)
+            figs = write_figures(rows, names, out_dir, comps, sweep=keys, values=sweep)
         except Exception:  # the tables are the result; a broken figure must not hide them
             log.warning("study figures failed", exc_info=True)
         else:
-            write_tables(out_dir, per, comps, by_density, n_scenarios, figs, meta=meta)
-    return StudySummary(out_dir=Path(out_dir), controllers=list(controllers),
-                        n_scenarios=n_scenarios, per_controller=per, comparisons=comps,
-                        rows=[dict(r) for r in rows], ran=0, skipped=0, elapsed_s=0.0,
+            write_tables(out_dir, tables, n_scenarios, figs, rows=rows, meta=meta)
+    return StudySummary(out_dir=Path(out_dir), arms=names, n_scenarios=n_scenarios,
+                        per_arm=per, comparisons=comps, rows=[dict(r) for r in rows], ran=0,
+                        skipped=0, elapsed_s=0.0, ablation=abl,
                         files=[out_dir / "runs.csv", *files, *figs])  # fmt: skip
+
+
+def _arm_objects(arms: Sequence[str | Arm]) -> list[Arm]:
+    """The arms as :class:`Arm` objects; a name that is no built-in arm is left out
+    (its overrides are unknown here, so it takes no part in the ablation)."""
+    from formation_opt.study.arms import BUILTIN_ARMS
+
+    out = [a if isinstance(a, Arm) else BUILTIN_ARMS.get(a) for a in arms]
+    return [a for a in out if a is not None]

@@ -23,8 +23,8 @@ from formation_opt.study.tasks import KEY_COLUMNS
 
 log = logging.getLogger(__name__)
 
-SCENARIO_COLUMNS = ("scenario", "seed", "controller", "scenario_file", "n_obstacles",
-                    "obstacle_density")  # fmt: skip
+SCENARIO_COLUMNS = ("scenario", "seed", "controller", "arm", "sweep_point", "scenario_file",
+                    "n_obstacles", "obstacle_density")  # fmt: skip
 METRIC_COLUMNS = (
     "success", "reached_goal", "collision", "blocked", "diverged", "reason",
     "time_to_goal", "min_clearance", "min_inter_robot_distance",
@@ -48,9 +48,8 @@ VOLATILE_COLUMNS = frozenset(
 """Columns measured on the wall clock: kept in ``runs.csv``, excluded when two studies
 are compared for identity."""
 
-STRING_COLUMNS = frozenset(
-    {"scenario", "controller", "scenario_file", "reason", "follower_law", "error", "extras"}
-)
+STRING_COLUMNS = frozenset({"scenario", "controller", "arm", "sweep_point", "scenario_file",
+                            "reason", "follower_law", "error", "extras"})  # fmt: skip
 
 
 def encode(value: Any) -> str:
@@ -85,9 +84,10 @@ def decode(column: str, text: str) -> Any:
         return text
 
 
-def row_key(row: Mapping[str, Any]) -> tuple[str, str]:
-    """The stable key ``(scenario, controller)`` of a row."""
-    return tuple(str(row[c]) for c in KEY_COLUMNS)  # type: ignore[return-value]
+def row_key(row: Mapping[str, Any]) -> tuple[str, ...]:
+    """The stable key ``(scenario, arm, sweep point)`` of a row (a missing column counts
+    as empty)."""
+    return tuple(str(row.get(c) or "") for c in KEY_COLUMNS)
 
 
 def _line(fields: Sequence[str]) -> str:
@@ -177,12 +177,15 @@ class RunLog:
 
 
 def table_columns(rows: Iterable[Mapping[str, Any]]) -> list[str]:
-    """Columns of the final table: :data:`COLUMNS` (without ``extras``) with any extra
-    metric inserted, sorted, before the tail columns."""
+    """Columns of the final table: :data:`COLUMNS` (without ``extras``) with the swept
+    keys (dotted names) after the scenario columns and any extra metric inserted,
+    sorted, before the tail columns."""
     known = set(COLUMNS)
     extra = sorted({k for row in rows for k in row if k not in known})
-    head = [c for c in SCENARIO_COLUMNS + METRIC_COLUMNS]
-    return head + extra + [c for c in TAIL_COLUMNS if c != "extras"]
+    swept = [k for k in extra if "." in k]
+    extra = [k for k in extra if "." not in k]
+    return [*SCENARIO_COLUMNS, *swept, *METRIC_COLUMNS, *extra,
+            *(c for c in TAIL_COLUMNS if c != "extras")]  # fmt: skip
 
 
 def write_table(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
@@ -200,4 +203,4 @@ def identity_view(rows: Iterable[Mapping[str, Any]]) -> list[tuple[tuple[str, An
     out = [
         tuple(sorted((k, v) for k, v in row.items() if k not in VOLATILE_COLUMNS)) for row in rows
     ]
-    return sorted(out, key=lambda r: (dict(r)["scenario"], dict(r)["controller"]))
+    return sorted(out, key=lambda r: row_key(dict(r)))

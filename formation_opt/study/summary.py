@@ -1,15 +1,22 @@
 """Summary tables and paired statistics of a study, computed from the rows of
 ``runs.csv`` only (so anyone can recompute them from that file).
 
-Per controller: run counts, success / collision / blocked rates over the completed runs
-(rows without an error), a Wilson 95 % interval of the success rate, and
+Rows belong to an *arm* (column ``arm``; older files: ``controller``) and a *unit*: the
+scenario and, in a sweep, the sweep point (``sweep_point``). Paired statistics pair two
+arms' rows of the same unit.
+
+Per arm: run counts, success / collision / blocked rates over the completed runs (rows
+without an error), a Wilson 95 % interval of the success rate, and
 mean / std / median / min / max / n of each metric over its finite values.
 
-Paired comparisons, on the scenarios both controllers completed: the difference
-``other − baseline`` per scenario; a Wilcoxon signed-rank test
-(:func:`scipy.stats.wilcoxon`) and a BCa bootstrap 95 % interval of the mean difference
-(:func:`scipy.stats.bootstrap`, fixed seed) for continuous metrics; an exact McNemar test
-(binomial test on the discordant pairs) for the binary ones.
+Paired comparisons, on the units both arms completed: the difference ``other −
+baseline`` per unit; a Wilcoxon signed-rank test (:func:`scipy.stats.wilcoxon`) and a
+BCa bootstrap 95 % interval of the mean difference (:func:`scipy.stats.bootstrap`,
+fixed seed) for continuous metrics; an exact McNemar test (binomial test on the
+discordant pairs) for the binary ones. The p-values of one table are adjusted for
+multiple comparisons by Holm's step-down method (:func:`holm`). The formation-error
+metrics are not tested where they cannot differ between arms
+(:func:`cannot_differ`).
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ STAT_METRICS = (
     "min_clearance", "min_inter_robot_distance", "mean_formation_error",
     "max_formation_error", "time_to_goal", "path_length", "mean_deformation",
     "scale_min", "theta_min_deg", "theta_max_deg",
+    "control_effort", "jerk_rms", "time_saturated_s",
     "solve_time_ms_median", "solve_time_ms_p99", "solve_time_ms_max", "qp_failures",
     "wall_time_s",
 )  # fmt: skip
@@ -48,8 +56,14 @@ PAIRED_METRICS: dict[str, tuple[str, bool]] = {
     "time_to_goal": ("continuous", False),
     "path_length": ("continuous", False),
     "mean_deformation": ("continuous", False),
+    "control_effort": ("continuous", False),
+    "jerk_rms": ("continuous", False),
 }
 """Metrics compared pairwise and which direction is better."""
+
+LEADER_INDEPENDENT_METRICS = frozenset({"mean_formation_error", "max_formation_error"})
+"""Metrics that cannot depend on the leader controller when the formation error does not
+(:func:`formation_opt.metrics.leader_independent_error`)."""
 
 ALPHA = 0.05
 BOOTSTRAP_SEED = 20250101
@@ -58,6 +72,50 @@ BOOTSTRAP_RESAMPLES = 4999
 
 def _ok(row: Mapping[str, Any]) -> bool:
     return not row.get("error")
+
+
+def arm_of(row: Mapping[str, Any]) -> str:
+    """The arm of a row (``controller`` for rows written before arms existed)."""
+    return str(row.get("arm") or row["controller"])
+
+
+def unit_of(row: Mapping[str, Any]) -> tuple[str, str]:
+    """The pairing unit of a row: ``(scenario, sweep point)``."""
+    return (str(row["scenario"]), str(row.get("sweep_point") or ""))
+
+
+def _leader_independent(row: Mapping[str, Any]) -> bool:
+    flag = row.get("formation_error_leader_independent")
+    if flag is None:  # rows from before the flag: no sensing, limits or filter existed
+        return row.get("follower_law") == "exact"
+    return bool(flag)
+
+
+def cannot_differ(rows: Sequence[Mapping[str, Any]], metric: str) -> bool:
+    """Whether ``metric`` cannot depend on the arm in these (paired) rows: a
+    formation-error metric when every row's formation error is independent of the
+    leaders' motion (the ``exact`` law with exact sensing, no limits, no filter). The
+    error trajectory is then the same for every arm, and only a run's length changes its
+    mean."""
+    return (
+        metric in LEADER_INDEPENDENT_METRICS
+        and bool(rows)
+        and all(_leader_independent(r) for r in rows)
+    )
+
+
+def holm(p_values: Sequence[float | None]) -> list[float | None]:
+    """Holm's step-down adjustment of a family of p-values (None entries are not tests
+    and stay None): the k-th smallest of m becomes max over j ≤ k of
+    min(1, (m − j + 1) p_(j)). Controls the family-wise error rate at the nominal level."""
+    idx = [k for k, p in enumerate(p_values) if p is not None]
+    m = len(idx)
+    out: list[float | None] = [None] * len(p_values)
+    running = 0.0
+    for rank, k in enumerate(sorted(idx, key=lambda k: p_values[k])):  # type: ignore[arg-type, return-value]
+        running = max(running, min(1.0, (m - rank) * float(p_values[k])))  # type: ignore[arg-type]
+        out[k] = running
+    return out
 
 
 def _finite(values: Sequence[Any]) -> np.ndarray:
@@ -92,12 +150,13 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def controller_summary(rows: Sequence[Mapping[str, Any]], controller: str) -> dict[str, Any]:
-    """The summary row of one controller (see the module docstring)."""
-    mine = [r for r in rows if r["controller"] == controller]
+def arm_summary(rows: Sequence[Mapping[str, Any]], arm: str) -> dict[str, Any]:
+    """The summary row of one arm (see the module docstring)."""
+    mine = [r for r in rows if arm_of(r) == arm]
     done = [r for r in mine if _ok(r)]
     out: dict[str, Any] = {
-        "controller": controller,
+        "arm": arm,
+        "controller": mine[0]["controller"] if mine else None,
         "runs": len(mine),
         "errors": len(mine) - len(done),
         "completed": len(done),
@@ -120,30 +179,39 @@ def controller_summary(rows: Sequence[Mapping[str, Any]], controller: str) -> di
 
 def summary_columns() -> list[str]:
     """Columns of ``summary.csv``, in order."""
-    cols = ["controller", "runs", "errors", "completed"]
+    cols = ["arm", "controller", "runs", "errors", "completed"]
     cols += [f"{f}_rate" for f in RATE_FLAGS] + ["success_ci_low", "success_ci_high"]
     cols += ["success_rate_all_runs"]
     cols += [f"{m}_{s}" for m in STAT_METRICS for s in STATS]
     return cols
 
 
+def paired_rows(
+    rows: Sequence[Mapping[str, Any]], baseline: str, other: str
+) -> list[tuple[Mapping[str, Any], Mapping[str, Any]]]:
+    """``(baseline row, other row)`` of every unit both arms completed, sorted by unit."""
+    by = {(unit_of(r), arm_of(r)): r for r in rows if _ok(r)}
+    out = []
+    for unit in sorted({unit_of(r) for r in rows}):
+        ra, rb = by.get((unit, baseline)), by.get((unit, other))
+        if ra is not None and rb is not None:
+            out.append((ra, rb))
+    return out
+
+
 def paired_values(
     rows: Sequence[Mapping[str, Any]], baseline: str, other: str, metric: str
 ) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """Scenario names and the (baseline, other) values of ``metric`` on the scenarios
-    both controllers completed with a finite value, sorted by scenario."""
-    by = {(r["scenario"], r["controller"]): r for r in rows if _ok(r)}
+    """Scenario names and the (baseline, other) values of ``metric`` on the units both
+    arms completed with a finite value, sorted by unit."""
     names, a, b = [], [], []
-    for sc in sorted({r["scenario"] for r in rows}):
-        ra, rb = by.get((sc, baseline)), by.get((sc, other))
-        if ra is None or rb is None:
-            continue
+    for ra, rb in paired_rows(rows, baseline, other):
         va, vb = ra.get(metric), rb.get(metric)
         if va is None or vb is None:
             continue
         va, vb = float(va), float(vb)
         if math.isfinite(va) and math.isfinite(vb):
-            names.append(sc)
+            names.append(ra["scenario"])
             a.append(va)
             b.append(vb)
     return names, np.array(a), np.array(b)
@@ -176,11 +244,14 @@ def compare(
     -------
     dict
         ``baseline, other, metric, n_pairs, baseline_mean, other_mean, mean_diff,
-        median_diff, ci_low, ci_high, test, statistic, p_value, better`` where ``better``
-        is the controller that is significantly better at level :data:`ALPHA` (in the
-        metric's good direction), or ``"none"``.
+        median_diff, ci_low, ci_high, test, statistic, p_value, p_holm, better, note``
+        where ``better`` is the arm that is significantly better at level :data:`ALPHA`
+        (by ``p_holm``, in the metric's good direction), or ``"none"``. Alone, ``p_holm``
+        is ``p_value``; :func:`comparisons` adjusts it over its table. Where the metric
+        cannot differ (:func:`cannot_differ`) no test is run: ``test`` is
+        ``"not run"`` and ``note`` says why.
     """
-    kind, higher_better = PAIRED_METRICS[metric]
+    kind, _ = PAIRED_METRICS[metric]
     _, a, b = paired_values(rows, baseline, other, metric)
     d = b - a
     out: dict[str, Any] = {
@@ -193,7 +264,13 @@ def compare(
     out["ci_low"], out["ci_high"] = _bootstrap_ci(d)
     stat: float | None = None
     p: float | None = None
-    if kind == "binary":
+    note = ""
+    pairs = [r for pair in paired_rows(rows, baseline, other) for r in pair]
+    if cannot_differ(pairs, metric):
+        out["test"] = "not run"
+        note = ("cannot differ: exact follower law without noise, delay, limits or filter, so "
+                "the error does not depend on the leaders; a difference reflects run length")  # fmt: skip
+    elif kind == "binary":
         out["test"] = "mcnemar-exact"
         gain = int(np.sum(d > 0))  # other 1, baseline 0
         loss = int(np.sum(d < 0))
@@ -212,35 +289,53 @@ def compare(
                 stat, p = float(res.statistic), float(res.pvalue)
             except ValueError:
                 pass
-    out["statistic"], out["p_value"] = stat, p
-    better = "none"
-    direction = out["mean_diff"] or 0.0
-    if out["test"] == "wilcoxon":
+    out["statistic"], out["p_value"], out["p_holm"] = stat, p, p
+    out["better"] = _better(out)
+    out["note"] = note
+    return out
+
+
+def _better(c: Mapping[str, Any]) -> str:
+    """The arm significantly better in comparison ``c`` (by its ``p_holm``), or "none"."""
+    _, higher_better = PAIRED_METRICS[c["metric"]]
+    p = c["p_holm"]
+    direction = c["mean_diff"] or 0.0
+    if c["test"] == "wilcoxon":
         # the signed-rank test is about the location of the differences, not their mean:
         # name a winner only when the median and the mean difference agree in sign
-        med = out["median_diff"] or 0.0
+        med = c["median_diff"] or 0.0
         direction = med if med * direction > 0 else 0.0
-    if p is not None and p < ALPHA and direction:
-        other_higher = direction > 0
-        better = other if other_higher == higher_better else baseline
-    out["better"] = better
+    if p is None or p >= ALPHA or not direction:
+        return "none"
+    return c["other"] if (direction > 0) == higher_better else c["baseline"]
+
+
+def adjust_holm(comps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The comparisons with ``p_holm`` adjusted over all of them (:func:`holm`) and
+    ``better`` decided on it."""
+    out = [dict(c) for c in comps]
+    for c, adj in zip(out, holm([c["p_value"] for c in out]), strict=True):
+        c["p_holm"] = adj
+        c["better"] = _better(c)
     return out
 
 
 COMPARISON_COLUMNS = (
     "baseline", "other", "metric", "n_pairs", "baseline_mean", "other_mean", "mean_diff",
-    "median_diff", "ci_low", "ci_high", "test", "statistic", "p_value", "better",
+    "median_diff", "ci_low", "ci_high", "test", "statistic", "p_value", "p_holm", "better",
+    "note",
 )  # fmt: skip
 
 
-def comparisons(
-    rows: Sequence[Mapping[str, Any]], controllers: Sequence[str]
-) -> list[dict[str, Any]]:
-    """Every paired comparison of each later controller against the first one listed."""
-    if len(controllers) < 2:
+def comparisons(rows: Sequence[Mapping[str, Any]], arms: Sequence[str]) -> list[dict[str, Any]]:
+    """Every paired comparison of each later arm against the first one listed (the
+    reference arm), Holm-adjusted over the whole table."""
+    if len(arms) < 2:
         return []
-    base = controllers[0]
-    return [compare(rows, base, other, m) for other in controllers[1:] for m in PAIRED_METRICS]
+    base = arms[0]
+    return adjust_holm(
+        [compare(rows, base, other, m) for other in arms[1:] for m in PAIRED_METRICS]
+    )
 
 
 def density_bins(rows: Sequence[Mapping[str, Any]], n_bins: int = 3) -> np.ndarray:
@@ -255,17 +350,17 @@ def density_bins(rows: Sequence[Mapping[str, Any]], n_bins: int = 3) -> np.ndarr
 
 
 def success_by_density(
-    rows: Sequence[Mapping[str, Any]], controllers: Sequence[str], n_bins: int = 3
+    rows: Sequence[Mapping[str, Any]], arms: Sequence[str], n_bins: int = 3
 ) -> list[dict[str, Any]]:
-    """Success rate per controller in each obstacle-density bin (completed runs)."""
+    """Success rate per arm in each obstacle-density bin (completed runs)."""
     edges = density_bins(rows, n_bins)
     out = []
     for k in range(edges.size - 1):
         lo, hi = float(edges[k]), float(edges[k + 1])
         last = k == edges.size - 2
         entry: dict[str, Any] = {"density_low": lo, "density_high": hi}
-        for c in controllers:
-            sel = [r for r in rows if r["controller"] == c and _ok(r)
+        for c in arms:
+            sel = [r for r in rows if arm_of(r) == c and _ok(r)
                    and r.get("obstacle_density") is not None
                    and lo <= r["obstacle_density"] and (r["obstacle_density"] < hi or last)]  # fmt: skip
             entry[f"{c}_n"] = len(sel)
@@ -273,4 +368,109 @@ def success_by_density(
                 sum(bool(r.get("success")) for r in sel) / len(sel) if sel else None
             )
         out.append(entry)
+    return out
+
+
+ABLATION_COLUMNS = (
+    "kind", "from_arm", "to_arm", "adds", "n_pairs", "from_success", "to_success",
+    "diff", "ci_low", "ci_high", "p_value", "p_holm", "share_of_gap",
+)  # fmt: skip
+
+
+def ablation(rows: Sequence[Mapping[str, Any]], arms: Sequence[Any]) -> list[dict[str, Any]]:
+    """How much of the success gap between the paper's heuristic and the mpc each factor
+    explains (:mod:`formation_opt.study.arms`: planner, radius-aware k_dmax, bounds on s,
+    the rule).
+
+    Over the units every arm of the ablation chain completed (so the steps add up to the
+    total exactly): one ``step`` row per consecutive pair of the chain, the ``total``
+    (first to last arm), and one ``alone`` row per heuristic arm adding a single factor
+    to the paper's rule. ``diff`` = success rate of ``to_arm`` − ``from_arm`` with its
+    paired BCa bootstrap 95 % CI, exact McNemar ``p_value`` (Holm-adjusted over the
+    table: ``p_holm``) and ``share_of_gap`` = diff / total diff (steps only).
+
+    Parameters
+    ----------
+    rows
+        ``runs.csv`` rows.
+    arms
+        The study's :class:`~formation_opt.study.arms.Arm` objects.
+    """
+    from formation_opt.study.arms import FACTORS, ablation_steps, single_factor_arms
+
+    steps = ablation_steps(arms)
+    if not steps:
+        return []
+    chain = [steps[0].before.name, *(s.after.name for s in steps)]
+    done: dict[tuple[str, str], set[str]] = {}
+    for r in rows:
+        if _ok(r):
+            done.setdefault(unit_of(r), set()).add(arm_of(r))
+    units = {u for u, a in done.items() if set(chain) <= a}
+    sel = [r for r in rows if unit_of(r) in units]
+    labels = {f.name: f.name for f in FACTORS}
+
+    def entry(kind: str, a: str, b: str, adds: str, data: Sequence[Mapping[str, Any]]) -> dict:
+        c = compare(data, a, b, "success")
+        return {"kind": kind, "from_arm": a, "to_arm": b, "adds": adds, "n_pairs": c["n_pairs"],
+                "from_success": c["baseline_mean"], "to_success": c["other_mean"],
+                "diff": c["mean_diff"], "ci_low": c["ci_low"], "ci_high": c["ci_high"],
+                "p_value": c["p_value"], "share_of_gap": None}  # fmt: skip
+
+    out = [entry("step", s.before.name, s.after.name, " + ".join(labels[n] for n in s.added), sel)
+           for s in steps]  # fmt: skip
+    total = entry("total", chain[0], chain[-1], "all of the above", sel)
+    if total["diff"]:
+        for e in out:
+            e["share_of_gap"] = e["diff"] / total["diff"] if e["diff"] is not None else None
+    if len(out) > 1:
+        out.append(total)
+    for arm, factor in single_factor_arms(arms):
+        if arm.name not in chain[1:2]:
+            out.append(entry("alone", chain[0], arm.name, factor, rows))
+    for e, adj in zip(out, holm([e["p_value"] for e in out]), strict=True):
+        e["p_holm"] = adj
+    return out
+
+
+def sweep_keys(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The swept keys of a study: the dotted column names of its rows."""
+    return sorted({k for r in rows for k in r if "." in k})
+
+
+def sweep_summary(
+    rows: Sequence[Mapping[str, Any]],
+    arms: Sequence[str],
+    keys: Sequence[str],
+    values: Mapping[str, Sequence[Any]] | None = None,
+) -> list[dict[str, Any]]:
+    """Per sweep point and arm: runs completed, success and collision rates, and the
+    mean and median of ``mean_formation_error`` (completed runs); ordered by the swept
+    values (in the order of ``values`` where given, else sorted), then by arm order."""
+    if not keys:
+        return []
+    values = values or {}
+
+    def order(key: str, value: Any) -> tuple[int, Any]:
+        given = list(values.get(key, ()))
+        if value in given:
+            return (0, given.index(value))
+        return (1, value) if isinstance(value, int | float) else (2, str(value))
+
+    points = sorted({tuple(r.get(k) for k in keys) for r in rows},
+                    key=lambda p: tuple(order(k, v) for k, v in zip(keys, p, strict=True)))  # fmt: skip
+    out = []
+    for point in points:
+        here = [r for r in rows if tuple(r.get(k) for k in keys) == point]
+        for arm in arms:
+            done = [r for r in here if arm_of(r) == arm and _ok(r)]
+            err = describe([r.get("mean_formation_error") for r in done])
+            n = len(done)
+            out.append({
+                **dict(zip(keys, point, strict=True)), "arm": arm, "completed": n,
+                "success_rate": sum(bool(r.get("success")) for r in done) / n if n else None,
+                "collision_rate": sum(bool(r.get("collision")) for r in done) / n if n else None,
+                "mean_formation_error_mean": err["mean"],
+                "mean_formation_error_median": err["median"],
+            })  # fmt: skip
     return out

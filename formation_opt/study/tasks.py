@@ -1,4 +1,4 @@
-"""One study task: (scenario, controller) → one ``runs.csv`` row (a flat dict).
+"""One study task: (scenario, arm, sweep point) → one ``runs.csv`` row (a flat dict).
 
 A task never raises: any exception of the run becomes a row whose ``error`` column holds
 the exception's type and message.
@@ -17,21 +17,56 @@ from formation_opt.study.scenarios import obstacle_density
 
 log = logging.getLogger(__name__)
 
-KEY_COLUMNS = ("scenario", "controller")
+KEY_COLUMNS = ("scenario", "arm", "sweep_point")
 """The stable key of a row: unique within a study, and the sort order of ``runs.csv``."""
 
 
 @dataclass(frozen=True)
 class Task:
-    """One independent unit of work of a study."""
+    """One independent unit of work of a study.
+
+    Attributes
+    ----------
+    scenario
+        The scenario to run, the arm's and the sweep point's overrides applied (its name
+        is the base scenario's).
+    controller
+        Controller name.
+    arm
+        Arm name (default: the controller's name).
+    point
+        ``(dotted key, value)`` of each swept key (empty without a sweep).
+    """
 
     scenario: Scenario
     controller: str
+    arm: str = ""
+    point: tuple[tuple[str, Any], ...] = ()
 
     @property
-    def key(self) -> tuple[str, str]:
-        """``(scenario name, controller)``."""
-        return (self.scenario.name, self.controller)
+    def arm_name(self) -> str:
+        """The arm, or the controller when no arm was given."""
+        return self.arm or self.controller
+
+    @property
+    def sweep_point(self) -> str:
+        """The sweep point as text (``key=value`` joined by spaces; empty without one)."""
+        from formation_opt.study.arms import format_override
+
+        return " ".join(format_override(k, v) for k, v in self.point)
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        """``(scenario name, arm, sweep point)``."""
+        return (self.scenario.name, self.arm_name, self.sweep_point)
+
+    def columns(self) -> dict[str, Any]:
+        """The columns that identify the task's row (known before it runs): the scenario
+        columns, ``controller``, ``arm``, ``sweep_point`` and one per swept key."""
+        row = scenario_columns(self.scenario)
+        row.update(controller=self.controller, arm=self.arm_name, sweep_point=self.sweep_point)
+        row.update(dict(self.point))
+        return row
 
 
 def scenario_columns(scenario: Scenario) -> dict[str, Any]:
@@ -66,26 +101,28 @@ def one_line(text: str, limit: int = 500) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def run_task(scenario: Scenario, controller: str) -> dict[str, Any]:
+def run_task(scenario: Scenario, controller: str, task: Task | None = None) -> dict[str, Any]:
     """Run one scenario with one controller and return its row.
 
     Parameters
     ----------
     scenario
-        The scenario (as saved in ``scenarios/<name>.toml``).
+        The scenario to run.
     controller
         Controller name.
+    task
+        The task it belongs to (its identifying columns); default: ``Task(scenario,
+        controller)``.
 
     Returns
     -------
     dict
-        Scenario columns, ``controller``, every metric (flattened), ``error`` (empty on
-        success, else ``"ExceptionType: message"``) and ``task_wall_s``.
+        The task's columns (:meth:`Task.columns`), every metric (flattened), ``error``
+        (empty on success, else ``"ExceptionType: message"``) and ``task_wall_s``.
     """
     from formation_opt.runner import run_scenario  # keep worker start-up imports lazy
 
-    row = scenario_columns(scenario)
-    row["controller"] = controller
+    row = (task or Task(scenario, controller)).columns()
     t0 = time.perf_counter()
     try:
         outcome = run_scenario(scenario, controller, out_dir=None, plots=False)
@@ -104,4 +141,4 @@ def run_task(scenario: Scenario, controller: str) -> dict[str, Any]:
 
 def run_task_obj(task: Task) -> dict[str, Any]:
     """:func:`run_task` on a :class:`Task` (the callable the engines submit)."""
-    return run_task(task.scenario, task.controller)
+    return run_task(task.scenario, task.controller, task)
