@@ -38,7 +38,7 @@ def warm_up(scenario: Scenario, controller: str) -> float:
         Wall time of the warm-up (s): numba compilation or cache loading, planning of the
         short run; 0.0 when nothing was done.
     """
-    from formation_opt.controllers import make_controller
+    from formation_opt.build import make_controller
     from formation_opt.simulator import simulate
 
     key = (controller, scenario.control.follower_law, scenario.affine.scaling)
@@ -48,7 +48,8 @@ def warm_up(scenario: Scenario, controller: str) -> float:
     period = scenario.affine.control_period or dt
     t_max = (WARMUP_STEPS + 1) * dt + 2 * period
     t0 = time.perf_counter()
-    simulate(scenario.with_overrides([f"control.t_max={t_max!r}"]), make_controller(controller))
+    short = scenario.with_overrides([f"control.t_max={t_max!r}"])
+    simulate(short, make_controller(short, controller))
     _WARM[key] = elapsed = time.perf_counter() - t0
     log.info("warm-up of %s (%s law): %.2f s", controller, key[1], elapsed)
     return elapsed

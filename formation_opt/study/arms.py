@@ -25,10 +25,11 @@ from typing import Any
 
 import tomli_w
 
+from formation_opt.controllers import CONTROLLERS
 from formation_opt.errors import ScenarioError
 from formation_opt.scenario import Scenario
 
-CONTROLLER_NAMES = ("heuristic", "mpc")
+CONTROLLER_NAMES = CONTROLLERS
 
 
 def format_override(key: str, value: Any) -> str:
