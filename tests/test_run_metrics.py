@@ -1,0 +1,130 @@
+"""Run metrics added for comparisons (control effort, jerk, time at a limit, the
+leader-independence of the formation error) and the one-line summary."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from formation_opt.metrics import (
+    control_effort,
+    jerk_rms,
+    leader_independent_error,
+    robot_limits,
+    summary_line,
+    time_saturated,
+)
+from formation_opt.runner import run_scenario
+from formation_opt.scenario import load_scenario
+
+
+def _constant_acceleration(a: float, n: int = 101, dt: float = 0.1):
+    t = np.arange(n) * dt
+    v = np.zeros((n, 2, 2))
+    v[:, 0, 0] = a * t  # robot 0 accelerates along x, robot 1 stands still
+    return t, v
+
+
+def test_control_effort_and_jerk_of_known_motions():
+    t, v = _constant_acceleration(2.0)
+    # robot 0: ∫ 4 dt over 10 s = 40; robot 1: 0; mean over robots 20
+    assert control_effort(t, v) == pytest.approx(20.0)
+    assert jerk_rms(t, v) == pytest.approx(0.0, abs=1e-9)
+    v2 = v.copy()
+    v2[50:, 0, 0] = v[50, 0, 0]  # robot 0 stops accelerating at t = 5 s: one jerk of -2/0.1
+    assert control_effort(t, v2) == pytest.approx(10.0)
+    n_terms = 2 * (len(t) - 2)
+    assert jerk_rms(t, v2) == pytest.approx(math.sqrt((2.0 / 0.1) ** 2 / n_terms))
+
+
+def test_time_saturated_counts_intervals_at_a_limit():
+    t, v = _constant_acceleration(2.0)
+    assert time_saturated(t, v) == 0.0  # no limit
+    assert time_saturated(t, v, a_max=2.0) == pytest.approx(10.0)
+    assert time_saturated(t, v, a_max=2.5) == 0.0
+    # speed 2 t reaches v_max = 10 at t = 5 s: intervals ending at t ≥ 5 s count
+    assert time_saturated(t, v, v_max=10.0) == pytest.approx(5.1)
+    assert robot_limits(SimpleNamespace()) is None
+    limited = SimpleNamespace(robots=SimpleNamespace(v_max=2.0, a_max=math.inf))
+    assert robot_limits(limited) == (2.0, math.inf)
+    assert robot_limits(SimpleNamespace(robots=SimpleNamespace(v_max=math.inf))) is None
+
+
+def test_leader_independence_of_the_formation_error():
+    paper = load_scenario("paper")
+    assert leader_independent_error(paper)
+    assert not leader_independent_error(load_scenario("paper", ["control.follower_law=delayed"]))
+
+    # any imperfection or limit a later scenario table brings makes it dependent
+    def like(**tables):
+        return SimpleNamespace(control=paper.control, **tables)
+
+    assert not leader_independent_error(like(sensing=SimpleNamespace(position_noise=0.05)))
+    assert leader_independent_error(like(sensing=SimpleNamespace(position_noise=0.0, delay=0.0)))
+    assert not leader_independent_error(like(robots=SimpleNamespace(v_max=2.0)))
+    assert not leader_independent_error(like(robots=SimpleNamespace(model="unicycle")))
+    assert not leader_independent_error(like(safety=SimpleNamespace(filter="cbf")))
+
+
+def test_the_error_trajectory_really_is_the_same_for_both_controllers():
+    """What makes 'cannot differ' true: under the exact law the formation error is the
+    same at every sample, whatever the leader controller does."""
+    sc = load_scenario("paper", ["control.t_max=30"])
+    h = run_scenario(sc, "heuristic", plots=False).result
+    m = run_scenario(sc, "mpc", plots=False).result
+    assert not np.allclose(h.positions[:, :3], m.positions[:, :3])  # the leaders differ
+    np.testing.assert_allclose(h.formation_error, m.formation_error, rtol=1e-9, atol=1e-12)
+    d = load_scenario("paper", ["control.t_max=30", "control.follower_law=delayed"])
+    hd = run_scenario(d, "heuristic", plots=False).result
+    md = run_scenario(d, "mpc", plots=False).result
+    assert np.abs(hd.formation_error - md.formation_error).max() > 1e-3
+
+
+def test_run_metrics_include_effort_jerk_and_scale_ranges():
+    m = run_scenario(load_scenario("channel", ["affine.scaling=nonuniform"]), "mpc",
+                     plots=False).metrics  # fmt: skip
+    assert m["control_effort"] > 0 and m["jerk_rms"] > 0
+    assert "time_saturated_s" not in m  # no robot limits in this scenario
+    assert m["s_par_min"] == pytest.approx(1.0) and m["s_perp_min"] < 0.7
+    line = summary_line(m)
+    assert f"s_par in [{m['s_par_min']:.3f}, {m['s_par_max']:.3f}]" in line
+    assert f"s_perp in [{m['s_perp_min']:.3f}, {m['s_perp_max']:.3f}]" in line
+
+
+def test_summary_line_says_missing_values_in_words():
+    m = run_scenario(load_scenario("paper", ["control.t_max=5"]), "heuristic",
+                     plots=False).metrics  # fmt: skip
+    assert m["time_to_goal"] is None and m["mean_formation_error"] is None
+    line = summary_line(m)
+    assert "goal NOT reached (run ended at 5.00 s)" in line
+    assert "no formation error" in line
+    assert " - " not in line and "in -" not in line and "None" not in line
+    free = summary_line({**m, "min_clearance": None})
+    assert "no obstacles" in free and "None" not in free
+    assert "s in [" in line  # uniform: one range
+
+
+WALL = """
+from formation_opt.runner import run_scenario
+from formation_opt.scenario import load_scenario
+sc = load_scenario("paper")
+print(*(run_scenario(sc, "heuristic", plots=False).metrics["wall_time_s"] for _ in range(2)))
+"""
+
+
+def test_first_run_wall_time_excludes_numba_compilation(tmp_path):
+    """In a fresh process with an empty numba cache the kernels compile on first use;
+    that must not land in the first run's wall_time_s (without the warm-up it is ≈ 15×
+    the second run's)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.run([sys.executable, "-c", WALL], capture_output=True, text=True,
+                          env=env, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    first, second = map(float, proc.stdout.split())
+    assert first < 3 * second, (first, second)
