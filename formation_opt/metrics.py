@@ -111,6 +111,16 @@ def robot_limits(scenario: Any) -> tuple[float, float] | None:
     return None if math.isinf(v_max) and math.isinf(a_max) else (v_max, a_max)
 
 
+def scale_bounds(scenario: Any, controller: str) -> tuple[float | None, float | None]:
+    """The bounds the controller keeps every scale within, by its construction: the mpc
+    and the heuristic with ``affine.heuristic_bounds`` enforce [s_min, s_max]; the
+    paper's rule s = min(1, d / k_dmax) only caps s at 1 (no lower bound: None)."""
+    affine = scenario.affine
+    if controller == "mpc" or affine.heuristic_bounds:
+        return (float(affine.s_min), float(affine.s_max))
+    return (None, 1.0)
+
+
 def leader_independent_error(scenario: Any) -> bool:
     """Whether the formation error of a run cannot depend on the leaders' motion.
 
@@ -214,6 +224,9 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "s_perp_min": float(result.s_perp.min()),
         "s_perp_max": float(result.s_perp.max()),
         "mission_heading_deg": math.degrees(heading),
+        **dict(
+            zip(("s_bound_min", "s_bound_max"), scale_bounds(sc, result.controller), strict=True)
+        ),  # fmt: skip
         "control_effort": control_effort(t, result.velocities),
         "jerk_rms": jerk_rms(t, result.velocities),
         "formation_error_leader_independent": leader_independent_error(sc),

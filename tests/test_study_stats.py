@@ -70,21 +70,45 @@ def test_describe_and_wilson():
 
 PAPER_OK = {"mean_formation_error": 0.007, "collision": False, "min_clearance": 2.5,
             "scale_min": 0.63, "scale_max": 1.0, "theta_min_deg": 0.0, "theta_max_deg": 49.4,
-            "time_to_goal": 103.0}  # fmt: skip
+            "time_to_goal": 103.0, "follower_law": "exact", "mission_heading_deg": 49.3,
+            "formation_error_leader_independent": True, "s_bound_max": 1.0}  # fmt: skip
 
 
-def test_claims_verdicts():
-    claims = evaluate_claims({"heuristic": PAPER_OK, "mpc": {"error": "ImportError: x"}})
-    by = {(c.name, c.controller): c for c in claims}
-    assert by["formation_error", "heuristic"].holds is True
-    assert by["collision_free", "heuristic"].holds is True
-    assert by["scale_range", "heuristic"].holds is True
-    assert by["rotation_range", "heuristic"].holds is False
-    assert "49.4" in by["rotation_range", "heuristic"].value
-    assert by["duration", "heuristic"].holds is False  # 103 s is not ≈ 140 s
-    assert by["duration", "heuristic"].verdict == "does not hold"
-    assert by["formation_error", "mpc"].holds is None
-    assert evaluate_claims({"heuristic": {**PAPER_OK, "time_to_goal": 138.0}})[-1].holds is True
+def test_claims_verdicts_and_reasons():
+    delayed = {**PAPER_OK, "follower_law": "delayed", "mean_formation_error": 0.06,
+               "formation_error_leader_independent": False}  # fmt: skip
+    claims = evaluate_claims({"heuristic": PAPER_OK, "mpc": {"error": "ImportError: x"}},
+                             variants={"delayed follower law": {"heuristic": delayed}})  # fmt: skip
+    by = {(c.name, c.where, c.controller): c for c in claims}
+    paper = "paper scenario"
+    err = by["formation_error", paper, "heuristic"]
+    assert err.verdict == "holds by construction" and "exact follower law" in err.reason
+    assert err.holds is True
+    retest = by["formation_error", "paper scenario, delayed follower law", "heuristic"]
+    assert retest.verdict == "does not hold" and retest.holds is False
+    assert by["collision_free", paper, "heuristic"].verdict == "holds by construction"
+    assert "layout" in by["collision_free", paper, "heuristic"].reason
+    assert by["scale_range", paper, "heuristic"].verdict == "holds by construction"
+    rot = by["rotation_range", paper, "heuristic"]
+    assert rot.verdict == "not applicable" and "49.3°" in rot.reason and "49.4" in rot.value
+    assert by["duration", paper, "heuristic"].verdict == "not applicable"
+    assert by["formation_error", paper, "mpc"].verdict == "not applicable"
+    # a controller that bounds s: by construction; a collision: does not hold
+    bounded = {**PAPER_OK, "s_bound_min": 0.6, "s_bound_max": 1.0}
+    study = evaluate_claims({}, [
+        {"scenario": "a", "arm": "mpc", "controller": "mpc", "error": "", **bounded},
+        {"scenario": "b", "arm": "mpc", "controller": "mpc", "error": "", **bounded,
+         "collision": True, "min_clearance": -0.2, "mission_heading_deg": 10.0,
+         "theta_max_deg": 30.0},
+    ])  # fmt: skip
+    s = {c.name: c for c in study}
+    assert s["scale_range"].verdict == "holds by construction"
+    assert s["collision_free"].verdict == "does not hold"
+    assert (
+        s["rotation_range"].verdict == "holds"
+        and "1 runs not counted" in s["rotation_range"].reason
+    )
+    assert s["formation_error"].verdict == "holds by construction"
 
 
 def test_claims_on_a_study():
@@ -98,9 +122,11 @@ def test_claims_on_a_study():
     study = {c.name: c for c in claims if c.where.startswith("study")}
     assert study["collision_free"].holds is False
     assert "1 of 2 runs collided" in study["collision_free"].value
-    assert "1 runs failed" in study["collision_free"].value
+    assert "1 runs failed, not counted" in study["collision_free"].value
     assert study["formation_error"].holds is True
     assert study["duration"].holds is None
     md = paper_claims_markdown({"heuristic": PAPER_OK}, rows)
     assert md.count("\n| ") == len(claims) + 1
-    assert "**does not hold**" in md and "**holds**" in md
+    assert "**does not hold**" in md and "**holds by construction**" in md
+    text = paper_claims_markdown({"heuristic": PAPER_OK}, rows)
+    assert "## The paper scenario's layout" in text and "holds by construction" in text
