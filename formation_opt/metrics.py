@@ -177,6 +177,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     deformation = 1.0 - result.s_par * result.s_perp
     goal = np.asarray(sc.mission.goal, dtype=float)
     heading = math.atan2(*(goal - np.asarray(sc.mission.start, dtype=float))[::-1])
+    bounds = scale_bounds(sc, result.controller)
     collision = min_clear < 0
     metrics: dict[str, Any] = {
         "scenario": sc.name,
@@ -224,9 +225,8 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "s_perp_min": float(result.s_perp.min()),
         "s_perp_max": float(result.s_perp.max()),
         "mission_heading_deg": math.degrees(heading),
-        **dict(
-            zip(("s_bound_min", "s_bound_max"), scale_bounds(sc, result.controller), strict=True)
-        ),  # fmt: skip
+        "s_bound_min": bounds[0],
+        "s_bound_max": bounds[1],
         "control_effort": control_effort(t, result.velocities),
         "jerk_rms": jerk_rms(t, result.velocities),
         "formation_error_leader_independent": leader_independent_error(sc),

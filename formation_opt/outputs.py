@@ -96,7 +96,8 @@ def write_json(path: Path, data: Any) -> None:
 RUN_FILES = (
     "scenario.toml", "trajectory.csv", "params.csv", "path.csv", "metrics.json",
     "fig7_path.png", "fig8a_trajectories.png", "fig8b_formation_error.png",
-    "fig8c_obstacle_distance.png", "fig9a_rotation.png", "fig9b_scale.png", "animation.gif",
+    "fig8c_obstacle_distance.png", "fig8d_robot_gap.png", "fig9a_rotation.png", "fig9b_scale.png",
+    "animation.gif",
 )  # fmt: skip
 
 

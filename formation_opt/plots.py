@@ -1,4 +1,6 @@
-"""Figures of a run, after the paper's Figs. 7, 8a–c and 9a–b, plus an animation.
+"""Figures of a run, after the paper's Figs. 7, 8a–c and 9a–b, the inter-robot gap
+(Fig. 8d, beside 8c), the comparison of several runs, and an animation. Collisions (a
+robot's clearance below 0) are marked where and when they happen.
 
 Every function takes results, draws on a new figure and saves it atomically; none calls
 ``plt.show()``. The Agg backend is used, so no display is needed.
@@ -16,12 +18,17 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle, Polygon
 
+from formation_opt.metrics import clearances, inter_robot_gaps
 from formation_opt.outputs import atomic_save
 from formation_opt.simulator import SimResult
 
 DPI = 110
 LEADER_COLOUR = "tab:blue"
 FOLLOWER_COLOUR = "tab:orange"
+COLLISION_COLOUR = "crimson"
+RUN_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown")
+CLEARANCE_AXIS_MIN_M = 4.0
+"""Clearance axes end at least this high (m), else 1 m above twice the closest approach."""
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -46,15 +53,99 @@ def _endpoints(ax: plt.Axes, result: SimResult) -> None:
     ax.plot(*m.goal, marker="o", ms=9, color="tab:green", ls="none", label="goal")
 
 
-def _map_figsize(result: SimResult, width: float = 7.0) -> tuple[float, float]:
+def _map_figsize(
+    result: SimResult, width: float = 7.0, min_height: float = 3.0
+) -> tuple[float, float]:
     """A figure size that fits the scene's aspect ratio (equal axes, little white space)."""
     pts = [result.positions.reshape(-1, 2), result.path.points]
     for ob in result.scenario.obstacles:
         pts.append(np.array(ob.center) + ob.radius * np.array([[-1, -1], [1, 1]]))
     allp = np.vstack(pts)
     span = np.ptp(allp, axis=0) + 4.0
-    height = float(np.clip(width * span[1] / span[0], 3.0, 1.1 * width)) + 0.9
+    height = float(np.clip(width * span[1] / span[0], min_height, 1.1 * width)) + 0.9
     return width, height
+
+
+def collisions(result: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The logged samples at which a robot overlaps an obstacle.
+
+    Returns
+    -------
+    samples, robots, clearance
+        Sample indices and robot indices of every (sample, robot) with clearance < 0,
+        and that clearance (m); empty arrays without a collision.
+    """
+    centres, radii = result.scenario.obstacle_arrays()
+    if not len(radii):
+        empty = np.zeros(0, dtype=int)
+        return empty, empty, np.zeros(0)
+    per_robot = clearances(result.positions, centres, radii,
+                           result.scenario.formation.robot_radius).min(axis=2)  # fmt: skip
+    k, i = np.nonzero(per_robot < 0)
+    return k, i, per_robot[k, i]
+
+
+def _mark_collisions_on_map(ax: plt.Axes, result: SimResult) -> None:
+    """Red crosses at every colliding robot position; the deepest annotated with its time,
+    robot and clearance."""
+    k, i, c = collisions(result)
+    if not k.size:
+        return
+    p = result.positions[k, i]
+    ax.plot(p[:, 0], p[:, 1], "x", color=COLLISION_COLOUR, ms=6, mew=1.6, zorder=5,
+            label=f"collision ({np.unique(k).size} samples)")  # fmt: skip
+    j = int(np.argmin(c))
+    t0, t1 = result.t[k].min(), result.t[k].max()
+    ys = result.positions[..., 1]
+    below = p[j, 1] > 0.5 * (ys.min() + ys.max())  # write into the emptier half
+    ax.annotate(
+        f"collision t = {t0:.1f}–{t1:.1f} s\ndeepest {c[j]:.2f} m (robot {i[j]}, "
+        f"t = {result.t[k[j]]:.1f} s)", p[j], xytext=(0, -48 if below else 40),
+        textcoords="offset points", ha="center", va="top" if below else "bottom",
+        fontsize=7.5, color=COLLISION_COLOUR, arrowprops={"arrowstyle": "->", "color":
+        COLLISION_COLOUR, "lw": 0.8}, bbox={"fc": "white", "ec": COLLISION_COLOUR, "lw": 0.6,
+        "alpha": 0.9},
+    )  # fmt: skip
+
+
+def draw_clearance(ax: plt.Axes, results: Sequence[SimResult], labels: Sequence[str]) -> None:
+    """Min robot–obstacle clearance over time (m) of each run on one axis, the zero line,
+    the collision intervals shaded and each run's minimum marked."""
+    ax.axhline(0.0, color="k", lw=0.9, label="contact (0 m)")
+    low = 0.0
+    mins = []
+    for n, (result, label) in enumerate(zip(results, labels, strict=True)):
+        colour = RUN_COLOURS[n % len(RUN_COLOURS)]
+        c = result.min_clearance
+        ax.plot(result.t, c, color=colour, lw=1.1, label=label)
+        finite = np.isfinite(c)
+        if not finite.any():
+            continue
+        j = int(np.nanargmin(np.where(finite, c, np.nan)))
+        low = min(low, float(c[j]))
+        mins.append(float(c[j]))
+        hit = finite & (c < 0)
+        if hit.any():
+            ax.fill_between(result.t, c, 0.0, where=hit, color=COLLISION_COLOUR, alpha=0.35,
+                            lw=0, interpolate=True)  # fmt: skip
+            ax.plot(result.t[j], c[j], "v", color=COLLISION_COLOUR, ms=7, zorder=5)
+            right = result.t[j] > 0.6 * result.t[-1]
+            who = f"{label}: " if len(results) > 1 else ""
+            ax.annotate(f"{who}collision, {c[j]:.2f} m at t = {result.t[j]:.1f} s",
+                        (result.t[j], c[j]), xytext=(-10 if right else 10, 14),
+                        textcoords="offset points", ha="right" if right else "left",
+                        fontsize=7.5, color=COLLISION_COLOUR,
+                        bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1},
+                        arrowprops={"arrowstyle": "->", "color": COLLISION_COLOUR, "lw": 0.8})  # fmt: skip
+        else:
+            ax.plot(result.t[j], c[j], "o", color=colour, ms=4, zorder=5)
+    # the interesting part is near contact: cut the axis a few metres above the closest
+    # approach (far from obstacles the clearance runs to tens of metres)
+    cap = max(CLEARANCE_AXIS_MIN_M, 2.0 * max(mins, default=0.0) + 1.0)
+    ax.set_ylim(min(-0.5, low - 0.4), cap)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(f"min clearance (m, axis cut at {cap:g})")
+    ax.grid(alpha=0.3)
 
 
 def _hull_order(points: np.ndarray) -> np.ndarray:
@@ -92,6 +183,7 @@ def plot_trajectories(result: SimResult, path: Path, snapshots: int = 9) -> Path
     _endpoints(ax, result)
     ax.plot([], [], color=LEADER_COLOUR, label="leaders")
     ax.plot([], [], color=FOLLOWER_COLOUR, label="followers")
+    _mark_collisions_on_map(ax, result)
     ax.set_title(f"{result.scenario.name} / {result.controller}: trajectories (Fig. 8a)")
     ax.legend(loc="best", fontsize=8, framealpha=0.85)
     return _save(fig, path)
@@ -116,18 +208,38 @@ def plot_formation_error(result: SimResult, path: Path) -> Path:
 
 
 def plot_obstacle_distance(result: SimResult, path: Path) -> Path:
-    """Fig. 8c: nearest robot–obstacle clearance over time."""
+    """Fig. 8c: nearest robot–obstacle clearance over time (m), contact line at 0 and
+    collisions shaded and annotated."""
     fig, ax = plt.subplots(figsize=(6.4, 3.4))
-    ax.plot(result.t, result.min_clearance, color="tab:red", label="min clearance (robot edge)")
-    ax.axhline(0.0, color="k", lw=0.8, label="contact")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("clearance (m)")
-    finite = np.isfinite(result.min_clearance)
-    if finite.any():
-        ax.set_ylim(min(-0.5, result.min_clearance[finite].min() - 0.5), None)
+    draw_clearance(ax, [result], ["min clearance (robot edge to obstacle edge)"])
     ax.set_title(f"{result.controller}: distance to the nearest obstacle (Fig. 8c)")
+    ax.legend(fontsize=8, loc="upper right")
+    return _save(fig, path)
+
+
+def plot_robot_gap(result: SimResult, path: Path) -> Path:
+    """Fig. 8d: the smallest edge-to-edge gap between any two robots over time (m), with
+    the contact line and overlaps shaded (the method does not prevent them)."""
+    gap = inter_robot_gaps(result.positions, result.scenario.formation.robot_radius)
+    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    ax.axhline(0.0, color="k", lw=0.9, label="contact (0 m)")
+    if gap.size:
+        g = gap.min(axis=1)
+        ax.plot(result.t, g, color="tab:purple", lw=1.1, label="min gap between two robots")
+        hit = g < 0
+        if hit.any():
+            ax.fill_between(result.t, g, 0.0, where=hit, color=COLLISION_COLOUR, alpha=0.35,
+                            lw=0, interpolate=True, label="robots overlap")  # fmt: skip
+            j = int(np.argmin(g))
+            ax.annotate(f"{g[j]:.2f} m at t = {result.t[j]:.1f} s", (result.t[j], g[j]),
+                        xytext=(8, -4), textcoords="offset points", fontsize=7.5,
+                        color=COLLISION_COLOUR)  # fmt: skip
+        ax.set_ylim(min(-0.5, float(g.min()) - 0.4), None)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("gap (m)")
+    ax.set_title(f"{result.controller}: closest pair of robots, edge to edge (Fig. 8d)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
     return _save(fig, path)
 
 
@@ -153,7 +265,7 @@ def centroid_obstacle_distance(result: SimResult) -> np.ndarray:
 
 def plot_scale(result: SimResult, path: Path) -> Path:
     """Fig. 9b: scale (%) with the centroid's nearest-obstacle distance and k_dmax."""
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
     ax.plot(result.t, 100 * result.s_par, color="tab:green", label="s_par (%)")
     if not np.allclose(result.s_par, result.s_perp):
         ax.plot(result.t, 100 * result.s_perp, color="tab:olive", ls="--", label="s_perp (%)")
@@ -169,7 +281,9 @@ def plot_scale(result: SimResult, path: Path) -> Path:
     ax2.set_ylabel("distance (m)")
     lines = ax.get_legend_handles_labels()
     lines2 = ax2.get_legend_handles_labels()
-    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="lower left")
+    # below the axes: inside, it would cover the curves it explains
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="upper center",
+              bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)  # fmt: skip
     ax.set_title(f"{result.controller}: scaling coefficient (Fig. 9b)")
     return _save(fig, path)
 
@@ -182,18 +296,22 @@ def write_run_figures(result: SimResult, out_dir: Path) -> list[Path]:
         plot_trajectories(result, out_dir / "fig8a_trajectories.png"),
         plot_formation_error(result, out_dir / "fig8b_formation_error.png"),
         plot_obstacle_distance(result, out_dir / "fig8c_obstacle_distance.png"),
+        plot_robot_gap(result, out_dir / "fig8d_robot_gap.png"),
         plot_rotation(result, out_dir / "fig9a_rotation.png"),
         plot_scale(result, out_dir / "fig9b_scale.png"),
     ]
 
 
 def plot_comparison(results: Sequence[SimResult], path: Path) -> Path:
-    """Side by side: trajectories, scale and clearance of several runs of one scenario."""
+    """Several runs of one scenario: trajectories side by side (collisions marked), the
+    scale of each, and every run's clearance (m) overlaid on one axis with the contact
+    line and collisions shaded."""
     n = len(results)
-    fig, axes = plt.subplots(2, n, figsize=(5.6 * n, 8.4), squeeze=False,
-                             gridspec_kw={"height_ratios": [2.2, 1]})  # fmt: skip
+    h = _map_figsize(results[0], 4.8, min_height=1.6)[1]
+    fig = plt.figure(figsize=(5.6 * n, h + 5.4), layout="constrained")
+    grid = fig.add_gridspec(3, n, height_ratios=[h, 2.2, 2.6])
     for col, result in enumerate(results):
-        ax = axes[0, col]
+        ax = fig.add_subplot(grid[0, col])
         _obstacles(ax, result)
         nl = result.scenario.n_leaders
         for i in range(result.positions.shape[1]):
@@ -202,18 +320,26 @@ def plot_comparison(results: Sequence[SimResult], path: Path) -> Path:
         for k in np.linspace(0, len(result.t) - 1, 9).astype(int):
             ax.add_patch(Polygon(_hull_order(result.positions[k]), fill=False, ec="0.3", lw=0.6))
         _endpoints(ax, result)
+        _mark_collisions_on_map(ax, result)
         ax.set_title(f"{result.controller}")
-        ax = axes[1, col]
+        if collisions(result)[0].size:
+            ax.legend(fontsize=7, loc="lower right")
+        ax = fig.add_subplot(grid[1, col])
         ax.plot(result.t, result.s_par, label="s_par")
         ax.plot(result.t, result.s_perp, ls="--", label="s_perp")
-        ax.plot(result.t, np.clip(result.min_clearance, -1, 20) / 20, color="tab:red", lw=0.8,
-                label="min clearance / 20 m")  # fmt: skip
-        ax.set_ylim(-0.1, 1.1)
+        ax.set_ylim(-0.05, 1.1)
+        ax.set_ylabel("scale")
         ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower right")
+    ax = fig.add_subplot(grid[2, :])
+    draw_clearance(ax, results, [r.controller for r in results])
+    ax.set_title("min robot–obstacle clearance, edge to edge")
+    ax.legend(fontsize=8, loc="upper right", ncol=n + 1)
     fig.suptitle(f"{results[0].scenario.name}: " + " vs ".join(r.controller for r in results))
-    return _save(fig, path)
+    atomic_save(path, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
+    plt.close(fig)
+    return path
 
 
 def write_animation(result: SimResult, path: Path, frames: int = 120, fps: int = 12) -> Path:
