@@ -18,7 +18,18 @@ def test_demo_writes_every_part_and_the_index_links_resolve(tmp_path):
         assert (out / run / "fig8a_trajectories.png").stat().st_size > 0
     assert json.loads((out / "stability" / "stability.json").read_text())["stable"] is True
     assert "Update rules compared" in (out / "stability" / "stability.md").read_text()
-    assert (out / "study" / "runs.csv").read_text().count("\n") == 1 + 2 * 2
+    from formation_opt.demo import VOLATILE_FILES, study_arms
+
+    assert (out / "study" / "runs.csv").read_text().count("\n") == 1 + 2 * len(study_arms())
+    assert "## Ablation" in (out / "study" / "summary.md").read_text()
+    ignored = (out / ".gitignore").read_text().split()
+    assert set(VOLATILE_FILES) <= set(ignored)
+    # wall-clock numbers only in the ignored files
+    for path in out.rglob("*"):
+        if path.is_file() and path.suffix in (".md", ".csv", ".json", ".toml"):
+            if path.name not in ignored:
+                text = path.read_text()
+                assert "wall_time" not in text and "solve time median" not in text, path
     index = (out / "README.md").read_text()
     for link in re.findall(r"\]\(([^)]+)\)", index):
         assert (out / link).exists(), link

@@ -166,19 +166,22 @@ def density_plot(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str],
     n_bins = 5 if n_sc >= 50 else 3 if n_sc >= 6 else 1
     bins = success_by_density(rows, controllers, n_bins)
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
-    mids = [(b["density_low"] + b["density_high"]) / 2 for b in bins]
+    mids = np.array([(b["density_low"] + b["density_high"]) / 2 for b in bins])
+    width = min((b["density_high"] - b["density_low"]) for b in bins) if bins else 0.0
+    markers = "osD^vP*X"
     for k, c in enumerate(controllers):
         ys = [np.nan if b[f"{c}_success_rate"] is None else b[f"{c}_success_rate"] for b in bins]
-        ax.plot(mids, ys, "o-", color=COLOURS[k % len(COLOURS)], label=c)
-        for x, y, b in zip(mids, ys, bins, strict=True):
-            if np.isfinite(y):
-                ax.annotate(f"n={b[f'{c}_n']}", (x, y), textcoords="offset points",
-                            xytext=(0, 6 + 10 * k), fontsize=7, ha="center")  # fmt: skip
+        shift = (k - (len(controllers) - 1) / 2) * 0.04 * width  # coincident lines stay visible
+        ax.plot(mids + shift, ys, "-", marker=markers[k % len(markers)], ms=5, alpha=0.85,
+                color=COLOURS[k % len(COLOURS)], label=c)  # fmt: skip
     for b in bins:
         ax.axvspan(b["density_low"], b["density_high"], alpha=0.05, color="grey")
-    ax.set_xlabel("obstacle density (area fraction of the mission box)")
+    counts = [{b[f"{c}_n"] for c in controllers} for b in bins]
+    ax.set_xticks(mids, [f"{m:.3f}\n(n={'/'.join(map(str, sorted(n)))})"
+                         for m, n in zip(mids, counts, strict=True)], fontsize=8)  # fmt: skip
+    ax.set_xlabel("obstacle density (area fraction of the mission box); n runs per arm")
     ax.set_ylabel("success rate")
-    ax.set_ylim(-0.05, 1.15 + 0.1 * max(0, len(controllers) - 2))
+    ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("Success by obstacle density (quantile bins)")

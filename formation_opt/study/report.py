@@ -139,7 +139,9 @@ def _ablation_section(abl: Sequence[Mapping[str, Any]]) -> str:
         f"points, with a paired BCa bootstrap 95 % CI (by scenario; {BOOTSTRAP_RESAMPLES} "
         f"resamples, seed {BOOTSTRAP_SEED}) and the exact McNemar p (Holm-adjusted over this "
         "table). The share of the gap is the step's difference / the total difference; the "
-        "order of the steps matters where factors interact.\n\n",
+        "order of the steps matters where factors interact. With few discordant scenarios "
+        "the bootstrap interval is narrower than the exact test implies (it cannot reach "
+        "beyond the differences observed): read it together with the McNemar p.\n\n",
         _md_table(
             ["step", "adds", "success before → after", "difference [95 % CI]", "p (Holm)",
              "share of the gap"],
