@@ -8,24 +8,34 @@ from typing import Any
 
 import numpy as np
 
+from formation_opt.build import obstacles_of
+from formation_opt.obstacles import min_clearance_kernel, min_robot_gap_kernel
 from formation_opt.simulator import SimResult
 
 
-def clearances(
-    positions: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float
-) -> np.ndarray:
-    """``(K, N, M)`` clearance ‖p_i − c_o‖ − R_o − robot_radius (m)."""
-    return (
-        np.linalg.norm(positions[:, :, None, :] - centres[None, None], axis=-1)
-        - radii
-        - robot_radius
-    )
+def sample_clearances(result: SimResult) -> np.ndarray:
+    """``(K,)`` min over robots and obstacles of the edge-to-edge clearance at each logged
+    sample (m): moving circles at the sample's time, polygons by their signed distance;
+    one sample at a time (memory O(N + M))."""
+    sc = result.scenario
+    obs = obstacles_of(sc)
+    out = np.full(len(result.t), math.inf)
+    if obs.is_empty:
+        return out
+    radii, pv, ps = np.ascontiguousarray(obs.radii), obs.poly_vertices, obs.poly_start
+    c0, vel = np.ascontiguousarray(obs.centres), np.ascontiguousarray(obs.velocities)
+    moving = not obs.is_static
+    radius = sc.formation.robot_radius
+    for k, t in enumerate(result.t):
+        centres = c0 + vel * t if moving else c0
+        out[k] = min_clearance_kernel(result.positions[k], centres, radii, pv, ps, radius)
+    return out
 
 
-def inter_robot_gaps(positions: np.ndarray, robot_radius: float) -> np.ndarray:
-    """``(K, P)`` gap ‖p_i − p_j‖ − 2·robot_radius over robot pairs i < j (m)."""
-    iu, ju = np.triu_indices(positions.shape[1], 1)
-    return np.linalg.norm(positions[:, iu] - positions[:, ju], axis=-1) - 2 * robot_radius
+def sample_robot_gaps(result: SimResult) -> np.ndarray:
+    """``(K,)`` min over robot pairs of the edge-to-edge gap at each logged sample (m)."""
+    radius = result.scenario.formation.robot_radius
+    return np.array([min_robot_gap_kernel(p, radius) for p in result.positions])
 
 
 def theta_rate(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -60,15 +70,6 @@ def sample_accelerations(t: np.ndarray, velocities: np.ndarray) -> tuple[np.ndar
     return dt[ok], np.diff(velocities, axis=0)[ok] / dt[ok, None, None]
 
 
-def control_effort(t: np.ndarray, velocities: np.ndarray) -> float:
-    """Control effort (m²/s³): mean over robots of ∫ ‖a_i‖² dt, with the accelerations of
-    :func:`sample_accelerations` and the integral as Σ_k ‖a_k‖² Δt_k."""
-    dt, acc = sample_accelerations(t, velocities)
-    if dt.size == 0:
-        return 0.0
-    return float(((acc**2).sum(axis=-1) * dt[:, None]).sum(axis=0).mean())
-
-
 def jerk_rms(t: np.ndarray, velocities: np.ndarray) -> float:
     """RMS jerk (m/s³): sqrt of the mean over robots and intervals of ‖j‖², with
     j = Δa / Δt between consecutive accelerations of :func:`sample_accelerations`
@@ -78,37 +79,6 @@ def jerk_rms(t: np.ndarray, velocities: np.ndarray) -> float:
         return 0.0
     jerk = np.diff(acc, axis=0) / (0.5 * (dt[1:] + dt[:-1]))[:, None, None]
     return float(np.sqrt((jerk**2).sum(axis=-1).mean()))
-
-
-def time_saturated(
-    t: np.ndarray,
-    velocities: np.ndarray,
-    v_max: float = math.inf,
-    a_max: float = math.inf,
-    rel_tol: float = 1e-6,
-) -> float:
-    """Time (s) during which at least one robot is at a limit: its speed ≥ v_max or its
-    acceleration (:func:`sample_accelerations`) ≥ a_max, within ``rel_tol``. Each sample
-    interval counts with its length; 0 when both limits are infinite."""
-    dt, acc = sample_accelerations(t, velocities)
-    if dt.size == 0 or (math.isinf(v_max) and math.isinf(a_max)):
-        return 0.0
-    keep = np.diff(t) > 0
-    speed = np.linalg.norm(velocities[1:][keep], axis=-1)
-    at_limit = np.linalg.norm(acc, axis=-1) >= a_max * (1 - rel_tol)
-    at_limit |= speed >= v_max * (1 - rel_tol)
-    return float(dt[at_limit.any(axis=1)].sum())
-
-
-def robot_limits(scenario: Any) -> tuple[float, float] | None:
-    """``(v_max, a_max)`` of the scenario's robots (m/s, m/s²), or None when the scenario
-    sets no finite limit (no ``[robots]`` table, or both limits infinite)."""
-    robots = getattr(scenario, "robots", None)
-    if robots is None:
-        return None
-    v_max = float(getattr(robots, "v_max", math.inf))
-    a_max = float(getattr(robots, "a_max", math.inf))
-    return None if math.isinf(v_max) and math.isinf(a_max) else (v_max, a_max)
 
 
 def scale_bounds(scenario: Any, controller: str) -> tuple[float | None, float | None]:
@@ -121,14 +91,17 @@ def scale_bounds(scenario: Any, controller: str) -> tuple[float | None, float | 
     return (None, 1.0)
 
 
-def leader_independent_error(scenario: Any) -> bool:
-    """Whether the formation error of a run cannot depend on the leaders' motion.
+def leader_independent_error(
+    scenario: Any, saturated_fraction: float = 0.0, filter_active_fraction: float | None = None
+) -> bool:
+    """Whether the formation error of a run cannot have depended on the leaders' motion.
 
-    True for the ``exact`` follower law with exact measurements, unbounded
-    double-integrator robots and no safety filter: the error dynamics then do not depend
-    on the leaders at all, so every leader controller gives the same error trajectory and
-    only the run's length changes its mean. Any sensing noise, delay or dropout, robot
-    limit, other robot model or safety filter (when the scenario has those tables) makes
+    True for the ``exact`` follower law with exact measurements and double-integrator
+    robots when no limit ever bound (``saturated_fraction`` 0) and no safety filter
+    changed a command (``filter_active_fraction`` 0 or no filter): the run is then the
+    ideal model's, whose error dynamics do not depend on the leaders at all, so every
+    leader controller gives the same error trajectory and only the run's length changes
+    its mean. Sensing noise, delay or dropout (when the scenario has ``[sensing]``) make
     it False.
     """
     if scenario.control.follower_law != "exact":
@@ -138,13 +111,10 @@ def leader_independent_error(scenario: Any) -> bool:
         getattr(sensing, k, 0) for k in ("position_noise", "velocity_noise", "delay", "dropout")
     ):
         return False
-    if robot_limits(scenario) is not None:
-        return False
-    robots = getattr(scenario, "robots", None)
-    if getattr(robots, "model", "double_integrator") != "double_integrator":
-        return False
-    safety = getattr(scenario, "safety", None)
-    return getattr(safety, "filter", "none") == "none"
+    if getattr(scenario, "robots", None) is not None:
+        if scenario.robots.model != "double_integrator":
+            return False
+    return saturated_fraction == 0 and not filter_active_fraction
 
 
 def compute_metrics(result: SimResult) -> dict[str, Any]:
@@ -155,20 +125,16 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     and maximised (``max_formation_error``) over samples with t ≥ ``metrics.settle_time``;
     ``path_length`` is the distance the leader centroid travelled (the APF path's own
     length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost);
-    ``control_effort``, ``jerk_rms`` and (with robot limits) ``time_saturated_s`` from the
-    logged velocities (:func:`control_effort`, :func:`jerk_rms`, :func:`time_saturated`);
-    ``mission_heading_deg`` is the heading of the straight start → goal line.
+    ``jerk_rms`` from the logged velocities (:func:`jerk_rms`); ``mission_heading_deg`` is
+    the heading of the straight start → goal line; the robots' and filter's metrics
+    (:func:`robot_metrics`); ``formation_error_leader_independent``
+    (:func:`leader_independent_error`).
     """
     sc = result.scenario
-    centres, radii = sc.obstacle_arrays()
-    radius = sc.formation.robot_radius
     nl = sc.n_leaders
     t = result.t
-    if len(radii):
-        min_clear = float(clearances(result.positions, centres, radii, radius).min())
-    else:
-        min_clear = math.inf
-    gaps = inter_robot_gaps(result.positions, radius)
+    min_clear = float(sample_clearances(result).min())
+    gaps = sample_robot_gaps(result)
     settle = t >= sc.metrics.settle_time
     err = result.formation_error
     centroid = result.positions[:, :nl].mean(axis=1)
@@ -227,15 +193,40 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "mission_heading_deg": math.degrees(heading),
         "s_bound_min": bounds[0],
         "s_bound_max": bounds[1],
-        "control_effort": control_effort(t, result.velocities),
         "jerk_rms": jerk_rms(t, result.velocities),
-        "formation_error_leader_independent": leader_independent_error(sc),
     }
-    limits = robot_limits(sc)
-    if limits is not None:
-        metrics["time_saturated_s"] = time_saturated(t, result.velocities, *limits)
+    metrics.update(robot_metrics(result))
+    metrics["formation_error_leader_independent"] = leader_independent_error(
+        sc, metrics["saturated_fraction"], metrics.get("filter_active_fraction")
+    )
     metrics.update(result.controller_stats)
     return metrics
+
+
+def robot_metrics(result: SimResult) -> dict[str, Any]:
+    """The robots' limits and the safety filter: ``max_speed`` (m/s), ``max_acceleration``
+    (m/s², applied), ``saturated_fraction`` (robot-steps whose applied acceleration
+    differs from the command), ``robot_contact`` (robots closer than 0 edge to edge at
+    any step), ``control_effort`` (∑ over robots of ∫‖a‖² dt, m²/s³), ``max_omega``
+    (rad/s, unicycles) and, with the filter, ``filter_active_fraction``,
+    ``filter_time_ms`` and ``filter_infeasible_steps``."""
+    ps = result.plant_stats
+    out: dict[str, Any] = {
+        "robot_model": result.scenario.robots.model,
+        "max_speed": ps.max_speed,
+        "max_acceleration": ps.max_acceleration,
+        "saturated_fraction": ps.saturated / ps.robot_steps if ps.robot_steps else 0.0,
+        "robot_contact": bool(result.min_robot_gap_all_steps < 0),
+        "control_effort": ps.effort,
+    }
+    if result.scenario.robots.model == "unicycle":
+        out["max_omega"] = ps.max_omega
+    fs = result.filter_stats
+    if fs is not None:
+        out["filter_active_fraction"] = fs.get("filter_active_fraction")
+        out["filter_time_ms"] = fs.get("filter_time_ms")
+        out["filter_infeasible_steps"] = fs.get("filter_infeasible_steps")
+    return out
 
 
 def exit_status(metrics: dict[str, Any]) -> int:

@@ -1,7 +1,7 @@
 """Obstacle geometry: circles (static or moving at constant velocity) and static convex
 polygons, and the distance from points to them.
 
-Every distance in the package goes through this module:
+The obstacle distances are defined here, once:
 
 - **point–circle**: signed distance ``‖p − c‖ − R`` (negative inside), nearest boundary
   point ``c + R u`` and outward unit normal ``u = (p − c)/‖p − c‖``;
@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from itertools import pairwise
 from typing import Any
 
 import numba
@@ -44,6 +45,12 @@ from scipy.spatial import cKDTree
 #: Elements of one ``(points × edges)`` or ``(points × circles)`` intermediate array in
 #: the chunked numpy paths (8 bytes each; about ten such arrays are alive at once).
 CHUNK_ELEMENTS = 1 << 16
+#: From this many obstacles on, :meth:`Obstacles.clearance` evaluates only the
+#: candidates found in KD-trees instead of every obstacle.
+TREE_MIN_OBSTACLES = 256
+#: Points per KD-tree query batch in :meth:`Obstacles.clearance` is
+#: :data:`CHUNK_ELEMENTS` divided by this.
+TREE_CHUNK_WIDTH = 16
 #: Two consecutive edges whose sine of turning angle is below this are one straight edge.
 COLLINEAR_SINE = 1e-9
 #: A point this close to a polygon's boundary (m) gets the nearest edge's normal.
@@ -56,55 +63,53 @@ AREA_TOLERANCE = 1e-12
 def circle_signed_distance(
     points: np.ndarray, centres: np.ndarray, radii: np.ndarray
 ) -> np.ndarray:
-    """Signed distance ``‖p − c‖ − R`` (m) of every point to every circle's edge.
+    """Signed distance ``‖p − c‖ − R`` (m) of points to circle edges, broadcasting.
 
     Parameters
     ----------
     points
-        ``(P, 2)`` points (m).
+        ``(..., 2)`` points (m).
     centres, radii
-        ``(M, 2)`` circle centres and ``(M,)`` radii (m).
+        ``(..., 2)`` circle centres and ``(...)`` radii (m), broadcast against the points
+        (``points[:, None]``, ``centres[None]``, ``radii[None]`` for every pair).
 
     Returns
     -------
     np.ndarray
-        ``(P, M)``; negative inside a circle.
+        The broadcast shape; negative inside a circle.
     """
-    dx = points[:, 0, None] - centres[None, :, 0]
-    dy = points[:, 1, None] - centres[None, :, 1]
-    return np.sqrt(dx * dx + dy * dy) - radii[None, :]
+    return _centre_distance(points, centres)[2] - radii
+
+
+def _centre_distance(
+    points: np.ndarray, centres: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``p − c`` components and ``‖p − c‖`` (m), broadcasting."""
+    dx = points[..., 0] - centres[..., 0]
+    dy = points[..., 1] - centres[..., 1]
+    return dx, dy, np.sqrt(dx * dx + dy * dy)
 
 
 def circle_nearest(
     points: np.ndarray, centres: np.ndarray, radii: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nearest boundary point, outward unit normal and signed distance of every point to
-    every circle.
-
-    Parameters
-    ----------
-    points
-        ``(P, 2)`` points (m).
-    centres, radii
-        ``(M, 2)`` circle centres and ``(M,)`` radii (m).
+    """Nearest boundary point, outward unit normal and signed distance of points to
+    circles, broadcasting as :func:`circle_signed_distance`.
 
     Returns
     -------
     (nearest, normal, signed)
-        ``(P, M, 2)`` boundary points (m), ``(P, M, 2)`` unit normals ``(p − c)/‖p − c‖``
-        (``(1, 0)`` for a point at the centre) and ``(P, M)`` signed distances (m).
+        Boundary points ``(..., 2)`` (m), unit normals ``(p − c)/‖p − c‖`` ``(..., 2)``
+        (``(1, 0)`` for a point at the centre) and signed distances ``(...)`` (m).
     """
-    dx = points[:, 0, None] - centres[None, :, 0]
-    dy = points[:, 1, None] - centres[None, :, 1]
-    dist = np.sqrt(dx * dx + dy * dy)
-    signed = dist - radii[None, :]
+    dx, dy, dist = _centre_distance(points, centres)
     at_centre = dist == 0.0
     safe = np.where(at_centre, 1.0, dist)
     normal = np.stack(
         [np.where(at_centre, 1.0, dx / safe), np.where(at_centre, 0.0, dy / safe)], axis=-1
     )
-    nearest = centres[None] + radii[None, :, None] * normal
-    return nearest, normal, signed
+    nearest = centres + radii[..., None] * normal
+    return nearest, normal, dist - radii
 
 
 def _next_vertex(start: np.ndarray) -> np.ndarray:
@@ -428,7 +433,17 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _clean_polygon(name: str, raw: Any) -> np.ndarray:
+def _turns(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cross and dot products of the incoming and outgoing edge at every vertex of the
+    closed polygon ``v (V, 2)``, and the product of the two edge lengths."""
+    e_out = v[(np.arange(len(v)) + 1) % len(v)] - v
+    e_in = e_out[np.arange(len(v)) - 1]
+    cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
+    dot = e_in[:, 0] * e_out[:, 0] + e_in[:, 1] * e_out[:, 1]
+    return cross, dot, np.sqrt((e_in * e_in).sum(axis=1) * (e_out * e_out).sum(axis=1))
+
+
+def clean_polygon(name: str, raw: Any) -> np.ndarray:
     """The polygon ``raw`` as a ``(V, 2)`` counter-clockwise convex array (see the module
     docstring for the rules); ValueError naming ``name`` otherwise."""
     try:
@@ -441,28 +456,21 @@ def _clean_polygon(name: str, raw: Any) -> np.ndarray:
         raise ValueError(f"{name}: vertices must be finite")
     if len(v) < 3:
         raise ValueError(f"{name}: at least 3 vertices needed, got {len(v)}")
-    keep = np.any(v != np.roll(v, 1, axis=0), axis=1)
-    if not keep.any():
-        keep[0] = True
+    keep = (v != v[np.arange(len(v)) - 1]).any(axis=1)
+    keep[0] |= not keep.any()
     v = v[keep]
     if len(v) >= 3:
-        e_in = v - np.roll(v, 1, axis=0)
-        e_out = np.roll(v, -1, axis=0) - v
-        cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
-        dot = (e_in * e_out).sum(axis=1)
-        scale = np.hypot(*e_in.T) * np.hypot(*e_out.T)
-        straight = (np.abs(cross) <= COLLINEAR_SINE * scale) & (dot > 0)
-        v = v[~straight]
-    extent = float(np.ptp(v, axis=0).max()) if len(v) else 0.0
-    area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        cross, dot, scale = _turns(v)
+        v = v[(np.abs(cross) > COLLINEAR_SINE * scale) | (dot <= 0)]
+    if len(v) >= 3:
+        nxt = v[(np.arange(len(v)) + 1) % len(v)]
+        area = 0.5 * float((v[:, 0] * nxt[:, 1] - nxt[:, 0] * v[:, 1]).sum())
+        extent = float((v.max(axis=0) - v.min(axis=0)).max())
     if len(v) < 3 or abs(area) <= AREA_TOLERANCE * extent**2:
         raise ValueError(f"{name}: degenerate (fewer than 3 distinct corners or zero area)")
     if area < 0:
         v = v[::-1].copy()
-    e_in = v - np.roll(v, 1, axis=0)
-    e_out = np.roll(v, -1, axis=0) - v
-    cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
-    dot = (e_in * e_out).sum(axis=1)
+    cross, dot, _ = _turns(v)
     turning = float(np.arctan2(cross, dot).sum())
     if (cross <= 0).any() or abs(turning - 2 * math.pi) > 1e-6:
         raise ValueError(f"{name}: not convex")
@@ -516,7 +524,7 @@ def _validated(
     """Checked constructor arguments (ValueError naming the first bad one)."""
     _check_circles(centres, radii)
     v = _check_velocities(velocities, len(radii))
-    polys = [_clean_polygon(f"polygons[{j}]", p) for j, p in enumerate(polygons)]
+    polys = [clean_polygon(f"polygons[{j}]", p) for j, p in enumerate(polygons)]
     try:
         t = float(time)
     except (TypeError, ValueError):
@@ -541,7 +549,8 @@ class Obstacles:
     Parameters
     ----------
     circles
-        ``[((x, y), r), ...]`` centres and radii (m), ``r > 0``.
+        ``[((x, y), r), ...]`` centres and radii (m), ``r > 0`` (``(x, y, r)`` rows are
+        accepted too).
     polygons
         ``[[(x, y), ...], ...]`` convex polygons (m); clockwise lists are reversed,
         repeated and straight-edge vertices dropped (module docstring).
@@ -573,9 +582,7 @@ class Obstacles:
     """
 
     __slots__ = (
-        "_circle_tree",
-        "_poly_bound",
-        "_poly_tree",
+        "_index",
         "centres",
         "poly_start",
         "poly_vertices",
@@ -587,13 +594,14 @@ class Obstacles:
 
     def __init__(
         self,
-        circles: Iterable[Any] = (),
-        polygons: Iterable[Any] = (),
+        circles: Iterable[Any] | None = (),
+        polygons: Iterable[Any] | None = (),
         circle_velocities: Any = None,
         *,
         time: float = 0.0,
     ) -> None:
-        centres, radii = _parse_circles(circles)
+        centres, radii = _parse_circles(() if circles is None else circles)
+        polygons = () if polygons is None else polygons
         self._set(*_validated(centres, radii, circle_velocities, polygons, time))
 
     @classmethod
@@ -602,7 +610,7 @@ class Obstacles:
         centres: np.ndarray,
         radii: np.ndarray,
         velocities: np.ndarray | None = None,
-        polygons: Iterable[Any] = (),
+        polygons: Iterable[Any] | None = (),
         time: float = 0.0,
     ) -> Obstacles:
         """Build from circle arrays ``(M, 2)``, ``(M,)`` (m) and optional velocities
@@ -615,7 +623,7 @@ class Obstacles:
         if len(c) != len(r):
             raise ValueError(f"radii: {len(c)} expected (one per centre), got {len(r)}")
         obj = cls.__new__(cls)
-        obj._set(*_validated(c, r, velocities, polygons, time))
+        obj._set(*_validated(c, r, velocities, () if polygons is None else polygons, time))
         return obj
 
     @classmethod
@@ -626,28 +634,32 @@ class Obstacles:
         velocities: np.ndarray,
         polygons: Sequence[np.ndarray],
         time: float,
+        packed: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Obstacles:
-        """Build from already validated parts (no checks)."""
+        """Build from already validated parts (no checks); ``packed``: the polygons'
+        ``(poly_vertices, poly_start)`` when already known."""
         obj = cls.__new__(cls)
-        obj._set(centres, radii, velocities, polygons, time)
+        obj._set(centres, radii, velocities, polygons, time, packed)
         return obj
 
-    def _set(self, centres, radii, velocities, polygons, time) -> None:
+    def _set(self, centres, radii, velocities, polygons, time, packed=None) -> None:
         put = object.__setattr__
         put(self, "centres", _readonly(np.asarray(centres, dtype=float).reshape(-1, 2)))
         put(self, "radii", _readonly(np.asarray(radii, dtype=float).ravel()))
         put(self, "velocities", _readonly(np.asarray(velocities, dtype=float).reshape(-1, 2)))
-        polys = tuple(_readonly(np.asarray(p, dtype=float)) for p in polygons)
+        if packed is None:  # pack, and make the polygons read-only views of the pack
+            polys = [np.asarray(p, dtype=float) for p in polygons]
+            start = np.zeros(len(polys) + 1, dtype=np.int64)
+            start[1:] = np.cumsum([len(p) for p in polys])
+            verts = _readonly(np.concatenate(polys) if polys else np.zeros((0, 2)))
+            polys = tuple(verts[a:b] for a, b in pairwise(start.tolist()))
+        else:  # the read-only polygons of another Obstacles
+            polys, (verts, start) = tuple(polygons), packed
         put(self, "polygons", polys)
-        start = np.zeros(len(polys) + 1, dtype=np.int64)
-        start[1:] = np.cumsum([len(p) for p in polys])
-        verts = np.concatenate(polys) if polys else np.zeros((0, 2))
         put(self, "poly_vertices", _readonly(verts))
         put(self, "poly_start", _readonly(start))
         put(self, "time", float(time))
-        put(self, "_circle_tree", None)
-        put(self, "_poly_tree", None)
-        put(self, "_poly_bound", None)
+        put(self, "_index", None)
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(f"Obstacles is immutable: cannot set {name!r}")
@@ -723,7 +735,12 @@ class Obstacles:
         centres = self.centres
         if not self.is_static:
             centres = self.centres + self.velocities * (t - self.time)
-        return Obstacles._trusted(centres, self.radii, self.velocities, self.polygons, t)
+        moved = Obstacles._trusted(
+            centres, self.radii, self.velocities, self.polygons, t,
+            (self.poly_vertices, self.poly_start),
+        )  # fmt: skip
+        object.__setattr__(moved, "_index", self._index)  # the static part is the same
+        return moved
 
     def static(self) -> Obstacles:
         """Only the static obstacles (non-moving circles and every polygon)."""
@@ -731,8 +748,9 @@ class Obstacles:
         if keep.all():
             return self
         return Obstacles._trusted(
-            self.centres[keep], self.radii[keep], self.velocities[keep], self.polygons, self.time
-        )
+            self.centres[keep], self.radii[keep], self.velocities[keep], self.polygons,
+            self.time, (self.poly_vertices, self.poly_start),
+        )  # fmt: skip
 
     def moving(self) -> Obstacles:
         """Only the moving circles."""
@@ -771,17 +789,14 @@ class Obstacles:
     def clearance(self, points: Any, robot_radius: float = 0.0) -> np.ndarray:
         """``(P,)`` min over all obstacles of the signed edge distance of every point
         ``(P, 2)`` minus ``robot_radius`` (m): negative inside (or within
-        ``robot_radius`` of) an obstacle, +inf when there is none."""
-        p = _check_points(points)
-        return clearance_kernel(
-            p, self.centres, self.radii, self.poly_vertices, self.poly_start, float(robot_radius)
-        )
+        ``robot_radius`` of) an obstacle, +inf when there is none.
 
-    def min_clearance(self, points: Any, robot_radius: float = 0.0) -> float:
-        """``min`` of :meth:`clearance` (m); +inf without obstacles or points."""
+        From :data:`TREE_MIN_OBSTACLES` obstacles on, only the obstacles that can be the
+        nearest are evaluated (KD-trees of the static circles and the polygons' bounding
+        circles; moving circles all); the result is the same minimum."""
         p = _check_points(points)
-        return float(
-            min_clearance_kernel(
+        if len(self) < TREE_MIN_OBSTACLES or len(p) == 0:
+            return clearance_kernel(
                 p,
                 self.centres,
                 self.radii,
@@ -789,7 +804,62 @@ class Obstacles:
                 self.poly_start,
                 float(robot_radius),
             )
-        )
+        out = np.empty(len(p))
+        for rows in self._rows(len(p), TREE_CHUNK_WIDTH):
+            out[rows] = self._tree_clearance(p[rows])
+        return out - float(robot_radius)
+
+    def min_clearance(self, points: Any, robot_radius: float = 0.0) -> float:
+        """``min`` of :meth:`clearance` (m); +inf without obstacles or points."""
+        p = _check_points(points)
+        if len(self) < TREE_MIN_OBSTACLES or len(p) == 0:
+            return float(
+                min_clearance_kernel(
+                    p,
+                    self.centres,
+                    self.radii,
+                    self.poly_vertices,
+                    self.poly_start,
+                    float(robot_radius),
+                )
+            )
+        return float(self.clearance(p, robot_radius).min())
+
+    def _spatial_index(self) -> _StaticIndex:
+        if self._index is None:
+            object.__setattr__(self, "_index", _StaticIndex(self))
+        return self._index
+
+    def _tree_clearance(self, p: np.ndarray) -> np.ndarray:
+        """Exact ``min`` signed edge distance of points ``(P, 2)`` over all obstacles,
+        evaluating only the candidates that can attain it."""
+        ix = self._spatial_index()
+        no_poly = (np.zeros((0, 2)), np.zeros(1, dtype=np.int64))
+        best = np.full(len(p), np.inf)
+        if len(ix.moving_ids):
+            mov = ix.moving_ids
+            best = clearance_kernel(p, self.centres[mov], self.radii[mov], *no_poly, 0.0)
+        rows = np.arange(len(p))
+        if ix.circle_tree is not None:  # upper bound from the circle with the nearest centre
+            _, j = ix.circle_tree.query(p)
+            np.minimum(best, _pair_circle_distances(p, rows, ix.static_ids[j], self), out=best)
+        if ix.poly_tree is not None:  # ... and from the polygon with the nearest bound centre
+            _, j = ix.poly_tree.query(p)
+            d = _pair_polygon_distances(p, rows, j, self.poly_vertices, self.poly_start)
+            np.minimum(best, d, out=best)
+        # a circle or polygon can only beat ``best`` if its centre (bound centre) is
+        # within best + its radius (bound radius)
+        if ix.circle_tree is not None:
+            pi, cj = _ball_pairs(ix.circle_tree, p, _reach(best, ix.circle_rmax))
+            if len(pi):
+                d = _pair_circle_distances(p, pi, ix.static_ids[cj], self)
+                np.minimum.at(best, pi, d)
+        if ix.poly_tree is not None:
+            pi, qj = _ball_pairs(ix.poly_tree, p, _reach(best, ix.poly_rmax))
+            if len(pi):
+                d = _pair_polygon_distances(p, pi, qj, self.poly_vertices, self.poly_start)
+                np.minimum.at(best, pi, d)
+        return best
 
     @staticmethod
     def _rows(n_points: int, width: int) -> Iterable[slice]:
@@ -822,31 +892,55 @@ class Obstacles:
         out = np.empty((len(p), len(self)))
         for a, b in self._circle_groups():
             for rows in self._rows(len(p), b - a):
-                out[rows, a:b] = circle_signed_distance(p[rows], self.centres[a:b], self.radii[a:b])
+                out[rows, a:b] = circle_signed_distance(
+                    p[rows, None], self.centres[None, a:b], self.radii[None, a:b]
+                )
         for j0, j1 in self._poly_groups():
             verts, start = self._packed(j0, j1)
             for rows in self._rows(len(p), len(verts)):
                 out[rows, m + j0 : m + j1] = polygon_signed_distance(p[rows], verts, start)
         return out
 
-    def nearest_points(self, points: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def nearest_points(
+        self, points: Any, index: Any = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nearest boundary point, outward unit normal and signed distance of every point
-        ``(P, 2)`` to every obstacle.
+        ``(P, 2)`` to every obstacle, or to the obstacles ``index``.
+
+        Parameters
+        ----------
+        points
+            ``(P, 2)`` points (m).
+        index
+            Optional ``(L,)`` obstacle indices (e.g. from :meth:`near`): only these
+            columns, in this order, computed by the compiled
+            :func:`nearest_points_kernel` (the per-step path of the controllers).
+            None: every obstacle, by the chunked numpy references.
 
         Returns
         -------
         (nearest, normal, signed)
             ``(P, K, 2)`` boundary points (m), ``(P, K, 2)`` outward unit normals (the
             gradient of the signed distance; for a point inside a polygon the normal of
-            its nearest edge) and ``(P, K)`` signed distances (m).
+            its nearest edge) and ``(P, K)`` signed distances (m); ``L`` columns with
+            ``index``.
         """
         p = _check_points(points)
+        if index is not None:
+            idx = np.ascontiguousarray(index, dtype=np.int64).ravel()
+            if len(idx) and (idx.min() < 0 or idx.max() >= len(self)):
+                raise ValueError(f"index: obstacle indices must lie in [0, {len(self)})")
+            return nearest_points_kernel(
+                p, self.centres, self.radii, self.poly_vertices, self.poly_start, idx
+            )
         m = self.n_circles
         n, k = len(p), len(self)
         nearest, normal, signed = np.empty((n, k, 2)), np.empty((n, k, 2)), np.empty((n, k))
         for a, b in self._circle_groups():
             for rows in self._rows(n, b - a):
-                q, u, d = circle_nearest(p[rows], self.centres[a:b], self.radii[a:b])
+                q, u, d = circle_nearest(
+                    p[rows, None], self.centres[None, a:b], self.radii[None, a:b]
+                )
                 nearest[rows, a:b], normal[rows, a:b], signed[rows, a:b] = q, u, d
         for j0, j1 in self._poly_groups():
             verts, start = self._packed(j0, j1)
@@ -863,46 +957,81 @@ class Obstacles:
     def near(self, points: Any, radius: float) -> np.ndarray:
         """Sorted ``int64`` indices (obstacle numbering of the class notes) of the
         obstacles whose edge is within ``radius`` (m, ≥ 0) of at least one point
-        ``(P, 2)`` (an obstacle containing a point is included)."""
+        ``(P, 2)`` (an obstacle containing a point is included).
+
+        Static circles and polygons are looked up in KD-trees (of the centres and of the
+        polygons' bounding circles; built once and shared with :meth:`at`), moving
+        circles are checked directly."""
         p = _check_points(points)
         radius = float(radius)
         if not radius >= 0.0:
             raise ValueError(f"radius: must be >= 0, got {radius}")
         if len(p) == 0 or self.is_empty:
             return np.zeros(0, dtype=np.int64)
-        found = []
-        if self.n_circles:
-            if self._circle_tree is None:
-                object.__setattr__(self, "_circle_tree", cKDTree(self.centres))
-            pi, cj = _ball_pairs(self._circle_tree, p, radius + float(self.radii.max()))
+        ix = self._spatial_index()
+        found = [np.zeros(0, dtype=np.int64)]
+        if len(ix.moving_ids):
+            mov = ix.moving_ids
+            hit = np.zeros(len(mov), dtype=bool)
+            for rows in self._rows(len(p), len(mov)):
+                d = circle_signed_distance(
+                    p[rows, None], self.centres[None, mov], self.radii[None, mov]
+                )
+                hit |= (d <= radius).any(axis=0)
+            found.append(mov[hit])
+        if ix.circle_tree is not None:
+            pi, cj = _ball_pairs(ix.circle_tree, p, _reach(radius, ix.circle_rmax))
             if len(pi):
-                dx = p[pi, 0] - self.centres[cj, 0]
-                dy = p[pi, 1] - self.centres[cj, 1]
-                ok = np.sqrt(dx * dx + dy * dy) - self.radii[cj] <= radius
-                found.append(np.unique(cj[ok]))
-        if self.n_polygons:
-            if self._poly_tree is None:
-                centre, bound = self._polygon_bounds()
-                object.__setattr__(self, "_poly_bound", bound)
-                object.__setattr__(self, "_poly_tree", cKDTree(centre))
-            pi, qj = _ball_pairs(self._poly_tree, p, radius + float(self._poly_bound.max()))
+                ids = ix.static_ids[cj]
+                ok = _pair_circle_distances(p, pi, ids, self) <= radius
+                found.append(ids[ok])
+        if ix.poly_tree is not None:
+            pi, qj = _ball_pairs(ix.poly_tree, p, _reach(radius, ix.poly_rmax))
             if len(pi):
                 d = _pair_polygon_distances(p, pi, qj, self.poly_vertices, self.poly_start)
-                found.append(np.unique(qj[d <= radius]) + self.n_circles)
-        if not found:
-            return np.zeros(0, dtype=np.int64)
-        return np.concatenate(found).astype(np.int64)
+                found.append(qj[d <= radius] + self.n_circles)
+        return np.unique(np.concatenate(found)).astype(np.int64)
 
-    def _polygon_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding circles of the polygons: centres ``(Q, 2)`` (box middles) and radii
-        ``(Q,)`` (m)."""
-        first = self.poly_start[:-1]
-        lo = np.minimum.reduceat(self.poly_vertices, first, axis=0)
-        hi = np.maximum.reduceat(self.poly_vertices, first, axis=0)
-        centre = 0.5 * (lo + hi)
-        owner = np.repeat(np.arange(self.n_polygons), np.diff(self.poly_start))
-        dist = np.hypot(*(self.poly_vertices - centre[owner]).T)
-        return centre, np.maximum.reduceat(dist, first) * (1 + 1e-12) + 1e-12
+
+class _StaticIndex:
+    """KD-trees of an obstacle set's static part: the static circles' centres and the
+    polygons' bounding circles (box middles); the moving circles' indices."""
+
+    def __init__(self, obs: Obstacles) -> None:
+        moving = np.any(obs.velocities != 0.0, axis=1)
+        self.moving_ids = np.flatnonzero(moving)
+        self.static_ids = np.flatnonzero(~moving)
+        self.circle_tree = None
+        self.circle_rmax = 0.0
+        if len(self.static_ids):
+            self.circle_tree = cKDTree(obs.centres[self.static_ids])
+            self.circle_rmax = float(obs.radii[self.static_ids].max())
+        self.poly_tree = None
+        self.poly_rmax = 0.0
+        if obs.n_polygons:
+            first = obs.poly_start[:-1]
+            lo = np.minimum.reduceat(obs.poly_vertices, first, axis=0)
+            hi = np.maximum.reduceat(obs.poly_vertices, first, axis=0)
+            centre = 0.5 * (lo + hi)
+            owner = np.repeat(np.arange(obs.n_polygons), np.diff(obs.poly_start))
+            dist = np.hypot(*(obs.poly_vertices - centre[owner]).T)
+            self.poly_tree = cKDTree(centre)
+            self.poly_rmax = float(dist.max())
+
+
+def _reach(distance: np.ndarray | float, rmax: float) -> np.ndarray | float:
+    """Search radius (m) around a point that holds every centre of an obstacle of radius
+    at most ``rmax`` whose edge is within ``distance``, with a rounding allowance."""
+    r = np.maximum(np.asarray(distance, dtype=float) + rmax, 0.0)
+    return r + 1e-9 * (1.0 + r)
+
+
+def _pair_circle_distances(
+    points: np.ndarray, pi: np.ndarray, cj: np.ndarray, obs: Obstacles
+) -> np.ndarray:
+    """Signed distance (m) of ``points[pi]`` to circles ``cj`` (the same formula as
+    :func:`circle_signed_distance`)."""
+    return circle_signed_distance(points[pi], obs.centres[cj], obs.radii[cj])
 
 
 def _ball_pairs(tree: cKDTree, points: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:

@@ -18,7 +18,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle, Polygon
 
-from formation_opt.metrics import clearances, inter_robot_gaps
+from formation_opt.build import obstacles_of
+from formation_opt.metrics import sample_robot_gaps
 from formation_opt.outputs import atomic_save
 from formation_opt.simulator import SimResult
 
@@ -38,9 +39,23 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
+OBSTACLE_COLOUR = "tab:red"
+
+
 def _obstacles(ax: plt.Axes, result: SimResult) -> None:
+    """Obstacles at t = 0; a moving circle also drawn faint at the run's end, with its
+    track."""
+    t_end = float(result.t[-1]) if len(result.t) else 0.0
     for ob in result.scenario.obstacles:
-        ax.add_patch(Circle(ob.center, ob.radius, color="tab:red", alpha=0.55, lw=0))
+        if not ob.is_circle:
+            ax.add_patch(Polygon(ob.polygon, closed=True, color=OBSTACLE_COLOUR, alpha=0.55,
+                                 lw=0))  # fmt: skip
+            continue
+        ax.add_patch(Circle(ob.center, ob.radius, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
+        if ob.velocity and any(ob.velocity):
+            end = np.asarray(ob.center) + t_end * np.asarray(ob.velocity)
+            ax.add_patch(Circle(end, ob.radius, color=OBSTACLE_COLOUR, alpha=0.18, lw=0))
+            ax.plot(*np.vstack([ob.center, end]).T, color=OBSTACLE_COLOUR, lw=0.7, ls=":")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -58,8 +73,11 @@ def _map_figsize(
 ) -> tuple[float, float]:
     """A figure size that fits the scene's aspect ratio (equal axes, little white space)."""
     pts = [result.positions.reshape(-1, 2), result.path.points]
-    for ob in result.scenario.obstacles:
-        pts.append(np.array(ob.center) + ob.radius * np.array([[-1, -1], [1, 1]]))
+    obs = obstacles_of(result.scenario)
+    for t in (0.0, float(result.t[-1]) if len(result.t) else 0.0):
+        lo, hi = obs.at(t).bounding_box()
+        if np.all(np.isfinite(lo)):
+            pts.append(np.vstack([lo, hi]))
     allp = np.vstack(pts)
     span = np.ptp(allp, axis=0) + 4.0
     height = float(np.clip(width * span[1] / span[0], min_height, 1.1 * width)) + 0.9
@@ -67,7 +85,8 @@ def _map_figsize(
 
 
 def collisions(result: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The logged samples at which a robot overlaps an obstacle.
+    """The logged samples at which a robot overlaps an obstacle (moving circles where they
+    are at the sample's time).
 
     Returns
     -------
@@ -75,14 +94,16 @@ def collisions(result: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         Sample indices and robot indices of every (sample, robot) with clearance < 0,
         and that clearance (m); empty arrays without a collision.
     """
-    centres, radii = result.scenario.obstacle_arrays()
-    if not len(radii):
-        empty = np.zeros(0, dtype=int)
-        return empty, empty, np.zeros(0)
-    per_robot = clearances(result.positions, centres, radii,
-                           result.scenario.formation.robot_radius).min(axis=2)  # fmt: skip
-    k, i = np.nonzero(per_robot < 0)
-    return k, i, per_robot[k, i]
+    obs = obstacles_of(result.scenario)
+    radius = result.scenario.formation.robot_radius
+    ks, rs, cs = [], [], []
+    for k in np.flatnonzero(result.min_clearance < 0):
+        per_robot = obs.at(float(result.t[k])).clearance(result.positions[k], radius)
+        for i in np.flatnonzero(per_robot < 0):
+            ks.append(k)
+            rs.append(i)
+            cs.append(per_robot[i])
+    return np.array(ks, dtype=int), np.array(rs, dtype=int), np.array(cs, dtype=float)
 
 
 def _mark_collisions_on_map(ax: plt.Axes, result: SimResult) -> None:
@@ -220,11 +241,10 @@ def plot_obstacle_distance(result: SimResult, path: Path) -> Path:
 def plot_robot_gap(result: SimResult, path: Path) -> Path:
     """Fig. 8d: the smallest edge-to-edge gap between any two robots over time (m), with
     the contact line and overlaps shaded (the method does not prevent them)."""
-    gap = inter_robot_gaps(result.positions, result.scenario.formation.robot_radius)
+    g = sample_robot_gaps(result)
     fig, ax = plt.subplots(figsize=(6.4, 3.4))
     ax.axhline(0.0, color="k", lw=0.9, label="contact (0 m)")
-    if gap.size:
-        g = gap.min(axis=1)
+    if g.size and np.isfinite(g).all():
         ax.plot(result.t, g, color="tab:purple", lw=1.1, label="min gap between two robots")
         hit = g < 0
         if hit.any():
@@ -255,12 +275,14 @@ def plot_rotation(result: SimResult, path: Path) -> Path:
 
 
 def centroid_obstacle_distance(result: SimResult) -> np.ndarray:
-    """``(K,)`` distance from the leader centroid to the nearest obstacle edge (m)."""
-    centres, radii = result.scenario.obstacle_arrays()
+    """``(K,)`` distance from the leader centroid to the nearest obstacle edge (m), the
+    obstacles where they are at each sample's time."""
+    obs = obstacles_of(result.scenario)
     centroid = result.positions[:, : result.scenario.n_leaders].mean(axis=1)
-    if not len(radii):
-        return np.full(len(result.t), np.inf)
-    return (np.linalg.norm(centroid[:, None] - centres[None], axis=-1) - radii).min(axis=1)
+    if obs.is_static:
+        return obs.clearance(centroid)
+    return np.array([obs.at(float(t)).clearance(c[None])[0]
+                     for t, c in zip(result.t, centroid, strict=True)])  # fmt: skip
 
 
 def plot_scale(result: SimResult, path: Path) -> Path:
@@ -362,9 +384,15 @@ def write_animation(result: SimResult, path: Path, frames: int = 120, fps: int =
     hull = ax.add_patch(Polygon(np.zeros((3, 2)), fill=False, ec="0.3", lw=0.8))
     label = ax.set_title("")
     idx = np.linspace(0, len(result.t) - 1, frames).astype(int)
+    movers = [(ob, ax.add_patch(Circle(ob.center, ob.radius, color=OBSTACLE_COLOUR, alpha=0.8,
+                                       lw=0)))
+              for ob in result.scenario.obstacles
+              if ob.is_circle and ob.velocity and any(ob.velocity)]  # fmt: skip
 
     def draw(k: int):
         p = pos[idx[k]]
+        for ob, patch in movers:  # moving circles where they are at this frame's time
+            patch.center = tuple(np.asarray(ob.center) + result.t[idx[k]] * np.asarray(ob.velocity))
         leaders.set_data(p[:nl, 0], p[:nl, 1])
         followers.set_data(p[nl:, 0], p[nl:, 1])
         hull.set_xy(_hull_order(p))

@@ -12,27 +12,31 @@ reached); when the controller reports itself blocked; when a robot diverges; or 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from formation_opt.apf import ApfPath
-from formation_opt.build import formation_of
+from formation_opt.build import formation_of, obstacles_of
 from formation_opt.controllers.base import Controller
 from formation_opt.dynamics import (
     LawMatrices,
     formation_error,
     make_follower_law,
-    min_clearance,
-    min_robot_gap,
-    plant_step,
 )
 from formation_opt.errors import ScenarioError
 from formation_opt.formation import Formation
+from formation_opt.obstacles import Obstacles, min_clearance_kernel, min_robot_gap_kernel
+from formation_opt.plant import Plant, PlantStats, RobotModel
+from formation_opt.safety import SafetyFilter
 from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
+
+#: Braking capacity the safety filter assumes when robots.a_max is inf (m/s²).
+DEFAULT_FILTER_A_MAX = 3.0
 
 
 @dataclass
@@ -83,6 +87,10 @@ class SimResult:
     min_clearance_all_steps: float = np.inf
     min_robot_gap_all_steps: float = np.inf
     controller_stats: dict = field(default_factory=dict)
+    plant_stats: PlantStats = field(default_factory=PlantStats)
+    filter_stats: dict | None = None
+    headings: np.ndarray | None = None
+    """``(K, N)`` unicycle headings (rad), or None for double integrators."""
 
     @property
     def time_to_goal(self) -> float | None:
@@ -105,11 +113,11 @@ def initial_positions(scenario: Scenario, graph: Formation) -> np.ndarray:
     slots = start + graph.nominal - graph.nominal[:nl].mean(axis=0)
     p = slots.copy()
     radius = scenario.formation.robot_radius
-    centres, radii = scenario.obstacle_arrays()
+    obstacles = obstacles_of(scenario)
     fs = scenario.mission.followers_start
     if not isinstance(fs, str):
         p[nl:] = np.asarray(fs, dtype=float)
-        if not _clear(p, centres, radii, radius):
+        if not _clear(p, obstacles, radius):
             raise ScenarioError(
                 "mission.followers_start", "robots overlap each other or an obstacle"
             )
@@ -118,7 +126,7 @@ def initial_positions(scenario: Scenario, graph: Formation) -> np.ndarray:
     spread = scenario.mission.followers_spread
     for _ in range(1000):
         p[nl:] = slots[nl:] + rng.uniform(-spread, spread, size=(graph.n_followers, 2))
-        if _clear(p, centres, radii, radius):
+        if _clear(p, obstacles, radius):
             return p
     raise ScenarioError(
         "mission.followers_spread",
@@ -127,10 +135,11 @@ def initial_positions(scenario: Scenario, graph: Formation) -> np.ndarray:
     )
 
 
-def _clear(p: np.ndarray, centres: np.ndarray, radii: np.ndarray, radius: float) -> bool:
-    if min_robot_gap(p, radius) < 0.1:
+def _clear(p: np.ndarray, obstacles: Obstacles, radius: float) -> bool:
+    """Robots at least 0.1 m apart and from every obstacle (at t = 0), edge to edge."""
+    if min_robot_gap_kernel(p, radius) < 0.1:
         return False
-    return len(radii) == 0 or min_clearance(p, centres, radii, radius) > 0.1
+    return obstacles.is_empty or obstacles.min_clearance(p, radius) > 0.1
 
 
 def simulate(scenario: Scenario, controller: Controller) -> SimResult:
@@ -154,7 +163,12 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     cs = scenario.control
     graph = formation_of(scenario)
     law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv))
-    centres, radii = scenario.obstacle_arrays()
+    obstacles = obstacles_of(scenario)
+    centres0 = np.ascontiguousarray(obstacles.centres)
+    radii = np.ascontiguousarray(obstacles.radii)
+    velocities = np.ascontiguousarray(obstacles.velocities)
+    poly_v, poly_s = obstacles.poly_vertices, obstacles.poly_start
+    moving = not obstacles.is_static
     path = controller.path
 
     n, nl = graph.n_robots, graph.n_leaders
@@ -164,10 +178,8 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     n_log = n_steps // every + 2
     logs = _Logs(n_log, n, nl)
 
-    p = initial_positions(scenario, graph)
-    v = np.zeros((n, 2))
-    a = np.zeros((n, 2))
-    lff, lfl = np.ascontiguousarray(graph.l_ff), np.ascontiguousarray(graph.l_fl)
+    plant = make_plant(scenario, graph, law, obstacles, initial_positions(scenario, graph))
+    p, v, a = plant.p, plant.v, plant.a
     gmap = np.ascontiguousarray(graph.target_map)
     path_end = path.points[-1]  # the goal, when the planner reached it
     tol_goal, tol_err = scenario.mission.goal_tolerance, scenario.mission.formation_tolerance
@@ -184,11 +196,13 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         t = k * h
         cmd = controller.step(t, p, v)
         err = formation_error(p, nl, gmap)
-        clear = min_clearance(p, centres, radii, robot_radius)
+        centres = centres0 + velocities * t if moving else centres0
+        discs = plant.centres
+        clear = min_clearance_kernel(discs, centres, radii, poly_v, poly_s, robot_radius)
         worst_clear = min(worst_clear, clear)
-        worst_gap = min(worst_gap, min_robot_gap(p, robot_radius))
+        worst_gap = min(worst_gap, min_robot_gap_kernel(discs, robot_radius))
         if k % every == 0:
-            logs.record(t, p, v, a[:nl], cmd, err, clear)
+            logs.record(t, discs, v, a[:nl], cmd, err, clear, plant.headings)
         status = controller.status
         if status.blocked:
             reason = status.reason
@@ -208,12 +222,12 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
             if not reason:
                 reason = f"goal not reached within control.t_max = {cs.t_max:g} s"
             break
-        plant_step(p, v, a, cmd.targets, nl, lff, lfl, law.gain, law.ff_leaders,
-                   law.ff_followers, law.impulse, cs.kp, cs.kv, cs.kj, h)  # fmt: skip
+        plant.step(t, cmd.targets)
+        p, v, a = plant.p, plant.v, plant.a
         k += 1
     loop_time = time.perf_counter() - loop0
     if k % every != 0:  # always keep the final state
-        logs.record(t, p, v, a[:nl], cmd, err, clear)
+        logs.record(t, plant.centres, v, a[:nl], cmd, err, clear, plant.headings)
     status = controller.status
     return SimResult(
         scenario=scenario,
@@ -232,7 +246,29 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         min_clearance_all_steps=float(worst_clear),
         min_robot_gap_all_steps=float(worst_gap),
         controller_stats=controller.stats(),
+        plant_stats=plant.stats,
+        filter_stats=plant.safety.stats() if plant.safety is not None else None,
     )
+
+
+def make_plant(
+    scenario: Scenario, graph: Formation, law: LawMatrices, obstacles: Obstacles,
+    positions: np.ndarray,
+) -> Plant:  # fmt: skip
+    """The robots of ``scenario`` (``[robots]``, ``[safety]``) at ``positions``."""
+    r, sf = scenario.robots, scenario.safety
+    cs = scenario.control
+    model = RobotModel(r.model, r.v_max, r.a_max, r.omega_max, r.lookahead)
+    safety = None
+    if sf.filter == "cbf":
+        # a unicycle's disc lies within `lookahead` of the point the filter acts on
+        grow = r.lookahead if r.model == "unicycle" else 0.0
+        a_max = r.a_max if math.isfinite(r.a_max) else DEFAULT_FILTER_A_MAX
+        safety = SafetyFilter(
+            scenario.formation.robot_radius + grow, a_max, r.v_max, sf.separation, sf.mode,
+            sf.range, cs.dt,
+        )  # fmt: skip
+    return Plant(graph, law, (cs.kp, cs.kv, cs.kj), cs.dt, model, safety, obstacles, positions)
 
 
 class _Logs:
@@ -248,8 +284,9 @@ class _Logs:
         self.centroid_target = np.empty((size, 2))
         self.err = np.empty(size)
         self.clear = np.empty(size)
+        self.headings: np.ndarray | None = None
 
-    def record(self, t, p, v, al, cmd, err, clear) -> None:
+    def record(self, t, p, v, al, cmd, err, clear, headings=None) -> None:
         k = self.k
         self.t[k] = t
         self.positions[k] = p
@@ -259,6 +296,10 @@ class _Logs:
         self.centroid_target[k] = cmd.centroid
         self.err[k] = err
         self.clear[k] = clear
+        if headings is not None:
+            if self.headings is None:
+                self.headings = np.empty((len(self.t), len(headings)))
+            self.headings[k] = headings
         self.k += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -275,4 +316,5 @@ class _Logs:
             "centroid_target": self.centroid_target[:k].copy(),
             "formation_error": self.err[:k].copy(),
             "min_clearance": self.clear[:k].copy(),
+            "headings": None if self.headings is None else self.headings[:k].copy(),
         }

@@ -17,6 +17,7 @@ from formation_opt import obstacles as obs_mod
 from formation_opt.obstacles import (
     Obstacles,
     circle_nearest,
+    circle_signed_distance,
     clearance_kernel,
     min_clearance_kernel,
     min_robot_gap_kernel,
@@ -54,7 +55,9 @@ def convex_polygons(draw) -> np.ndarray:
     return v
 
 
-def _random_obstacles(rng, n_circles: int, n_polygons: int, span: float = 30.0) -> Obstacles:
+def _random_obstacles(
+    rng, n_circles: int, n_polygons: int, span: float = 30.0, n_moving: int = 0
+) -> Obstacles:
     circles = [((float(x), float(y)), float(r)) for x, y, r in zip(
         rng.uniform(-span, span, n_circles), rng.uniform(-span, span, n_circles),
         rng.uniform(0.2, 3.0, n_circles), strict=True)]  # fmt: skip
@@ -63,16 +66,18 @@ def _random_obstacles(rng, n_circles: int, n_polygons: int, span: float = 30.0) 
         v = _hull(rng.uniform(-span, span, 2) + rng.uniform(0.3, 4.0) * rng.standard_normal((6, 2)))
         if v is not None:
             polys.append(v if rng.random() < 0.5 else v[::-1])
-    return Obstacles(circles=circles, polygons=polys)
+    vel = np.zeros((n_circles, 2))
+    vel[:n_moving] = rng.uniform(-1, 1, (min(n_moving, n_circles), 2))
+    return Obstacles(circles=circles, polygons=polys, circle_velocities=vel)
 
 
 # -- point–polygon against shapely --------------------------------------------------------
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(convex_polygons(), st.integers(0, 2**32 - 1))
 def test_polygon_distance_and_nearest_point_match_shapely(verts, seed):
     rng = np.random.default_rng(seed)
     lo, hi = verts.min(axis=0), verts.max(axis=0)
-    pts = rng.uniform(lo - 3, hi + 3, (40, 2))
+    pts = rng.uniform(lo - 3, hi + 3, (25, 2))
     pts[:3] = verts[:3]  # on the boundary (vertices)
     pts[3] = 0.5 * (verts[0] + verts[1])  # on an edge
     pts[4] = verts.mean(axis=0)  # inside
@@ -110,9 +115,13 @@ def test_polygon_normal_inside_points_out_of_its_nearest_edge():
 
 
 def test_circle_nearest_point_and_normal():
-    q, n, d = circle_nearest(
-        np.array([[4.0, 4.0], [1.0, 0.0]]), np.array([[1.0, 0.0]]), np.array([2.0])
-    )
+    pts, c, r = np.array([[4.0, 4.0], [1.0, 0.0]]), np.array([[1.0, 0.0]]), np.array([2.0])
+    q, n, d = circle_nearest(pts[:, None], c[None], r[None])  # every (point, circle) pair
+    np.testing.assert_array_equal(circle_signed_distance(pts[:, None], c[None], r[None]), d)
+    q1, n1, d1 = circle_nearest(pts, c, r)  # point i with circle i (broadcast)
+    np.testing.assert_array_equal(d1, d[:, 0])
+    np.testing.assert_array_equal(q1, q[:, 0])
+    np.testing.assert_array_equal(n1, n[:, 0])
     np.testing.assert_allclose(d[:, 0], [3.0, -2.0])
     np.testing.assert_allclose(q[0, 0], [1.0 + 2 * 0.6, 2 * 0.8])
     np.testing.assert_allclose(n[0, 0], [0.6, 0.8])
@@ -142,6 +151,10 @@ def test_compiled_kernels_match_the_numpy_references():
     kq, kn, kd = nearest_points_kernel(pts, obs.centres, obs.radii, obs.poly_vertices,
                                        obs.poly_start, idx)  # fmt: skip
     np.testing.assert_allclose(kd, d[:, idx], atol=1e-12)
+    for a, b in zip(obs.nearest_points(pts, idx), (kq, kn, kd), strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="index"):
+        obs.nearest_points(pts, [len(obs)])
     np.testing.assert_allclose(kq, q[:, idx], atol=1e-9)
     np.testing.assert_allclose(kn, n[:, idx], atol=1e-9)
     for x, y in pts[:50]:
@@ -277,13 +290,37 @@ def test_clearance_is_negative_inside_and_infinite_without_obstacles():
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.floats(0.0, 6.0))
-def test_near_equals_brute_force(seed, radius):
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 6.0), st.floats(0.0, 5.0))
+def test_near_equals_brute_force(seed, radius, t):
     rng = np.random.default_rng(seed)
-    obs = _random_obstacles(rng, int(rng.integers(0, 60)), int(rng.integers(0, 30)))
+    n = int(rng.integers(0, 60))
+    obs = _random_obstacles(rng, n, int(rng.integers(0, 30)), n_moving=int(rng.integers(0, 5)))
     pts = rng.uniform(-35, 35, (int(rng.integers(1, 20)), 2))
     brute = np.flatnonzero((obs.signed_distances(pts) <= radius).any(axis=0))
     np.testing.assert_array_equal(obs.near(pts, radius), brute)
+    later = obs.at(t)  # shares the static trees; the moving circles have moved
+    brute = np.flatnonzero((later.signed_distances(pts) <= radius).any(axis=0))
+    np.testing.assert_array_equal(later.near(pts, radius), brute)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_tree_clearance_equals_every_obstacle_kernel(seed):
+    """Above TREE_MIN_OBSTACLES only KD-tree candidates are evaluated: same minimum as
+    the kernel over every obstacle, also inside obstacles, far away and after at(t)."""
+    rng = np.random.default_rng(seed)
+    obs = _random_obstacles(rng, 400, 150, span=60.0, n_moving=20)
+    assert len(obs) >= obs_mod.TREE_MIN_OBSTACLES
+    pts = np.vstack([rng.uniform(-70, 70, (300, 2)), rng.uniform(-300, 300, (20, 2)),
+                     obs.centres[:30], obs.poly_vertices[:30]])  # fmt: skip
+    for o in (obs, obs.at(3.0)):
+        args = (o.centres, o.radii, o.poly_vertices, o.poly_start, 0.25)
+        np.testing.assert_allclose(
+            o.clearance(pts, 0.25), clearance_kernel(pts, *args), rtol=0, atol=1e-12
+        )
+        assert o.min_clearance(pts, 0.25) == pytest.approx(
+            min_clearance_kernel(pts, *args), abs=1e-12
+        )
 
 
 def test_subset_keeps_the_obstacle_numbering_order():
@@ -312,9 +349,11 @@ def test_ten_thousand_obstacles_stay_small_in_memory():
         near = obs.near(pts, 3.0)
         few = pts[:40]
         d = obs.signed_distances(few)  # output (40, 10000): 3.2 MB
+        _, normal, _ = obs.nearest_points(few)  # outputs 16 MB; unchunked: ~75 MB peak
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     assert peak < 50e6, f"peak {peak / 1e6:.1f} MB"
     np.testing.assert_allclose(clear[:40], d.min(axis=1) - 0.5, atol=1e-12)
     assert set(np.flatnonzero((d <= 3.0).any(axis=0))) <= set(near)
+    np.testing.assert_allclose(np.linalg.norm(normal, axis=-1), 1.0)

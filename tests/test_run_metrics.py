@@ -12,48 +12,19 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from formation_opt.metrics import (
-    control_effort,
-    jerk_rms,
-    leader_independent_error,
-    robot_limits,
-    summary_line,
-    time_saturated,
-)
+from formation_opt.metrics import jerk_rms, leader_independent_error, summary_line
 from formation_opt.runner import run_scenario
 from formation_opt.scenario import load_scenario
 
 
-def _constant_acceleration(a: float, n: int = 101, dt: float = 0.1):
-    t = np.arange(n) * dt
-    v = np.zeros((n, 2, 2))
-    v[:, 0, 0] = a * t  # robot 0 accelerates along x, robot 1 stands still
-    return t, v
-
-
-def test_control_effort_and_jerk_of_known_motions():
-    t, v = _constant_acceleration(2.0)
-    # robot 0: ∫ 4 dt over 10 s = 40; robot 1: 0; mean over robots 20
-    assert control_effort(t, v) == pytest.approx(20.0)
+def test_jerk_of_known_motions():
+    t = np.arange(101) * 0.1
+    v = np.zeros((101, 2, 2))
+    v[:, 0, 0] = 2.0 * t  # robot 0 accelerates at 2 m/s² along x, robot 1 stands still
     assert jerk_rms(t, v) == pytest.approx(0.0, abs=1e-9)
-    v2 = v.copy()
-    v2[50:, 0, 0] = v[50, 0, 0]  # robot 0 stops accelerating at t = 5 s: one jerk of -2/0.1
-    assert control_effort(t, v2) == pytest.approx(10.0)
+    v[50:, 0, 0] = v[50, 0, 0]  # robot 0 stops accelerating at t = 5 s: one jerk of -2/0.1
     n_terms = 2 * (len(t) - 2)
-    assert jerk_rms(t, v2) == pytest.approx(math.sqrt((2.0 / 0.1) ** 2 / n_terms))
-
-
-def test_time_saturated_counts_intervals_at_a_limit():
-    t, v = _constant_acceleration(2.0)
-    assert time_saturated(t, v) == 0.0  # no limit
-    assert time_saturated(t, v, a_max=2.0) == pytest.approx(10.0)
-    assert time_saturated(t, v, a_max=2.5) == 0.0
-    # speed 2 t reaches v_max = 10 at t = 5 s: intervals ending at t ≥ 5 s count
-    assert time_saturated(t, v, v_max=10.0) == pytest.approx(5.1)
-    assert robot_limits(SimpleNamespace()) is None
-    limited = SimpleNamespace(robots=SimpleNamespace(v_max=2.0, a_max=math.inf))
-    assert robot_limits(limited) == (2.0, math.inf)
-    assert robot_limits(SimpleNamespace(robots=SimpleNamespace(v_max=math.inf))) is None
+    assert jerk_rms(t, v) == pytest.approx(math.sqrt((2.0 / 0.1) ** 2 / n_terms))
 
 
 def test_leader_independence_of_the_formation_error():
@@ -67,30 +38,39 @@ def test_leader_independence_of_the_formation_error():
 
     assert not leader_independent_error(like(sensing=SimpleNamespace(position_noise=0.05)))
     assert leader_independent_error(like(sensing=SimpleNamespace(position_noise=0.0, delay=0.0)))
-    assert not leader_independent_error(like(robots=SimpleNamespace(v_max=2.0)))
+    ideal = SimpleNamespace(model="double_integrator")
+    assert leader_independent_error(like(robots=ideal))
+    assert not leader_independent_error(like(robots=ideal), saturated_fraction=0.01)
+    assert not leader_independent_error(like(robots=ideal), filter_active_fraction=0.2)
+    assert leader_independent_error(like(robots=ideal), filter_active_fraction=0.0)
     assert not leader_independent_error(like(robots=SimpleNamespace(model="unicycle")))
-    assert not leader_independent_error(like(safety=SimpleNamespace(filter="cbf")))
 
 
 def test_the_error_trajectory_really_is_the_same_for_both_controllers():
-    """What makes 'cannot differ' true: under the exact law the formation error is the
-    same at every sample, whatever the leader controller does."""
+    """What makes 'cannot differ' true: under the exact law with ideal robots the
+    formation error is the same at every sample, whatever the leader controller does;
+    with limits that bind it is not."""
     sc = load_scenario("paper", ["control.t_max=30"])
-    h = run_scenario(sc, "heuristic", plots=False).result
-    m = run_scenario(sc, "mpc", plots=False).result
+    runs = {c: run_scenario(sc, c, plots=False) for c in ("heuristic", "mpc")}
+    assert all(o.metrics["formation_error_leader_independent"] for o in runs.values())
+    h, m = runs["heuristic"].result, runs["mpc"].result
     assert not np.allclose(h.positions[:, :3], m.positions[:, :3])  # the leaders differ
     np.testing.assert_allclose(h.formation_error, m.formation_error, rtol=1e-9, atol=1e-12)
     d = load_scenario("paper", ["control.t_max=30", "control.follower_law=delayed"])
     hd = run_scenario(d, "heuristic", plots=False).result
     md = run_scenario(d, "mpc", plots=False).result
     assert np.abs(hd.formation_error - md.formation_error).max() > 1e-3
+    limited = load_scenario("paper", ["control.t_max=30", "robots.v_max=2.0", "robots.a_max=3.0"])
+    hl = run_scenario(limited, "heuristic", plots=False)
+    assert hl.metrics["saturated_fraction"] > 0  # the heuristic's initial jump saturates
+    assert not hl.metrics["formation_error_leader_independent"]
 
 
 def test_run_metrics_include_effort_jerk_and_scale_ranges():
     m = run_scenario(load_scenario("channel", ["affine.scaling=nonuniform"]), "mpc",
                      plots=False).metrics  # fmt: skip
     assert m["control_effort"] > 0 and m["jerk_rms"] > 0
-    assert "time_saturated_s" not in m  # no robot limits in this scenario
+    assert m["saturated_fraction"] == 0 and m["formation_error_leader_independent"]
     assert m["s_par_min"] == pytest.approx(1.0) and m["s_perp_min"] < 0.7
     line = summary_line(m)
     assert f"s_par in [{m['s_par_min']:.3f}, {m['s_par_max']:.3f}]" in line

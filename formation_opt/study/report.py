@@ -60,9 +60,11 @@ MD_METRICS = (
     ("path_length", "path length (m)"),
     ("mean_deformation", "mean deformation 1 − s∥s⊥"),
     ("scale_min", "min scale"),
-    ("control_effort", "control effort ∫‖a‖² dt, mean over robots (m²/s³)"),
+    ("control_effort", "control effort Σ ∫‖a‖² dt (m²/s³)"),
     ("jerk_rms", "jerk RMS (m/s³)"),
-    ("time_saturated_s", "time at a robot limit (s)"),
+    ("max_speed", "max speed (m/s)"),
+    ("max_acceleration", "max acceleration (m/s²)"),
+    ("saturated_fraction", "robot-steps at a limit (fraction)"),
     ("qp_failures", "QP failures"),
 )
 """Metric rows of ``summary.md`` (deterministic: no wall-clock numbers)."""

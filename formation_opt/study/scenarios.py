@@ -68,11 +68,21 @@ def obstacle_density(scenario: Scenario) -> float:
     """Fraction of the mission box covered by obstacles.
 
     The mission box is the axis-aligned rectangle spanning start and goal, widened on
-    every side by the APF influence range μ; the covered area is the sum of the obstacle
-    discs' areas (overlaps and parts outside the box are not subtracted).
+    every side by the APF influence range μ; the covered area is the sum of the obstacles'
+    areas (discs at t = 0, polygons by the shoelace formula; overlaps and parts outside
+    the box are not subtracted).
     """
     (sx, sy), (gx, gy) = scenario.mission.start, scenario.mission.goal
     pad = scenario.apf.influence
     box = (abs(gx - sx) + 2 * pad) * (abs(gy - sy) + 2 * pad)
-    area = sum(math.pi * o.radius**2 for o in scenario.obstacles)
+    area = sum(math.pi * o.radius**2 if o.is_circle else _polygon_area(o.polygon)
+               for o in scenario.obstacles)  # fmt: skip
     return area / box
+
+
+def _polygon_area(vertices: Sequence[Sequence[float]]) -> float:
+    """Area of a simple polygon (m²), shoelace formula."""
+    x = [v[0] for v in vertices]
+    y = [v[1] for v in vertices]
+    n = len(x)
+    return 0.5 * abs(sum(x[k] * y[(k + 1) % n] - x[(k + 1) % n] * y[k] for k in range(n)))

@@ -37,7 +37,7 @@ STAT_METRICS = (
     "min_clearance", "min_inter_robot_distance", "mean_formation_error",
     "max_formation_error", "time_to_goal", "path_length", "mean_deformation",
     "scale_min", "theta_min_deg", "theta_max_deg",
-    "control_effort", "jerk_rms", "time_saturated_s",
+    "control_effort", "jerk_rms", "saturated_fraction", "max_speed", "max_acceleration",
     "solve_time_ms_median", "solve_time_ms_p99", "solve_time_ms_max", "qp_failures",
     "wall_time_s",
 )  # fmt: skip
