@@ -50,3 +50,30 @@ def test_run_figures_include_the_robot_gap_and_the_comparison_draws(corridor, tm
     path = plot_comparison([corridor[c].result for c in ("heuristic", "mpc")],
                            tmp_path / "cmp.png")  # fmt: skip
     assert path.stat().st_size > 0
+
+
+def test_figures_draw_polygons_and_moving_circles(tmp_path):
+    from formation_opt.plots import centroid_obstacle_distance, write_animation
+    from formation_opt.study.scenarios import obstacle_density
+    from tests.conftest import make_scenario
+
+    sc = make_scenario(
+        mission={"start": [0.0, 0.0], "goal": [30.0, 0.0]},
+        obstacles=[{"polygon": [[12.0, 6.0], [18.0, 6.0], [18.0, 9.0], [12.0, 9.0]]},
+                   {"center": [20.0, -12.0], "radius": 1.0, "velocity": [0.0, 0.2]}],
+        control={"t_max": 60.0},
+    )  # fmt: skip
+    out = run_scenario(sc, "heuristic", plots=False)
+    files = write_run_figures(out.result, tmp_path)
+    assert all(p.stat().st_size > 0 for p in files)
+    write_animation(out.result, tmp_path / "a.gif", frames=5)
+    d = centroid_obstacle_distance(out.result)
+    # the moving circle is where it is at each sample: never farther than its t = 0 place
+    # explains alone, and the distance matches a direct computation at the last sample
+    t, c = out.result.t[-1], out.result.positions[-1, :3].mean(axis=0)
+    circle = np.hypot(*(c - (np.array([20.0, -12.0]) + t * np.array([0.0, 0.2])))) - 1.0
+    px = np.clip(c[0], 12.0, 18.0) - c[0]
+    py = np.clip(c[1], 6.0, 9.0) - c[1]
+    assert d[-1] == pytest.approx(min(circle, np.hypot(px, py)), abs=1e-9)
+    box = (30 + 2 * sc.apf.influence) * (0 + 2 * sc.apf.influence)
+    assert obstacle_density(sc) == pytest.approx((18.0 + np.pi) / box)
