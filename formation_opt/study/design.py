@@ -16,7 +16,7 @@ from typing import Any
 from formation_opt.errors import ScenarioError
 from formation_opt.scenario import Scenario, parse_override
 from formation_opt.study.arms import Arm, format_override
-from formation_opt.study.tasks import Task
+from formation_opt.study.tasks import Task, point_label
 
 Point = tuple[tuple[str, Any], ...]
 """One sweep point: ``(dotted key, value)`` per swept key, in the order of the sweep."""
@@ -78,11 +78,6 @@ def sweep_points(sweep: Mapping[str, Sequence[Any]]) -> list[Point]:
     without a sweep."""
     keys = list(sweep)
     return [tuple(zip(keys, combo, strict=True)) for combo in itertools.product(*sweep.values())]
-
-
-def point_label(point: Point) -> str:
-    """A point as text, ``key=value`` joined by spaces (empty without a sweep)."""
-    return " ".join(format_override(k, v) for k, v in point)
 
 
 @dataclass(frozen=True)

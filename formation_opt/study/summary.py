@@ -396,7 +396,7 @@ def ablation(rows: Sequence[Mapping[str, Any]], arms: Sequence[Any]) -> list[dic
     arms
         The study's :class:`~formation_opt.study.arms.Arm` objects.
     """
-    from formation_opt.study.arms import FACTORS, ablation_steps, single_factor_arms
+    from formation_opt.study.arms import ablation_steps, single_factor_arms
 
     steps = ablation_steps(arms)
     if not steps:
@@ -408,7 +408,6 @@ def ablation(rows: Sequence[Mapping[str, Any]], arms: Sequence[Any]) -> list[dic
             done.setdefault(unit_of(r), set()).add(arm_of(r))
     units = {u for u, a in done.items() if set(chain) <= a}
     sel = [r for r in rows if unit_of(r) in units]
-    labels = {f.name: f.name for f in FACTORS}
 
     def entry(kind: str, a: str, b: str, adds: str, data: Sequence[Mapping[str, Any]]) -> dict:
         c = compare(data, a, b, "success")
@@ -417,8 +416,7 @@ def ablation(rows: Sequence[Mapping[str, Any]], arms: Sequence[Any]) -> list[dic
                 "diff": c["mean_diff"], "ci_low": c["ci_low"], "ci_high": c["ci_high"],
                 "p_value": c["p_value"], "share_of_gap": None}  # fmt: skip
 
-    out = [entry("step", s.before.name, s.after.name, " + ".join(labels[n] for n in s.added), sel)
-           for s in steps]  # fmt: skip
+    out = [entry("step", s.before.name, s.after.name, " + ".join(s.added), sel) for s in steps]
     total = entry("total", chain[0], chain[-1], "all of the above", sel)
     if total["diff"]:
         for e in out:

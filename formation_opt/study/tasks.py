@@ -50,10 +50,8 @@ class Task:
 
     @property
     def sweep_point(self) -> str:
-        """The sweep point as text (``key=value`` joined by spaces; empty without one)."""
-        from formation_opt.study.arms import format_override
-
-        return " ".join(format_override(k, v) for k, v in self.point)
+        """The sweep point as text (:func:`point_label`)."""
+        return point_label(self.point)
 
     @property
     def key(self) -> tuple[str, str, str]:
@@ -67,6 +65,14 @@ class Task:
         row.update(controller=self.controller, arm=self.arm_name, sweep_point=self.sweep_point)
         row.update(dict(self.point))
         return row
+
+
+def point_label(point: tuple[tuple[str, Any], ...]) -> str:
+    """A sweep point as text: ``key=value`` (as ``--set`` takes it) joined by spaces;
+    empty without a sweep."""
+    from formation_opt.study.arms import format_override  # light worker start-up
+
+    return " ".join(format_override(k, v) for k, v in point)
 
 
 def scenario_columns(scenario: Scenario) -> dict[str, Any]:
