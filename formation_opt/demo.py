@@ -33,7 +33,7 @@ DEMO_RUNS = (
 #: Seed of the demo study's random scenarios.
 STUDY_SEED = 2025
 #: Arms of the demo study, reference first: the ablation chain from the paper's rule to
-#: the mpc, the bounds alone, and the CBF filter when the scenario schema has it.
+#: the mpc and the bounds alone (the CBF arms cost ~10 s a run: run them in a study).
 STUDY_ARMS = ("heuristic", "heuristic-planner", "heuristic-fair", "heuristic-fair-bounded",
               "heuristic-bounded", "mpc")  # fmt: skip
 #: Files holding wall-clock numbers (written, never committed: the demo's .gitignore).
@@ -94,13 +94,6 @@ def _timing_row(name: str, controller: str, m: dict) -> str:
         f"| {name} / {controller} | {m['wall_time_s']:.3f} | {_f(m.get('loop_steps_per_s'), '.0f')}"
         f" | {_f(solve.get('median'), '.3f')} | {_f(solve.get('p99'), '.3f')} |"
     )
-
-
-def study_arms() -> list[str]:
-    """:data:`STUDY_ARMS`, plus ``mpc-cbf`` when the scenario schema has ``[safety]``."""
-    from formation_opt.scenario import Scenario
-
-    return [*STUDY_ARMS, *(["mpc-cbf"] if "safety" in Scenario.model_fields else [])]
 
 
 def gitignore_text() -> str:
@@ -172,7 +165,7 @@ def run_demo(
     from formation_opt.study.claims import available_variants, write_paper_claims
 
     study_dir = _fresh(out / "study")
-    arms = study_arms()
+    arms = list(STUDY_ARMS)
     summary = run_study(
         random_scenarios(study_size, STUDY_SEED),
         arms,
