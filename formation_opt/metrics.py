@@ -49,6 +49,74 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+def sample_accelerations(t: np.ndarray, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Accelerations of every robot between logged samples.
+
+    Parameters
+    ----------
+    t
+        ``(K,)`` sample times (s).
+    velocities
+        ``(K, N, 2)`` velocities (m/s).
+
+    Returns
+    -------
+    dt, accel
+        ``(K-1,)`` sample intervals (s) and ``(K-1, N, 2)`` accelerations
+        a_k = (v_k − v_{k−1}) / (t_k − t_{k−1}) (m/s²), over intervals with t_k > t_{k−1}.
+    """
+    dt = np.diff(t)
+    ok = dt > 0
+    return dt[ok], np.diff(velocities, axis=0)[ok] / dt[ok, None, None]
+
+
+def jerk_rms(t: np.ndarray, velocities: np.ndarray) -> float:
+    """RMS jerk (m/s³): sqrt of the mean over robots and intervals of ‖j‖², with
+    j = Δa / Δt between consecutive accelerations of :func:`sample_accelerations`
+    (Δt the mean of the two intervals they span)."""
+    dt, acc = sample_accelerations(t, velocities)
+    if dt.size < 2:
+        return 0.0
+    jerk = np.diff(acc, axis=0) / (0.5 * (dt[1:] + dt[:-1]))[:, None, None]
+    return float(np.sqrt((jerk**2).sum(axis=-1).mean()))
+
+
+def scale_bounds(scenario: Any, controller: str) -> tuple[float | None, float | None]:
+    """The bounds the controller keeps every scale within, by its construction: the mpc
+    and the heuristic with ``affine.heuristic_bounds`` enforce [s_min, s_max]; the
+    paper's rule s = min(1, d / k_dmax) only caps s at 1 (no lower bound: None)."""
+    affine = scenario.affine
+    if controller == "mpc" or affine.heuristic_bounds:
+        return (float(affine.s_min), float(affine.s_max))
+    return (None, 1.0)
+
+
+def leader_independent_error(
+    scenario: Any, saturated_fraction: float = 0.0, filter_active_fraction: float | None = None
+) -> bool:
+    """Whether the formation error of a run cannot have depended on the leaders' motion.
+
+    True for the ``exact`` follower law with exact measurements and double-integrator
+    robots when no limit ever bound (``saturated_fraction`` 0) and no safety filter
+    changed a command (``filter_active_fraction`` 0 or no filter): the run is then the
+    ideal model's, whose error dynamics do not depend on the leaders at all, so every
+    leader controller gives the same error trajectory and only the run's length changes
+    its mean. Sensing noise, delay or dropout (when the scenario has ``[sensing]``) make
+    it False.
+    """
+    if scenario.control.follower_law != "exact":
+        return False
+    sensing = getattr(scenario, "sensing", None)
+    if sensing is not None and any(
+        getattr(sensing, k, 0) for k in ("position_noise", "velocity_noise", "delay", "dropout")
+    ):
+        return False
+    if getattr(scenario, "robots", None) is not None:
+        if scenario.robots.model != "double_integrator":
+            return False
+    return saturated_fraction == 0 and not filter_active_fraction
+
+
 def compute_metrics(result: SimResult) -> dict[str, Any]:
     """The ``metrics.json`` dictionary of a run (the README's keys first, then extras).
 
@@ -56,7 +124,11 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     formation error = mean over followers of ‖δp_f,i‖, averaged (``mean_formation_error``)
     and maximised (``max_formation_error``) over samples with t ≥ ``metrics.settle_time``;
     ``path_length`` is the distance the leader centroid travelled (the APF path's own
-    length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost).
+    length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost);
+    ``jerk_rms`` from the logged velocities (:func:`jerk_rms`); ``mission_heading_deg`` is
+    the heading of the straight start → goal line; the robots' and filter's metrics
+    (:func:`robot_metrics`); ``formation_error_leader_independent``
+    (:func:`leader_independent_error`).
     """
     sc = result.scenario
     nl = sc.n_leaders
@@ -70,6 +142,8 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     theta_deg = np.degrees(np.unwrap(result.theta))
     deformation = 1.0 - result.s_par * result.s_perp
     goal = np.asarray(sc.mission.goal, dtype=float)
+    heading = math.atan2(*(goal - np.asarray(sc.mission.start, dtype=float))[::-1])
+    bounds = scale_bounds(sc, result.controller)
     collision = min_clear < 0
     metrics: dict[str, Any] = {
         "scenario": sc.name,
@@ -112,8 +186,19 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "mean_deformation": float(deformation.mean()),
         "max_deformation": float(deformation.max()),
         "k_dmax": sc.k_dmax,
+        "s_par_min": float(result.s_par.min()),
+        "s_par_max": float(result.s_par.max()),
+        "s_perp_min": float(result.s_perp.min()),
+        "s_perp_max": float(result.s_perp.max()),
+        "mission_heading_deg": math.degrees(heading),
+        "s_bound_min": bounds[0],
+        "s_bound_max": bounds[1],
+        "jerk_rms": jerk_rms(t, result.velocities),
     }
     metrics.update(robot_metrics(result))
+    metrics["formation_error_leader_independent"] = leader_independent_error(
+        sc, metrics["saturated_fraction"], metrics.get("filter_active_fraction")
+    )
     metrics.update(result.controller_stats)
     return metrics
 
@@ -154,18 +239,39 @@ def exit_status(metrics: dict[str, Any]) -> int:
     return 0 if ok else 1
 
 
+def _range_text(lo: Any, hi: Any) -> str:
+    return "–" if lo is None or hi is None else f"[{lo:.3f}, {hi:.3f}]"
+
+
 def summary_line(m: dict[str, Any]) -> str:
-    """One line a person reads: OK/FAILED, goal, collision, error, clearance, scale."""
+    """One line a person reads: OK/FAILED, goal, collision, error, clearance, scale.
+
+    Missing values are said in words (goal not reached: the time the run ended; no
+    formation error when the run ended before ``settle_time``; no clearance without
+    obstacles); non-uniform runs give the ranges of both scales."""
     status = "OK" if exit_status(m) == 0 else "FAILED"
-    ttg = f"{m['time_to_goal']:.2f} s" if m["time_to_goal"] is not None else "-"
-    err = m["mean_formation_error"]
-    clear = m["min_clearance"]
+    if m["reached_goal"] and m.get("time_to_goal") is not None:
+        goal = f"goal reached in {m['time_to_goal']:.2f} s"
+    else:
+        t_end = m.get("t_end")
+        goal = "goal NOT reached" + ("" if t_end is None else f" (run ended at {t_end:.2f} s)")
+    err = m.get("mean_formation_error")
+    err_text = (
+        f"mean formation error {err:.4f} m"
+        if err is not None
+        else "no formation error (the run ended before metrics.settle_time)"
+    )
+    clear = m.get("min_clearance")
+    clear_text = f"min clearance {clear:.3f} m" if clear is not None else "no obstacles"
+    par = (m.get("s_par_min"), m.get("s_par_max"))
+    perp = (m.get("s_perp_min"), m.get("s_perp_max"))
+    if None not in par and None not in perp and par != perp:
+        scale = f"s_par in {_range_text(*par)}, s_perp in {_range_text(*perp)}"
+    else:
+        scale = f"s in {_range_text(m.get('scale_min'), m.get('scale_max'))}"
     return (
-        f"{status}  {m['scenario']}/{m['controller']}: goal {'reached' if m['reached_goal'] else 'NOT reached'}"
-        f" in {ttg}, collision {m['collision'] or m.get('collision_all_steps', False)}, "
+        f"{status}  {m['scenario']}/{m['controller']}: {goal}, "
+        f"collision {m['collision'] or m.get('collision_all_steps', False)}, "
         f"blocked {m['blocked']}, robots overlap {m.get('robot_overlap', False)}, "
-        f"mean formation error {err if err is None else f'{err:.4f}'} m, "
-        f"min clearance {clear if clear is None else f'{clear:.3f}'} m, "
-        f"s in [{m['scale_min']:.3f}, {m['scale_max']:.3f}]"
-        + (f"  ({m['reason']})" if m["reason"] else "")
+        f"{err_text}, {clear_text}, {scale}" + (f"  ({m['reason']})" if m.get("reason") else "")
     )
