@@ -153,9 +153,11 @@ BUILTIN_ARMS: dict[str, Arm] = {
              affine__heuristic_radius_aware=True),
         _arm("heuristic-bounded", "heuristic", "paper's rule with s clipped to [s_min, s_max]",
              affine__heuristic_bounds=True),
-        _arm("mpc-cbf", "mpc", "mpc with the CBF safety filter", safety__filter="cbf"),
-        _arm("heuristic-cbf", "heuristic", "paper's rule with the CBF safety filter",
-             safety__filter="cbf"),
+        _arm("mpc-cbf", "mpc", "mpc with the CBF safety filter on robots limited to 1.5 m/s "
+             "and 1.5 m/s²", safety__filter="cbf", robots__v_max=1.5, robots__a_max=1.5),
+        _arm("heuristic-cbf", "heuristic", "paper's rule with the CBF safety filter on robots "
+             "limited to 1.5 m/s and 1.5 m/s²", safety__filter="cbf", robots__v_max=1.5,
+             robots__a_max=1.5),
     )
 }  # fmt: skip
 """Built-in arms, usable by name in ``--controllers``."""
