@@ -106,6 +106,10 @@ def stability(
 def study(
     random: Annotated[int, typer.Option("--random", help="Number of random scenarios.")] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the random scenario set.")] = 0,
+    field: Annotated[
+        str,
+        typer.Option("--field", help="Random fields: static, moving, polygons or mixed."),
+    ] = "static",
     scenarios: Annotated[
         list[str] | None,
         typer.Option("--scenarios", help="Scenario files or built-in names (FILE ...)."),
@@ -154,7 +158,7 @@ def study(
         raise ScenarioError("--workers", "must be at least 1")
     if random < 0:
         raise ScenarioError("--random", "must be at least 0")
-    scs = collect_scenarios(random, seed, scenarios or [], sets or [])
+    scs = collect_scenarios(random, seed, scenarios or [], sets or [], field)
     design_study(scs[:1], arms, sweep)  # bad arm or sweep overrides: refused before any output
     if out is not None and out.is_dir() and any(out.iterdir()) and not (force or resume):
         raise ScenarioError(

@@ -3,6 +3,12 @@
 One scenario per seed: obstacles are drawn uniformly in a square arena, kept apart from
 each other and away from the start and goal, so every random choice derives from the
 seed (:class:`numpy.random.Generator` on :class:`numpy.random.SeedSequence`).
+
+Kinds of field (:data:`FIELDS`): ``"static"`` circles; ``"moving"``: every other circle
+moves at 0.3–1 m/s across the start–goal line; ``"polygons"``: every obstacle is a convex
+polygon of 4–7 corners inscribed in its circle (so the gaps between obstacles only grow);
+``"mixed"``: a third of each. The extra draws of the non-static kinds come from a
+separate stream, so a static field is the same whatever kind is asked for.
 """
 
 from __future__ import annotations
@@ -14,6 +20,9 @@ import numpy as np
 
 from formation_opt.formations import FormationSpec, paper_formation
 from formation_opt.scenario import Scenario, scenario_from_dict
+
+#: Kinds of random field.
+FIELDS = ("static", "moving", "polygons", "mixed")
 
 
 @dataclass(frozen=True)
@@ -43,6 +52,12 @@ class FieldParams:
     endpoint_clearance: float = 15.0
     start: tuple[float, float] | None = None
     goal: tuple[float, float] | None = None
+    field: str = "static"
+    """One of :data:`FIELDS` (module docstring)."""
+
+    def __post_init__(self) -> None:
+        if self.field not in FIELDS:
+            raise ValueError(f"--field: must be one of {', '.join(FIELDS)}, got {self.field!r}")
 
 
 def random_scenario(
@@ -90,6 +105,7 @@ def random_scenario(
         obstacles.append(
             {"center": [round(float(c[0]), 3), round(float(c[1]), 3)], "radius": round(r, 3)}
         )
+    obstacles = _vary(obstacles, params.field, start, goal, seed)
     data = {
         "name": name or f"random-{seed}",
         "description": f"random field, seed {seed}, {len(obstacles)} obstacles",
@@ -107,6 +123,37 @@ def random_scenario(
         else:
             data[table] = values
     return scenario_from_dict(data, source=data["name"])
+
+
+def _vary(
+    circles: list[dict], field: str, start: np.ndarray, goal: np.ndarray, seed: int
+) -> list[dict]:
+    """The field's kind applied to the drawn circles (module docstring)."""
+    if field == "static":
+        return circles
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
+    across = goal - start
+    across = np.array([-across[1], across[0]]) / max(float(np.linalg.norm(across)), 1e-9)
+    out = []
+    for k, ob in enumerate(circles):
+        role = k % 3 if field == "mixed" else (k % 2 if field == "moving" else 2)
+        if role == 1 and field in ("moving", "mixed"):
+            speed = float(rng.uniform(0.3, 1.0))
+            side = 1.0 if rng.random() < 0.5 else -1.0
+            ang = float(rng.uniform(-0.5, 0.5))
+            c, s = math.cos(ang), math.sin(ang)
+            d = side * np.array([c * across[0] - s * across[1], s * across[0] + c * across[1]])
+            out.append({**ob, "velocity": [round(float(x), 3) for x in speed * d]})
+        elif role == 2 and field in ("polygons", "mixed"):
+            n = int(rng.integers(4, 8))
+            ang = np.sort(2 * np.pi * (np.arange(n) + rng.uniform(-0.3, 0.3, n)) / n)
+            ang += rng.uniform(0, 2 * np.pi)
+            c = np.asarray(ob["center"])
+            pts = c + ob["radius"] * np.column_stack([np.cos(ang), np.sin(ang)])
+            out.append({"polygon": pts.round(3).tolist()})
+        else:
+            out.append(ob)
+    return out
 
 
 def random_scenarios(

@@ -7,12 +7,16 @@ from collections import Counter
 from collections.abc import Sequence
 
 from formation_opt.errors import ScenarioError
-from formation_opt.random_field import random_scenarios
+from formation_opt.random_field import FieldParams, random_scenarios
 from formation_opt.scenario import Scenario, load_scenario
 
 
 def collect_scenarios(
-    random: int, seed: int, files: Sequence[str], overrides: Sequence[str] = ()
+    random: int,
+    seed: int,
+    files: Sequence[str],
+    overrides: Sequence[str] = (),
+    field: str = "static",
 ) -> list[Scenario]:
     """The scenarios of a study, in a stable order.
 
@@ -27,6 +31,8 @@ def collect_scenarios(
         Scenario files or built-in names, loaded in the order given (after the random ones).
     overrides
         ``KEY=VALUE`` overrides applied to every scenario.
+    field
+        Kind of random field (:data:`formation_opt.random_field.FIELDS`).
 
     Returns
     -------
@@ -40,10 +46,14 @@ def collect_scenarios(
         error of an unreadable or invalid scenario.
     """
     overrides = list(overrides)
+    try:
+        params = FieldParams(field=field)
+    except ValueError as exc:
+        raise ScenarioError("--field", str(exc).split(": ", 1)[1]) from None
     scs: list[Scenario] = []
     if random > 0:
         scs += [sc.with_overrides(overrides) if overrides else sc
-                for sc in random_scenarios(random, seed)]  # fmt: skip
+                for sc in random_scenarios(random, seed, params)]  # fmt: skip
     scs += [load_scenario(f, overrides) for f in files]
     if not scs:
         raise ScenarioError("--scenarios", "no scenarios: give --random N and/or --scenarios FILE")
