@@ -94,7 +94,8 @@ def write_json(path: Path, data: Any) -> None:
 
 #: Files a run may write; ``--force`` removes them first, so no stale file survives.
 RUN_FILES = (
-    "scenario.toml", "trajectory.csv", "params.csv", "path.csv", "metrics.json",
+    "scenario.toml", "trajectory.csv", "params.csv", "path.csv", "obstacles.csv",
+    "metrics.json",
     "fig7_path.png", "fig8a_trajectories.png", "fig8b_formation_error.png",
     "fig8c_obstacle_distance.png", "fig8d_robot_gap.png", "fig9a_rotation.png", "fig9b_scale.png",
     "animation.gif",
@@ -203,8 +204,28 @@ def write_path_csv(path: Path, result: SimResult) -> None:
         fh.writelines(f"{x:.10g},{y:.10g}\n" for x, y in result.path.points)
 
 
+def write_obstacles_csv(path: Path, result: SimResult) -> None:
+    """``t,obstacle,kind,x,y,radius``, one row per obstacle (index in the scenario's
+    ``[[obstacles]]`` list) per logged sample: a circle's centre at that time and its
+    radius; a polygon's first vertex and an empty radius (its vertices are in
+    ``scenario.toml``)."""
+    obstacles = result.scenario.obstacles
+    with atomic_open(path) as fh:
+        fh.write("t,obstacle,kind,x,y,radius\n")
+        for t in result.t:
+            for k, ob in enumerate(obstacles):
+                if ob.is_circle:
+                    vx, vy = ob.velocity or (0.0, 0.0)
+                    x, y = ob.center[0] + vx * t, ob.center[1] + vy * t
+                    fh.write(f"{t:.15g},{k},circle,{x:.10g},{y:.10g},{ob.radius:.10g}\n")
+                else:
+                    x, y = ob.polygon[0]
+                    fh.write(f"{t:.15g},{k},polygon,{x:.10g},{y:.10g},\n")
+
+
 def write_run(out_dir: Path, result: SimResult, metrics: dict[str, Any]) -> list[Path]:
-    """Write ``scenario.toml``, the three CSVs and ``metrics.json`` (last, so a folder
+    """Write ``scenario.toml``, the CSVs (``obstacles.csv`` when there are obstacles) and
+    ``metrics.json`` (last, so a folder
     with a ``metrics.json`` is a complete run). Returns the paths written."""
     out_dir = Path(out_dir)
     files = {
@@ -212,8 +233,10 @@ def write_run(out_dir: Path, result: SimResult, metrics: dict[str, Any]) -> list
         "trajectory.csv": lambda p: write_trajectory_csv(p, result),
         "params.csv": lambda p: write_params_csv(p, result),
         "path.csv": lambda p: write_path_csv(p, result),
-        "metrics.json": lambda p: write_json(p, metrics),
     }
+    if result.scenario.obstacles:
+        files["obstacles.csv"] = lambda p: write_obstacles_csv(p, result)
+    files["metrics.json"] = lambda p: write_json(p, metrics)
     written = []
     for name, write in files.items():
         write(out_dir / name)
