@@ -265,6 +265,26 @@ class AffineSettings(_Section):
         return self
 
 
+#: ``sensing.delay`` must be an integer number of ``control.dt`` steps to within this (s).
+DELAY_STEP_TOL = 1e-9
+
+
+class SensingSettings(_Section):
+    """``[sensing]``: imperfect measurements of what controllers and followers see (the
+    recorded trajectory is always the truth)."""
+
+    position_noise: NonNegativeFloat = 0.0
+    """Standard deviation of Gaussian noise on every measured position (m)."""
+    velocity_noise: NonNegativeFloat = 0.0
+    """Standard deviation of Gaussian noise on every measured velocity (m/s)."""
+    delay: NonNegativeFloat = 0.0
+    """Age of the neighbours' states a follower uses (s): a whole number of
+    ``control.dt`` steps (its own state is always current)."""
+    dropout: Annotated[FiniteFloat, Field(ge=0, lt=1)] = 0.0
+    """Probability that a neighbour's message is lost in a step (the last received
+    value is held), in [0, 1)."""
+
+
 class MetricsSettings(_Section):
     """``[metrics]``."""
 
@@ -286,6 +306,7 @@ class Scenario(_Section):
     control: ControlSettings = Field(default_factory=ControlSettings)
     affine: AffineSettings = Field(default_factory=AffineSettings)
     metrics: MetricsSettings = Field(default_factory=MetricsSettings)
+    sensing: SensingSettings = Field(default_factory=SensingSettings)
 
     @field_validator("name")
     @classmethod
@@ -306,6 +327,12 @@ class Scenario(_Section):
             raise ValueError(
                 f"control.d_gains lists {len(self.control.d_gains)} gains but there are "
                 f"{n_f} followers"
+            )
+        delay, dt = self.sensing.delay, self.control.dt
+        if abs(delay - round(delay / dt) * dt) > DELAY_STEP_TOL:
+            raise ValueError(
+                f"sensing.delay = {delay:g} s must be a whole number of control.dt = {dt:g} s "
+                f"steps (to within {DELAY_STEP_TOL:g} s), e.g. {round(delay / dt) * dt:g} s"
             )
         steps = self.control.t_max / self.control.dt
         if steps > MAX_STEPS:
@@ -344,6 +371,11 @@ class Scenario(_Section):
     def n_leaders(self) -> int:
         """Number of leaders N_l."""
         return self.formation.leaders
+
+    @property
+    def delay_steps(self) -> int:
+        """``sensing.delay`` in simulator steps of ``control.dt``."""
+        return round(self.sensing.delay / self.control.dt)
 
     @property
     def k_dmax(self) -> float:
