@@ -37,6 +37,34 @@ law's velocity-jump feedforward (else 0),
 
 (states ``δp, δv`` and, for ``delayed``, ``a⁻ = a[k−1]``).
 
+Follower loop with delayed neighbour states and noisy positions
+---------------------------------------------------------------
+With a neighbour-state delay of ``m`` steps (``sensing.delay = m·dt``) each robot sends
+in step k the *message* it would use itself at that step with no delay — its measured
+position ``P[k] = p[k] + n[k]``, its velocity after the feedforward jump
+``V[k] = v⁺[k]`` (followers) or this step's velocity ``v_l[k]`` (leaders), and its
+acceleration ``a[k]`` — and a follower uses its **own** position and velocity **now** and
+every neighbour's (followers and leaders) and the leaders' accelerations **m steps
+old**. With ``Λ = diag L_ff`` and ``O = L_ff − Λ`` the follower law becomes
+
+.. math::
+
+    ff[k] &= F_l a_l[k−m] + F_f a[k−1−m], \\qquad v⁺[k] = v_f[k] + ι h ff[k] \\\\
+    e[k] &= Λ P_f[k] + O P_f[k−m] + L_{fl} P_l[k−m] \\\\
+    ė[k] &= Λ v⁺[k] + O V_f[k−m] + L_{fl} v_l[k−m] \\\\
+    a[k] &= ff[k] − M (k_p e[k] + k_v ė[k])
+
+then ``v_f[k+1] = v_f[k] + h a[k]``, ``p_f[k+1] = p_f[k] + h v_f[k+1]`` as before; before
+the start every robot is at rest where it starts (messages of steps k < 0 hold the
+initial positions, zero velocities and accelerations). ``m = 0`` is exactly the loop
+above. ``n[k]`` is one Gaussian sample per robot and step, used by the robot itself and
+sent in its message. :func:`delay_loop_matrices` models it with the leaders at rest (they
+do not listen to followers, so they do not change the loop's stability; their motion
+enters as in the loop above) in follower coordinates, which equal ``δp`` up to a
+constant: states ``p, v`` and the delay lines ``P_f[k−1..k−m]``, ``V[k−1..k−m]``,
+``a[k−1..k−1−m]`` (only with ``F_f ≠ 0``) and the leaders' noise ``n_l[k−1..k−m]``;
+inputs the position noise of every robot (m), output ``δp`` (m).
+
 Leader tracking loop
 --------------------
 ``ṗ_l = −k_j (p_l − p_l^tar)``; discrete ``p_l[k+1] = (1 − h k_j) p_l[k] + h k_j
@@ -53,12 +81,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from formation_opt.dynamics import FollowerLaw, make_follower_law
 from formation_opt.formation import FormationGraph
+
+if TYPE_CHECKING:  # python-control is imported where a system is built (import cost)
+    import control
 
 #: Names of the follower loops analysed, and the law each uses.
 FOLLOWER_LOOPS = {
@@ -92,14 +123,21 @@ def check_gain(name: str, value: float) -> float:
     return float(value)
 
 
-def follower_law(graph: FormationGraph, law: str, d_gains=None) -> FollowerLaw:
-    """The simulator's :class:`~formation_opt.dynamics.FollowerLaw` for ``law``.
+def follower_law(
+    graph: FormationGraph,
+    law: str,
+    d_gains=None,
+    gains: tuple[float, float] | None = None,
+    dt: float | None = None,
+) -> FollowerLaw:
+    """The simulator's :class:`~formation_opt.dynamics.FollowerLaw` for ``law`` (with
+    ``gains`` and ``dt`` the D the simulator would construct for them).
 
     ``law`` may also be ``"no_feedforward_without_D"`` (D = I).
     """
     if law == "no_feedforward_without_D":
         return make_follower_law(graph, "no_feedforward", np.ones(graph.n_followers))
-    return make_follower_law(graph, law, d_gains)
+    return make_follower_law(graph, law, d_gains, gains, dt)
 
 
 @dataclass(frozen=True)
@@ -117,6 +155,8 @@ class LoopMatrices:
 
     def to_ss(self, name: str) -> control.StateSpace:
         """As a labelled python-control system (``dt=0`` for continuous time)."""
+        import control
+
         return control.ss(
             self.a, self.b, self.c, self.d, 0 if self.dt is None else self.dt,
             states=self.states, inputs=self.inputs, outputs=self.outputs, name=name,
@@ -149,39 +189,85 @@ def error_loop_matrices(
     inputs = [f"a_l[{j}]" for j in range(nl)] + [f"w[{i}]" for i in ids]
     outputs = [f"dp[{i}]" for i in ids]
     states = [f"dp[{i}]" for i in ids] + [f"dv[{i}]" for i in ids]
+    delayed = h is not None and bool(np.any(ff != 0))
+    a = loop_a(m @ lff, ff, kp, kv, h, delayed)
     if h is None:
-        solve = np.linalg.inv(eye - ff)
-        k = solve @ m @ lff
-        b_al = solve @ fl - g
+        b_al = np.linalg.solve(eye - ff, fl) - g
         b_al[np.abs(b_al) < 1e-12 * max(1.0, np.abs(g).max())] = 0.0
-        a = np.block([[zero, eye], [-kp * k, -kv * k]])
         b = np.block([[np.zeros((nf, nl)), zero], [b_al, eye]])
     else:
         ml = m @ lff
         iota = 1.0 if law.impulse else 0.0
         # a[k] = Kp dp + Kv dv + Kl a_l + Kf a_prev
-        kp_m, kv_m = -kp * ml, -kv * ml
         kl = fl - h * kv * ml @ (iota * fl - g)
-        delayed = bool(np.any(ff != 0))
         # dv+ = dv + h (a + w - G a_l)
-        dv_dp, dv_dv, dv_al, dv_w = h * kp_m, eye + h * kv_m, h * (kl - g), h * eye
+        dv_al, dv_w = h * (kl - g), h * eye
         dv_al[np.abs(dv_al) < 1e-12 * h * max(1.0, np.abs(g).max())] = 0.0
-        rows_dv = [dv_dp, dv_dv]
-        rows_dp = [eye + h * dv_dp, h * dv_dv]
-        if delayed:
-            rows_dv.append(h * ff)
-            rows_dp.append(h * h * ff)
-            rows_a = [kp_m, kv_m, ff]
-            states += [f"a_prev[{i}]" for i in ids]
-        a = np.vstack([np.hstack(rows_dp), np.hstack(rows_dv)])
         b = np.vstack([np.hstack([h * dv_al, h * dv_w]), np.hstack([dv_al, dv_w])])
         if delayed:
-            a = np.vstack([a, np.hstack(rows_a)])
+            states += [f"a_prev[{i}]" for i in ids]
             b = np.vstack([b, np.hstack([kl, zero])])
     n = a.shape[0]
     c = np.zeros((nf, n))
     c[:, :nf] = eye
     return LoopMatrices(a, b, c, np.zeros((nf, nl + nf)), states, inputs, outputs, h)
+
+
+def loop_a(
+    ml: np.ndarray,
+    ff: np.ndarray,
+    kp: float | np.ndarray,
+    kv: float | np.ndarray,
+    h: float | np.ndarray | None,
+    a_prev: bool,
+) -> np.ndarray:
+    """The ``A`` matrix of the follower error loop (module docstring) from the law's
+    ``M L_ff`` and ``F_f`` alone: the one formula behind :func:`error_loop_matrices` and
+    the modal blocks of :mod:`analysis.modes`.
+
+    Batched: ``ml`` and ``ff`` are ``(..., n, n)``; ``kp``, ``kv`` and ``h`` are scalars or
+    arrays that broadcast against the leading dimensions ``...``.
+
+    Parameters
+    ----------
+    ml, ff
+        ``M L_ff`` and ``F_f``.
+    kp, kv
+        Gains k_p (1/s²), k_v (1/s).
+    h
+        None: continuous time; else the step (s).
+    a_prev
+        Discrete only: the state holds last step's accelerations (the delayed law).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(..., 2n, 2n)``, or ``(..., 3n, 3n)`` with ``a_prev``; states ``δp, δv[, a⁻]``.
+    """
+    ml, ff = np.asarray(ml), np.asarray(ff)
+    eye = np.eye(ml.shape[-1])
+    kp_ = np.asarray(kp, dtype=float)[..., None, None]
+    kv_ = np.asarray(kv, dtype=float)[..., None, None]
+    if h is None:
+        k = np.linalg.solve(eye - ff, ml)
+        return _blocks([[0.0 * k, eye + 0.0 * k], [-kp_ * k, -kv_ * k]])
+    h_ = np.asarray(h, dtype=float)[..., None, None]
+    dv_dp, dv_dv = -h_ * kp_ * ml, eye - h_ * kv_ * ml
+    rows = [[eye + h_ * dv_dp, h_ * dv_dv], [dv_dp, dv_dv]]
+    if a_prev:
+        rows[0].append(h_ * h_ * ff)
+        rows[1].append(h_ * ff)
+        rows.append([-kp_ * ml, -kv_ * ml, ff + 0.0 * h_])
+    return _blocks(rows)
+
+
+def _blocks(rows: list[list[np.ndarray]]) -> np.ndarray:
+    """``np.block`` over the last two axes, broadcasting the leading ones."""
+    shape = np.broadcast_shapes(*(b.shape for row in rows for b in row))
+    return np.concatenate(
+        [np.concatenate([np.broadcast_to(b, shape) for b in row], axis=-1) for row in rows],
+        axis=-2,
+    )
 
 
 def error_loop(
@@ -195,6 +281,138 @@ def error_loop(
     """The follower error loop as a python-control system (see
     :func:`error_loop_matrices`)."""
     return error_loop_matrices(graph, law, kp, kv, dt).to_ss(name)
+
+
+def delay_step_matrices(
+    own: np.ndarray,
+    nb: np.ndarray,
+    ff: np.ndarray,
+    lead: np.ndarray,
+    kp: float,
+    kv: float,
+    h: float,
+    steps: int,
+    impulse: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One-step map ``x[k+1] = A x[k] + B n[k]`` of the follower loop with neighbour
+    messages ``steps`` steps old (module docstring), from the law's coefficients.
+
+    Batched like :func:`loop_a`: the coefficients may carry leading dimensions (the
+    modal blocks of :mod:`analysis.modes` pass ``(q, 1, 1)`` arrays).
+
+    Parameters
+    ----------
+    own, nb
+        ``M Λ`` and ``M O`` ``(..., n, n)``: what the follower's own state and its
+        neighbours' delayed states enter ``a`` with.
+    ff
+        ``F_f`` ``(..., n, n)``; the ``a`` delay line exists only when it is nonzero.
+    lead
+        ``M L_fl`` ``(n, n_l)``: the leaders' (delayed) noisy positions.
+    kp, kv
+        Gains k_p (1/s²), k_v (1/s).
+    h
+        Step (s).
+    steps
+        The delay m ≥ 0 (steps).
+    impulse
+        The exact law's velocity jump ``v⁺ = v + h ff``.
+
+    Returns
+    -------
+    a, b
+        ``(..., n_x, n_x)`` and ``(..., n_x, n_l + n)``; states ``p, v, P[k−1..k−m],
+        V[k−1..k−m], a[k−1..k−1−m], n_l[k−1..k−m]``; inputs the noise of the leaders'
+        then the followers' positions.
+    """
+    own, nb, ff, lead = (np.asarray(x) for x in (own, nb, ff, lead))
+    n, nl, m = own.shape[-1], lead.shape[-1], int(steps)
+    a_prev = bool(np.any(ff != 0))
+    sizes = [n, n, n * m, n * m, n * (m + 1) if a_prev else 0, nl * m if nl else 0]
+    off = np.concatenate([[0], np.cumsum(sizes)])
+    o_p, o_v, o_pl, o_vl, o_al, o_nl, nx = (int(x) for x in off)
+    cols = nx + nl + n
+
+    def pick(start: int, size: int) -> np.ndarray:
+        out = np.zeros((size, cols))
+        out[np.arange(size), start + np.arange(size)] = 1.0
+        return out
+
+    p, v = pick(o_p, n), pick(o_v, n)
+    noise_l, noise_f = pick(nx, nl), pick(nx + nl, n)
+    p_msg = p + noise_f
+    p_old = pick(o_pl + (m - 1) * n, n) if m else p_msg
+    ff_x = ff @ pick(o_al + m * n, n) if a_prev else np.zeros((n, cols))
+    v_plus = v + h * ff_x if impulse else v + 0.0 * ff_x
+    v_old = pick(o_vl + (m - 1) * n, n) if m else v_plus
+    nl_old = pick(o_nl + (m - 1) * nl, nl) if m and nl else noise_l
+    acc = ff_x - kp * (own @ p_msg + nb @ p_old + lead @ nl_old) - kv * (own @ v_plus + nb @ v_old)
+    v_new = v + h * acc
+    rows = [v_new * h + p, v_new]
+    if m:
+        rows += [p_msg] + [pick(o_pl + j * n, n) for j in range(m - 1)]
+        rows += [v_plus] + [pick(o_vl + j * n, n) for j in range(m - 1)]
+    if a_prev:
+        rows += [acc] + [pick(o_al + j * n, n) for j in range(m)]
+    if m and nl:
+        rows += [noise_l] + [pick(o_nl + j * nl, nl) for j in range(m - 1)]
+    shape = np.broadcast_shapes(*(r.shape[:-2] for r in rows))
+    full = np.concatenate([np.broadcast_to(r, (*shape, *r.shape[-2:])) for r in rows], axis=-2)
+    return full[..., :nx], full[..., nx:]
+
+
+def delay_loop_matrices(
+    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, dt: float, steps: int
+) -> LoopMatrices:
+    """The follower loop with neighbour states ``steps`` steps old and noisy measured
+    positions (module docstring), one coordinate.
+
+    Parameters
+    ----------
+    graph, law
+        The formation graph and the follower law's matrices.
+    kp, kv
+        Follower gains k_p (1/s²), k_v (1/s).
+    dt
+        Step h (s).
+    steps
+        Delay m ≥ 0 in steps (``sensing.delay / control.dt``).
+    """
+    kp, kv = check_gain("kp", kp), check_gain("kv", kv)
+    h = check_dt(dt)
+    if h is None:
+        raise ValueError("delay_loop_matrices needs a time step dt > 0 s")
+    if not isinstance(steps, int | np.integer) or steps < 0:
+        raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
+    lam = np.diag(np.diag(graph.l_ff))
+    m = law.gain
+    a, b = delay_step_matrices(m @ lam, m @ (graph.l_ff - lam), law.ff_followers,
+                               m @ graph.l_fl, kp, kv, h, int(steps), law.impulse)  # fmt: skip
+    nl, nf = graph.n_leaders, graph.n_followers
+    ids = range(nl, nl + nf)
+    states = [f"p[{i}]" for i in ids] + [f"v[{i}]" for i in ids]
+    for lag in range(1, steps + 1):
+        states += [f"P[{i}][k-{lag}]" for i in ids]
+    for lag in range(1, steps + 1):
+        states += [f"V[{i}][k-{lag}]" for i in ids]
+    if np.any(law.ff_followers != 0):
+        for lag in range(1, steps + 2):
+            states += [f"a[{i}][k-{lag}]" for i in ids]
+    for lag in range(1, steps + 1):
+        states += [f"n[{j}][k-{lag}]" for j in range(nl)]
+    c = np.zeros((nf, a.shape[0]))
+    c[:, :nf] = np.eye(nf)
+    return LoopMatrices(
+        a, b, c, np.zeros((nf, nl + nf)), states,
+        [f"n[{j}]" for j in range(nl + nf)], [f"dp[{i}]" for i in ids], h,
+    )  # fmt: skip
+
+
+def delay_loop(
+    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, dt: float, steps: int
+) -> control.StateSpace:
+    """:func:`delay_loop_matrices` as a labelled python-control system (``dt`` set)."""
+    return delay_loop_matrices(graph, law, kp, kv, dt, steps).to_ss(f"follower_delay_{steps}")
 
 
 def leader_loop_matrices(n_leaders: int, kj: float, dt: float | None = None) -> LoopMatrices:

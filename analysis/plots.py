@@ -4,19 +4,17 @@ closes it; nothing is shown."""
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 
-import control
 import matplotlib.pyplot as plt
 import numpy as np
 
 from analysis.regions import GainRegion
-from analysis.stability import StabilityAnalysis, sigma_max, uniform_push
+from analysis.stability import StabilityAnalysis
 from formation_opt.outputs import atomic_save
 
 #: One colour and marker per loop, fixed so every figure agrees.
@@ -47,7 +45,7 @@ def save(fig: plt.Figure, path: Path) -> Path:
 
 def plot_pole_maps(analysis: StabilityAnalysis, path: Path) -> Path:
     """Poles of every loop: s-plane, z-plane, and the z-plane near z = 1."""
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.6), layout="constrained")
     dt = analysis.scenario.control.dt
     for ax in axes[1:]:
         th = np.linspace(0, 2 * np.pi, 400)
@@ -77,37 +75,36 @@ def plot_pole_maps(analysis: StabilityAnalysis, path: Path) -> Path:
     span = max(0.02, 1.3 * max((abs(p - 1) for p in near), default=0.1))
     axes[2].set(xlim=(1 - span, 1 + 0.25 * span), ylim=(-0.6 * span, 0.6 * span),
                 title="z-plane, zoom near z = 1", xlabel="Re z", ylabel="Im z")  # fmt: skip
-    axes[0].legend(fontsize=8, loc="best")
     for ax in axes:
         ax.grid(alpha=0.3)
+    # the legend below the panels (never over a pole), one entry per loop
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=5,
+               fontsize=8, frameon=False)  # fmt: skip
     fig.suptitle("Closed-loop poles (one coordinate; each occurs twice in the plane)")
     return save(fig, path)
 
 
 def plot_step_responses(analysis: StabilityAnalysis, path: Path) -> Path:
     """Step response of each loop, continuous and discrete: followers pushed by 1 m/s²
-    each (output δp, m), leaders' targets stepped by 1 m (output p_l, m)."""
+    each (output δp, m), leaders' targets stepped by 1 m (output p_l, m); the responses
+    the settling times were read from, over three settling times."""
     names = list(dict.fromkeys(lp.name for lp in analysis.loops))
     fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names), 3.6), squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         colour, _ = STYLE[name]
         horizon = None
         for lp in (analysis.loop(name, "continuous"), analysis.loop(name, "discrete")):
-            if not lp.stable:
+            if not lp.stable or lp.step is None:
                 ax.text(0.5, 0.5 if lp.time == "continuous" else 0.4, f"{lp.time}: unstable",
                         transform=ax.transAxes, ha="center", color="crimson")  # fmt: skip
                 continue
-            inputs = [s for s in lp.system.input_labels if not s.startswith("a_l")]
-            push = uniform_push(lp.system, inputs)
+            t, y = lp.step
             if horizon is None:
                 horizon = max(3.0 * (lp.settling_time_s or 1.0), 1.0)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                resp = control.step_response(push, T=_time_grid(horizon, lp.dt))
-            y = np.asarray(resp.outputs).reshape(push.noutputs, -1)
+            keep = t <= horizon
             style = "-" if lp.time == "continuous" else "--"
-            for k in range(push.noutputs):
-                ax.plot(resp.time, y[k], style, color=colour if lp.time == "continuous"
+            for k in range(y.shape[0]):
+                ax.plot(t[keep], y[k, keep], style, color=colour if lp.time == "continuous"
                         else "k", lw=1.0, alpha=0.8,
                         label=lp.time if k == 0 else None)  # fmt: skip
         ax.set(title=LABEL[name], xlabel="t (s)",
@@ -119,12 +116,6 @@ def plot_step_responses(analysis: StabilityAnalysis, path: Path) -> Path:
                  "target stepped by 1 m (p_l); one line per robot")  # fmt: skip
     fig.tight_layout()
     return save(fig, path)
-
-
-def _time_grid(horizon: float, dt: float | None) -> np.ndarray:
-    if dt is None:
-        return np.linspace(0, horizon, 800)
-    return np.arange(0, horizon + dt / 2, dt)
 
 
 def plot_gain_regions(
@@ -181,25 +172,20 @@ def plot_dt_sweep(
 
 def plot_leader_gain(analysis: StabilityAnalysis, path: Path) -> Path:
     """Largest singular value of the leader acceleration → formation error response of
-    each follower loop, continuous (solid) and discrete (dashed)."""
+    each follower loop, continuous (solid) and discrete (dashed): the curves the H∞
+    gains were read from."""
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    nl = analysis.graph.n_leaders
     zero = []
     for lp in analysis.loops:
         if lp.name == "leader" or lp.leader_accel_to_error is None:
             continue
-        gain = lp.leader_accel_to_error
-        if gain["hinf"] == 0.0:
+        if lp.leader_accel_to_error["hinf"] == 0.0:
             zero.append(f"{LABEL[lp.name]} ({lp.time})")
             continue
-        if gain["hinf"] is None:
+        if lp.leader_gain_curve is None:
             continue
-        sub = control.ss(lp.system.A, np.asarray(lp.system.B)[:, :nl], lp.system.C,
-                         np.zeros((lp.system.noutputs, nl)), lp.system.dt)  # fmt: skip
-        top = 1e2 if lp.dt is None else np.pi / lp.dt
-        omega = np.geomspace(1e-3, top, 400)
         colour, _ = STYLE[lp.name]
-        ax.loglog(omega, sigma_max(sub, omega), "-" if lp.dt is None else "--", color=colour,
+        ax.loglog(*lp.leader_gain_curve, "-" if lp.dt is None else "--", color=colour,
                   label=f"{LABEL[lp.name]} ({lp.time})")  # fmt: skip
     ax.set(xlabel="ω (rad/s)", ylabel="σ_max (m per m/s², i.e. s²)",
            title="Gain from leader acceleration to formation error")  # fmt: skip

@@ -1,8 +1,9 @@
 """Stability and damping over grids of gains (k_p, k_v) and of the time step dt.
 
-The follower error loop's A matrix is affine in (k_p, k_v) for a fixed dt (see
-:mod:`analysis.models`), so a grid is evaluated as ``A0 + k_p A_p + k_v A_v`` with one
-batched eigenvalue call.
+Each grid is one batched eigenvalue call: over the modal blocks of
+:mod:`analysis.modes` (a few 2 × 2 or 3 × 3 blocks however many followers), or, for a
+loop that does not reduce, over ``A0 + k_p A_p + k_v A_v`` (the follower error loop's A
+is affine in (k_p, k_v) for a fixed dt, :mod:`analysis.models`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.models import check_dt, error_loop_matrices, leader_loop_matrices
-from analysis.stability import STABILITY_TOL
+from analysis.modes import loop_modes
+from analysis.stability import STABILITY_TOL, follower_spec
 from formation_opt.dynamics import FollowerLaw
 from formation_opt.formation import FormationGraph
 
@@ -78,11 +80,15 @@ def gain_region(
     """
     dt = check_dt(dt)
     kp, kv = np.asarray(kp, float), np.asarray(kv, float)
-    a0 = error_loop_matrices(graph, law, 0.0, 0.0, dt).a
-    ap = error_loop_matrices(graph, law, 1.0, 0.0, dt).a - a0
-    av = error_loop_matrices(graph, law, 0.0, 1.0, dt).a - a0
-    stack = a0 + kp[None, :, None, None] * ap + kv[:, None, None, None] * av
-    ev = np.linalg.eigvals(stack)
+    modes = loop_modes(graph, law)
+    if modes is not None:  # (n_v, n_p, q, s) eigenvalues, flattened to (n_v, n_p, q·s)
+        ev = np.linalg.eigvals(modes.a(kp[None, :, None], kv[:, None, None], dt))
+        ev = ev.reshape(len(kv), len(kp), -1)
+    else:
+        a0 = error_loop_matrices(graph, law, 0.0, 0.0, dt).a
+        ap = error_loop_matrices(graph, law, 1.0, 0.0, dt).a - a0
+        av = error_loop_matrices(graph, law, 0.0, 1.0, dt).a - a0
+        ev = np.linalg.eigvals(a0 + kp[None, :, None, None] * ap + kv[:, None, None, None] * av)
     if dt is None:
         measure = ev.real.max(axis=-1)
         stable = measure < -STABILITY_TOL
@@ -107,10 +113,7 @@ def dt_sweep(
     """
     out: dict[str, np.ndarray] = {}
     for name, law in laws.items():
-        out[name] = np.array(
-            [np.abs(np.linalg.eigvals(error_loop_matrices(graph, law, kp, kv, h).a)).max()
-             for h in dt]
-        )  # fmt: skip
+        out[name] = follower_spec(name, graph, law, kp, kv).measures(np.asarray(dt, float))
     out["leader"] = np.array(
         [np.abs(np.linalg.eigvals(leader_loop_matrices(graph.n_leaders, kj, h).a)).max()
          for h in dt]

@@ -122,7 +122,17 @@ def stability_json(analysis: StabilityAnalysis, extra: dict | None = None) -> di
             else _pairs(np.linalg.eigvals(d[:, None] * analysis.graph.l_ff)),
             "no_feedforward_loop_stable_with_D": with_d,
             "min_d_scale_for_loop": analysis.d_loop_scale,
+            "discrete": None
+            if analysis.d_step is None
+            else {
+                "dt": cs.dt,
+                "stable": analysis.d_step.stable,
+                "spectral_radius": analysis.d_step.spectral_radius,
+                "changed_for_dt": analysis.d_step.changed,
+                "how": analysis.d_step.how,
+            },
         },
+        "sensing": {**sc.sensing.model_dump(), "delay_steps": sc.delay_steps},
         "delayed_jacobi_spectral_radius": analysis.jacobi_radius,
         "closed_form_dt_limits": {
             "exact": exact_law_dt_limit(cs.kp, cs.kv),
@@ -143,9 +153,17 @@ def verdict(analysis: StabilityAnalysis) -> str:
     if cs.follower_law == "no_feedforward" and analysis.d_used is None:
         bad.append("no_feedforward has no stabilising D: " + analysis.stabilisation.reason)
     names = ", ".join(sorted({lp.name for lp in running}))
+    for lp in running:
+        if lp.stable_at_sensing_delay is False and lp.stable_without_delay:
+            bad[bad.index(f"{lp.name} ({lp.time})")] += (
+                f" at sensing.delay = {lp.sensing_delay_s:g} s (delay margin "
+                f"{_fmt(lp.delay_margin.seconds)} s)"
+            )
     if not bad:
+        delay = analysis.scenario.sensing.delay
         return (f"Stable: every loop the scenario runs ({names}) is asymptotically stable, "
-                f"in continuous time and discretised at dt = {cs.dt:g} s.")  # fmt: skip
+                f"in continuous time and discretised at dt = {cs.dt:g} s"
+                + (f", with neighbour states {delay:g} s old." if delay else "."))  # fmt: skip
     return "Unstable: " + "; ".join(bad) + "."
 
 
@@ -216,6 +234,13 @@ def _d_section(analysis: StabilityAnalysis) -> list[str]:
             f"- no-feedforward loop with this D at k_p = {cs.kp:g}, k_v = {cs.kv:g}: "
             + ("**stable**" if ok else "**unstable**"),
         ]
+        if analysis.d_step is not None:
+            step = analysis.d_step
+            lines.append(
+                f"- discrete loop at dt = {cs.dt:g} s: "
+                + ("**stable**" if step.stable else "**unstable**")
+                + f" (spectral radius {step.spectral_radius:.6g}): {step.how}."
+            )
         scale = analysis.d_loop_scale
         if not ok and scale is not None:
             lines.append(
@@ -269,6 +294,45 @@ def _gain_section(analysis: StabilityAnalysis) -> list[str]:
         "",
     ]
     return rows
+
+
+def _sensing_section(analysis: StabilityAnalysis) -> list[str]:
+    sc = analysis.scenario
+    rows = [
+        "## Sensing: delay margin and noise gain",
+        "",
+        "**Delay margin**: the largest age of the neighbours' states (a whole number of "
+        "steps of dt; a follower's own position and velocity are always current) for which "
+        "the discrete loop is stable at every delay up to it, from the exact discrete model "
+        "with delay states. **Noise gain**: the stationary RMS formation error per follower "
+        "and coordinate per metre of white noise (std per sample) on every robot's measured "
+        "position, so the RMS error is about noise gain × sensing.position_noise.",
+        "",
+        f"Scenario: sensing.delay = {sc.sensing.delay:g} s ({sc.delay_steps} steps), "
+        f"sensing.position_noise = {sc.sensing.position_noise:g} m.",
+        "",
+        "| loop | runs | delay margin (s) | steps | stable at sensing.delay | "
+        "noise gain (m/m) | noise H2 (m/m) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for lp in analysis.loops:
+        if lp.delay_margin is None:
+            continue
+        dm = lp.delay_margin
+        margin = "none" if dm.seconds is None else ("≥ " if dm.capped else "") + _fmt(dm.seconds)
+        at = {True: "yes", False: "**NO**", None: "not checked"}[lp.stable_at_sensing_delay]
+        noise = lp.noise
+        rows.append(
+            f"| {lp.name} | {'yes' if lp.runs_in_scenario else ''} | {margin} | "
+            f"{'—' if dm.steps is None else dm.steps} | {at} | "
+            f"{_fmt(noise.rms) if noise and noise.rms is not None else '—'} | "
+            f"{_fmt(noise.h2) if noise and noise.h2 is not None else '—'} |"
+        )
+    capped = [lp for lp in analysis.loops if lp.delay_margin and lp.delay_margin.capped]
+    if capped:
+        rows += ["", f"≥: stable at every delay searched, up to the cap "
+                     f"{_fmt(capped[0].delay_margin.cap_steps * capped[0].delay_margin.dt)} s."]  # fmt: skip
+    return [*rows, ""]
 
 
 def _comparison_section(comps: list[RunComparison], notes: list[str]) -> list[str]:
@@ -548,6 +612,7 @@ def _markdown(analysis: StabilityAnalysis, data: dict, comp_lines: list[str]) ->
         "![gain region discrete](gain_region_discrete.png)",
         "",
         *_gain_section(analysis),
+        *_sensing_section(analysis),
     ]
     if comp_lines:
         lines += comp_lines

@@ -22,7 +22,7 @@ import logging
 import math
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import control
 import numpy as np
@@ -34,23 +34,46 @@ from analysis.models import (
     follower_law,
     leader_loop_matrices,
 )
+from analysis.modes import loop_modes, modal_poles, spectral_measure_of_blocks
+from analysis.responses import FrequencyResponse, dc_gain
+from analysis.responses import step_response as _step_response
+from analysis.sensing import (
+    DelayMargin,
+    NoiseGain,
+    delay_margin,
+    delayed_radius,
+    is_stable_radius,
+    noise_gain,
+)
 from formation_opt.dynamics import FollowerLaw
 from formation_opt.formation import FormationGraph
 from formation_opt.scenario import Scenario
 from formation_opt.stabilize import (
+    STABILITY_TOL,
     DiagonalStabilisation,
+    StepChoiceOfD,
     analyse_diagonal_stabilisation,
+    d_for_step,
     gain_scaled_d,
     min_d_scale,
 )
 
 log = logging.getLogger(__name__)
 
-#: Continuous loop: stable when every pole has Re < −STABILITY_TOL (1/s); discrete: when
-#: every |z| < 1 − STABILITY_TOL.
-STABILITY_TOL = 1e-9
+__all__ = ["STABILITY_TOL"]  # re-exported: continuous loops need Re < −tol, discrete |z| < 1 − tol
+
 #: The dt scan for the largest stable step (s).
 DT_SCAN = (1e-4, 10.0, 241)
+#: Step responses run for this many time constants of the slowest pole.
+STEP_HORIZON = 10.0
+#: Continuous step responses are sampled at this many points; discrete ones at every
+#: step, at most this many.
+STEP_POINTS = (1000, 20000)
+#: control.system_norm(p='inf') refines the frequency-grid H∞ estimate up to this size.
+MAX_NORM_STATES = 60
+#: The H∞ frequency grid: log-spaced points over 1e-4 rad/s … 1e3 rad/s (continuous) or
+#: π/dt (discrete), then points between the neighbours of the peak.
+HINF_GRID = (200, 40)
 
 
 # -- pole statistics --------------------------------------------------------------
@@ -69,18 +92,21 @@ def is_stable_measure(measure: float, dt: float | None) -> bool:
     return measure < -STABILITY_TOL if dt is None else measure < 1.0 - STABILITY_TOL
 
 
-def pole_statistics(sys: control.StateSpace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Poles, natural frequencies (rad/s) and damping ratios via :func:`control.damp`.
+def pole_statistics(poles: np.ndarray, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Natural frequencies (rad/s) and damping ratios of ``poles``, as :func:`control.damp`
+    defines them (a discrete pole z maps to s = ln(z)/dt; ω_n = |s|, ζ = −Re(s)/|s|).
 
     A discrete pole at z = 0 (settles in one step) gets ω_n = inf and ζ = 1.
     """
-    if sys.nstates == 0:
-        return np.zeros(0, complex), np.zeros(0), np.zeros(0)
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.simplefilter("ignore", RuntimeWarning)
-        wn, zeta, poles = control.damp(sys, doprint=False)
-    zeta = np.where(np.isnan(zeta) & (np.abs(poles) == 0), 1.0, zeta)
-    return np.asarray(poles, complex), np.asarray(wn, float), np.asarray(zeta, float)
+    poles = np.asarray(poles, complex)
+    with np.errstate(all="ignore"):
+        s = poles if dt is None else np.log(poles) / dt
+        wn = np.abs(s)
+        zeta = -s.real / wn
+    zero = np.abs(poles) == 0 if dt is not None else np.zeros(len(poles), bool)
+    wn = np.where(zero, np.inf, wn)
+    zeta = np.where(zero | (np.isnan(zeta) & (wn == 0)), 1.0, zeta)
+    return wn, zeta
 
 
 def uniform_push(sys: control.StateSpace, inputs: list[str]) -> control.StateSpace:
@@ -95,12 +121,33 @@ def uniform_push(sys: control.StateSpace, inputs: list[str]) -> control.StateSpa
     )  # fmt: skip
 
 
-def settling_time(push: control.StateSpace) -> float | None:
-    """2 % settling time (s) of the step response of a stable single-input system,
-    worst output; via :func:`control.step_info`. None if it does not settle."""
+def step_time_grid(poles: np.ndarray, dt: float | None) -> np.ndarray:
+    """Times (s) for a step response of a stable loop: :data:`STEP_HORIZON` time
+    constants of its slowest pole; every step in discrete time."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.asarray(poles, complex) if dt is None else np.log(np.asarray(poles, complex)) / dt
+    decay = -s.real[np.isfinite(s.real)]
+    slowest = float(decay.min()) if decay.size else 1.0
+    horizon = STEP_HORIZON / max(slowest, 1e-6)
+    if dt is None:
+        return np.linspace(0.0, horizon, STEP_POINTS[0])
+    return np.arange(min(int(math.ceil(horizon / dt)), STEP_POINTS[1]) + 1) * dt
+
+
+def step_response(push: control.StateSpace, poles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step response ``(t (K,), y (n_out, K))`` of a stable single-input system."""
+    t = step_time_grid(poles, None if push.dt == 0 else push.dt)
+    return t, _step_response(push, t)
+
+
+def settling_time(push: control.StateSpace, t: np.ndarray, y: np.ndarray) -> float | None:
+    """2 % settling time (s) of a step response ``y (n_out, K)`` at times ``t`` of the
+    single-input system ``push``, worst output; via :func:`control.step_info`. None if it
+    does not settle."""
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
-        info = control.step_info(push)
+        final = dc_gain(push).reshape(-1)
+        info = control.step_info(y[:, None, :], t, yfinal=[[v] for v in final])
     rows = info if isinstance(info, list) else [[info]]
     times = [row[0]["SettlingTime"] for row in rows]
     finite = [t for t in times if t is not None and math.isfinite(t)]
@@ -109,37 +156,38 @@ def settling_time(push: control.StateSpace) -> float | None:
 
 # -- the dt limit -----------------------------------------------------------------
 def stable_dt_intervals(
-    measure_at: Callable[[float], float],
+    measure_at: Callable[[np.ndarray], np.ndarray],
     dt_min: float = DT_SCAN[0],
     dt_max: float = DT_SCAN[1],
     points: int = DT_SCAN[2],
 ) -> list[list[float]]:
     """Intervals of dt (s) in ``[dt_min, dt_max]`` where the discrete loop is stable.
 
-    A log-spaced scan, each boundary refined by bisection to 1e-9 relative. An interval
-    ending at ``dt_max`` means stable at least up to the end of the scan.
+    ``measure_at`` maps an array of steps to their spectral radii (one batched call per
+    scan, and one per bisection round for every boundary at once). A log-spaced scan,
+    each boundary refined by bisection to 1e-9 relative. An interval ending at
+    ``dt_max`` means stable at least up to the end of the scan.
     """
     grid = np.geomspace(dt_min, dt_max, points)
-    ok = np.array([is_stable_measure(measure_at(float(h)), h) for h in grid])
-
-    def edge(lo: float, hi: float, lo_ok: bool) -> float:
-        for _ in range(60):
-            mid = math.sqrt(lo * hi)
-            if is_stable_measure(measure_at(mid), mid) == lo_ok:
-                lo = mid
-            else:
-                hi = mid
-            if hi / lo - 1 < 1e-9:
-                break
-        return lo if lo_ok else hi
-
+    ok = np.asarray(measure_at(grid)) < 1.0 - STABILITY_TOL
+    cross = np.flatnonzero(ok[1:] != ok[:-1])
+    lo, hi = grid[cross].copy(), grid[cross + 1].copy()
+    lo_ok = ok[cross]
+    for _ in range(60):
+        if lo.size == 0 or np.all(hi / lo - 1 < 1e-9):
+            break
+        mid = np.sqrt(lo * hi)
+        mid_ok = np.asarray(measure_at(mid)) < 1.0 - STABILITY_TOL
+        same = mid_ok == lo_ok
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    edges = np.where(lo_ok, lo, hi)
     intervals: list[list[float]] = []
     start = grid[0] if ok[0] else None
-    for k in range(1, len(grid)):
-        if ok[k] and not ok[k - 1]:
-            start = edge(grid[k - 1], grid[k], False)
-        elif ok[k - 1] and not ok[k]:
-            intervals.append([float(start), edge(grid[k - 1], grid[k], True)])
+    for k, edge in zip(cross, edges, strict=True):
+        if ok[k + 1]:
+            start = edge
+        else:
+            intervals.append([float(start), float(edge)])
             start = None
     if start is not None:
         intervals.append([float(start), float(grid[-1])])
@@ -163,9 +211,12 @@ def max_stable_dt(intervals: list[list[float]]) -> tuple[float | None, str]:
 
 
 # -- gain from leader acceleration to formation error -------------------------------
-def leader_to_error_gain(sys: control.StateSpace, n_leaders: int) -> dict:
+def leader_to_error_gain(
+    sys: control.StateSpace, n_leaders: int, stable: bool
+) -> tuple[dict, tuple[np.ndarray, np.ndarray] | None]:
     """H∞ norm (s², i.e. m of formation error per m/s² of leader acceleration) of the
-    ``a_l → δp`` channel, its DC value, and the frequency of the peak.
+    ``a_l → δp`` channel, its DC value, and the frequency of the peak; and the curve
+    ``(ω (rad/s), σ_max)`` it was read from (None when not computed).
 
     Exactly 0 when ``a_l`` does not enter the loop; None (unbounded) when unstable.
     """
@@ -174,28 +225,32 @@ def leader_to_error_gain(sys: control.StateSpace, n_leaders: int) -> dict:
     b = np.asarray(sub.B)
     if not np.any(b):
         return {"hinf": 0.0, "dc": 0.0, "peak_frequency_rad_s": None,
-                "note": "exactly 0: the leader acceleration does not enter the error dynamics"}  # fmt: skip
+                "note": "exactly 0: the leader acceleration does not enter the error dynamics"}, None  # fmt: skip
     dt = None if sys.dt == 0 else sys.dt
-    if not is_stable_measure(spectral_measure(np.asarray(sys.A), dt), dt):
+    if not stable:
         return {"hinf": None, "dc": None, "peak_frequency_rad_s": None,
-                "note": "unbounded: the loop is unstable"}  # fmt: skip
+                "note": "unbounded: the loop is unstable"}, None  # fmt: skip
     top = 1e3 if dt is None else math.pi / dt
-    omega = np.geomspace(1e-4, top, 600)
-    sig = sigma_max(sub, omega)
+    omega = np.geomspace(1e-4, top, HINF_GRID[0])
+    response = FrequencyResponse(sub)
+    sig = response.sigma_max(omega)
     k = int(sig.argmax())
-    fine = np.geomspace(omega[max(k - 1, 0)], omega[min(k + 1, len(omega) - 1)], 200)
-    sig_fine = sigma_max(sub, fine)
+    fine = np.geomspace(omega[max(k - 1, 0)], omega[min(k + 1, len(omega) - 1)], HINF_GRID[1])
+    sig_fine = response.sigma_max(fine)
     method = "peak of the largest singular value over a frequency grid"
     hinf = float(max(sig.max(), sig_fine.max()))
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            hinf = max(hinf, float(control.system_norm(sub, p="inf")))
-        method = "control.system_norm(p='inf')"
-    except (control.ControlArgument, control.ControlSlycot, ValueError) as exc:
-        log.debug("system_norm unavailable (%s); using the frequency grid", exc)
-    dc = float(np.linalg.svd(np.asarray(control.dcgain(sub)).reshape(sub.noutputs, -1),
-                             compute_uv=False)[0])  # fmt: skip
+    if sub.nstates <= MAX_NORM_STATES:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                hinf = max(hinf, float(control.system_norm(sub, p="inf")))
+            method = "control.system_norm(p='inf')"
+        except (control.ControlArgument, control.ControlSlycot, ValueError) as exc:
+            log.debug("system_norm unavailable (%s); using the frequency grid", exc)
+    dc = float(np.linalg.svd(dc_gain(sub), compute_uv=False)[0])
+    hinf = max(hinf, dc)  # ω = 0 is part of the frequency axis
+    order = np.argsort(np.r_[omega, fine])
+    curve = (np.r_[omega, fine][order], np.r_[sig, sig_fine][order])
     return {
         "hinf": hinf,
         "dc": dc,
@@ -203,19 +258,42 @@ def leader_to_error_gain(sys: control.StateSpace, n_leaders: int) -> dict:
         if dc >= hinf * (1 - 1e-6)
         else float(fine[int(sig_fine.argmax())]),
         "note": method,
-    }
+    }, curve
 
 
 def sigma_max(sys: control.StateSpace, omega: np.ndarray) -> np.ndarray:
     """Largest singular value of the frequency response at each ``omega`` (rad/s)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        resp = control.frequency_response(sys, omega)
-    mag = np.asarray(resp.complex).reshape(sys.noutputs, sys.ninputs, len(omega))
-    return np.array([np.linalg.svd(mag[:, :, k], compute_uv=False)[0] for k in range(len(omega))])
+    return FrequencyResponse(sys).sigma_max(omega)
 
 
 # -- one loop ---------------------------------------------------------------------
+@dataclass
+class LoopSpec:
+    """How to build one loop: its matrices at a step (None: continuous) and, when the
+    loop reduces (:mod:`analysis.modes`), its modal blocks and their multiplicities."""
+
+    name: str
+    law: str
+    matrices_at: Callable[[float | None], LoopMatrices]
+    blocks_at: Callable[[float | np.ndarray | None], np.ndarray] | None = None
+    count: np.ndarray | None = None
+
+    def poles(self, dt: float | None) -> np.ndarray:
+        """Every pole at ``dt`` (with multiplicity)."""
+        if self.blocks_at is None:
+            a = self.matrices_at(dt).a
+            return np.linalg.eigvals(a) if a.size else np.zeros(0, complex)
+        return modal_poles(self.blocks_at(dt), self.count)
+
+    def measures(self, dts: np.ndarray) -> np.ndarray:
+        """Spectral radius at each step of ``dts`` (s)."""
+        dts = np.asarray(dts, float)
+        if self.blocks_at is None:
+            return np.array([spectral_measure(self.matrices_at(float(h)).a, float(h))
+                             for h in dts])  # fmt: skip
+        return spectral_measure_of_blocks(self.blocks_at(dts[:, None]), 1.0)
+
+
 @dataclass
 class LoopResult:
     """Analysis of one closed loop in one time domain (JSON keys per the contract)."""
@@ -237,6 +315,14 @@ class LoopResult:
     stable_dt_intervals: list[list[float]] = field(default_factory=list)
     leader_accel_to_error: dict | None = None
     note: str = ""
+    step: tuple[np.ndarray, np.ndarray] | None = None
+    leader_gain_curve: tuple[np.ndarray, np.ndarray] | None = None
+    delay_margin: DelayMargin | None = None
+    noise: NoiseGain | None = None
+    sensing_delay_s: float = 0.0
+    stable_at_sensing_delay: bool | None = None
+    stable_without_delay: bool | None = None
+    sensing_note: str = ""
 
     def to_json(self) -> dict:
         """The contract's loop entry (strict JSON: non-finite numbers become null)."""
@@ -262,13 +348,23 @@ class LoopResult:
             out["max_stable_dt"] = _num(self.max_stable_dt)
             out["max_stable_dt_note"] = self.max_stable_dt_note
             out["stable_dt_intervals"] = [[_num(a), _num(b)] for a, b in self.stable_dt_intervals]
+        if self.delay_margin is not None:
+            out.update(self.delay_margin.to_json())
+            out["sensing_delay_s"] = self.sensing_delay_s
+            out["stable_without_delay"] = self.stable_without_delay
+            out["stable_at_sensing_delay"] = self.stable_at_sensing_delay
+        if self.noise is not None:
+            out["noise_gain"] = _num(self.noise.rms)
+            out["noise_h2"] = _num(self.noise.h2)
+            out["noise_gain_note"] = self.noise.note
         if self.leader_accel_to_error is not None:
             out["leader_accel_to_error_gain_s2"] = {
                 k: _num(v) if not isinstance(v, str) else v
                 for k, v in self.leader_accel_to_error.items()
             }
-        if self.note:
-            out["note"] = self.note
+        note = "; ".join(filter(None, [self.note, self.sensing_note]))
+        if note:
+            out["note"] = note
         return out
 
 
@@ -280,9 +376,7 @@ def _num(x) -> float | None:
 
 
 def analyse_loop(
-    name: str,
-    law: str,
-    matrices_at: Callable[[float | None], LoopMatrices],
+    spec: LoopSpec,
     dt: float | None,
     runs_in_scenario: bool,
     push_inputs: Callable[[control.StateSpace], list[str]],
@@ -290,14 +384,12 @@ def analyse_loop(
     scan_dt: bool = True,
     note: str = "",
 ) -> LoopResult:
-    """Analyse the loop given by ``matrices_at(dt)`` in one time domain.
+    """Analyse the loop ``spec`` in one time domain.
 
     Parameters
     ----------
-    name, law
-        Labels of the loop.
-    matrices_at
-        Builds the loop's matrices for a step dt (s), or continuous for None.
+    spec
+        The loop (name, law, matrices, modal blocks).
     dt
         None: continuous; else the step (s).
     runs_in_scenario
@@ -312,25 +404,70 @@ def analyse_loop(
     note
         Free text carried into the report.
     """
-    m = matrices_at(dt)
-    sys = m.to_ss(name)
-    poles, wn, zeta = pole_statistics(sys)
-    measure = spectral_measure(m.a, dt)
+    m = spec.matrices_at(dt)
+    sys = m.to_ss(spec.name)
+    poles = spec.poles(dt)
+    wn, zeta = pole_statistics(poles, dt)
+    if poles.size == 0:
+        measure = -math.inf if dt is None else 0.0
+    else:
+        measure = float(poles.real.max()) if dt is None else float(np.abs(poles).max())
     stable = is_stable_measure(measure, dt)
-    settle = settling_time(uniform_push(sys, push_inputs(sys))) if stable else None
+    settle, step = None, None
+    if stable:
+        push = uniform_push(sys, push_inputs(sys))
+        t, y = step_response(push, poles)
+        settle, step = settling_time(push, t, y), (t, y)
     result = LoopResult(
-        name=name, law=law, time="continuous" if dt is None else "discrete", dt=dt,
-        poles=poles, stable=stable, damping=zeta, natural_frequency_rad_s=wn,
+        name=spec.name, law=spec.law, time="continuous" if dt is None else "discrete",
+        dt=dt, poles=poles, stable=stable, damping=zeta, natural_frequency_rad_s=wn,
         settling_time_s=settle, spectral_measure=measure,
-        runs_in_scenario=runs_in_scenario, system=sys, note=note,
+        runs_in_scenario=runs_in_scenario, system=sys, note=note, step=step,
     )  # fmt: skip
     if dt is not None and scan_dt:
-        intervals = stable_dt_intervals(lambda h: spectral_measure(matrices_at(h).a, h))
+        intervals = stable_dt_intervals(spec.measures)
         result.stable_dt_intervals = intervals
         result.max_stable_dt, result.max_stable_dt_note = max_stable_dt(intervals)
     if n_leaders is not None:
-        result.leader_accel_to_error = leader_to_error_gain(sys, n_leaders)
+        result.leader_accel_to_error, result.leader_gain_curve = leader_to_error_gain(
+            sys, n_leaders, stable
+        )
     return result
+
+
+def add_sensing(
+    result: LoopResult,
+    graph: FormationGraph,
+    law: FollowerLaw,
+    kp: float,
+    kv: float,
+    delay_steps: int,
+) -> None:
+    """Add the delay margin, the noise gain (at the scenario's delay) and the verdict at
+    ``sensing.delay`` to a discrete follower loop's ``result`` (in place): a loop
+    unstable at the scenario's delay is reported unstable."""
+    h = result.dt
+    result.delay_margin = delay_margin(graph, law, kp, kv, h)
+    result.sensing_delay_s = delay_steps * h
+    result.stable_without_delay = result.stable
+    at_delay = result.stable
+    if delay_steps > 0:
+        at_delay = is_stable_radius(delayed_radius(graph, law, kp, kv, h, delay_steps))
+    result.stable_at_sensing_delay = at_delay
+    result.noise = noise_gain(graph, law, kp, kv, h, delay_steps)
+    if at_delay is False and result.stable:
+        margin = result.delay_margin
+        result.stable, result.settling_time_s = False, None
+        what = (f"its delay margin {margin.seconds:.4g} s" if margin.seconds is not None
+                else "no delay margin")  # fmt: skip
+        result.sensing_note = (
+            f"unstable at sensing.delay = {result.sensing_delay_s:g} s, beyond {what} (the "
+            "poles listed are those without delay)"
+        )
+    elif at_delay is None:
+        result.sensing_note = (
+            f"not checked at sensing.delay = {result.sensing_delay_s:g} s (model too large)"
+        )
 
 
 # -- the whole scenario -------------------------------------------------------------
@@ -347,6 +484,7 @@ class StabilityAnalysis:
     d_loop_scale: float | None
     jacobi_radius: float
     laws: dict[str, FollowerLaw]
+    d_step: StepChoiceOfD | None = None
 
     @property
     def stable(self) -> bool:
@@ -375,7 +513,41 @@ def _all_inputs(sys: control.StateSpace) -> list[str]:
     return list(sys.input_labels)
 
 
-def analyse_scenario(scenario: Scenario, scan_dt: bool = True) -> StabilityAnalysis:
+def follower_spec(
+    name: str, graph: FormationGraph, law: FollowerLaw, kp: float, kv: float
+) -> LoopSpec:
+    """The :class:`LoopSpec` of a follower error loop (modal when it reduces)."""
+    modes = loop_modes(graph, law)
+    return LoopSpec(
+        name, law.name,
+        lambda h: error_loop_matrices(graph, law, kp, kv, h),
+        None if modes is None else (lambda h: modes.a(kp, kv, h)),
+        None if modes is None else modes.count,
+    )  # fmt: skip
+
+
+def choose_d(
+    graph: FormationGraph, stab: DiagonalStabilisation, cs
+) -> tuple[np.ndarray | None, str, StepChoiceOfD | None]:
+    """The D the simulator uses (``control.d_gains``, else the constructed D scaled for
+    the gains and chosen for ``control.dt``: what
+    :func:`~formation_opt.dynamics.make_follower_law` builds), where it came from, and
+    the step choice (None for a given D)."""
+    if cs.d_gains is not None:
+        return np.asarray(cs.d_gains, float), "control.d_gains", None
+    if stab.d is None:
+        return None, "none exists", None
+    scaled_d = gain_scaled_d(stab.d, graph.l_ff, cs.kp, cs.kv)
+    choice = d_for_step(scaled_d, graph.l_ff, cs.kp, cs.kv, cs.dt)
+    source = "constructed (Ballantine)"
+    if not np.array_equal(scaled_d, stab.d):
+        source += ", scaled up for k_p, k_v"
+    if choice.changed or not choice.stable:
+        source += f"; for dt: {choice.how}"
+    return choice.d, source, choice
+
+
+def analyse_scenario(scenario: Scenario, scan_dt: bool = True, sensing: bool = True) -> StabilityAnalysis:
     """Build and analyse every loop of ``scenario`` (see the module docstring).
 
     Never raises for a scenario that loads: negative or zero gains give loops reported
@@ -386,21 +558,17 @@ def analyse_scenario(scenario: Scenario, scan_dt: bool = True) -> StabilityAnaly
     scenario
         A validated scenario.
     scan_dt
-        Also scan dt for each discrete loop's largest stable step (slower).
+        Also scan dt for each discrete loop's largest stable step.
+    sensing
+        Also compute each discrete follower loop's delay margin and noise gain, and its
+        stability at ``sensing.delay``.
     """
     cs = scenario.control
     dt = check_dt(cs.dt)
     graph = FormationGraph.from_settings(scenario.formation)
     nl, nf = graph.n_leaders, graph.n_followers
     stab = analyse_diagonal_stabilisation(graph.l_ff)
-    if cs.d_gains is not None:
-        d_used, d_source = np.asarray(cs.d_gains, float), "control.d_gains"
-    elif stab.d is not None:
-        d_used = gain_scaled_d(stab.d, graph.l_ff, cs.kp, cs.kv)
-        scaled = not np.array_equal(d_used, stab.d)
-        d_source = "constructed (Ballantine)" + (", scaled up for k_p, k_v" if scaled else "")
-    else:
-        d_used, d_source = None, "none exists"
+    d_used, d_source, d_step = choose_d(graph, stab, cs)
     laws: dict[str, FollowerLaw] = {
         "follower_exact": follower_law(graph, "exact"),
         "follower_delayed": follower_law(graph, "delayed"),
@@ -420,6 +588,7 @@ def analyse_scenario(scenario: Scenario, scan_dt: bool = True) -> StabilityAnaly
         "no_feedforward": "follower_no_feedforward_with_D",
     }[cs.follower_law]
     loops: list[LoopResult] = []
+    done: dict[tuple, LoopResult] = {}
     for name, law in laws.items():
         notes = {
             "continuous": (
@@ -439,22 +608,23 @@ def analyse_scenario(scenario: Scenario, scan_dt: bool = True) -> StabilityAnaly
             notes["continuous"] = notes["discrete"] = (
                 f"D = {np.round(d_used, 6).tolist()} ({d_source})"
             )
+        spec = follower_spec(name, graph, law, cs.kp, cs.kv)
+        key = (law.name, law.gain.tobytes(), law.ff_followers.tobytes(), law.ff_leaders.tobytes())
         for step in (None, dt):
-            loops.append(
-                analyse_loop(
-                    name, law.name,
-                    lambda h, law=law: error_loop_matrices(graph, law, cs.kp, cs.kv, h),
-                    step, name == running, _w_inputs, n_leaders=nl, scan_dt=scan_dt,
-                    note=notes["continuous" if step is None else "discrete"],
-                )
-            )  # fmt: skip
+            time = "continuous" if step is None else "discrete"
+            if (key, step) in done:  # the same matrices under another name (e.g. D = I)
+                result = replace(done[key, step], name=name, runs_in_scenario=name == running,
+                                 note=notes[time], system=spec.matrices_at(step).to_ss(name))  # fmt: skip
+            else:
+                result = analyse_loop(spec, step, name == running, _w_inputs, n_leaders=nl,
+                                      scan_dt=scan_dt, note=notes[time])  # fmt: skip
+                if step is not None and sensing:
+                    add_sensing(result, graph, law, cs.kp, cs.kv, scenario.delay_steps)
+                done[key, step] = result
+            loops.append(result)
+    leader = LoopSpec("leader", "leader_tracking", lambda h: leader_loop_matrices(nl, cs.kj, h))
     for step in (None, dt):
-        loops.append(
-            analyse_loop(
-                "leader", "leader_tracking",
-                lambda h: leader_loop_matrices(nl, cs.kj, h),
-                step, True, _all_inputs, scan_dt=scan_dt,
-            )
-        )  # fmt: skip
+        loops.append(analyse_loop(leader, step, True, _all_inputs, scan_dt=scan_dt))
     log.debug("analysed %d loops for %s (%d followers)", len(loops), scenario.name, nf)
-    return StabilityAnalysis(scenario, graph, loops, stab, d_used, d_source, d_scale, jacobi, laws)
+    return StabilityAnalysis(scenario, graph, loops, stab, d_used, d_source, d_scale, jacobi,
+                             laws, d_step)  # fmt: skip

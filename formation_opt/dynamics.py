@@ -37,7 +37,7 @@ import numba
 import numpy as np
 
 from formation_opt.formation import FormationGraph
-from formation_opt.stabilize import gain_scaled_d, stabilising_d
+from formation_opt.stabilize import d_for_step, gain_scaled_d, stabilising_d
 
 LAWS = ("exact", "delayed", "no_feedforward")
 
@@ -75,6 +75,7 @@ def make_follower_law(
     name: str,
     d_gains: np.ndarray | list | None = None,
     gains: tuple[float, float] | None = None,
+    dt: float | None = None,
 ) -> FollowerLaw:
     """Build the matrices of follower law ``name`` for ``graph``.
 
@@ -89,6 +90,9 @@ def make_follower_law(
     gains
         ``(k_p, k_v)``: a constructed D is scaled up if these gains need it
         (:func:`~formation_opt.stabilize.gain_scaled_d`).
+    dt
+        Step h (s): with ``gains``, a constructed D is then chosen so the *discrete* loop
+        is stable at this step (:func:`~formation_opt.stabilize.d_for_step`).
     """
     lff, lfl = graph.l_ff, graph.l_fl
     nf = graph.n_followers
@@ -108,6 +112,8 @@ def make_follower_law(
             d = stabilising_d(lff)
             if gains is not None:
                 d = gain_scaled_d(d, lff, *gains)
+                if dt is not None:
+                    d = d_for_step(d, lff, *gains, dt).d
         return FollowerLaw(name, np.diag(d), np.zeros_like(lfl), zeros, False, d)
     raise ValueError(f"follower law must be one of {LAWS}, got {name!r}")
 

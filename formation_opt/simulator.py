@@ -150,7 +150,7 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     wall0 = time.perf_counter()
     cs = scenario.control
     graph = FormationGraph.from_settings(scenario.formation)
-    law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv))
+    law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv), cs.dt)
     centres, radii = scenario.obstacle_arrays()
     path = controller.plan(scenario)
     controller.reset(ControlContext(scenario, graph, path, centres, radii))

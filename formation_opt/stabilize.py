@@ -30,6 +30,19 @@ For an eigenvalue μ of D L_ff the loop's poles are the roots of ``λ² + k_v μ
 With k_p > 0, these are in the left half-plane iff ``Re μ > 0`` and
 ``k_v² Re(μ) |μ|² > k_p Im(μ)²`` (Hurwitz test for complex coefficients). A complex μ
 therefore needs D large enough; :func:`min_d_scale` gives the factor.
+
+The discrete loop needs D chosen with the step
+-----------------------------------------------
+The simulator integrates with semi-implicit Euler at step h, so each eigenvalue μ of
+D L_ff gives a pair of discrete poles, the roots of
+``z² − (2 − h k_v μ − h² k_p μ) z + (1 − h k_v μ)`` (:func:`discrete_mode_radius`). D too
+small leaves the continuous condition above unmet; D too large puts ``h k_v μ`` beyond
+what the step allows. The two can conflict, so :func:`d_for_step` keeps the constructed D
+when its discrete loop is stable, and otherwise searches: first scalings ``c D``, then a
+local search over the magnitudes ``|d_i|`` (Nelder–Mead on ``log |d_i|`` with the signs
+of the construction and, for up to :data:`MAX_SIGN_PATTERN_FOLLOWERS` followers, every
+other sign pattern; the smallest spectral radius wins). When nothing is found it says so: no D
+found does not prove that none exists.
 """
 
 from __future__ import annotations
@@ -47,6 +60,13 @@ MIN_REAL_PART = 1e-3
 MINOR_TOL = 1e-10
 #: Orderings are searched exhaustively up to this many followers, greedily beyond.
 MAX_EXHAUSTIVE = 8
+#: A discrete loop is stable when its spectral radius is below 1 − STABILITY_TOL (a
+#: continuous one when every pole has real part below −STABILITY_TOL, 1/s).
+STABILITY_TOL = 1e-9
+#: Scalings c of D tried by :func:`d_for_step` (log-spaced over this range, then refined).
+D_SCALE_RANGE = (1e-3, 1e3)
+#: Every sign pattern of D is tried by the local search up to this many followers.
+MAX_SIGN_PATTERN_FOLLOWERS = 6
 
 
 def leading_minors(matrix: np.ndarray) -> np.ndarray:
@@ -311,3 +331,163 @@ def gain_scaled_d(d: np.ndarray, l_ff: np.ndarray, kp: float, kv: float) -> np.n
     if need is None or need < 1.0:
         return d
     return d * 2.0 * need
+
+
+def discrete_mode_radius(mu: np.ndarray, kp: float, kv: float, dt: float) -> np.ndarray:
+    """Spectral radius of each mode of the discrete no-feedforward loop.
+
+    Each eigenvalue μ of D L_ff gives the 2 × 2 block ``δv⁺ = δv − h μ (k_p δp + k_v δv)``,
+    ``δp⁺ = δp + h δv⁺``, whose poles are the roots of
+    ``z² − (2 − h k_v μ − h² k_p μ) z + (1 − h k_v μ)`` (μ = 1 is the exact law).
+
+    Parameters
+    ----------
+    mu
+        Eigenvalues of D L_ff (any shape, complex).
+    kp, kv
+        Gains k_p (1/s²), k_v (1/s).
+    dt
+        Step h (s).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``max |z|`` of each mode, the shape of ``mu``.
+    """
+    mu = np.asarray(mu, dtype=complex)
+    b = 2.0 - dt * kv * mu - dt * dt * kp * mu
+    c = 1.0 - dt * kv * mu
+    root = np.sqrt(b * b - 4.0 * c)
+    # the larger root without cancellation, the other from the product of the roots
+    q = np.where(np.abs(b + root) >= np.abs(b - root), b + root, b - root) / 2.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        other = np.where(q != 0, c / np.where(q != 0, q, 1.0), 0.0)
+    return np.maximum(np.abs(q), np.abs(other))
+
+
+def discrete_loop_radius(d: np.ndarray, l_ff: np.ndarray, kp: float, kv: float, dt: float) -> float:
+    """Spectral radius of the discrete no-feedforward loop with diagonal ``d`` at step
+    ``dt`` (s): the largest :func:`discrete_mode_radius` over the eigenvalues of D L_ff."""
+    mu = np.linalg.eigvals(np.asarray(d, dtype=float)[:, None] * l_ff)
+    return float(discrete_mode_radius(mu, kp, kv, dt).max())
+
+
+@dataclass(frozen=True)
+class StepChoiceOfD:
+    """What :func:`d_for_step` chose.
+
+    Attributes
+    ----------
+    d
+        ``(N_f,)`` diagonal of D to use (the best found even when none is stable).
+    spectral_radius
+        Of the discrete no-feedforward loop with this D.
+    stable
+        ``spectral_radius < 1 − STABILITY_TOL``.
+    changed
+        Whether ``d`` differs from the D given to :func:`d_for_step`.
+    how
+        One sentence a person reads: which D, and why.
+    """
+
+    d: np.ndarray
+    spectral_radius: float
+    stable: bool
+    changed: bool
+    how: str
+
+
+def d_for_step(d: np.ndarray, l_ff: np.ndarray, kp: float, kv: float, dt: float) -> StepChoiceOfD:
+    """A D whose *discrete* no-feedforward loop is stable at step ``dt``, starting from
+    ``d`` (see the module docstring for the search).
+
+    ``d`` is returned unchanged when its discrete loop is already stable. Otherwise the
+    first stable D of: the scaling ``c d`` with the smallest spectral radius (c in
+    :data:`D_SCALE_RANGE`), then a Nelder–Mead search over ``log |d_i|``. When none is
+    stable the one with the smallest spectral radius is returned with ``stable=False``.
+
+    Parameters
+    ----------
+    d
+        ``(N_f,)`` a stabilising D (e.g. :func:`gain_scaled_d` of :func:`stabilising_d`).
+    l_ff
+        ``(N_f, N_f)`` follower block of the signed Laplacian.
+    kp, kv
+        Gains k_p (1/s²), k_v (1/s).
+    dt
+        Step h (s).
+    """
+    d = np.asarray(d, dtype=float)
+    limit = 1.0 - STABILITY_TOL
+    radius0 = discrete_loop_radius(d, l_ff, kp, kv, dt)
+    if radius0 < limit:
+        return StepChoiceOfD(d, radius0, True, False,
+                             f"the constructed D is stable at dt = {dt:g} s")  # fmt: skip
+    before = f"the constructed D has spectral radius {radius0:.6g} at dt = {dt:g} s"
+    if kp <= 0 or kv <= 0:
+        return StepChoiceOfD(d, radius0, False, False,
+                             f"{before}; no D helps while k_p or k_v is not positive")  # fmt: skip
+    scales = np.geomspace(*D_SCALE_RANGE, 121)
+    radii = np.array([discrete_loop_radius(c * d, l_ff, kp, kv, dt) for c in scales])
+    k = int(radii.argmin())
+    best_c, best_r = float(scales[k]), float(radii[k])
+    fine = np.geomspace(scales[max(k - 1, 0)], scales[min(k + 1, len(scales) - 1)], 41)
+    for c in fine:
+        r = discrete_loop_radius(c * d, l_ff, kp, kv, dt)
+        if r < best_r:
+            best_c, best_r = float(c), r
+    if best_r < limit:  # refine the stable scaling (its own signs only: cheap)
+        best_d, best = _search_magnitudes([best_c * d], l_ff, kp, kv, dt, all_signs=False)
+        if best < best_r:
+            return StepChoiceOfD(best_d, best, True, True,
+                                 f"{before}; scaled by {best_c:.4g} (spectral radius "
+                                 f"{best_r:.6g}), then refined by a local search over |d_i| "
+                                 f"(spectral radius {best:.6g})")  # fmt: skip
+        return StepChoiceOfD(best_c * d, best_r, True, True,
+                             f"{before}; scaled by {best_c:.4g} (spectral radius {best_r:.6g})")  # fmt: skip
+    starts = [d] if best_c in (scales[0], scales[-1]) else [d, best_c * d]
+    best_d, best = _search_magnitudes(starts, l_ff, kp, kv, dt)
+    if best < limit:
+        return StepChoiceOfD(best_d, best, True, True,
+                             f"{before} and no scaling of it is stable; a local search over "
+                             f"|d_i| found one with spectral radius {best:.6g}")  # fmt: skip
+    if best_r <= best:
+        best_d, best = best_c * d, best_r
+    return StepChoiceOfD(
+        best_d, best, False, True,
+        f"impossible at this dt: {before}, and no scaling of it nor any D found by a local "
+        f"search over |d_i| is stable (best spectral radius {best:.6g}); a smaller "
+        "control.dt, other gains or the exact or delayed law may be",
+    )  # fmt: skip
+
+
+def _search_magnitudes(
+    starts: list[np.ndarray],
+    l_ff: np.ndarray,
+    kp: float,
+    kv: float,
+    dt: float,
+    all_signs: bool = True,
+) -> tuple[np.ndarray, float]:
+    """Nelder–Mead over ``log |d_i|`` for the smallest discrete spectral radius, from each
+    of ``starts`` with its signs and (``all_signs``, few followers only) every other sign
+    pattern; the best of all."""
+    from scipy.optimize import minimize  # import cost paid only when the search runs
+
+    n = len(starts[0])
+    signs = [np.where(starts[0] < 0, -1.0, 1.0)]
+    if all_signs and n <= MAX_SIGN_PATTERN_FOLLOWERS:
+        signs += [np.array(p, float) for p in itertools.product((1.0, -1.0), repeat=n)
+                  if not np.array_equal(p, signs[0])]  # fmt: skip
+    best_d, best = starts[0], discrete_loop_radius(starts[0], l_ff, kp, kv, dt)
+    for start in starts:
+        x0 = np.log(np.maximum(np.abs(start), 1e-12))
+        for sign in signs:
+            res = minimize(
+                lambda x, s=sign: discrete_loop_radius(s * np.exp(x), l_ff, kp, kv, dt),
+                x0, method="Nelder-Mead",
+                options={"xatol": 1e-4, "fatol": 1e-9, "maxfev": 300 * n + 300},
+            )  # fmt: skip
+            if res.fun < best:
+                best_d, best = sign * np.exp(res.x), float(res.fun)
+    return best_d, best
