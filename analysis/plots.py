@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.collections import LineCollection
 
 from analysis.regions import GainRegion
 from analysis.stability import StabilityAnalysis
@@ -25,6 +26,8 @@ STYLE = {
     "follower_no_feedforward_with_D": ("tab:green", "v"),
     "leader": ("tab:purple", "D"),
 }
+#: Step-response lines are drawn with at most about this many points each.
+MAX_LINE_POINTS = 600
 LABEL = {
     "follower_exact": "follower, exact",
     "follower_delayed": "follower, delayed",
@@ -101,21 +104,31 @@ def plot_step_responses(analysis: StabilityAnalysis, path: Path) -> Path:
             t, y = lp.step
             if horizon is None:
                 horizon = max(3.0 * (lp.settling_time_s or 1.0), 1.0)
-            keep = t <= horizon
-            style = "-" if lp.time == "continuous" else "--"
-            for k in range(y.shape[0]):
-                ax.plot(t[keep], y[k, keep], style, color=colour if lp.time == "continuous"
-                        else "k", lw=1.0, alpha=0.8,
-                        label=lp.time if k == 0 else None)  # fmt: skip
+            keep = np.flatnonzero(t <= horizon)
+            keep = keep[:: max(1, len(keep) // MAX_LINE_POINTS)]
+            lines = _distinct_rows(y[:, keep])
+            ax.add_collection(LineCollection(
+                [np.column_stack([t[keep], row]) for row in lines],
+                colors=colour if lp.time == "continuous" else "k", lw=1.0, alpha=0.8,
+                linestyles="-" if lp.time == "continuous" else "--", label=lp.time,
+            ))  # fmt: skip
+            ax.autoscale_view()
         ax.set(title=LABEL[name], xlabel="t (s)",
                ylabel="p_l (m)" if name == "leader" else "δp (m)")  # fmt: skip
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     fig.suptitle("Step responses: every follower pushed by 1 m/s² (δp), every leader "
-                 "target stepped by 1 m (p_l); one line per robot")  # fmt: skip
+                 "target stepped by 1 m (p_l); one line per robot (coinciding lines once)")  # fmt: skip
     fig.tight_layout()
     return save(fig, path)
+
+
+def _distinct_rows(y: np.ndarray, rel_tol: float = 1e-6) -> np.ndarray:
+    """The rows of ``y`` that differ (robots whose responses coincide are drawn once)."""
+    scale = max(float(np.abs(y).max(initial=0.0)), 1e-300)
+    _, first = np.unique(np.round(y / (rel_tol * scale)), axis=0, return_index=True)
+    return y[np.sort(first)]
 
 
 def plot_gain_regions(

@@ -55,16 +55,14 @@ def run(
 ) -> None:
     """Run one simulation and write its outputs."""
     from formation_opt.controllers import CONTROLLERS
-    from formation_opt.dynamics import step_warnings
-    from formation_opt.runner import run_scenario
+    from formation_opt.runner import preflight_warnings, run_scenario
 
     if controller not in CONTROLLERS:
         raise ScenarioError(
             "--controller", f"must be one of {', '.join(CONTROLLERS)}, got {controller!r}"
         )
     sc = _load(scenario, sets)
-    cs = sc.control
-    for warning in step_warnings(cs.kp, cs.kv, cs.kj, cs.dt, cs.follower_law):
+    for warning in preflight_warnings(sc):
         typer.echo(f"formation-opt: warning: {warning} (see `formation-opt stability`)", err=True)
     out_dir = prepare_out_dir(out, f"{sc.name}-{controller}", force)
     try:

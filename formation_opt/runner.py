@@ -26,6 +26,14 @@ class RunOutcome:
     files: list[Path]
 
 
+def preflight_warnings(scenario: Scenario) -> list[str]:
+    """One line per loop the run will run that is unstable (undamped, or unstable at
+    ``sensing.delay``); checked before the run (:func:`analysis.preflight.loop_warnings`)."""
+    from analysis.preflight import loop_warnings
+
+    return loop_warnings(scenario)
+
+
 def run_scenario(
     scenario: Scenario,
     controller: str = "heuristic",

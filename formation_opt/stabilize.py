@@ -56,7 +56,9 @@ from formation_opt.errors import FormationGraphError
 
 #: Every eigenvalue of D L_ff must have real part at least this (relative to ‖L_ff‖).
 MIN_REAL_PART = 1e-3
-#: A principal minor below this (relative to ‖L_ff‖^k) counts as zero.
+#: A principal minor counts as zero when its block's condition number exceeds 1/MINOR_TOL
+#: (leading minors: when the elimination's pivot is below MINOR_TOL relative to what
+#: remains to be eliminated).
 MINOR_TOL = 1e-10
 #: Orderings are searched exhaustively up to this many followers, greedily beyond.
 MAX_EXHAUSTIVE = 8
@@ -70,8 +72,41 @@ MAX_SIGN_PATTERN_FOLLOWERS = 6
 
 
 def leading_minors(matrix: np.ndarray) -> np.ndarray:
-    """Leading principal minors ``det M[:k, :k]`` for k = 1..n."""
-    return np.array([np.linalg.det(matrix[:k, :k]) for k in range(1, len(matrix) + 1)])
+    """Leading principal minors ``det M[:k, :k]`` for k = 1..n (see
+    :func:`leading_minors_and_zeros`)."""
+    return leading_minors_and_zeros(matrix)[0]
+
+
+def leading_minors_and_zeros(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leading principal minors and which of them count as zero.
+
+    One Gaussian elimination without row exchanges: ``Δ_k`` is the product of its first
+    k pivots (O(n³) for all of them), and ``Δ_k`` counts as zero when the k-th pivot is
+    below :data:`MINOR_TOL` relative to the largest entry still to be eliminated (the
+    k × k block is then numerically singular). From the first zero on, the minors are
+    determinants and the zeros condition-number tests (:func:`_is_zero_minor`).
+    """
+    a = np.array(matrix, dtype=float)
+    n = len(a)
+    minors, zero = np.empty(n), np.zeros(n, bool)
+    prod = 1.0
+    for k in range(n):
+        piv = a[k, k]
+        if abs(piv) <= MINOR_TOL * max(float(np.abs(a[k:, k:]).max()), 1e-300):
+            for j in range(k, n):
+                sub = np.asarray(matrix, float)[: j + 1, : j + 1]
+                minors[j], zero[j] = np.linalg.det(sub), _is_zero_minor(sub)
+            return minors, zero
+        prod *= piv
+        minors[k] = prod
+        a[k + 1 :, k + 1 :] -= np.outer(a[k + 1 :, k] / piv, a[k, k + 1 :])
+    return minors, zero
+
+
+def _is_zero_minor(sub: np.ndarray) -> bool:
+    """Whether the principal submatrix ``sub`` is numerically singular (condition
+    number above 1 / :data:`MINOR_TOL`), i.e. its minor counts as zero."""
+    return not np.isfinite(c := np.linalg.cond(sub)) or c > 1.0 / MINOR_TOL
 
 
 @dataclass(frozen=True)
@@ -108,14 +143,6 @@ class DiagonalStabilisation:
     reason: str
 
 
-def _scale(l_ff: np.ndarray) -> float:
-    return float(max(np.abs(l_ff).max(), 1e-12))
-
-
-def _is_zero_minor(value: float, k: int, scale: float) -> bool:
-    return abs(value) < MINOR_TOL * scale**k
-
-
 def find_minor_ordering(l_ff: np.ndarray) -> list[int] | None:
     """A symmetric reordering of the followers whose leading principal minors are all
     nonzero (the identity when it works), or None if there is none.
@@ -125,13 +152,11 @@ def find_minor_ordering(l_ff: np.ndarray) -> list[int] | None:
     stops at the first success.
     """
     n = len(l_ff)
-    scale = _scale(l_ff)
 
     def ok(prefix: list[int]) -> bool:
-        sub = l_ff[np.ix_(prefix, prefix)]
-        return not _is_zero_minor(float(np.linalg.det(sub)), len(prefix), scale)
+        return not _is_zero_minor(l_ff[np.ix_(prefix, prefix)])
 
-    if all(ok(list(range(k))) for k in range(1, n + 1)):
+    if not leading_minors_and_zeros(l_ff)[1].any():
         return list(range(n))
     if n <= MAX_EXHAUSTIVE:
         for perm in itertools.permutations(range(n)):
@@ -156,12 +181,11 @@ def _zero_minor_order(l_ff: np.ndarray) -> int | None:
     """Smallest k for which every k × k principal minor of L_ff is zero (None if no such
     k, or if there are too many subsets to check)."""
     n = len(l_ff)
-    scale = _scale(l_ff)
     for k in range(1, n + 1):
         subsets = itertools.combinations(range(n), k)
         if n > 16:
             return None
-        if all(_is_zero_minor(float(np.linalg.det(l_ff[np.ix_(s, s)])), k, scale) for s in subsets):
+        if all(_is_zero_minor(l_ff[np.ix_(s, s)]) for s in subsets):
             return k
     return None
 
@@ -179,7 +203,8 @@ def _ballantine(l_ff: np.ndarray, max_halvings: int) -> np.ndarray:
         for _ in range(max_halvings):
             d[k] = np.sign(ratios[k]) * magnitude
             block = d[: k + 1, None] * l_ff[: k + 1, : k + 1]
-            re_min = float(np.linalg.eigvals(block).real.min())
+            triangular = not np.any(np.triu(block, 1))  # e.g. a graph without cycles
+            re_min = float((np.diag(block) if triangular else np.linalg.eigvals(block)).real.min())
             wanted = 0.25 * min(prev_min, magnitude * abs(ratios[k]))
             if re_min > wanted:
                 prev_min = re_min
@@ -220,8 +245,7 @@ def analyse_diagonal_stabilisation(
     n = len(l_ff)
     minors = leading_minors(l_ff)
     eig_l = np.linalg.eigvals(l_ff)
-    scale = _scale(l_ff)
-    if _is_zero_minor(float(np.linalg.det(l_ff)), n, scale):
+    if _is_zero_minor(l_ff):
         return DiagonalStabilisation(
             False, None, None, minors, None, eig_l, None,
             "L_ff is singular, so D L_ff has a zero eigenvalue for every D: no "

@@ -1,0 +1,94 @@
+"""Before a run: the loops it will run, each checked in one pass, and a one-line warning
+for every one that is unstable (or undamped, or unstable at ``sensing.delay``).
+
+Checked, in discrete time at ``control.dt`` and with exactly the law the simulator builds
+(:func:`formation_opt.dynamics.make_follower_law`, the dt-aware D included): the leader
+loop (its closed-form step limit), the follower loop of ``control.follower_law`` from its
+modal blocks (:mod:`analysis.modes`), and — when ``sensing.delay`` > 0 — the same loop
+with neighbour states that old (:mod:`analysis.sensing`). Costs a few milliseconds for
+the paper scenario; imports nothing heavy (no python-control).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis.modes import loop_modes, spectral_measure_of_blocks
+from analysis.sensing import delay_margin, delayed_radius, is_stable_radius
+from formation_opt.dynamics import make_follower_law, step_warnings
+from formation_opt.errors import FormationOptError
+from formation_opt.formation import FormationGraph
+from formation_opt.scenario import Scenario
+from formation_opt.stabilize import STABILITY_TOL, d_for_step, gain_scaled_d, stabilising_d
+
+
+def loop_warnings(scenario: Scenario) -> list[str]:
+    """One line per unstable loop the run will run (empty when all are stable).
+
+    Parameters
+    ----------
+    scenario
+        A validated scenario.
+
+    Returns
+    -------
+    list of str
+        e.g. ``"follower loop (exact law) is undamped: k_v = 0 …"``, ``"sensing.delay
+        0.3 s exceeds the delay margin 0.12 s of the follower loop (exact law) …"``. A
+        scenario whose follower law cannot be built at all gets no warning here: the run
+        itself reports that error.
+    """
+    cs = scenario.control
+    # the leader loop (closed form; "leader" asks step_warnings for the leader line only)
+    out = step_warnings(cs.kp, cs.kv, cs.kj, cs.dt, "leader")
+    graph = FormationGraph.from_settings(scenario.formation)
+    try:
+        law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv), cs.dt)
+    except FormationOptError:
+        return out
+    name = f"follower loop ({cs.follower_law} law)"
+    modes = loop_modes(graph, law)
+    if modes is None:  # no modal reduction: the whole loop (never the case for LAWS)
+        from analysis.models import error_loop_matrices
+
+        a = error_loop_matrices(graph, law, cs.kp, cs.kv, cs.dt).a
+        radius = float(np.abs(np.linalg.eigvals(a)).max())
+    else:
+        radius = float(spectral_measure_of_blocks(modes.a(cs.kp, cs.kv, cs.dt), cs.dt))
+    if cs.kv == 0:
+        out.append(
+            f"{name} is undamped: k_v = 0 (discrete poles at |z| = {radius:.6g}, the "
+            "formation error oscillates and never settles)"
+        )
+    elif radius >= 1.0 - STABILITY_TOL:
+        why = ""
+        if cs.kp <= 0 or cs.kv < 0:
+            why = f"; k_p = {cs.kp:g} and k_v = {cs.kv:g} must both be > 0"
+        elif cs.follower_law == "no_feedforward" and cs.d_gains is None:
+            why = "; " + _d_story(graph, cs.kp, cs.kv, cs.dt)
+        out.append(
+            f"{name} is unstable at control.dt = {cs.dt:g} s (spectral radius "
+            f"{radius:.6g}){why}: the formation error will grow"
+        )
+    elif scenario.delay_steps > 0:
+        steps = scenario.delay_steps
+        at_delay = is_stable_radius(delayed_radius(graph, law, cs.kp, cs.kv, cs.dt, steps))
+        if at_delay is False:
+            margin = delay_margin(graph, law, cs.kp, cs.kv, cs.dt, cap=steps)
+            out.append(
+                f"sensing.delay {scenario.sensing.delay:g} s exceeds the delay margin "
+                f"{margin.seconds:.4g} s of the {name}: it is unstable with neighbour "
+                "states that old"
+            )
+        elif at_delay is None:
+            out.append(
+                f"sensing.delay {scenario.sensing.delay:g} s: the {name} was not checked at "
+                "this delay (model too large; see `formation-opt stability`)"
+            )
+    return out
+
+
+def _d_story(graph: FormationGraph, kp: float, kv: float, dt: float) -> str:
+    """Why the constructed D leaves the no-feedforward loop unstable at ``dt``."""
+    d = gain_scaled_d(stabilising_d(graph.l_ff), graph.l_ff, kp, kv)
+    return d_for_step(d, graph.l_ff, kp, kv, dt).how
