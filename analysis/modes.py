@@ -71,9 +71,8 @@ class DelayModes:
 
     def a(self, kp: float, kv: float, h: float, steps: int) -> np.ndarray:
         """Blocks ``(q, n_x, n_x)`` of :func:`~analysis.models.delay_step_matrices`."""
-        col = (lambda x: x[:, None, None])  # noqa: E731
-        a, _ = delay_step_matrices(col(self.own), col(self.nb), col(self.ff), np.zeros((1, 0)),
-                                   kp, kv, h, steps, self.impulse)  # fmt: skip
+        own, nb, ff = (x[:, None, None] for x in (self.own, self.nb, self.ff))
+        a, _ = delay_step_matrices(own, nb, ff, np.zeros((1, 0)), kp, kv, h, steps, self.impulse)
         return a
 
 

@@ -18,7 +18,6 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-
 #: Entries of A below this, relative to its largest, are rounding (e.g. of L_ff⁻¹ L_ff)
 #: and are dropped from the sparse matrix.
 ROUNDING = 1e-15

@@ -58,7 +58,7 @@ MAX_NOISE_STATES = 2500
 
 def cap_steps(dt: float) -> int:
     """The delay-margin search's cap for step ``dt`` (s), in steps (at least 1)."""
-    return max(1, min(DELAY_CAP_STEPS, int(math.floor(DELAY_CAP_S / dt + 1e-9))))
+    return max(1, min(DELAY_CAP_STEPS, math.floor(DELAY_CAP_S / dt + 1e-9)))
 
 
 def delayed_radius(
@@ -194,9 +194,13 @@ def delay_margin(
     stable(lo + 1)
     return DelayMargin(
         lo, lo * h, False, cap, h, radius[lo], radius[lo + 1],
-        f"stable with neighbour states up to {lo} steps ({lo * h:.4g} s) old, unstable at "
-        f"{lo + 1} steps (spectral radius {radius[lo + 1]:.6g})",
+        f"stable with neighbour states up to {_steps(lo)} ({lo * h:.4g} s) old, unstable "
+        f"at {_steps(lo + 1)} (spectral radius {radius[lo + 1]:.6g})",
     )  # fmt: skip
+
+
+def _steps(m: int) -> str:
+    return f"{m} step" + ("" if m == 1 else "s")
 
 
 @dataclass(frozen=True)

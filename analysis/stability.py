@@ -14,6 +14,12 @@ The loops the scenario *runs* are its ``follower_law`` (for ``no_feedforward``: 
 with-D loop) and the leader loop, in discrete time at ``control.dt`` (and continuous, as
 the model the discretisation approximates). The top-level verdict is false if any of
 them is unstable.
+
+Each discrete follower loop also gets its delay margin and noise gain
+(:mod:`analysis.sensing`) and its verdict at the scenario's ``sensing.delay``: a loop
+stable without delay but unstable at that delay is reported unstable. Poles come from
+the modal blocks of :mod:`analysis.modes` (one small block per eigenvalue of a
+follower-sized matrix), responses from sparse matrices (:mod:`analysis.responses`).
 """
 
 from __future__ import annotations
@@ -131,7 +137,7 @@ def step_time_grid(poles: np.ndarray, dt: float | None) -> np.ndarray:
     horizon = STEP_HORIZON / max(slowest, 1e-6)
     if dt is None:
         return np.linspace(0.0, horizon, STEP_POINTS[0])
-    return np.arange(min(int(math.ceil(horizon / dt)), STEP_POINTS[1]) + 1) * dt
+    return np.arange(min(math.ceil(horizon / dt), STEP_POINTS[1]) + 1) * dt
 
 
 def step_response(push: control.StateSpace, poles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -547,7 +553,9 @@ def choose_d(
     return choice.d, source, choice
 
 
-def analyse_scenario(scenario: Scenario, scan_dt: bool = True, sensing: bool = True) -> StabilityAnalysis:
+def analyse_scenario(
+    scenario: Scenario, scan_dt: bool = True, sensing: bool = True
+) -> StabilityAnalysis:
     """Build and analyse every loop of ``scenario`` (see the module docstring).
 
     Never raises for a scenario that loads: negative or zero gains give loops reported

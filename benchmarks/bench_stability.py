@@ -14,14 +14,17 @@ free field, the default gains and dt = 0.02 s), then
 - with ``--cli``, ``cli`` — the console script ``formation-opt stability FILE`` end to
   end in a fresh process (imports included).
 
-Each after one warm-up (imports, numba's cache) in the same process. The BLAS thread
-count matters on a loaded machine: compare with ``OPENBLAS_NUM_THREADS=1``.
+Each after one warm-up (imports, numba's cache) in the same process. Wall-clock seconds,
+and in brackets the CPU seconds the process used (the figure that other sessions on a
+shared machine disturb least). The BLAS thread count matters on a loaded machine:
+compare with ``OPENBLAS_NUM_THREADS=1``.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -45,35 +48,42 @@ def grid_scenario_data(n: int) -> dict:
     }
 
 
+def timed(fn) -> tuple[float, float]:
+    """Wall-clock and CPU seconds of ``fn()`` (CPU: this process and its children)."""
+
+    def cpu() -> float:
+        own = resource.getrusage(resource.RUSAGE_SELF)
+        kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+    w0, c0 = time.perf_counter(), cpu()
+    fn()
+    return time.perf_counter() - w0, cpu() - c0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[7, 50, 200])
     parser.add_argument("--cli", action="store_true", help="also time the console script")
     args = parser.parse_args()
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
-    print(f"stability report on grid formations (OPENBLAS_NUM_THREADS={threads})")
-    print(f"{'N':>5} {'analyse (s)':>12} {'report (s)':>11}" + (f" {'cli (s)':>8}" if args.cli else ""))
+    print(f"stability report on grid formations (OPENBLAS_NUM_THREADS={threads}; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")  # fmt: skip
+    head = f"{'N':>5} {'analyse s (cpu)':>16} {'report s (cpu)':>16}"
+    print(head + (f" {'cli s (cpu)':>16}" if args.cli else ""))
     write_stability_report(scenario_from_dict(grid_scenario_data(7)), Path(tempfile.mkdtemp()))
     for n in args.sizes:
         scenario = scenario_from_dict(grid_scenario_data(n))
-        t0 = time.perf_counter()
-        analyse_scenario(scenario)
-        t_analyse = time.perf_counter() - t0
+        cells = [timed(lambda: analyse_scenario(scenario))]  # noqa: B023
         with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            write_stability_report(scenario, Path(tmp) / "report")
-            t_report = time.perf_counter() - t0
-            line = f"{n:>5} {t_analyse:>12.2f} {t_report:>11.2f}"
+            cells.append(timed(lambda: write_stability_report(scenario, Path(tmp) / "r")))  # noqa: B023
             if args.cli:
                 path = Path(tmp) / f"grid{n}.toml"
                 path.write_text(tomli_w.dumps(grid_scenario_data(n)))
                 exe = Path(sys.executable).parent / "formation-opt"
-                t0 = time.perf_counter()
-                proc = subprocess.run([str(exe), "stability", str(path), "--out",
-                                       str(Path(tmp) / "cli")], capture_output=True, text=True)  # fmt: skip
-                t_cli = time.perf_counter() - t0
-                line += f" {t_cli:>8.2f}" + ("" if proc.returncode in (0, 1) else " (failed)")
-        print(line, flush=True)
+                cmd = [str(exe), "stability", str(path), "--out", str(Path(tmp) / "cli")]
+                cells.append(timed(lambda: subprocess.run(cmd, capture_output=True, check=False)))  # noqa: B023
+        print(f"{n:>5} " + " ".join(f"{w:>8.2f} ({c:>5.2f})" for w, c in cells), flush=True)
 
 
 if __name__ == "__main__":

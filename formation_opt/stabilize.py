@@ -41,7 +41,8 @@ what the step allows. The two can conflict, so :func:`d_for_step` keeps the cons
 when its discrete loop is stable, and otherwise searches: first scalings ``c D``, then a
 local search over the magnitudes ``|d_i|`` (Nelder–Mead on ``log |d_i|`` with the signs
 of the construction and, for up to :data:`MAX_SIGN_PATTERN_FOLLOWERS` followers, every
-other sign pattern; the smallest spectral radius wins). When nothing is found it says so: no D
+other sign pattern; the smallest spectral radius wins, or the first D whose stability
+margin is half the exact law's). When nothing is found it says so: no D
 found does not prove that none exists.
 """
 
@@ -495,7 +496,8 @@ def _search_magnitudes(
 ) -> tuple[np.ndarray, float]:
     """Nelder–Mead over ``log |d_i|`` for the smallest discrete spectral radius, from each
     of ``starts`` with its signs and (``all_signs``, few followers only) every other sign
-    pattern; the best of all."""
+    pattern; the best of all, or the first whose stability margin ``1 − radius`` is at
+    least half the exact law's at this step."""
     from scipy.optimize import minimize  # import cost paid only when the search runs
 
     n = len(starts[0])
@@ -504,14 +506,18 @@ def _search_magnitudes(
         signs += [np.array(p, float) for p in itertools.product((1.0, -1.0), repeat=n)
                   if not np.array_equal(p, signs[0])]  # fmt: skip
     best_d, best = starts[0], discrete_loop_radius(starts[0], l_ff, kp, kv, dt)
+    # good enough: half the stability margin of the exact law (D L_ff = I) at this step
+    enough = 1.0 - 0.5 * (1.0 - float(discrete_mode_radius(1.0, kp, kv, dt)))
     for start in starts:
         x0 = np.log(np.maximum(np.abs(start), 1e-12))
         for sign in signs:
             res = minimize(
                 lambda x, s=sign: discrete_loop_radius(s * np.exp(x), l_ff, kp, kv, dt),
                 x0, method="Nelder-Mead",
-                options={"xatol": 1e-4, "fatol": 1e-9, "maxfev": 300 * n + 300},
+                options={"xatol": 1e-4, "fatol": 1e-9, "maxfev": 200 * n + 200},
             )  # fmt: skip
             if res.fun < best:
                 best_d, best = sign * np.exp(res.x), float(res.fun)
+            if best <= enough:
+                return best_d, best
     return best_d, best

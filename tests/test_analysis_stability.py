@@ -119,3 +119,81 @@ def test_negative_gain_has_no_stable_dt():
     analysis = analyse_scenario(load_scenario("paper", ["control.kp=-0.5"]))
     exact = analysis.loop("follower_exact", "discrete")
     assert exact.max_stable_dt is None and "no stable dt" in exact.max_stable_dt_note
+
+
+#: Paper nominal with a graph found by a random search over random 3-neighbour graphs:
+#: the constructed D (Ballantine, scaled for the gains) makes the continuous loop stable
+#: (eig D L_ff = 0.17 ± 4.77j, 0.66, 1) but the discrete one unstable at dt = 0.02 s
+#: (spectral radius 1.034), and no scaling c D is stable at that step.
+DT_EDGES = [[3, 1], [3, 0], [3, 2], [4, 5], [4, 3], [4, 0],
+            [5, 6], [5, 4], [5, 0], [6, 3], [6, 4], [6, 2]]  # fmt: skip
+
+
+def dt_scenario(**control):
+    return scenario_from_dict(
+        {
+            "name": "dt-aware",
+            "formation": {"nominal": paper_formation().nominal, "leaders": 3, "edges": DT_EDGES},
+            "mission": {"start": [0.0, 0.0], "goal": [1.0, 0.0]},
+            "control": {"t_max": 40.0, "follower_law": "no_feedforward", **control},
+        }
+    )
+
+
+def test_dt_aware_d_is_stable_in_simulation_where_the_constructed_d_is_not():
+    from formation_opt.dynamics import make_follower_law
+    from formation_opt.formation import FormationGraph
+    from formation_opt.stabilize import (
+        discrete_loop_radius,
+        gain_scaled_d,
+        loop_stable_for_mu,
+        stabilising_d,
+    )
+
+    sc = dt_scenario()
+    kp, kv, dt = sc.control.kp, sc.control.kv, sc.control.dt
+    graph = FormationGraph.from_settings(sc.formation)
+    old = gain_scaled_d(stabilising_d(graph.l_ff), graph.l_ff, kp, kv)
+    assert loop_stable_for_mu(np.linalg.eigvals(old[:, None] * graph.l_ff), kp, kv)
+    assert discrete_loop_radius(old, graph.l_ff, kp, kv, dt) > 1.03
+    scales = np.geomspace(1e-3, 1e3, 400)
+    assert min(discrete_loop_radius(c * old, graph.l_ff, kp, kv, dt) for c in scales) > 1.0
+    new = make_follower_law(graph, "no_feedforward", None, (kp, kv), dt).d_gains
+    assert discrete_loop_radius(new, graph.l_ff, kp, kv, dt) < 1.0
+    # without dt the law keeps the constructed D (earlier behaviour)
+    assert np.array_equal(make_follower_law(graph, "no_feedforward", None, (kp, kv)).d_gains, old)
+    # the simulator: the constructed D diverges, the dt-aware D settles
+    r_old = simulate(sc.with_overrides([f"control.d_gains={old.tolist()}"]), HeuristicController())
+    assert r_old.diverged or r_old.formation_error[-1] > 100 * r_old.formation_error[0]
+    r_new = simulate(sc, HeuristicController())
+    assert np.array_equal(r_new.law.d_gains, new)
+    assert not r_new.diverged
+    assert r_new.formation_error[-1] < 0.05 * r_new.formation_error[0]
+    # the report analyses the D the simulator uses, and says how it was chosen
+    analysis = analyse_scenario(sc, scan_dt=False, sensing=False)
+    assert np.array_equal(analysis.d_used, new)
+    assert analysis.loop("follower_no_feedforward_with_D", "discrete").stable
+    assert analysis.d_step.changed and analysis.d_step.stable
+    assert f"spectral radius {discrete_loop_radius(old, graph.l_ff, kp, kv, dt):.6g}" in (
+        analysis.d_source
+    )
+    told = analyse_scenario(sc.with_overrides([f"control.d_gains={old.tolist()}"]), scan_dt=False,
+                            sensing=False)  # fmt: skip
+    assert not told.loop("follower_no_feedforward_with_D", "discrete").stable
+    assert told.loop("follower_no_feedforward_with_D", "continuous").stable
+
+
+def test_sensing_delay_beyond_the_margin_is_reported_unstable():
+    within = analyse_scenario(negative_scenario(**{}).with_overrides(["sensing.delay=0.06"]))
+    beyond = analyse_scenario(negative_scenario().with_overrides(["sensing.delay=0.08"]))
+    for analysis in (within, beyond):
+        exact = analysis.loop("follower_exact", "discrete")
+        assert exact.delay_margin.seconds == pytest.approx(0.06)
+        assert exact.stable_without_delay
+    assert within.stable and within.loop("follower_exact", "discrete").stable
+    lp = beyond.loop("follower_exact", "discrete")
+    assert not lp.stable and lp.stable_at_sensing_delay is False
+    assert not beyond.stable
+    assert "beyond its delay margin 0.06 s" in lp.to_json()["note"]
+    assert lp.to_json()["delay_margin_s"] == pytest.approx(0.06)
+    assert lp.to_json()["noise_gain"] is None  # unstable at the scenario's delay

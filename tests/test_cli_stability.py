@@ -38,3 +38,35 @@ def test_stability_beyond_leader_dt_limit_exits_1(tmp_path):
     proc = cli("stability", "paper", "--set", "control.dt=0.5", "--out", str(tmp_path / "st"))
     assert proc.returncode == 1, proc.stderr
     assert "UNSTABLE  leader (discrete, dt = 0.5 s)" in proc.stdout
+
+
+def test_stability_with_a_delay_beyond_the_margin_exits_1(tmp_path):
+    from formation_opt.formations import paper_formation
+    from tests.test_analysis_stability import NEG_EDGES
+
+    spec = paper_formation()
+    path = tmp_path / "delayed.toml"
+    path.write_text(
+        "\n".join([
+            'name = "delayed"',
+            "[formation]",
+            f"nominal = {spec.nominal}",
+            f"edges = {NEG_EDGES}",
+            "[mission]",
+            "start = [0.0, 0.0]",
+            "goal = [1.0, 0.0]",
+            "[sensing]",
+            "delay = 0.1",
+        ]) + "\n"
+    )  # fmt: skip
+    proc = cli("stability", str(path), "--out", str(tmp_path / "st"))
+    assert proc.returncode == 1, proc.stderr
+    assert "UNSTABLE  follower_exact (discrete, dt = 0.02 s)" in proc.stdout
+    data = json.loads((tmp_path / "st" / "stability.json").read_text())
+    exact = next(x for x in data["loops"]
+                 if x["name"] == "follower_exact" and x["time"] == "discrete")  # fmt: skip
+    assert exact["delay_margin_s"] == 0.06 and exact["delay_margin_steps"] == 3
+    assert exact["stable"] is False and exact["stable_without_delay"] is True
+    assert "sensing.delay = 0.1 s" in data["verdict"]
+    md = (tmp_path / "st" / "stability.md").read_text()
+    assert "## Sensing: delay margin and noise gain" in md

@@ -76,6 +76,13 @@ def test_scenario_is_immutable():
         (lambda d: d["affine"].update(heuristic_bounds=1), "affine.heuristic_bounds", "boolean"),
         (lambda d: d["control"].update(t_max=1e300), "", "steps exceeds"),
         (lambda d: d["obstacles"].append({"center": [20.5, 10.0], "radius": 1.0}), "", "leader 0"),
+        (lambda d: d.update(sensing={"delay": 0.03}), "", "sensing.delay = 0.03 s must be a whole"),
+        (lambda d: d.update(sensing={"delay": -0.02}), "sensing.delay", "greater than or equal"),
+        (lambda d: d.update(sensing={"dropout": 1.0}), "sensing.dropout", "less than 1"),
+        (lambda d: d.update(sensing={"dropout": -0.1}), "sensing.dropout", "greater than or equal"),
+        (lambda d: d.update(sensing={"position_noise": -1}), "sensing.position_noise", "greater"),
+        (lambda d: d.update(sensing={"velocity_noise": math.inf}), "sensing.velocity_noise", "finite"),
+        (lambda d: d.update(sensing={"latency": 0.1}), "sensing.latency", "unknown key"),
     ],
 )  # fmt: skip
 def test_validation_names_field_and_rule(mutate, field, words):
@@ -83,6 +90,20 @@ def test_validation_names_field_and_rule(mutate, field, words):
     assert err.field == field, str(err)
     assert words in str(err), str(err)
     assert str(err).startswith("t.toml: ")
+
+
+def test_sensing_defaults_and_delay_in_steps():
+    sc = load_scenario("paper")
+    assert sc.sensing.model_dump() == {
+        "position_noise": 0.0, "velocity_noise": 0.0, "delay": 0.0, "dropout": 0.0
+    }  # fmt: skip
+    assert sc.delay_steps == 0
+    delayed = load_scenario("paper", ["sensing.delay=0.3", "sensing.dropout=0.25"])
+    assert delayed.delay_steps == 15 and delayed.sensing.dropout == 0.25
+    fine = load_scenario("paper", ["control.dt=0.01", "sensing.delay=0.07"])
+    assert fine.delay_steps == 7
+    again = scenario_from_dict(tomllib.loads(delayed.to_toml()))
+    assert again.sensing == delayed.sensing
 
 
 def test_overrides_apply_and_reject_unknown_keys():

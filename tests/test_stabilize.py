@@ -125,3 +125,47 @@ def test_gain_scaled_d_makes_complex_eigenvalue_loop_stable():
     assert loop_stable_for_mu(np.linalg.eigvals(scaled[:, None] * l_ff), kp, kv)
     # gains that are already fine leave D alone
     assert np.array_equal(gain_scaled_d(d, l_ff, 0.5, 3.0), d)
+
+
+def test_leading_minors_of_large_and_random_matrices():
+    rng = np.random.default_rng(4)
+    for n in (3, 6, 12):
+        m = rng.normal(size=(n, n)) + n * np.eye(n)
+        expected = [np.linalg.det(m[:k, :k]) for k in range(1, n + 1)]
+        assert np.allclose(leading_minors(m), expected, rtol=1e-9)
+
+
+@pytest.mark.parametrize("n_robots", [50, 200])
+def test_large_grids_are_not_called_singular(n_robots):
+    """|det| was compared with 1e-10·max|L_ff|^k, which called every grid of 30+ robots
+    singular (no D for no_feedforward); the leading minors here are all exactly 1."""
+    spec = grid_formation(n_robots)
+    lff = _lff(spec.nominal, spec.leaders, spec.edges)
+    info = analyse_diagonal_stabilisation(lff)
+    assert info.exists is True, info.reason
+    assert np.allclose(info.minors, 1.0)
+    assert np.linalg.eigvals(info.d[:, None] * lff).real.min() > 0
+
+
+def test_discrete_mode_radius_is_the_exact_law_at_mu_1():
+    from formation_opt.dynamics import exact_law_dt_limit
+    from formation_opt.stabilize import discrete_mode_radius
+
+    limit = exact_law_dt_limit(0.5, 3.0)
+    assert discrete_mode_radius(1.0, 0.5, 3.0, 0.999 * limit) < 1.0
+    assert discrete_mode_radius(1.0, 0.5, 3.0, 1.001 * limit) > 1.0
+    mu = np.array([0.3 + 2.0j, 1.5, 4.0 - 0.5j])
+    for m in mu:
+        roots = np.roots([1.0, -(2 - 0.05 * 3.0 * m - 0.05**2 * 0.5 * m), 1 - 0.05 * 3.0 * m])
+        assert discrete_mode_radius(m, 0.5, 3.0, 0.05) == pytest.approx(np.abs(roots).max())
+
+
+def test_d_for_step_keeps_a_d_that_is_already_stable():
+    from formation_opt.stabilize import d_for_step, gain_scaled_d
+
+    lff = _lff(paper_formation().nominal, 3, NEG_EDGES)
+    d = gain_scaled_d(stabilising_d(lff), lff, 0.5, 3.0)
+    choice = d_for_step(d, lff, 0.5, 3.0, 0.02)
+    assert choice.stable and not choice.changed and np.array_equal(choice.d, d)
+    bad = d_for_step(d, lff, 0.5, -1.0, 0.02)
+    assert not bad.stable and "k_v is not positive" in bad.how
