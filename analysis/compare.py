@@ -80,7 +80,11 @@ def _replay(result: SimResult, law_name: str, free: bool, forced: bool) -> np.nd
     cs = sc.control
     graph = result.graph
     nl = graph.n_leaders
-    law = result.law if law_name == cs.follower_law else follower_law(graph, law_name, cs.d_gains)
+    law = (
+        result.law
+        if law_name == cs.follower_law
+        else follower_law(graph, law_name, cs.d_gains, (cs.kp, cs.kv), cs.dt)
+    )
     m = error_loop_matrices(graph, law, cs.kp, cs.kv, cs.dt)
     sys = control.ss(m.a, m.b[:, :nl], m.c, m.d[:, :nl], cs.dt)
     k = len(result.t)
