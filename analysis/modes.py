@@ -69,6 +69,18 @@ class DelayModes:
     count: np.ndarray
     impulse: bool
 
+    @property
+    def delay_free(self) -> bool:
+        """No delayed neighbour term reaches any block (every ``M O`` and ``F_f`` mode is
+        0, e.g. followers whose graph has no cycle under the exact law): the delay lines
+        then only add poles at z = 0, so the loop is stable at every delay iff it is
+        without delay."""
+        return not np.any(self.nb) and not np.any(self.ff)
+
+    def block_size(self, steps: int) -> int:
+        """States of one block at a delay of ``steps``."""
+        return (3 if np.any(self.ff) else 2) * (steps + 1)
+
     def a(self, kp: float, kv: float, h: float, steps: int) -> np.ndarray:
         """Blocks ``(q, n_x, n_x)`` of :func:`~analysis.models.delay_step_matrices`."""
         own, nb, ff = (x[:, None, None] for x in (self.own, self.nb, self.ff))
@@ -151,12 +163,20 @@ def delay_modes(graph: FormationGraph, law: FollowerLaw) -> DelayModes | None:
         alpha = float(np.vdot(nb, ff).real) / nb_norm if nb_norm > 0 else 0.0
         if _close(ff, alpha * nb) and (nb_norm > 0 or not np.any(ff != 0)):
             x, count = _group(eigenvalues(nb, order))
+            x = _snap_zero(x, nb)
             return DelayModes(np.full_like(x, c), x, alpha * x, count, law.impulse)
     total = _scalar_multiple_of_identity(own + nb)
     if total is not None and not np.any(ff != 0):
         x, count = _group(eigenvalues(own, order))
-        return DelayModes(x, total - x, np.zeros_like(x), count, law.impulse)
+        return DelayModes(x, _snap_zero(total - x, own), np.zeros_like(x), count, law.impulse)
     return None
+
+
+def _snap_zero(values: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``values`` with those below :data:`MATCH_TOL` relative to ``matrix`` set to 0
+    (rounding, e.g. 1 − diag(L_ff⁻¹ Λ) for a triangular L_ff)."""
+    scale = max(1.0, float(np.abs(matrix).max(initial=0.0)))
+    return np.where(np.abs(values) <= MATCH_TOL * scale, 0.0, values)
 
 
 def modal_poles(blocks: np.ndarray, count: np.ndarray) -> np.ndarray:

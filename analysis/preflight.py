@@ -14,12 +14,17 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.modes import loop_modes, spectral_measure_of_blocks
-from analysis.sensing import delay_margin, delayed_radius, is_stable_radius
+from analysis.sensing import cap_steps, delay_margin, stable_at_delay
 from formation_opt.dynamics import make_follower_law, step_warnings
 from formation_opt.errors import FormationOptError
 from formation_opt.formation import FormationGraph
 from formation_opt.scenario import Scenario
 from formation_opt.stabilize import STABILITY_TOL, d_for_step, gain_scaled_d, stabilising_d
+
+#: The delayed loop is checked before a run only up to this many states (a larger one is
+#: reported as not checked; `formation-opt stability` checks up to
+#: :data:`analysis.sensing.MAX_DELAY_STATES`).
+MAX_STATES = 600
 
 
 def loop_warnings(scenario: Scenario) -> list[str]:
@@ -72,18 +77,23 @@ def loop_warnings(scenario: Scenario) -> list[str]:
         )
     elif scenario.delay_steps > 0:
         steps = scenario.delay_steps
-        at_delay = is_stable_radius(delayed_radius(graph, law, cs.kp, cs.kv, cs.dt, steps))
-        if at_delay is False:
-            margin = delay_margin(graph, law, cs.kp, cs.kv, cs.dt, cap=steps)
+        margin = delay_margin(graph, law, cs.kp, cs.kv, cs.dt, cap=min(steps, cap_steps(cs.dt)))
+        at_delay, _ = stable_at_delay(graph, law, cs.kp, cs.kv, cs.dt, steps, margin, MAX_STATES)
+        if at_delay is False and not margin.capped:
             out.append(
                 f"sensing.delay {scenario.sensing.delay:g} s exceeds the delay margin "
                 f"{margin.seconds:.4g} s of the {name}: it is unstable with neighbour "
                 "states that old"
             )
+        elif at_delay is False:
+            out.append(
+                f"{name} is unstable at sensing.delay {scenario.sensing.delay:g} s (stable "
+                f"at every delay up to {margin.seconds:.4g} s)"
+            )
         elif at_delay is None:
             out.append(
                 f"sensing.delay {scenario.sensing.delay:g} s: the {name} was not checked at "
-                "this delay (model too large; see `formation-opt stability`)"
+                "this delay before the run (model too large; see `formation-opt stability`)"
             )
     return out
 

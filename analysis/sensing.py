@@ -17,7 +17,9 @@ seen, a delay that destabilises the loop also destabilises it for every longer d
 loop is stable at m when every pole of the model has ``|z| < 1 − STABILITY_TOL``: from
 the modal blocks of :func:`analysis.modes.delay_modes` when they exist (size ``2 + 2m``
 or ``3 + 3m`` each), else from the full model when it has at most
-:data:`MAX_DELAY_STATES` states.
+:data:`MAX_DELAY_STATES` states. When no delayed neighbour term reaches any block
+(``DelayModes.delay_free``, e.g. the exact law on a graph whose followers form no
+cycle) the loop is stable at every delay iff it is without one.
 
 Noise gain
 ----------
@@ -69,18 +71,24 @@ def delayed_radius(
     dt: float,
     steps: int,
     modes: DelayModes | bool | None = None,
+    max_states: int = MAX_DELAY_STATES,
 ) -> float | None:
     """Spectral radius of the discrete follower loop with neighbour states ``steps``
-    steps old, or None when the model would be too large (:data:`MAX_DELAY_STATES`).
-    ``modes``: the loop's :func:`~analysis.modes.delay_modes` if known (False: none)."""
+    steps old, or None when the model (a modal block, or the full model) would have more
+    than ``max_states`` states. ``modes``: the loop's
+    :func:`~analysis.modes.delay_modes` if known (False: none)."""
     if modes is None:
         modes = delay_modes(graph, law) or False
     if modes is not False:
+        if modes.delay_free:  # the delay lines only add poles at z = 0
+            steps = 0
+        if modes.block_size(steps) > max_states:
+            return None
         return float(np.abs(np.linalg.eigvals(modes.a(kp, kv, dt, steps))).max())
     nf = graph.n_followers
     lam = np.diag(np.diag(graph.l_ff))
     per_step = 2 + (1 if np.any(law.ff_followers != 0) else 0)
-    if nf * per_step * (steps + 1) > MAX_DELAY_STATES:
+    if nf * per_step * (steps + 1) > max_states:
         return None
     a, _ = delay_step_matrices(law.gain @ lam, law.gain @ (graph.l_ff - lam), law.ff_followers,
                                np.zeros((nf, 0)), kp, kv, dt, steps, law.impulse)  # fmt: skip
@@ -165,6 +173,10 @@ def delay_margin(
     if not stable(0):
         return DelayMargin(None, None, False, cap, h, radius[0], None,
                            "unstable without delay: no delay margin")  # fmt: skip
+    if modes and modes.delay_free:
+        return DelayMargin(cap, cap * h, True, cap, h, radius[0], radius[0],
+                           "stable at every delay: no delayed neighbour state reaches the "
+                           "loop (its poles are those without delay, and z = 0)")  # fmt: skip
     lo, hi = 0, None
     m = 1
     while hi is None:
@@ -203,6 +215,27 @@ def _steps(m: int) -> str:
     return f"{m} step" + ("" if m == 1 else "s")
 
 
+def stable_at_delay(
+    graph: FormationGraph,
+    law: FollowerLaw,
+    kp: float,
+    kv: float,
+    dt: float,
+    steps: int,
+    margin: DelayMargin,
+    max_states: int = MAX_DELAY_STATES,
+) -> tuple[bool | None, str]:
+    """Whether the loop is stable with neighbour states ``steps`` steps old, and how that
+    was decided: from the model's poles when it has at most ``max_states`` states; else
+    unstable when ``steps`` is beyond a (not capped) ``margin``; else None (unknown)."""
+    radius = delayed_radius(graph, law, kp, kv, dt, steps, max_states=max_states)
+    if radius is not None:
+        return bool(is_stable_radius(radius)), f"spectral radius {radius:.6g}"
+    if margin.steps is not None and not margin.capped and steps > margin.steps:
+        return False, "beyond the delay margin (the model at this delay is too large to check)"
+    return None, "not checked: the model at this delay is too large"
+
+
 @dataclass(frozen=True)
 class NoiseGain:
     """What :func:`noise_gain` found: ``rms`` (m per m: RMS formation error per follower
@@ -238,15 +271,17 @@ def noise_gain(
     """
     import control  # import cost paid by the report only
 
+    nf, nl = graph.n_followers, graph.n_leaders
+    size = nf * (2 + 2 * steps) + (nf * (steps + 1) if np.any(law.ff_followers) else 0)
+    size += nl * steps
+    if size > MAX_NOISE_STATES:
+        return NoiseGain(None, None, f"not computed: the model would have {size} states")
     model = delay_loop_matrices(graph, law, kp, kv, dt, steps)
-    if model.a.shape[0] > MAX_NOISE_STATES:
-        return NoiseGain(None, None, f"not computed: the model has {model.a.shape[0]} states")
     if not is_stable_radius(delayed_radius(graph, law, kp, kv, dt, steps)):
         return NoiseGain(None, None, "unbounded: the loop is unstable")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         p = np.asarray(control.dlyap(model.a, model.b @ model.b.T))
-    nf = graph.n_followers
     total = float(np.trace(model.c @ p @ model.c.T))
     if not math.isfinite(total) or total < 0:
         return NoiseGain(None, None, "not computed: the Lyapunov solution is not valid")

@@ -47,9 +47,8 @@ from analysis.sensing import (
     DelayMargin,
     NoiseGain,
     delay_margin,
-    delayed_radius,
-    is_stable_radius,
     noise_gain,
+    stable_at_delay,
 )
 from formation_opt.dynamics import FollowerLaw
 from formation_opt.formation import FormationGraph
@@ -457,8 +456,8 @@ def add_sensing(
     result.sensing_delay_s = delay_steps * h
     result.stable_without_delay = result.stable
     at_delay = result.stable
-    if delay_steps > 0:
-        at_delay = is_stable_radius(delayed_radius(graph, law, kp, kv, h, delay_steps))
+    if delay_steps > 0 and result.stable:
+        at_delay, _ = stable_at_delay(graph, law, kp, kv, h, delay_steps, result.delay_margin)
     result.stable_at_sensing_delay = at_delay
     result.noise = noise_gain(graph, law, kp, kv, h, delay_steps)
     if at_delay is False and result.stable:

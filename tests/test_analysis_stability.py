@@ -197,3 +197,16 @@ def test_sensing_delay_beyond_the_margin_is_reported_unstable():
     assert "beyond its delay margin 0.06 s" in lp.to_json()["note"]
     assert lp.to_json()["delay_margin_s"] == pytest.approx(0.06)
     assert lp.to_json()["noise_gain"] is None  # unstable at the scenario's delay
+
+
+def test_a_very_long_delay_is_analysed_without_building_a_huge_model():
+    analysis = analyse_scenario(load_scenario("paper", ["sensing.delay=100"]), scan_dt=False)
+    assert analysis.stable
+    exact = analysis.loop("follower_exact", "discrete")
+    assert exact.stable_at_sensing_delay is True and exact.delay_margin.capped
+    assert "every delay" in exact.delay_margin.note
+    assert exact.noise.rms is None and "not computed" in exact.noise.note
+    beyond = analyse_scenario(negative_scenario().with_overrides(["sensing.delay=100"]),
+                              scan_dt=False)  # fmt: skip
+    assert beyond.loop("follower_exact", "discrete").stable_at_sensing_delay is False
+    assert not beyond.stable

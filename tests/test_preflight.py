@@ -60,3 +60,11 @@ def test_run_prints_the_warning(tmp_path):
                "--no-plots", "--out", str(tmp_path / "o"))  # fmt: skip
     assert "warning: follower loop (exact law) is undamped: k_v = 0" in proc.stderr
     assert proc.stderr.count("warning:") == 1
+
+
+def test_a_very_long_delay_is_decided_without_building_a_huge_model():
+    # 100 s = 5000 steps: the paper's loop has no delayed feedback at all; the negative
+    # graph's is beyond its 0.06 s margin (its 5000-step model is never built)
+    assert loop_warnings(load_scenario("paper", ["sensing.delay=100"])) == []
+    (line,) = loop_warnings(negative_scenario().with_overrides(["sensing.delay=100"]))
+    assert line.startswith("sensing.delay 100 s exceeds the delay margin 0.06 s")
