@@ -71,10 +71,11 @@ class DelayModes:
 
     @property
     def delay_free(self) -> bool:
-        """No delayed neighbour term reaches any block (every ``M O`` and ``F_f`` mode is
-        0, e.g. followers whose graph has no cycle under the exact law): the delay lines
-        then only add poles at z = 0, so the loop is stable at every delay iff it is
-        without delay."""
+        """Every block's delayed neighbour terms vanish (every ``M O`` and ``F_f`` mode is
+        0, e.g. the exact law on followers whose graph has no cycle: the delayed terms
+        then only feed forward down the chain): the delay lines only add poles at z = 0,
+        so the loop is stable at every delay iff it is without delay. (Its responses
+        still depend on the delay.)"""
         return not np.any(self.nb) and not np.any(self.ff)
 
     def block_size(self, steps: int) -> int:

@@ -17,9 +17,10 @@ seen, a delay that destabilises the loop also destabilises it for every longer d
 loop is stable at m when every pole of the model has ``|z| < 1 − STABILITY_TOL``: from
 the modal blocks of :func:`analysis.modes.delay_modes` when they exist (size ``2 + 2m``
 or ``3 + 3m`` each), else from the full model when it has at most
-:data:`MAX_DELAY_STATES` states. When no delayed neighbour term reaches any block
+:data:`MAX_DELAY_STATES` states. When the delayed neighbour terms vanish in every block
 (``DelayModes.delay_free``, e.g. the exact law on a graph whose followers form no
-cycle) the loop is stable at every delay iff it is without one.
+cycle: the delayed terms only feed forward down the chain) the loop is stable at every
+delay iff it is without one.
 
 Noise gain
 ----------
@@ -175,8 +176,9 @@ def delay_margin(
                            "unstable without delay: no delay margin")  # fmt: skip
     if modes and modes.delay_free:
         return DelayMargin(cap, cap * h, True, cap, h, radius[0], radius[0],
-                           "stable at every delay: no delayed neighbour state reaches the "
-                           "loop (its poles are those without delay, and z = 0)")  # fmt: skip
+                           "stable at every delay: the delayed neighbour terms only feed "
+                           "forward along the followers' graph (their modal part vanishes), "
+                           "so the poles are those without delay and z = 0")  # fmt: skip
     lo, hi = 0, None
     m = 1
     while hi is None:
@@ -279,10 +281,17 @@ def noise_gain(
     model = delay_loop_matrices(graph, law, kp, kv, dt, steps)
     if not is_stable_radius(delayed_radius(graph, law, kp, kv, dt, steps)):
         return NoiseGain(None, None, "unbounded: the loop is unstable")
+    split = _kronecker_split(model.a, model.b, nf)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        p = np.asarray(control.dlyap(model.a, model.b @ model.b.T))
-    total = float(np.trace(model.c @ p @ model.c.T))
+        if split is not None:  # A = A_s ⊗ I, B = b ⊗ F: P = P_s ⊗ F Fᵀ
+            a_s, b_s, f = split
+            total = float(np.asarray(control.dlyap(a_s, np.outer(b_s, b_s)))[0, 0]) * float(
+                np.sum(f * f)
+            )
+        else:
+            p = np.asarray(control.dlyap(model.a, model.b @ model.b.T))
+            total = float(np.trace(model.c @ p @ model.c.T))
     if not math.isfinite(total) or total < 0:
         return NoiseGain(None, None, "not computed: the Lyapunov solution is not valid")
     return NoiseGain(
@@ -290,3 +299,29 @@ def noise_gain(
         "stationary RMS formation error per follower and coordinate per unit std of "
         "white position noise on every robot (dimensionless, m per m)",
     )  # fmt: skip
+
+
+def _kronecker_split(
+    a: np.ndarray, b: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(A_s, b, F)`` with ``A = A_s ⊗ I_n`` and ``B = b ⊗ F`` (to 1e-12 relative), or
+    None. Then every follower's loop is the same small one driven by its own row of F
+    (e.g. the exact law without delay), and the Lyapunov equation splits into
+    ``P = P_s ⊗ F Fᵀ`` with ``P_s = A_s P_s A_sᵀ + b bᵀ`` of the small size."""
+    s = a.shape[0] // n
+    if s * n != a.shape[0] or s > 4:
+        return None
+    a_s = a[::n, ::n]
+    scale = max(1.0, float(np.abs(a).max()))
+    if np.abs(a - np.kron(a_s, np.eye(n))).max() > 1e-12 * scale:
+        return None
+    blocks = b.reshape(s, n, -1)
+    ref = int(np.argmax([np.sum(x * x) for x in blocks]))
+    f = blocks[ref]
+    norm = float(np.sum(f * f))
+    if norm == 0:
+        return None
+    b_s = np.array([float(np.sum(x * f)) / norm for x in blocks])
+    if np.abs(blocks - b_s[:, None, None] * f).max() > 1e-12 * max(1.0, float(np.abs(b).max())):
+        return None
+    return a_s, b_s, f
