@@ -165,7 +165,7 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     wall0 = time.perf_counter()
     cs = scenario.control
     graph = formation_of(scenario)
-    law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv))
+    law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv), cs.dt)
     obstacles = obstacles_of(scenario)
     centres0 = np.ascontiguousarray(obstacles.centres)
     radii = np.ascontiguousarray(obstacles.radii)
