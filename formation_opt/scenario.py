@@ -90,7 +90,12 @@ class MissionSettings(_Section):
     goal_tolerance: PositiveFloat = 0.5
     """The goal counts as reached when the centroid is this close (m)."""
     formation_tolerance: PositiveFloat = 0.05
-    """...and the formation error is below this (m)."""
+    """...and the formation error (mean over followers of ‖δp_f,i‖) is at most this (m)..."""
+    rate_tolerance: PositiveFloat = 0.05
+    """...and its rate (mean over followers of the velocity relative to the target's) is
+    at most this (m/s)..."""
+    settle_hold: NonNegativeFloat = 2.0
+    """...all of it without a break for this long (s): the formation has settled there."""
     followers_start: Literal["random"] | list[Point] = "random"
     """``"random"`` (seeded) or explicit follower start positions (m)."""
     followers_spread: NonNegativeFloat = 4.0
@@ -152,6 +157,9 @@ class ControlSettings(_Section):
     """Log one sample every this many steps."""
     divergence_limit: PositiveFloat = 1e4
     """A robot farther than this from the start (m) stops the run as diverged."""
+    error_limit: PositiveFloat | None = None
+    """A formation error beyond this (m) stops the run as diverged; default 10 × (the
+    formation's radius about the leader centroid + the formation error at t = 0)."""
 
 
 class AffineSettings(_Section):

@@ -2,10 +2,9 @@
 
 Each step at time ``t = k h``: the controller turns the measured state into leader
 targets, then :func:`~formation_opt.dynamics.plant_step` moves every robot. The run
-stops when the path is done, the leader centroid is within ``mission.goal_tolerance`` of
-the goal and the formation error is below ``mission.formation_tolerance`` (goal
-reached); when the controller reports itself blocked; when a robot diverges; or at
-``control.t_max``.
+stops when the controller reports itself blocked, or when
+:class:`~formation_opt.goal.GoalMonitor` ends it: the formation has settled at the goal
+(goal reached), it diverged, or ``control.t_max`` is reached.
 """
 
 from __future__ import annotations
@@ -28,6 +27,8 @@ from formation_opt.dynamics import (
 )
 from formation_opt.errors import ScenarioError
 from formation_opt.formation import FormationGraph
+from formation_opt.goal import GoalMonitor
+from formation_opt.sample_log import SampleLog
 from formation_opt.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -157,21 +158,16 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
 
     n, nl = graph.n_robots, graph.n_leaders
     h = cs.dt
-    n_steps = int(np.floor(cs.t_max / h + 1e-9))
     every = cs.log_every
-    n_log = n_steps // every + 2
-    logs = _Logs(n_log, n, nl)
+    logs = SampleLog(n, nl)
 
     p = initial_positions(scenario, graph)
     v = np.zeros((n, 2))
     a = np.zeros((n, 2))
     lff, lfl = np.ascontiguousarray(graph.l_ff), np.ascontiguousarray(graph.l_fl)
     gmap = np.ascontiguousarray(graph.target_map)
-    path_end = path.points[-1]  # the goal, when the planner reached it
-    tol_goal, tol_err = scenario.mission.goal_tolerance, scenario.mission.formation_tolerance
-    start = np.asarray(scenario.mission.start, dtype=float)
+    goal = GoalMonitor(scenario, graph, law, path.points[-1])  # the path's end: the goal
     robot_radius = scenario.formation.robot_radius
-    limit = cs.divergence_limit
 
     reached = diverged = False
     reason = "" if path.reached else path.reason
@@ -191,20 +187,11 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         if status.blocked:
             reason = status.reason
             break
-        if (
-            controller.path_done
-            and err <= tol_err
-            and np.hypot(*(p[:nl].mean(axis=0) - path_end)) <= tol_goal
-        ):
-            reached = path.reached  # else: at the end of a path that stops short
-            break
-        if not np.isfinite(err) or np.abs(p - start).max() > limit:
-            diverged = True
-            reason = f"diverged at t = {t:.2f} s (a robot left the ±{limit:g} m box)"
-            break
-        if k >= n_steps:
-            if not reason:
-                reason = f"goal not reached within control.t_max = {cs.t_max:g} s"
+        end = goal.check(k, t, p, v, err, controller.path_done)
+        if end is not None:
+            reached = end.reached and path.reached  # else: the end of a path that stops short
+            diverged = end.diverged
+            reason = end.reason if (diverged or not reason) else reason
             break
         plant_step(p, v, a, cmd.targets, nl, lff, lfl, law.gain, law.ff_leaders,
                    law.ff_followers, law.impulse, cs.kp, cs.kv, cs.kj, h)  # fmt: skip
@@ -231,46 +218,3 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         min_robot_gap_all_steps=float(worst_gap),
         controller_stats=controller.stats(),
     )
-
-
-class _Logs:
-    """Preallocated sample buffers."""
-
-    def __init__(self, size: int, n: int, nl: int) -> None:
-        self.k = 0
-        self.t = np.empty(size)
-        self.positions = np.empty((size, n, 2))
-        self.velocities = np.empty((size, n, 2))
-        self.leader_accel = np.empty((size, nl, 2))
-        self.params = np.empty((size, 4))  # theta, s_par, s_perp, path_index
-        self.centroid_target = np.empty((size, 2))
-        self.err = np.empty(size)
-        self.clear = np.empty(size)
-
-    def record(self, t, p, v, al, cmd, err, clear) -> None:
-        k = self.k
-        self.t[k] = t
-        self.positions[k] = p
-        self.velocities[k] = v
-        self.leader_accel[k] = al
-        self.params[k] = (cmd.theta, cmd.s_par, cmd.s_perp, cmd.path_index)
-        self.centroid_target[k] = cmd.centroid_target
-        self.err[k] = err
-        self.clear[k] = clear
-        self.k += 1
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        k = self.k
-        return {
-            "t": self.t[:k].copy(),
-            "positions": self.positions[:k].copy(),
-            "velocities": self.velocities[:k].copy(),
-            "leader_accel": self.leader_accel[:k].copy(),
-            "theta": self.params[:k, 0].copy(),
-            "s_par": self.params[:k, 1].copy(),
-            "s_perp": self.params[:k, 2].copy(),
-            "path_index": self.params[:k, 3].astype(int),
-            "centroid_target": self.centroid_target[:k].copy(),
-            "formation_error": self.err[:k].copy(),
-            "min_clearance": self.clear[:k].copy(),
-        }

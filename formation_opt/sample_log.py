@@ -1,0 +1,83 @@
+"""The simulator's sample buffers: they grow as samples arrive (capacity doubling), so a
+run's memory follows the samples it actually logs, not ``control.t_max``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+#: Samples the buffers hold before they first grow.
+INITIAL_CAPACITY = 256
+
+
+class SampleLog:
+    """Logged samples of a run: time, states, commanded parameters, error, clearance.
+
+    Parameters
+    ----------
+    n, nl
+        Number of robots N and leaders N_l.
+    capacity
+        Initial number of samples.
+    """
+
+    def __init__(self, n: int, nl: int, capacity: int = INITIAL_CAPACITY) -> None:
+        self.k = 0
+        self._shapes = {
+            "t": (),
+            "positions": (n, 2),
+            "velocities": (n, 2),
+            "leader_accel": (nl, 2),
+            "params": (4,),  # theta, s_par, s_perp, path_index
+            "centroid_target": (2,),
+            "err": (),
+            "clear": (),
+        }
+        self._buf = {name: np.empty((capacity, *shape)) for name, shape in self._shapes.items()}
+
+    @property
+    def capacity(self) -> int:
+        """Samples the buffers hold now."""
+        return len(self._buf["t"])
+
+    def _grow(self) -> None:
+        size = 2 * self.capacity
+        for name, old in self._buf.items():
+            new = np.empty((size, *old.shape[1:]))
+            new[: self.k] = old[: self.k]
+            self._buf[name] = new
+
+    def record(self, t: float, p: np.ndarray, v: np.ndarray, al: np.ndarray, cmd: Any,
+               err: float, clear: float) -> None:  # fmt: skip
+        """Append one sample (``cmd`` has ``theta``, ``s_par``, ``s_perp``,
+        ``path_index`` and ``centroid_target``)."""
+        if self.k == self.capacity:
+            self._grow()
+        k, b = self.k, self._buf
+        b["t"][k] = t
+        b["positions"][k] = p
+        b["velocities"][k] = v
+        b["leader_accel"][k] = al
+        b["params"][k] = (cmd.theta, cmd.s_par, cmd.s_perp, cmd.path_index)
+        b["centroid_target"][k] = cmd.centroid_target
+        b["err"][k] = err
+        b["clear"][k] = clear
+        self.k += 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The samples as :class:`~formation_opt.simulator.SimResult` fields (copies)."""
+        k, b = self.k, self._buf
+        return {
+            "t": b["t"][:k].copy(),
+            "positions": b["positions"][:k].copy(),
+            "velocities": b["velocities"][:k].copy(),
+            "leader_accel": b["leader_accel"][:k].copy(),
+            "theta": b["params"][:k, 0].copy(),
+            "s_par": b["params"][:k, 1].copy(),
+            "s_perp": b["params"][:k, 2].copy(),
+            "path_index": b["params"][:k, 3].astype(int),
+            "centroid_target": b["centroid_target"][:k].copy(),
+            "formation_error": b["err"][:k].copy(),
+            "min_clearance": b["clear"][:k].copy(),
+        }
