@@ -1,14 +1,20 @@
 """The ``formation-opt`` command line (contract: "Command line").
 
 Exit status: 0 success; 1 the run finished but the mission failed (collision, goal not
-reached, blocked); 2 bad input (one line naming the field and the rule, no traceback);
-3 an internal error (a bug: one line; ``FORMATION_OPT_DEBUG=1`` shows the traceback).
+reached, blocked, diverged), or a study lost tasks to its Dask cluster (``--resume``
+finishes them); 2 bad input (one line naming the field and the rule, no traceback), a
+folder locked by another process, or a write the environment refused (disk full,
+read-only); 3 an internal error (a bug: one line; ``FORMATION_OPT_DEBUG=1`` shows the
+traceback); 130 / 143 interrupted by SIGINT / SIGTERM.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import logging
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -18,7 +24,7 @@ from typer.exceptions import TyperException
 
 from formation_opt.errors import FormationOptError, ScenarioError
 from formation_opt.metrics import exit_status, summary_line
-from formation_opt.outputs import prepare_out_dir, remove_if_empty
+from formation_opt.outputs import STUDY_FILES, STUDY_MARKER, output_folder
 from formation_opt.scenario import Scenario, builtin_names, load_scenario
 
 app = typer.Typer(
@@ -66,12 +72,8 @@ def run(
     cs = sc.control
     for warning in step_warnings(cs.kp, cs.kv, cs.kj, cs.dt, cs.follower_law):
         typer.echo(f"formation-opt: warning: {warning} (see `formation-opt stability`)", err=True)
-    out_dir = prepare_out_dir(out, f"{sc.name}-{controller}", force)
-    try:
+    with output_folder(out, f"{sc.name}-{controller}", force) as out_dir:
         outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)
-    except BaseException:
-        remove_if_empty(out_dir)
-        raise
     typer.echo(summary_line(outcome.metrics))
     typer.echo(f"outputs in {out_dir}")
     raise typer.Exit(exit_status(outcome.metrics))
@@ -90,10 +92,9 @@ def stability(
     from analysis.report import write_stability_report
 
     sc = _load(scenario, sets)
-    out_dir = prepare_out_dir(
-        out, f"{sc.name}-stability", force, stale=("stability.json", "stability.md")
-    )
-    report = write_stability_report(sc, out_dir)
+    stale = ("stability.json", "stability.md")
+    with output_folder(out, f"{sc.name}-stability", force, stale=stale) as out_dir:
+        report = write_stability_report(sc, out_dir)
     for loop in report["loops"]:
         where = "continuous" if loop["time"] == "continuous" else f"discrete, dt = {loop['dt']:g} s"
         typer.echo(f"{'stable  ' if loop['stable'] else 'UNSTABLE'}  {loop['name']} ({where})")
@@ -120,8 +121,15 @@ def study(
     ] = None,
     out: OutOption = None,
     resume: Annotated[
-        bool, typer.Option("--resume", help="Skip rows already in runs.csv.")
+        bool,
+        typer.Option(
+            "--resume", help="Continue the study in --out: skip rows already in runs.csv."
+        ),
     ] = False,
+    worker_timeout: Annotated[
+        float,
+        typer.Option("--worker-timeout", help="Seconds to wait for a Dask worker (--scheduler)."),
+    ] = 30.0,
     sets: SetOption = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress bar.")] = False,
     force: ForceOption = False,
@@ -138,12 +146,27 @@ def study(
         raise ScenarioError("--workers", "must be at least 1")
     if random < 0:
         raise ScenarioError("--random", "must be at least 0")
+    if seed < 0:
+        raise ScenarioError("--seed", f"must be at least 0, got {seed}")
+    if not worker_timeout > 0:
+        raise ScenarioError("--worker-timeout", "must be a positive number of seconds")
     scs = collect_scenarios(random, seed, scenarios or [], sets or [])
-    out_dir = prepare_out_dir(out, "study", force or resume)
-    summary = run_study(
-        scs, names, out_dir, workers=workers, scheduler=scheduler, resume=resume,
-        progress=not no_progress,
-    )  # fmt: skip
+    client = None
+    if scheduler is not None:  # reach the cluster before anything is written
+        from formation_opt.study.engines import connect_dask
+
+        client = connect_dask(scheduler, worker_timeout)
+    try:
+        with output_folder(
+            out, "study", force, stale=STUDY_FILES, marker=STUDY_MARKER, resume=resume
+        ) as out_dir:
+            summary = run_study(
+                scs, names, out_dir, workers=workers, scheduler=client, resume=resume,
+                progress=not no_progress, worker_timeout=worker_timeout,
+            )  # fmt: skip
+    finally:
+        if client is not None:
+            client.close()
     typer.echo(summary.to_text())
     typer.echo(f"study in {out_dir}")
     raise typer.Exit(0)
@@ -185,12 +208,45 @@ def demo(
     raise typer.Exit(0)
 
 
+_TERMINATED = False
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    """SIGTERM is handled like Ctrl-C: unwind (workers stopped, locks released, no
+    half-written file), then exit 143."""
+    global _TERMINATED
+    _TERMINATED = True
+    raise KeyboardInterrupt
+
+
+#: errno values that mean the environment refused a write (not a bug): exit 2.
+_ENVIRONMENT_ERRNOS = {
+    errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+}
+
+
+def _environment_error(exc: BaseException) -> str | None:
+    """One line for a write the environment refused (disk full, read-only, ...)."""
+    while exc is not None:
+        if isinstance(exc, OSError) and exc.errno in _ENVIRONMENT_ERRNOS:
+            where = f" ({exc.filename})" if exc.filename else ""
+            return f"{_ENVIRONMENT_ERRNOS[exc.errno]}{where}; outputs written so far are complete"
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: maps errors to the contract's exit statuses."""
     logging.basicConfig(
         level=os.environ.get("FORMATION_OPT_LOG", "WARNING"),
         format="%(levelname)s %(name)s: %(message)s",
     )
+    with contextlib.suppress(ValueError):  # only possible in the main thread
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         code = app(args=argv, prog_name="formation-opt", standalone_mode=False)
     except TyperException as exc:  # usage errors: unknown option, missing argument, ...
@@ -204,9 +260,13 @@ def main(argv: list[str] | None = None) -> None:
         print(f"formation-opt: error: {exc}", file=sys.stderr)
         sys.exit(2 if isinstance(exc, ScenarioError) else 1)
     except (typer.Abort, KeyboardInterrupt):
-        print("formation-opt: interrupted", file=sys.stderr)
-        sys.exit(130)
+        print(f"formation-opt: {'terminated' if _TERMINATED else 'interrupted'}", file=sys.stderr)
+        sys.exit(143 if _TERMINATED else 130)
     except Exception as exc:  # a bug: one line (and the traceback on request), exit 3
+        refused = _environment_error(exc)
+        if refused is not None:
+            print(f"formation-opt: error: {refused}", file=sys.stderr)
+            sys.exit(2)
         if os.environ.get("FORMATION_OPT_DEBUG"):
             raise
         print(

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from formation_opt.errors import ScenarioError
+from formation_opt.locking import FolderLock
 from formation_opt.metrics import exit_status, summary_line
 from formation_opt.outputs import atomic_write_text
 from formation_opt.runner import RunOutcome, run_scenario
@@ -30,25 +31,38 @@ STUDY_SEED = 2025
 MARKER = ".formation-opt-demo"
 
 
-def _claim(out: Path, force: bool) -> None:
-    """Make ``out`` the demo's folder: refuse a non-empty folder that holds no earlier
-    demo output (no :data:`MARKER`) unless ``force``."""
+def _claim(out: Path, force: bool) -> FolderLock:
+    """Make ``out`` the demo's folder and lock it (the caller releases the lock): refuse
+    a folder another process holds, and a non-empty folder that holds no earlier demo
+    output (no :data:`MARKER`) unless ``force``."""
     if out.exists() and not out.is_dir():
         raise ScenarioError("--out", f"{out} exists and is not a folder")
-    visible = out.is_dir() and any(not e.name.startswith(".") for e in out.iterdir())
-    if visible and not (out / MARKER).exists() and not force:
-        raise ScenarioError(
-            "--out", f"{out} is not empty and holds no earlier demo output; use --force"
-        )
     try:
         out.mkdir(parents=True, exist_ok=True)
-        (out / MARKER).write_text(
-            "written by `formation-opt demo`; it may replace this folder's demo parts\n"
-        )
     except OSError as exc:
         raise ScenarioError(
             "--out", f"cannot create or write {out} ({exc.strerror or exc})"
         ) from None
+    lock = FolderLock(out)
+    lock.acquire()
+    try:
+        visible = any(not e.name.startswith(".") for e in out.iterdir())
+        if visible and not (out / MARKER).exists() and not force:
+            raise ScenarioError(
+                "--out", f"{out} is not empty and holds no earlier demo output; use --force"
+            )
+        (out / MARKER).write_text(
+            "written by `formation-opt demo`; it may replace this folder's demo parts\n"
+        )
+    except OSError as exc:
+        lock.release()
+        raise ScenarioError(
+            "--out", f"cannot create or write {out} ({exc.strerror or exc})"
+        ) from None
+    except BaseException:
+        lock.release()
+        raise
+    return lock
 
 
 def _fresh(folder: Path) -> Path:
@@ -103,7 +117,14 @@ def run_demo(
         cannot be written.
     """
     out = Path(out)
-    _claim(out, force)
+    lock = _claim(out, force)
+    try:
+        return _run_demo(out, study_size, workers, echo)
+    finally:
+        lock.release()
+
+
+def _run_demo(out: Path, study_size: int, workers: int | None, echo: Callable[[str], None]) -> Path:
     outcomes: dict[tuple[str, str], RunOutcome] = {}
     rows = []
     for name, controller in DEMO_RUNS:

@@ -43,3 +43,8 @@ class PlanningError(FormationOptError, RuntimeError):
 
 class SolverError(FormationOptError, RuntimeError):
     """A QP solver is missing or failed in a way the controller cannot handle."""
+
+
+class StudyIncompleteError(FormationOptError, RuntimeError):
+    """Some tasks of a study were lost to the execution engine (not to the runs
+    themselves): their rows are missing, and ``--resume`` runs them."""

@@ -93,7 +93,9 @@ def _mode_matrices(mu: np.ndarray, f: np.ndarray, kp: float, kv: float, h: float
     return m
 
 
-def follower_loop_radius(law: FollowerLaw, l_ff: np.ndarray, kp: float, kv: float, h: float) -> float:
+def follower_loop_radius(
+    law: FollowerLaw, l_ff: np.ndarray, kp: float, kv: float, h: float
+) -> float:
     """Spectral radius of the follower loop's step matrix (module docstring).
 
     Parameters
@@ -128,7 +130,9 @@ def follower_loop_radius(law: FollowerLaw, l_ff: np.ndarray, kp: float, kv: floa
     return float(np.abs(np.linalg.eigvals(_mode_matrices(mu, f, kp, kv, h))).max())
 
 
-def follower_loop(graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, dt: float) -> LoopCheck:
+def follower_loop(
+    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, dt: float
+) -> LoopCheck:
     """The follower loop's check for ``graph`` under ``law`` at step ``dt``."""
     radius = follower_loop_radius(law, graph.l_ff, kp, kv, dt)
     return LoopCheck(f"follower loop ({law.name} law)", radius, _verdict(radius), dt)

@@ -17,6 +17,7 @@ from typing import IO, Any
 import numpy as np
 
 from formation_opt.errors import ScenarioError
+from formation_opt.locking import LOCK_NAME, FolderLock
 from formation_opt.simulator import SimResult
 
 
@@ -99,48 +100,50 @@ RUN_FILES = (
     "fig8c_obstacle_distance.png", "fig9a_rotation.png", "fig9b_scale.png", "animation.gif",
 )  # fmt: skip
 
+#: Marks a folder as a study's: ``study --resume`` continues only such a folder.
+STUDY_MARKER = ".formation-opt-study"
 
-def prepare_out_dir(
-    out: Path | None, stem: str, force: bool = False, stale: tuple[str, ...] = RUN_FILES
-) -> Path:
-    """The output folder: ``out``, or a new ``runs/<stem>-<timestamp>``; created.
+#: Files (glob patterns) a study may write; ``study --force`` removes them first.
+STUDY_FILES = (
+    "runs.csv", "summary.csv", "summary.md", "summary.json", "comparisons.csv",
+    "distributions.png", "rates.png", "success_by_density.png", "paired_*.png",
+    "scenarios/*.toml", STUDY_MARKER,
+)  # fmt: skip
 
-    Parameters
-    ----------
-    out
-        The folder asked for, or None for a new one under ``runs/``.
-    stem
-        Name stem of a new folder.
-    force
-        Accept an existing non-empty ``out``; the files named in ``stale`` are removed
-        from it first, so that none from an earlier run survives beside the new ones.
-    stale
-        File names this command writes.
 
-    Raises
-    ------
-    ScenarioError
-        (field ``--out``) when ``out`` exists, is not empty and ``force`` is False, is a
-        file, or cannot be created or written.
-    """
-    if out is None:
-        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        out = Path("runs") / f"{stem}-{stamp}"
-        k = 1
-        while out.exists():
-            out = Path("runs") / f"{stem}-{stamp}-{k}"
-            k += 1
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ScenarioError("--out", f"{out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise ScenarioError(
-                "--out", f"{out} exists and is not empty; use --force to write into it"
-            )
-        for name in stale:
+def _default_folder(out: Path | None, stem: str) -> Path:
+    if out is not None:
+        return Path(out)
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path("runs") / f"{stem}-{stamp}"
+    k = 1
+    while out.exists():
+        out = Path("runs") / f"{stem}-{stamp}-{k}"
+        k += 1
+    return out
+
+
+def _stale_paths(out: Path, patterns: tuple[str, ...]) -> set[Path]:
+    """The files in ``out`` matching ``patterns``, and the temporary ``.part`` files an
+    interrupted writer of any of them left behind."""
+    found: set[Path] = set()
+    for pattern in patterns:
+        folder, _, name = pattern.rpartition("/")
+        found.update(out.glob(pattern))
+        found.update(out.glob(f"{folder}/.{name}.*.part*" if folder else f".{name}.*.part*"))
+    return {p for p in found if p.is_file() or p.is_symlink()}
+
+
+def remove_stale(out: Path, patterns: tuple[str, ...], parts_only: bool = False) -> None:
+    """Remove the files of ``out`` matching ``patterns`` and their ``.part`` leftovers
+    (``parts_only``: only those leftovers)."""
+    for path in _stale_paths(Path(out), patterns):
+        if not parts_only or ".part" in path.name:
             with contextlib.suppress(FileNotFoundError):
-                (out / name).unlink()
+                path.unlink()
+
+
+def _check_writable(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out):
@@ -149,7 +152,112 @@ def prepare_out_dir(
         raise ScenarioError(
             "--out", f"cannot create or write {out} ({exc.strerror or exc})"
         ) from None
+
+
+def _visible(out: Path) -> list[Path]:
+    return [e for e in out.iterdir() if e.name != LOCK_NAME]
+
+
+def prepare_out_dir(
+    out: Path | None, stem: str, force: bool = False, stale: tuple[str, ...] = RUN_FILES
+) -> Path:
+    """The output folder: ``out``, or a new ``runs/<stem>-<timestamp>``; created (without
+    a lock: see :func:`output_folder`).
+
+    Parameters
+    ----------
+    out
+        The folder asked for, or None for a new one under ``runs/``.
+    stem
+        Name stem of a new folder.
+    force
+        Accept an existing non-empty ``out``; the files matching ``stale`` (and their
+        ``.part`` leftovers) are removed from it first, so that none from an earlier
+        run survives beside the new ones.
+    stale
+        File names (glob patterns) this command writes.
+
+    Raises
+    ------
+    ScenarioError
+        (field ``--out``) when ``out`` exists, is not empty and ``force`` is False, is a
+        file, or cannot be created or written.
+    """
+    out = _default_folder(out, stem)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError("--out", f"{out} exists and is not a folder")
+    if out.is_dir() and _visible(out):
+        if not force:
+            raise ScenarioError(
+                "--out", f"{out} exists and is not empty; use --force to write into it"
+            )
+        remove_stale(out, stale)
+    _check_writable(out)
     return out
+
+
+@contextlib.contextmanager
+def output_folder(
+    out: Path | None,
+    stem: str,
+    force: bool = False,
+    stale: tuple[str, ...] = RUN_FILES,
+    marker: str | None = None,
+    resume: bool = False,
+) -> Iterator[Path]:
+    """The output folder of one command, locked (:class:`~formation_opt.locking.FolderLock`)
+    for the duration of the block.
+
+    The lock is taken before the folder's contents are looked at, so two commands
+    writing to one folder never mix: the second is refused (``ScenarioError``, exit 2).
+    A folder this call created is removed again if it is empty at the end.
+
+    Parameters
+    ----------
+    out, stem, force, stale
+        As for :func:`prepare_out_dir`.
+    marker
+        Name of the file that marks a folder this command may resume (the study's
+        :data:`STUDY_MARKER`).
+    resume
+        Continue the work in ``out``: nothing is removed except interrupted writers'
+        ``.part`` files; a non-empty ``out`` must hold ``marker`` (or ``force`` adopts it
+        without clearing it).
+
+    Raises
+    ------
+    ScenarioError
+        (``--out``) as :func:`prepare_out_dir`, or the folder is locked by a running
+        process; (``--resume``) a non-empty folder without ``marker``.
+    """
+    out = _default_folder(out, stem)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError("--out", f"{out} exists and is not a folder")
+    created = not out.exists()
+    _check_writable(out)
+    lock = FolderLock(out)
+    try:
+        lock.acquire()
+        if _visible(out):
+            if resume:
+                if not force and (marker is None or not (out / marker).exists()):
+                    raise ScenarioError(
+                        "--resume", f"{out} holds no study to resume (no {marker} file); "
+                        "choose the study's folder, a new --out, or add --force to resume "
+                        "into this folder anyway",
+                    )  # fmt: skip
+                remove_stale(out, stale, parts_only=True)
+            elif not force:
+                raise ScenarioError(
+                    "--out", f"{out} exists and is not empty; use --force to write into it"
+                )
+            else:
+                remove_stale(out, stale)
+        yield out
+    finally:
+        lock.release()
+        if created:
+            remove_if_empty(out)
 
 
 def remove_if_empty(folder: Path) -> None:

@@ -129,8 +129,77 @@ def run_local(
         pending = sorted(broken, key=lambda t: t.key)
 
 
-def run_dask(tasks: Sequence[Task], on_row: OnRow, scheduler: Any) -> None:
-    """Run ``tasks`` on an existing Dask distributed cluster.
+#: Seconds to reach a Dask scheduler before ``--scheduler`` counts as unreachable.
+CONNECT_TIMEOUT_S = 3.0
+#: Default seconds to wait for a first Dask worker, and for one to come back when a
+#: study has none left.
+WORKER_TIMEOUT_S = 30.0
+#: Seconds between two health checks of the cluster while waiting for results.
+POLL_S = 0.2
+
+
+def connect_dask(scheduler: Any, worker_timeout: float = WORKER_TIMEOUT_S) -> Any:
+    """A ``distributed.Client`` on ``scheduler`` with at least one worker connected.
+
+    Parameters
+    ----------
+    scheduler
+        Scheduler address (``tcp://host:port``) or an existing ``distributed.Client``
+        (returned as it is, once it has a worker).
+    worker_timeout
+        Seconds to wait for the first worker.
+
+    Raises
+    ------
+    ScenarioError
+        (``--scheduler``) Dask is not installed, the scheduler cannot be reached within
+        :data:`CONNECT_TIMEOUT_S`, or no worker connects within ``worker_timeout``.
+    """
+    from formation_opt.errors import ScenarioError
+
+    try:
+        from distributed import Client
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ScenarioError("--scheduler", "needs Dask: pip install 'formation-opt[dask]'") from exc
+    own = not isinstance(scheduler, Client)
+    if own:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            raise ScenarioError(
+                "--scheduler", f"cannot reach a Dask scheduler at {scheduler!r} within "
+                f"{CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}: {one_line(str(exc), 200)})",
+            ) from None  # fmt: skip
+    else:
+        client = scheduler
+    try:
+        client.wait_for_workers(1, timeout=worker_timeout)
+    except (TimeoutError, OSError):
+        where = getattr(client.scheduler, "address", scheduler)
+        if own:
+            client.close()
+        raise ScenarioError(
+            "--scheduler", f"no Dask worker connected to the scheduler at {where} within "
+            f"{worker_timeout:g} s; start workers (`dask worker {where}`) or raise "
+            "--worker-timeout",
+        ) from None  # fmt: skip
+    return client
+
+
+def _n_workers(client: Any) -> int | None:
+    """Workers the scheduler knows now, or None when the scheduler is out of reach."""
+    if client.status != "running":
+        return None
+    try:
+        return len(client.scheduler_info(n_workers=-1).get("workers", {}))
+    except Exception:  # the connection broke while asking
+        return None
+
+
+def run_dask(
+    tasks: Sequence[Task], on_row: OnRow, client: Any, worker_timeout: float = WORKER_TIMEOUT_S
+) -> list[tuple[Task, str]]:
+    """Run ``tasks`` on a Dask cluster (a client from :func:`connect_dask`).
 
     Parameters
     ----------
@@ -138,8 +207,18 @@ def run_dask(tasks: Sequence[Task], on_row: OnRow, scheduler: Any) -> None:
         The tasks (the workers must be able to import ``formation_opt``).
     on_row
         Called in the client with each finished row, in completion order.
-    scheduler
-        Scheduler address (``tcp://host:port``) or a ``distributed.Client``.
+    client
+        A connected ``distributed.Client``.
+    worker_timeout
+        Seconds the cluster may go without any worker (all died or left) before the
+        remaining tasks are given up.
+
+    Returns
+    -------
+    list of (Task, str)
+        The tasks lost to the cluster, each with why: cancelled (the scheduler was lost),
+        a worker that died running it (``KilledWorker``), or no worker left. Their rows
+        are not results, so ``on_row`` never sees them.
 
     Notes
     -----
@@ -147,46 +226,57 @@ def run_dask(tasks: Sequence[Task], on_row: OnRow, scheduler: Any) -> None:
     (``distributed.nanny.pre-spawn-environ``); set ``NUMBA_NUM_THREADS=1`` in the
     worker's environment too.
     """
-    try:
-        from distributed import Client, as_completed
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        from formation_opt.errors import ScenarioError
+    import time
 
-        raise ScenarioError("--scheduler", "needs Dask: pip install 'formation-opt[dask]'") from exc
-    own = not isinstance(scheduler, Client)
-    if own:
-        try:
-            client = Client(scheduler, timeout="30s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            from formation_opt.errors import ScenarioError
+    from distributed import as_completed
 
-            raise ScenarioError(
-                "--scheduler", f"cannot reach a Dask scheduler at {scheduler!r} ({exc})"
-            ) from None
-    else:
-        client = scheduler
+    token = uuid.uuid4().hex[:8]
+    futures = client.map(
+        run_task_obj, list(tasks), pure=False,
+        key=[f"formation-opt-study-{token}-{k}" for k in range(len(tasks))],
+    )  # fmt: skip
+    by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+    pending = dict(zip((f.key for f in futures), futures, strict=True))
+    lost: list[tuple[Task, str]] = []
+    ac = as_completed(futures, loop=client.loop)
+    last_worker = time.monotonic()
     try:
-        token = uuid.uuid4().hex[:8]
-        futures = client.map(
-            run_task_obj, list(tasks), pure=False,
-            key=[f"formation-opt-study-{token}-{k}" for k in range(len(tasks))],
-        )  # fmt: skip
-        by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
-        try:
-            for fut in as_completed(futures):
+        while pending:
+            batch = ac.next_batch(block=False)
+            if not batch:
+                n = _n_workers(client)
+                if n:
+                    last_worker = time.monotonic()
+                elif time.monotonic() - last_worker > worker_timeout:
+                    why = ("the scheduler is out of reach" if n is None else
+                           "no Dask worker left")  # fmt: skip
+                    lost += [(by_key[k], f"{why} for {worker_timeout:g} s") for k in pending]
+                    client.cancel(list(pending.values()))
+                    break
+                time.sleep(POLL_S)
+                continue
+            for fut in batch:
                 task = by_key[fut.key]
+                pending.pop(fut.key, None)
+                row = None
                 if fut.status == "finished":
-                    row = fut.result()
-                elif fut.status == "cancelled":
-                    row = error_row(task, "CancelledError: the task was cancelled on the cluster")
-                else:  # e.g. KilledWorker: the worker died running it
+                    try:
+                        row = fut.result()
+                    except Exception as exc:  # e.g. the scheduler went away meanwhile
+                        lost.append((task, f"{type(exc).__name__}: {exc}"))
+                elif fut.status == "error":
                     exc = fut.exception()
-                    row = error_row(task, f"{type(exc).__name__}: {exc}")
+                    if type(exc).__name__ == "KilledWorker":
+                        lost.append((task, f"KilledWorker: {exc}"))
+                    else:
+                        row = error_row(task, f"{type(exc).__name__}: {exc}")
+                else:  # cancelled (the scheduler was lost) or its data lost
+                    lost.append((task, f"{fut.status}: the cluster dropped it"))
                 fut.release()
-                on_row(row)
-        except BaseException:
-            client.cancel(futures)
-            raise
-    finally:
-        if own:
-            client.close()
+                if row is not None:
+                    on_row(row)
+    except BaseException:
+        with contextlib.suppress(Exception):
+            client.cancel(list(pending.values()))
+        raise
+    return lost

@@ -11,10 +11,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from formation_opt.errors import ScenarioError
-from formation_opt.outputs import atomic_write_text
+from formation_opt.errors import ScenarioError, StudyIncompleteError
+from formation_opt.outputs import STUDY_MARKER, atomic_write_text
 from formation_opt.scenario import Scenario
-from formation_opt.study.engines import default_workers, run_dask, run_local
+from formation_opt.study.engines import (
+    WORKER_TIMEOUT_S,
+    connect_dask,
+    default_workers,
+    run_dask,
+    run_local,
+)
 from formation_opt.study.scenarios import check_unique_names
 from formation_opt.study.store import RunLog, read_runs, row_key, write_table
 from formation_opt.study.summary import comparisons, controller_summary, success_by_density
@@ -150,6 +156,7 @@ def run_study(
     progress: bool = True,
     retry_errors: bool = True,
     figures: bool = True,
+    worker_timeout: float = WORKER_TIMEOUT_S,
 ) -> StudySummary:
     """Run every scenario with every controller and write the study outputs.
 
@@ -166,6 +173,7 @@ def run_study(
         Local worker processes (default: the number of cores); ignored with ``scheduler``.
     scheduler
         Dask scheduler address (or a ``distributed.Client``): run the tasks there instead.
+        It is reached, and must have a worker, before anything is written.
     resume
         Keep the rows already in ``runs.csv`` and run only the missing ones.
     progress
@@ -175,6 +183,9 @@ def run_study(
         was not installed, or a worker that died).
     figures
         Also write the PNG figures.
+    worker_timeout
+        With ``scheduler``: seconds to wait for a first worker, and for one to come back
+        when none is left.
 
     Returns
     -------
@@ -184,17 +195,43 @@ def run_study(
     ------
     ScenarioError
         Duplicate scenario names; with ``resume``, a ``runs.csv`` or saved scenario that
-        belongs to a different study.
+        belongs to a different study; with ``scheduler``, no scheduler or no worker.
+    StudyIncompleteError
+        Tasks were lost to the Dask cluster (scheduler or every worker gone): the rows
+        that finished are in ``runs.csv``, and ``resume`` runs the others.
     """
-    from tqdm import tqdm
-
     t0 = time.perf_counter()
     controllers = list(dict.fromkeys(controllers))
     if not controllers:
         raise ScenarioError("--controllers", "give at least one controller")
     check_unique_names(scenarios)
-    out_dir = Path(out_dir)
+    client = None if scheduler is None else connect_dask(scheduler, worker_timeout)
+    try:
+        return _run_study(scenarios, controllers, Path(out_dir), workers, client, resume,
+                          progress, retry_errors, figures, worker_timeout, t0)  # fmt: skip
+    finally:
+        if client is not None and client is not scheduler:
+            client.close()
+
+
+def _run_study(
+    scenarios: Sequence[Scenario],
+    controllers: list[str],
+    out_dir: Path,
+    workers: int | None,
+    client: Any,
+    resume: bool,
+    progress: bool,
+    retry_errors: bool,
+    figures: bool,
+    worker_timeout: float,
+    t0: float,
+) -> StudySummary:
+    from tqdm import tqdm
+
     out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out_dir / STUDY_MARKER, "written by `formation-opt study`; "
+                      "`formation-opt study --resume` continues this folder\n")  # fmt: skip
     save_scenarios(scenarios, out_dir, resume)
     tasks = sorted((Task(sc, c) for sc in scenarios for c in controllers), key=lambda t: t.key)
     runs_path = out_dir / "runs.csv"
@@ -216,14 +253,22 @@ def run_study(
         if failures:
             bar.set_postfix(errors=failures, refresh=False)
 
+    lost: list[tuple[Task, str]] = []
     try:
         with RunLog(runs_path, kept) as runlog:
-            if todo and scheduler is not None:
-                run_dask(todo, on_row, scheduler)
+            if todo and client is not None:
+                lost = run_dask(todo, on_row, client, worker_timeout)
             elif todo:
                 run_local(todo, on_row, workers=min(workers or default_workers(), len(todo)))
     finally:
         bar.close()
+    if lost:
+        task, why = lost[0]
+        raise StudyIncompleteError(
+            f"{len(lost)} of {len(todo)} tasks were lost to the Dask cluster, e.g. "
+            f"{'/'.join(task.key)}: {why}; their rows are not in {runs_path}. Run the same "
+            "command with --resume to finish them"
+        )
     rows = sorted(read_runs(runs_path), key=row_key)
     write_table(runs_path, rows)
     summary = finish_study(rows, controllers, out_dir, len(scenarios), figures=figures)
