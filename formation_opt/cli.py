@@ -155,6 +155,8 @@ def study(
     if scheduler is not None:  # reach the cluster before anything is written
         from formation_opt.study.engines import connect_dask
 
+        if "FORMATION_OPT_LOG" not in os.environ:  # its failures are ours to report, once
+            _quiet_distributed()
         client = connect_dask(scheduler, worker_timeout)
     try:
         with output_folder(
@@ -170,6 +172,16 @@ def study(
     typer.echo(summary.to_text())
     typer.echo(f"study in {out_dir}")
     raise typer.Exit(0)
+
+
+def _quiet_distributed() -> None:
+    """Silence Dask's own log records (connection tracebacks): the study reports a lost
+    scheduler or worker itself, in one line."""
+    import distributed  # noqa: F401  (creates its loggers)
+
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]
+    for name in ["distributed", *names]:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 @app.command("scenarios")
@@ -275,6 +287,9 @@ def main(argv: list[str] | None = None) -> None:
             file=sys.stderr,
         )
         sys.exit(3)
+    if code == 130 or _TERMINATED:  # click turned the interrupt into exit status 130
+        print(f"formation-opt: {'terminated' if _TERMINATED else 'interrupted'}", file=sys.stderr)
+        sys.exit(143 if _TERMINATED else 130)
     sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -108,7 +108,7 @@ class GoalMonitor:
         path_done
             Whether the controller has reached the end of its path.
         """
-        if self.error_limit is None and k == 0:
+        if self.error_limit is None:  # first step: from the starting error
             self.error_limit = ERROR_LIMIT_FACTOR * (self.radius + max(float(err), 0.0))
         if not np.isfinite(err) or err > self.error_limit:
             return RunEnd(False, True, f"diverged at t = {t:.2f} s (formation error {err:.4g} m "

@@ -8,6 +8,8 @@ import contextlib
 import logging
 import multiprocessing
 import os
+import threading
+import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -60,8 +62,34 @@ def environment(values: Mapping[str, str]) -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _init_worker() -> None:
+#: Seconds between two checks of a pool worker that its parent is still alive.
+PARENT_CHECK_S = 1.0
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Exit this process (at once, mid-task) when process ``parent`` is no longer its
+    parent: the study was killed, so nobody will read the result."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_CHECK_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="formation-opt-parent-watch", daemon=True).start()
+
+
+def _init_worker(parent: int) -> None:
     os.environ.update(THREAD_ENV)  # for anything the worker starts later
+    _exit_with_parent(parent)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate a pool's worker processes (the study is being interrupted: their
+    tasks' rows would be lost anyway) and shut the pool down without waiting."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def run_local(
@@ -96,8 +124,9 @@ def run_local(
         broken: list[Task] = []
         with environment(THREAD_ENV):
             pool = ProcessPoolExecutor(
-                max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_init_worker
-            )
+                max_workers=min(workers, len(pending)), mp_context=ctx,
+                initializer=_init_worker, initargs=(os.getpid(),),
+            )  # fmt: skip
             try:
                 futures = {pool.submit(fn, t): t for t in pending}
                 not_done = set(futures)
@@ -114,7 +143,7 @@ def run_local(
                             row = error_row(task, f"{type(exc).__name__}: {exc}")
                         on_row(row)
             except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)
+                _stop_workers(pool)
                 raise
             pool.shutdown(wait=True)
         if not broken:
@@ -130,7 +159,7 @@ def run_local(
 
 
 #: Seconds to reach a Dask scheduler before ``--scheduler`` counts as unreachable.
-CONNECT_TIMEOUT_S = 3.0
+CONNECT_TIMEOUT_S = 2.0
 #: Default seconds to wait for a first Dask worker, and for one to come back when a
 #: study has none left.
 WORKER_TIMEOUT_S = 30.0
@@ -226,8 +255,6 @@ def run_dask(
     (``distributed.nanny.pre-spawn-environ``); set ``NUMBA_NUM_THREADS=1`` in the
     worker's environment too.
     """
-    import time
-
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:8]
