@@ -5,7 +5,11 @@ controller → :func:`~formation_opt.simulator.simulate` → :class:`SimResult` 
 outputs, figures.
 """
 
-from formation_opt.scenario import Scenario, load_scenario
+from formation_opt.numba_cache import ensure_writable_cache
+
+ensure_writable_cache()  # before any module defines a cached numba kernel
+
+from formation_opt.scenario import Scenario, load_scenario  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -42,6 +42,8 @@ NonNegativeFloat = Annotated[FiniteFloat, Field(ge=0)]
 
 #: Most simulation steps a scenario may ask for (t_max / dt).
 MAX_STEPS = 1e8
+#: Longest scenario name (it names files and folders: ``<name>-<controller>-<time>``).
+MAX_NAME_LENGTH = 100
 
 
 class _Section(BaseModel):
@@ -71,6 +73,14 @@ class FormationSettings(_Section):
             raise ValueError(
                 f"leaders ({self.leaders}) must be fewer than the robots in nominal "
                 f"({len(self.nominal)})"
+            )
+        nominal = np.asarray(self.nominal, dtype=float)
+        extent = float(np.abs(nominal - nominal[: self.leaders].mean(axis=0)).max())
+        if extent < self.robot_radius:
+            raise ValueError(
+                f"the formation reaches only {extent:.3g} m from the leaders' centroid, less "
+                f"than one robot radius (robot_radius = {self.robot_radius:g} m): scale the "
+                "nominal positions up (they are in metres)"
             )
         if self.weights is not None and len(self.weights) != len(self.edges):
             raise ValueError(
@@ -298,8 +308,17 @@ class Scenario(_Section):
     @field_validator("name")
     @classmethod
     def _name_is_safe(cls, value: str) -> str:
-        if not value or any(c in value for c in "/\\\n"):
-            raise ValueError("must be a non-empty name without slashes or newlines")
+        bad = "/\\" + "".join(chr(c) for c in range(32)) + "\x7f"
+        if (
+            not value
+            or len(value) > MAX_NAME_LENGTH
+            or any(c in bad for c in value)
+            or value in (".", "..")
+        ):
+            raise ValueError(
+                f"must be a name of 1 to {MAX_NAME_LENGTH} characters without slashes or "
+                "control characters (it names files and folders)"
+            )
         return value
 
     @model_validator(mode="after")
@@ -321,6 +340,7 @@ class Scenario(_Section):
                 f"control.t_max / control.dt = {steps:.3g} steps exceeds {MAX_STEPS:.0e}; "
                 "raise control.dt or lower control.t_max"
             )
+        self._check_reach()
         for key in ("start", "goal"):
             p = getattr(self.mission, key)
             for k, ob in enumerate(self.obstacles):
@@ -341,6 +361,42 @@ class Scenario(_Section):
                         f"{ob.radius}); move the start"
                     )
         return self
+
+    def _check_reach(self) -> None:
+        """Distances the run must cover fit its limits: robots start inside the
+        divergence box, the goal lies inside it, and the APF path's step can cover the
+        start-to-goal distance within ``apf.max_points``."""
+        ms, limit = self.mission, self.control.divergence_limit
+        nominal = np.asarray(self.formation.nominal, dtype=float)
+        offsets = nominal - nominal[: self.formation.leaders].mean(axis=0)
+        reach = float(np.abs(offsets).max())
+        box = f"the ±control.divergence_limit = ±{limit:g} m box about mission.start"
+        if reach >= limit:
+            raise ValueError(
+                f"formation.nominal: robots start up to {reach:.3g} m from mission.start, "
+                f"outside {box} (the run would count as diverged at once)"
+            )
+        fs = ms.followers_start
+        if isinstance(fs, str):
+            if reach + ms.followers_spread >= limit:
+                raise ValueError(
+                    f"mission.followers_spread = {ms.followers_spread:g} m puts followers "
+                    f"outside {box}"
+                )
+        elif np.abs(np.asarray(fs, dtype=float) - ms.start).max() >= limit:
+            raise ValueError(f"mission.followers_start: a follower starts outside {box}")
+        distance = math.dist(ms.start, ms.goal)
+        if np.abs(np.subtract(ms.goal, ms.start)).max() + reach >= limit:
+            raise ValueError(
+                f"mission.goal is {distance:.3g} m from mission.start: the formation would "
+                f"leave {box} on the way"
+            )
+        if distance / self.apf.step > self.apf.max_points:
+            raise ValueError(
+                f"apf.step = {self.apf.step:g} m needs {distance / self.apf.step:.3g} path "
+                f"points for the {distance:.3g} m from start to goal, more than "
+                f"apf.max_points = {self.apf.max_points}; raise apf.step or apf.max_points"
+            )
 
     # -- derived values ------------------------------------------------------------
     @property
@@ -500,18 +556,22 @@ def load_scenario(spec: str | Path, overrides: Iterable[str] = ()) -> Scenario:
     ScenarioError
         Unreadable file, TOML syntax error, unknown key or invalid value.
     """
-    path = Path(spec)
-    if not path.suffix and str(spec) in builtin_names():
-        path = builtin_dir() / f"{spec}.toml"
     source = str(spec)
+    if "\x00" in source:
+        raise ScenarioError("", "a scenario path or name cannot contain a NUL character", source)
+    path = Path(spec)
+    if not path.suffix and source in builtin_names():
+        path = builtin_dir() / f"{spec}.toml"
+    if path.is_dir():
+        raise ScenarioError("", "is a folder, not a scenario file (give a .toml file)", source)
     if not path.is_file():
         raise ScenarioError(
             "",
             f"no such scenario file or built-in name (built-ins: {', '.join(builtin_names())})",
             source,
         )
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    try:  # utf-8-sig: a byte-order mark, as some editors write, is accepted
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError("", f"cannot read the file ({exc})", source) from None
     except tomllib.TOMLDecodeError as exc:
@@ -528,10 +588,19 @@ def parse_override(item: str, source: str | None = None) -> tuple[list[str], Any
     if not sep or not key or any(not part for part in key.split(".")):
         raise ScenarioError("--set", f"expected KEY=VALUE with a dotted key, got {item!r}", source)
     try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        doc = tomllib.loads(f"v = {raw.strip()}")
     except tomllib.TOMLDecodeError:
-        value = raw.strip()
-    return key.split("."), value
+        if "\n" in raw or "\r" in raw:
+            raise ScenarioError(
+                "--set", f"{item!r}: one value per --set (this one spans several lines)", source
+            ) from None
+        return key.split("."), raw.strip()
+    if set(doc) != {"v"}:
+        raise ScenarioError(
+            "--set", f"{item!r}: one KEY=VALUE per --set (this one sets more than one value; "
+            "give each key its own --set)", source,
+        )  # fmt: skip
+    return key.split("."), doc["v"]
 
 
 def apply_overrides(
@@ -551,10 +620,12 @@ def apply_overrides(
                 node = _list_item(node, part, path[: depth + 1], source)
             else:
                 node = node.setdefault(part, {})
-                if not isinstance(node, dict | list):
-                    raise ScenarioError(
-                        ".".join(path[: depth + 1]), "is a value, not a table", source
-                    )
+            if not isinstance(node, dict | list):
+                raise ScenarioError(
+                    ".".join(path[: depth + 1]),
+                    f"is a value, not a table or list: {'.'.join(path)} does not exist",
+                    source,
+                )
         last = path[-1]
         if isinstance(node, list):
             index = _list_index(node, last, path, source)

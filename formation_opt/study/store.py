@@ -18,6 +18,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from formation_opt.errors import ScenarioError
 from formation_opt.outputs import atomic_open
 from formation_opt.study.tasks import KEY_COLUMNS
 
@@ -105,23 +106,74 @@ def _split_extras(row: Mapping[str, Any]) -> list[str]:
     return fields
 
 
+#: Columns every ``runs.csv`` (append log or final table) has.
+REQUIRED_COLUMNS = SCENARIO_COLUMNS + METRIC_COLUMNS + ("error", "task_wall_s")
+
+
+def _bad_field(row: Mapping[str, Any]) -> str | None:
+    """The first field of a decoded row that cannot be what its column holds."""
+    for c in KEY_COLUMNS:
+        if not row.get(c):
+            return c
+    for c, v in row.items():
+        if c not in STRING_COLUMNS and isinstance(v, str):
+            return c
+    return None
+
+
+def _read_lines(path: Path) -> list[str]:
+    """The complete, decodable lines of ``path`` (header first)."""
+    try:
+        data = path.read_bytes()
+    except IsADirectoryError:
+        raise ScenarioError("--resume", f"{path} is a folder, not a runs.csv") from None
+    except OSError as exc:
+        raise ScenarioError("--resume", f"cannot read {path} ({exc.strerror or exc})") from None
+    if data and not data.endswith(b"\n"):
+        log.warning("%s: dropping an incomplete last line", path)
+        data = data[: data.rfind(b"\n") + 1]
+    lines = []
+    for k, raw in enumerate(data.splitlines(keepends=True), start=1):
+        try:
+            lines.append(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            if k == 1:
+                raise ScenarioError(
+                    "--resume", f"{path}: the header is not UTF-8 text: not a runs.csv"
+                ) from None
+            log.warning("%s:%d: dropping a line that is not UTF-8 text", path, k)
+    return lines
+
+
 def read_runs(path: Path) -> list[dict[str, Any]]:
     """The complete rows of a ``runs.csv`` (append log or final table), decoded.
 
-    A last line without its newline (the process was killed while writing it) and lines
-    with the wrong number of fields are dropped, with a warning.
+    A last line without its newline (the process was killed while writing it), lines
+    that are not UTF-8, have the wrong number of fields, unreadable ``extras`` JSON, no
+    scenario/controller, or a non-numeric value in a numeric column are dropped with a
+    warning (so ``--resume`` runs them again).
+
+    Raises
+    ------
+    ScenarioError
+        (``--resume``) ``path`` is a folder or unreadable, or has no header with the
+        columns of a ``runs.csv`` (:data:`REQUIRED_COLUMNS`).
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         return []
-    text = path.read_text(encoding="utf-8")
-    if text and not text.endswith("\n"):
-        log.warning("%s: dropping an incomplete last line", path)
-        text = text[: text.rfind("\n") + 1]
-    lines = list(csv.reader(io.StringIO(text)))
+    lines = _read_lines(path)
     if not lines:
         return []
-    header, body = lines[0], lines[1:]
+    parsed = list(csv.reader(io.StringIO("".join(lines))))
+    header, body = parsed[0], parsed[1:]
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing:
+        shown = ", ".join(missing[:5]) + (", …" if len(missing) > 5 else "")
+        raise ScenarioError(
+            "--resume", f"{path} has no runs.csv header (missing columns: {shown}); "
+            "use a new --out, or --force to start this study over",
+        )  # fmt: skip
     rows = []
     for k, fields in enumerate(body, start=2):
         if len(fields) != len(header):
@@ -130,8 +182,19 @@ def read_runs(path: Path) -> list[dict[str, Any]]:
             continue
         row = {c: decode(c, f) for c, f in zip(header, fields, strict=True)}
         extras = row.pop("extras", "") or ""
-        if extras:
-            row.update({c: decode(c, f) for c, f in json.loads(extras).items()})
+        try:
+            if extras:
+                more = json.loads(extras)
+                if not isinstance(more, dict):
+                    raise ValueError("not a JSON object")
+                row.update({str(c): decode(str(c), str(f)) for c, f in more.items()})
+        except ValueError as exc:
+            log.warning("%s:%d: dropping a line whose extras are unreadable (%s)", path, k, exc)
+            continue
+        bad = _bad_field(row)
+        if bad is not None:
+            log.warning("%s:%d: dropping a line with an invalid %s value", path, k, bad)
+            continue
         rows.append(row)
     return rows
 
