@@ -1,5 +1,9 @@
 """Run metrics, computed from the logged samples exactly as the contract defines them,
-so that a checker recomputing them from the CSVs gets the same numbers."""
+so that a checker recomputing them from the CSVs gets the same numbers.
+
+Memory: every pairwise quantity (robot–obstacle clearance, robot–robot gap) is reduced
+one sample at a time by a compiled loop, so computing the metrics of a run of K samples,
+N robots and M obstacles needs no more than the run's own O(K·N + M) arrays."""
 
 from __future__ import annotations
 
@@ -8,24 +12,32 @@ from typing import Any
 
 import numpy as np
 
+from formation_opt.dynamics import min_clearance, min_robot_gap
 from formation_opt.simulator import SimResult
 
 
-def clearances(
+def min_clearance_over(
     positions: np.ndarray, centres: np.ndarray, radii: np.ndarray, robot_radius: float
-) -> np.ndarray:
-    """``(K, N, M)`` clearance ‖p_i − c_o‖ − R_o − robot_radius (m)."""
-    return (
-        np.linalg.norm(positions[:, :, None, :] - centres[None, None], axis=-1)
-        - radii
-        - robot_radius
+) -> float:
+    """min over samples, robots and obstacles of ‖p_i − c_o‖ − R_o − robot_radius (m),
+    for positions ``(K, N, 2)``; inf without obstacles. One sample at a time: no
+    ``(K, N, M)`` array."""
+    if not len(radii):
+        return math.inf
+    centres = np.ascontiguousarray(centres, dtype=float)
+    radii = np.ascontiguousarray(radii, dtype=float)
+    return float(
+        min(min_clearance(np.ascontiguousarray(p), centres, radii, robot_radius) for p in positions)
     )
 
 
-def inter_robot_gaps(positions: np.ndarray, robot_radius: float) -> np.ndarray:
-    """``(K, P)`` gap ‖p_i − p_j‖ − 2·robot_radius over robot pairs i < j (m)."""
-    iu, ju = np.triu_indices(positions.shape[1], 1)
-    return np.linalg.norm(positions[:, iu] - positions[:, ju], axis=-1) - 2 * robot_radius
+def min_gap_over(positions: np.ndarray, robot_radius: float) -> float | None:
+    """min over samples and robot pairs i < j of ‖p_i − p_j‖ − 2·robot_radius (m), for
+    positions ``(K, N, 2)``; None with one robot. One sample at a time: no ``(K, N², 2)``
+    array."""
+    if positions.shape[1] < 2:
+        return None
+    return float(min(min_robot_gap(np.ascontiguousarray(p), robot_radius) for p in positions))
 
 
 def theta_rate(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -53,11 +65,8 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     radius = sc.formation.robot_radius
     nl = sc.n_leaders
     t = result.t
-    if len(radii):
-        min_clear = float(clearances(result.positions, centres, radii, radius).min())
-    else:
-        min_clear = math.inf
-    gaps = inter_robot_gaps(result.positions, radius)
+    min_clear = min_clearance_over(result.positions, centres, radii, radius)
+    min_gap = min_gap_over(result.positions, radius)
     settle = t >= sc.metrics.settle_time
     err = result.formation_error
     centroid = result.positions[:, :nl].mean(axis=1)
@@ -75,7 +84,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "success": bool(result.reached_goal and not collision),
         "time_to_goal": result.time_to_goal,
         "min_clearance": _finite(min_clear),
-        "min_inter_robot_distance": float(gaps.min()) if gaps.size else None,
+        "min_inter_robot_distance": min_gap,
         "mean_formation_error": float(err[settle].mean()) if settle.any() else None,
         "max_formation_error": float(err[settle].max()) if settle.any() else None,
         "scale_min": float(min(result.s_par.min(), result.s_perp.min())),

@@ -148,7 +148,9 @@ def centroid_obstacle_distance(result: SimResult) -> np.ndarray:
     centroid = result.positions[:, : result.scenario.n_leaders].mean(axis=1)
     if not len(radii):
         return np.full(len(result.t), np.inf)
-    return (np.linalg.norm(centroid[:, None] - centres[None], axis=-1) - radii).min(axis=1)
+    from formation_opt.dynamics import min_clearance  # one sample at a time: no (K, M) array
+
+    return np.array([min_clearance(c[None], centres, radii, 0.0) for c in centroid])
 
 
 def plot_scale(result: SimResult, path: Path) -> Path:

@@ -1,0 +1,89 @@
+"""Memory of a run is O(K·N + M): metrics are reduced one sample at a time, and the
+simulator's logs grow with the samples actually logged (not with t_max)."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from formation_opt.controllers import HeuristicController
+from formation_opt.dynamics import min_clearance, min_robot_gap
+from formation_opt.formations import grid_formation
+from formation_opt.metrics import compute_metrics, min_clearance_over, min_gap_over
+from formation_opt.sample_log import SampleLog
+from formation_opt.simulator import simulate
+from tests.conftest import make_scenario
+
+MB = 2**20
+
+
+def _peak(fn) -> tuple[object, int]:
+    tracemalloc.start()
+    try:
+        out = fn()
+        return out, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_metrics_of_many_obstacles_need_no_k_n_m_array():
+    rng = np.random.default_rng(0)
+    far = [{"center": [float(x), float(y)], "radius": 0.5}
+           for x, y in rng.uniform(200, 400, size=(3000, 2))]  # fmt: skip
+    sc = make_scenario(obstacles=far, control={"t_max": 20.0})
+    result = simulate(sc, HeuristicController())
+    k, n = result.positions.shape[:2]
+    assert k * n * len(far) * 16 > 300 * MB  # what a (K, N, M, 2) array would take
+    metrics, peak = _peak(lambda: compute_metrics(result))
+    assert peak < 20 * MB
+    assert metrics["min_clearance"] == pytest.approx(result.min_clearance.min(), abs=1e-12)
+
+
+def test_metrics_of_many_robots_need_no_k_n2_array():
+    sc = make_scenario(formation=grid_formation(400).as_table(),
+                       mission={"followers_spread": 0.5}, control={"t_max": 2.0})  # fmt: skip
+    result = simulate(sc, HeuristicController())
+    k, n = result.positions.shape[:2]
+    assert k * n * (n - 1) / 2 * 16 > 100 * MB  # what a (K, N², 2) array would take
+    metrics, peak = _peak(lambda: compute_metrics(result))
+    assert peak < 20 * MB
+    assert metrics["min_inter_robot_distance"] == pytest.approx(
+        min(min_robot_gap(p, 0.5) for p in result.positions), abs=1e-12
+    )
+
+
+def test_streamed_minima_equal_the_all_pairs_definition():
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-10, 10, size=(30, 9, 2))
+    centres, radii = rng.uniform(-10, 10, size=(40, 2)), rng.uniform(0.1, 1.0, 40)
+    full = np.linalg.norm(pos[:, :, None] - centres[None, None], axis=-1) - radii - 0.5
+    assert min_clearance_over(pos, centres, radii, 0.5) == pytest.approx(full.min(), abs=1e-12)
+    iu, ju = np.triu_indices(9, 1)
+    gaps = np.linalg.norm(pos[:, iu] - pos[:, ju], axis=-1) - 1.0
+    assert min_gap_over(pos, 0.5) == pytest.approx(gaps.min(), abs=1e-12)
+    assert min_clearance(pos[0], centres, radii, 0.5) == pytest.approx(full[0].min(), abs=1e-12)
+
+
+def test_a_huge_t_max_allocates_only_what_is_logged():
+    sc = make_scenario(control={"t_max": 1.9e6})  # 9.5e7 steps allowed, ~4,700 used
+    result, peak = _peak(lambda: simulate(sc, HeuristicController()))
+    assert result.reached_goal
+    assert peak < 50 * MB  # a preallocated log of t_max / dt samples would be ~10 GiB
+
+
+def test_sample_log_grows_and_keeps_every_sample():
+    class Cmd:
+        theta, s_par, s_perp, path_index, centroid_target = 0.1, 0.9, 0.8, 3, (1.0, 2.0)
+
+    log = SampleLog(n=4, nl=3, capacity=2)
+    for k in range(37):
+        p = np.full((4, 2), float(k))
+        log.record(0.5 * k, p, -p, p[:3], Cmd, 0.01 * k, 2.0 * k)
+    a = log.arrays()
+    assert log.capacity == 64
+    assert a["t"].tolist() == [0.5 * k for k in range(37)]
+    assert (a["positions"][:, 0, 0] == np.arange(37)).all()
+    assert (a["velocities"][5] == -5.0).all() and a["path_index"].tolist() == [3] * 37
+    assert a["min_clearance"][-1] == 72.0 and a["formation_error"][10] == pytest.approx(0.1)
