@@ -61,6 +61,7 @@ def run(
 ) -> None:
     """Run one simulation and write its outputs."""
     from formation_opt.controllers import CONTROLLERS
+    from formation_opt.cost import cost_warnings
     from formation_opt.dynamics import step_warnings
     from formation_opt.runner import run_scenario
 
@@ -72,6 +73,8 @@ def run(
     cs = sc.control
     for warning in step_warnings(cs.kp, cs.kv, cs.kj, cs.dt, cs.follower_law):
         typer.echo(f"formation-opt: warning: {warning} (see `formation-opt stability`)", err=True)
+    for warning in cost_warnings(sc, controller):
+        typer.echo(f"formation-opt: warning: {warning}", err=True)
     with output_folder(out, f"{sc.name}-{controller}", force) as out_dir:
         outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)
     typer.echo(summary_line(outcome.metrics))
@@ -151,6 +154,7 @@ def study(
     if not worker_timeout > 0:
         raise ScenarioError("--worker-timeout", "must be a positive number of seconds")
     scs = collect_scenarios(random, seed, scenarios or [], sets or [])
+    _warn_costs(scs, names)
     client = None
     if scheduler is not None:  # reach the cluster before anything is written
         from formation_opt.study.engines import connect_dask
@@ -172,6 +176,17 @@ def study(
     typer.echo(summary.to_text())
     typer.echo(f"study in {out_dir}")
     raise typer.Exit(0)
+
+
+def _warn_costs(scenarios: list[Scenario], controllers: list[str]) -> None:
+    """Announce the scenarios estimated to run slower than real time (the first few)."""
+    from formation_opt.cost import cost_warnings
+
+    slow = [(sc.name, w) for sc in scenarios for c in controllers for w in cost_warnings(sc, c)]
+    for name, warning in slow[:3]:
+        typer.echo(f"formation-opt: warning: {name}/mpc: {warning}", err=True)
+    if len(slow) > 3:
+        typer.echo(f"formation-opt: warning: and {len(slow) - 3} more such runs", err=True)
 
 
 def _quiet_distributed() -> None:
