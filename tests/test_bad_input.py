@@ -3,6 +3,7 @@ internal error, exit 3), and messages say what is really wrong."""
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -120,28 +121,23 @@ def test_resume_drops_bad_rows_and_reruns_them(tmp_path, base_study):
 def test_resume_with_a_damaged_runs_csv_is_exit_2_or_a_rerun(tmp_path, base_study, damage):
     out = _study_folder(tmp_path, base_study)
     runs = out / "runs.csv"
-    lines = runs.read_text().splitlines(keepends=True)
+    RunLog(runs, read_runs(runs)).close()  # the append-log form: it has an extras column
+    with runs.open(newline="") as fh:
+        table = list(csv.reader(fh))
+    assert table[0] == list(COLUMNS) and len(table) == 2
     if damage == "no header":
-        runs.write_text("".join(lines[1:]))
+        table = table[1:]
     elif damage == "missing column":
-        header = lines[0].strip().split(",")
-        keep = [i for i, c in enumerate(header) if c != "success"]
-        runs.write_text(
-            "".join(
-                ",".join(line.rstrip("\n").split(",")[i] for i in keep) + "\n" for line in lines[:1]
-            )
-        )
-    elif damage == "folder":
+        gone = table[0].index("success")
+        table = [row[:gone] + row[gone + 1 :] for row in table]
+    elif damage == "bad extras":
+        table[1][table[0].index("extras")] = "{broken"
+    if damage == "folder":
         runs.unlink()
         runs.mkdir()
     else:
-        row = read_runs(runs)[0]
-        RunLog(runs, [row]).close()
-        text = runs.read_text().splitlines()
-        cols = list(COLUMNS)
-        fields = text[1].split(",")
-        fields[cols.index("extras")] = '"{broken"'
-        runs.write_text(text[0] + "\n" + ",".join(fields) + "\n")
+        with runs.open("w", newline="") as fh:
+            csv.writer(fh, lineterminator="\n").writerows(table)
     res = _resume(out)
     if damage == "bad extras":
         assert res.returncode == 0 and "ran 1, kept 0" in res.stdout, res.stderr

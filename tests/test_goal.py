@@ -11,8 +11,6 @@ import pytest
 from formation_opt.dynamics import exact_law_dt_limit, make_follower_law
 from formation_opt.formation import FormationGraph
 from formation_opt.formations import grid_formation
-from formation_opt.goal import GoalMonitor
-from formation_opt.loops import follower_loop, follower_loop_radius, leader_loop
 from tests.conftest import cli, make_scenario
 
 
@@ -42,7 +40,9 @@ def test_formation_error_beyond_the_limit_is_divergence(tmp_path):
     assert metrics["max_formation_error_all"] > limit
 
 
-def _monitor(hold: float = 2.0) -> tuple[GoalMonitor, FormationGraph]:
+def _monitor(hold: float = 2.0):
+    from formation_opt.goal import GoalMonitor
+
     sc = make_scenario(mission={"settle_hold": hold})
     graph = FormationGraph.from_settings(sc.formation)
     law = make_follower_law(graph, "exact")
@@ -98,6 +98,8 @@ def _cyclic_graph() -> FormationGraph:
 
 def test_follower_loop_radius_matches_the_full_step_matrix():
     """The per-mode reduction against the plainly built 3 N_f matrix."""
+    from formation_opt.loops import follower_loop_radius
+
     graph = _cyclic_graph()
     lff = graph.l_ff
     nf = graph.n_followers
@@ -118,6 +120,8 @@ def test_follower_loop_radius_matches_the_full_step_matrix():
 
 
 def test_loop_verdicts_at_the_closed_form_limits():
+    from formation_opt.loops import follower_loop, leader_loop
+
     spec = grid_formation(12)
     graph = FormationGraph.build(spec.nominal, spec.leaders, spec.edges)
     law = make_follower_law(graph, "exact")

@@ -11,9 +11,9 @@ import time
 import pytest
 
 from formation_opt.errors import ScenarioError
-from formation_opt.locking import LOCK_NAME, FolderLock
-from formation_opt.outputs import output_folder
 from tests.conftest import BIN, cli
+
+LOCK_NAME = ".formation-opt.lock"
 
 
 def _start(*args: str) -> subprocess.Popen:
@@ -47,6 +47,9 @@ def test_two_runs_into_one_folder_exactly_one_succeeds(tmp_path):
 
 
 def test_a_held_lock_refuses_and_a_stale_one_is_taken_over(tmp_path, caplog):
+    from formation_opt.locking import FolderLock
+    from formation_opt.outputs import output_folder
+
     with FolderLock(tmp_path):
         assert (tmp_path / LOCK_NAME).read_text().strip() == str(os.getpid())
         with pytest.raises(ScenarioError, match="in use by process"):

@@ -11,8 +11,7 @@ import pytest
 from formation_opt.controllers import HeuristicController
 from formation_opt.dynamics import min_clearance, min_robot_gap
 from formation_opt.formations import grid_formation
-from formation_opt.metrics import compute_metrics, min_clearance_over, min_gap_over
-from formation_opt.sample_log import SampleLog
+from formation_opt.metrics import compute_metrics
 from formation_opt.simulator import simulate
 from tests.conftest import make_scenario
 
@@ -55,6 +54,8 @@ def test_metrics_of_many_robots_need_no_k_n2_array():
 
 
 def test_streamed_minima_equal_the_all_pairs_definition():
+    from formation_opt.metrics import min_clearance_over, min_gap_over
+
     rng = np.random.default_rng(3)
     pos = rng.uniform(-10, 10, size=(30, 9, 2))
     centres, radii = rng.uniform(-10, 10, size=(40, 2)), rng.uniform(0.1, 1.0, 40)
@@ -74,6 +75,8 @@ def test_a_huge_t_max_allocates_only_what_is_logged():
 
 
 def test_sample_log_grows_and_keeps_every_sample():
+    from formation_opt.sample_log import SampleLog
+
     class Cmd:
         theta, s_par, s_perp, path_index, centroid_target = 0.1, 0.9, 0.8, 3, (1.0, 2.0)
 
