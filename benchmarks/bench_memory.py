@@ -37,7 +37,9 @@ def obstacle_field(n: int = 10_000, seed: int = 0) -> dict:
     while len(obstacles) < n:
         c = rng.uniform([-100.0, -500.0], [2100.0, 500.0])
         if min(np.linalg.norm(c - start), np.linalg.norm(c - goal)) > 30.0:
-            obstacles.append({"center": c.round(3).tolist(), "radius": float(rng.uniform(0.5, 1.5))})
+            obstacles.append(
+                {"center": c.round(3).tolist(), "radius": float(rng.uniform(0.5, 1.5))}
+            )
     return {
         "name": f"field{n}",
         "formation": paper_formation().as_table(),
@@ -83,7 +85,9 @@ def main() -> None:
     ap.add_argument("--plots", action="store_true", help="also write the PNG figures")
     ap.add_argument("--only", choices=sorted(CASES), help="one case")
     opts = ap.parse_args()
-    print(f"{'case':10s} {'N':>5s} {'M':>6s} {'K':>6s} {'peak RSS (MB)':>14s} {'wall (s)':>9s}  status")
+    print(
+        f"{'case':10s} {'N':>5s} {'M':>6s} {'K':>6s} {'peak RSS (MB)':>14s} {'wall (s)':>9s}  status"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for name in [opts.only] if opts.only else list(CASES):
             sc = scenario_from_dict(CASES[name]())
