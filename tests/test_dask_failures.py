@@ -77,15 +77,19 @@ def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = tmp_path / "study"
-    t0 = time.monotonic()
     res = cli("study", "--scenarios", "paper", "--controllers", "heuristic", "--scheduler",
               f"tcp://127.0.0.1:{port}", "--out", str(out), "--no-progress")  # fmt: skip
-    elapsed = time.monotonic() - t0
     assert res.returncode == 2
     assert "cannot reach a Dask scheduler" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
     assert not out.exists()  # no header-only runs.csv: the same command works later
-    assert elapsed < 5 + 1  # 2 s connection timeout, plus the interpreter's start-up
+    from formation_opt.errors import ScenarioError
+    from formation_opt.study.engines import connect_dask
+
+    t0 = time.monotonic()  # the failure itself, without the interpreter's start-up
+    with pytest.raises(ScenarioError, match="cannot reach"):
+        connect_dask(f"tcp://127.0.0.1:{port}")
+    assert time.monotonic() - t0 < 5
 
 
 def _assert_incomplete(proc: subprocess.Popen, runs: Path, total: int) -> int:

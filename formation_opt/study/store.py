@@ -111,12 +111,13 @@ REQUIRED_COLUMNS = SCENARIO_COLUMNS + METRIC_COLUMNS + ("error", "task_wall_s")
 
 
 def _bad_field(row: Mapping[str, Any]) -> str | None:
-    """The first field of a decoded row that cannot be what its column holds."""
+    """The first field of a decoded row that cannot be what its column holds: an empty
+    key, or text in one of the numeric or boolean columns of :data:`COLUMNS`."""
     for c in KEY_COLUMNS:
         if not row.get(c):
             return c
-    for c, v in row.items():
-        if c not in STRING_COLUMNS and isinstance(v, str):
+    for c in COLUMNS:  # extra metrics (e.g. a planner's name) may be text
+        if c not in STRING_COLUMNS and isinstance(row.get(c), str):
             return c
     return None
 
