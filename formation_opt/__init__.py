@@ -1,16 +1,73 @@
 """formation-opt: obstacle avoidance of multi-robot affine formations.
 
-Data flows one way: scenario file → :class:`~formation_opt.scenario.Scenario` → APF path →
-controller → :func:`~formation_opt.simulator.simulate` → :class:`SimResult` → metrics,
-outputs, figures.
+Two layers:
+
+- the **core** works on plain numpy arrays and small frozen settings, with no files:
+  :class:`Formation`, :class:`Obstacles`, the planners, the leader controllers
+  (:class:`HeuristicController`, :class:`MpcController`), the distributed
+  :class:`FollowerLaw`, the :class:`SafetyFilter` and the robot models
+  (:func:`unicycle_command`);
+- the **application** reads scenario files (:func:`load_scenario`), builds the core
+  objects from them (:func:`make_controller`), simulates, writes outputs and runs
+  studies, through the same calls a user makes from a robot loop.
+
+Data flows one way: scenario file → :class:`~formation_opt.scenario.Scenario` → core
+objects → :func:`~formation_opt.simulator.simulate` → metrics, outputs, figures.
 """
+
+from __future__ import annotations
 
 from formation_opt.numba_cache import ensure_writable_cache
 
 ensure_writable_cache()  # before any module defines a cached numba kernel
 
+from typing import TYPE_CHECKING, Any  # noqa: E402
+
+from formation_opt.controllers import Command, HeuristicController  # noqa: E402
+from formation_opt.dynamics import FollowerLaw  # noqa: E402
+from formation_opt.formation import Formation  # noqa: E402
+from formation_opt.obstacles import Obstacles  # noqa: E402
+from formation_opt.robots import unicycle_command  # noqa: E402
 from formation_opt.scenario import Scenario, load_scenario  # noqa: E402
+from formation_opt.settings import HeuristicSettings, MpcSettings, PlannerSettings  # noqa: E402
 
-__version__ = "0.1.0"
+if TYPE_CHECKING:
+    from formation_opt.controllers.mpc import MpcController
+    from formation_opt.safety import SafetyFilter
 
-__all__ = ["Scenario", "__version__", "load_scenario"]
+__version__ = "0.2.0"
+
+#: Imported on first use: the optimised controller loads CasADi and the QP solvers.
+_LAZY = {
+    "MpcController": ("formation_opt.controllers.mpc", "MpcController"),
+    "make_controller": ("formation_opt.build", "make_controller"),
+    "SafetyFilter": ("formation_opt.safety", "SafetyFilter"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(module), attr)
+    raise AttributeError(f"module 'formation_opt' has no attribute {name!r}")
+
+
+__all__ = [
+    "Command",
+    "FollowerLaw",
+    "Formation",
+    "HeuristicController",
+    "HeuristicSettings",
+    "MpcController",
+    "MpcSettings",
+    "Obstacles",
+    "PlannerSettings",
+    "SafetyFilter",
+    "Scenario",
+    "__version__",
+    "load_scenario",
+    "make_controller",
+    "unicycle_command",
+]

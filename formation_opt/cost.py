@@ -50,14 +50,21 @@ class QpCost:
 
 def mpc_cost(scenario: Scenario) -> QpCost:
     """The estimated QP cost of running ``scenario`` with the mpc controller."""
+    from formation_opt.affine import formation_offsets, max_reach
+    from formation_opt.build import controller_settings
     from formation_opt.controllers.mpc.qp import QpConfig, QpLayout
+    from formation_opt.settings import MpcSettings, settings_from_keywords
 
-    cfg = QpConfig.from_scenario(scenario)
-    nominal = np.asarray(scenario.formation.nominal, dtype=float)
-    offsets = nominal - nominal[: scenario.n_leaders].mean(axis=0)
+    settings = settings_from_keywords(MpcSettings, controller_settings(scenario, "mpc"))
+    offsets = formation_offsets(np.asarray(scenario.formation.nominal), scenario.n_leaders)
+    k_dmax = scenario.affine.k_dmax or max_reach(offsets)
+    cfg = QpConfig.from_settings(
+        settings, scenario.n_robots, k_dmax, scenario.formation.robot_radius
+    )
     layout = QpLayout(cfg, offsets)
     work = float(layout.n_var) ** 2 * layout.n_rows
-    return QpCost(layout.n_var, layout.n_rows, work * SECONDS_PER_WORK, 1.0 / cfg.dt)
+    period = scenario.affine.control_period or scenario.control.dt
+    return QpCost(layout.n_var, layout.n_rows, work * SECONDS_PER_WORK, 1.0 / period)
 
 
 def cost_warnings(scenario: Scenario, controller: str) -> list[str]:

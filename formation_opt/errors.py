@@ -37,14 +37,6 @@ class FormationGraphError(ScenarioError):
     """The formation's nominal shape or graph cannot realise affine formations."""
 
 
-class PlanningError(FormationOptError, RuntimeError):
-    """The path planner could not produce a path (the goal is unreachable)."""
-
-
-class SolverError(FormationOptError, RuntimeError):
-    """A QP solver is missing or failed in a way the controller cannot handle."""
-
-
 class StudyIncompleteError(FormationOptError, RuntimeError):
     """Some tasks of a study were lost to the execution engine (not to the runs
     themselves): their rows are missing, and ``--resume`` runs them."""

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_opt.dynamics import FollowerLaw
-from formation_opt.formation import FormationGraph
+from formation_opt.dynamics import LawMatrices
+from formation_opt.formation import Formation
 from formation_opt.loops import LoopCheck, loop_checks
 from formation_opt.scenario import Scenario
 
@@ -40,7 +40,7 @@ class RunEnd:
     reason: str
 
 
-def formation_radius(graph: FormationGraph) -> float:
+def formation_radius(graph: Formation) -> float:
     """Largest distance of a nominal robot from the leaders' nominal centroid (m)."""
     centre = graph.nominal[: graph.n_leaders].mean(axis=0)
     return float(np.linalg.norm(graph.nominal - centre, axis=1).max())
@@ -60,7 +60,7 @@ class GoalMonitor:
     """
 
     def __init__(
-        self, scenario: Scenario, graph: FormationGraph, law: FollowerLaw, goal: np.ndarray
+        self, scenario: Scenario, graph: Formation, law: LawMatrices, goal: np.ndarray
     ) -> None:
         ms, cs = scenario.mission, scenario.control
         self.nl = graph.n_leaders

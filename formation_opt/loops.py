@@ -4,7 +4,7 @@ Leader loop (explicit Euler, :func:`~formation_opt.dynamics.plant_step`): the po
 error to a fixed target is multiplied by ``1 − h k_j`` every step.
 
 Follower loop (semi-implicit Euler, leaders at rest): with ``B = M L_ff`` and the
-followers' feedforward ``F_f`` (:class:`~formation_opt.dynamics.FollowerLaw`), the
+followers' feedforward ``F_f`` (:class:`~formation_opt.dynamics.LawMatrices`), the
 tracking error ``δp = p_f − p_f*``, its rate ``δv`` and last step's acceleration ``a⁻``
 evolve as
 
@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_opt.dynamics import FollowerLaw
-from formation_opt.formation import FormationGraph
+from formation_opt.dynamics import LawMatrices
+from formation_opt.formation import Formation
 
 #: Distance of a spectral radius from 1 within which a loop counts as undamped.
 MARGIN = 1e-9
@@ -94,7 +94,7 @@ def _mode_matrices(mu: np.ndarray, f: np.ndarray, kp: float, kv: float, h: float
 
 
 def follower_loop_radius(
-    law: FollowerLaw, l_ff: np.ndarray, kp: float, kv: float, h: float
+    law: LawMatrices, l_ff: np.ndarray, kp: float, kv: float, h: float
 ) -> float:
     """Spectral radius of the follower loop's step matrix (module docstring).
 
@@ -130,16 +130,14 @@ def follower_loop_radius(
     return float(np.abs(np.linalg.eigvals(_mode_matrices(mu, f, kp, kv, h))).max())
 
 
-def follower_loop(
-    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, dt: float
-) -> LoopCheck:
+def follower_loop(graph: Formation, law: LawMatrices, kp: float, kv: float, dt: float) -> LoopCheck:
     """The follower loop's check for ``graph`` under ``law`` at step ``dt``."""
     radius = follower_loop_radius(law, graph.l_ff, kp, kv, dt)
     return LoopCheck(f"follower loop ({law.name} law)", radius, _verdict(radius), dt)
 
 
 def loop_checks(
-    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, kj: float, dt: float
+    graph: Formation, law: LawMatrices, kp: float, kv: float, kj: float, dt: float
 ) -> list[LoopCheck]:
     """Both loops' checks, leader loop first."""
     return [leader_loop(kj, dt), follower_loop(graph, law, kp, kv, dt)]

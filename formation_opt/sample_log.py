@@ -35,6 +35,7 @@ class SampleLog:
             "clear": (),
         }
         self._buf = {name: np.empty((capacity, *shape)) for name, shape in self._shapes.items()}
+        self._has_headings = False
 
     @property
     def capacity(self) -> int:
@@ -49,9 +50,12 @@ class SampleLog:
             self._buf[name] = new
 
     def record(self, t: float, p: np.ndarray, v: np.ndarray, al: np.ndarray, cmd: Any,
-               err: float, clear: float) -> None:  # fmt: skip
+               err: float, clear: float, headings: np.ndarray | None = None) -> None:  # fmt: skip
         """Append one sample (``cmd`` has ``theta``, ``s_par``, ``s_perp``,
-        ``path_index`` and ``centroid_target``)."""
+        ``path_index`` and ``centroid``; ``headings`` ``(N,)``, rad, for unicycles)."""
+        if headings is not None and not self._has_headings:
+            self._buf["headings"] = np.empty((self.capacity, len(headings)))
+            self._has_headings = True
         if self.k == self.capacity:
             self._grow()
         k, b = self.k, self._buf
@@ -60,9 +64,11 @@ class SampleLog:
         b["velocities"][k] = v
         b["leader_accel"][k] = al
         b["params"][k] = (cmd.theta, cmd.s_par, cmd.s_perp, cmd.path_index)
-        b["centroid_target"][k] = cmd.centroid_target
+        b["centroid_target"][k] = cmd.centroid
         b["err"][k] = err
         b["clear"][k] = clear
+        if self._has_headings:
+            b["headings"][k] = headings
         self.k += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -80,4 +86,5 @@ class SampleLog:
             "centroid_target": b["centroid_target"][:k].copy(),
             "formation_error": b["err"][:k].copy(),
             "min_clearance": b["clear"][:k].copy(),
+            "headings": b["headings"][:k].copy() if self._has_headings else None,
         }

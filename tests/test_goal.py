@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from formation_opt.dynamics import exact_law_dt_limit, make_follower_law
-from formation_opt.formation import FormationGraph
+from formation_opt.formation import Formation
 from formation_opt.formations import grid_formation
 from tests.conftest import cli, make_scenario
 
@@ -44,13 +44,13 @@ def _monitor(hold: float = 2.0):
     from formation_opt.goal import GoalMonitor
 
     sc = make_scenario(mission={"settle_hold": hold})
-    graph = FormationGraph.from_settings(sc.formation)
+    graph = Formation.from_settings(sc.formation)
     law = make_follower_law(graph, "exact")
     goal = np.asarray(sc.mission.goal, dtype=float)
     return GoalMonitor(sc, graph, law, goal), graph
 
 
-def _state(graph: FormationGraph, goal: np.ndarray, offset: float, rate: float):
+def _state(graph: Formation, goal: np.ndarray, offset: float, rate: float):
     nl = graph.n_leaders
     p = graph.nominal - graph.nominal[:nl].mean(axis=0) + goal
     p[nl:] += offset  # every follower off its target by (offset, offset)
@@ -84,7 +84,7 @@ def test_the_goal_needs_the_whole_hold_window():
     assert end is not None and end.reached and not end.diverged
 
 
-def _cyclic_graph() -> FormationGraph:
+def _cyclic_graph() -> Formation:
     """Ten random robots, each follower listening to its 4 nearest: L_ff has complex and
     negative eigenvalues, so the three laws differ."""
     r = np.random.default_rng(1).uniform(-10, 10, (10, 2))
@@ -93,7 +93,7 @@ def _cyclic_graph() -> FormationGraph:
         d = np.linalg.norm(r - r[i], axis=1)
         d[i] = np.inf
         edges += [[i, int(j)] for j in np.argsort(d)[:4]]
-    return FormationGraph.build(r, 3, edges)
+    return Formation(r, 3, edges)
 
 
 def test_follower_loop_radius_matches_the_full_step_matrix():
@@ -123,7 +123,7 @@ def test_loop_verdicts_at_the_closed_form_limits():
     from formation_opt.loops import follower_loop, leader_loop
 
     spec = grid_formation(12)
-    graph = FormationGraph.build(spec.nominal, spec.leaders, spec.edges)
+    graph = Formation(spec.nominal, spec.leaders, spec.edges)
     law = make_follower_law(graph, "exact")
     lim = exact_law_dt_limit(0.5, 3.0)
     assert follower_loop(graph, law, 0.5, 3.0, 0.99 * lim).verdict == "stable"

@@ -58,7 +58,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from formation_opt.controllers.mpc.model import clearance_rows
-from formation_opt.scenario import Scenario
+from formation_opt.settings import MpcSettings
 
 #: Quadratic weight of the slack relative to its linear penalty (1/m).
 SOFT_QUADRATIC = 0.01
@@ -71,7 +71,7 @@ QP_BACKOFF = 1e-3
 class QpConfig:
     """Everything about the QP that is fixed for a run (units in the names' docs).
 
-    Built from a scenario with :meth:`from_scenario`.
+    Built from the controller settings with :meth:`from_settings`.
     """
 
     horizon: int
@@ -79,13 +79,10 @@ class QpConfig:
     slots: int
     nonuniform: bool
     envelope: bool
-    dt: float
-    """Control period: the time between two QP solves, ``period_steps · control.dt``
-    (s)."""
-    period_steps: int
-    """Simulator steps per QP solve (``affine.control_period / control.dt``, rounded,
-    at least 1)."""
-    h: float
+    period: float
+    """Control period: the time between two QP solves (s); the rate windows of step 0
+    span this time."""
+    horizon_dt: float
     """Horizon step (s)."""
     theta_rate: float
     s_rate: float
@@ -108,17 +105,17 @@ class QpConfig:
     """Exact-penalty weight of the predicted steps' clearance slack (per metre)."""
 
     @classmethod
-    def from_scenario(cls, sc: Scenario) -> QpConfig:
-        """The QP configuration of ``sc``."""
-        a = sc.affine
-        k = max(1, round((a.control_period or sc.control.dt) / sc.control.dt))
+    def from_settings(
+        cls, a: MpcSettings, n_robots: int, k_dmax: float, robot_radius: float
+    ) -> QpConfig:
+        """The QP configuration of an :class:`~formation_opt.settings.MpcSettings`."""
         return cls(
-            horizon=a.horizon, n_robots=sc.n_robots, slots=a.obstacle_slots,
-            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, dt=k * sc.control.dt, period_steps=k,
-            h=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
+            horizon=a.horizon, n_robots=n_robots, slots=a.obstacle_slots,
+            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, period=a.control_period,
+            horizon_dt=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
             shift_rate=a.shift_rate_max, s_min=a.s_min, s_max=a.s_max, tube=a.tube,
-            trust=a.theta_trust, need=sc.formation.robot_radius + a.margin + a.lag_allowance,
-            k_dmax=sc.k_dmax,
+            trust=a.theta_trust, need=robot_radius + a.margin + a.lag_allowance,
+            k_dmax=k_dmax,
             w_heading=a.w_heading, w_scale=a.w_scale, w_shift=a.w_shift,
             w_dtheta=a.w_dtheta, w_dscale=a.w_dscale, w_dshift=a.w_dshift, w_soft=a.w_soft,
         )  # fmt: skip
@@ -212,14 +209,14 @@ class QpLayout:
         # the linearisation error of step 0's targets per robot, per unit |Δθ_0| (m/rad;
         # × φ with the throttle): |x(z̄+Δ) − x̄ − JΔ| ≤ ‖r_i‖ (0.51 s_max Δθ² + |Δθ| |Δs|)
         # ≤ ‖r_i‖ (0.51 s_max w_θ + w_s) |Δθ| within the windows w
-        dth = cfg.theta_rate * cfg.dt
-        ds = cfg.s_rate * cfg.dt
+        dth = cfg.theta_rate * cfg.period
+        ds = cfg.s_rate * cfg.period
         rn = np.linalg.norm(self.offsets, axis=1)
         self.lin_err0 = rn * (0.51 * cfg.s_max * dth + ds)
         # step 0's full rate windows (θ, scales, α, β) and the rate limits per horizon step
-        self.window = np.r_[dth, np.full(self.n_scale, ds), np.full(2, cfg.shift_rate * cfg.dt)]
+        self.window = np.r_[dth, np.full(self.n_scale, ds), np.full(2, cfg.shift_rate * cfg.period)]
         self.rate_lim = (
-            cfg.h
+            cfg.horizon_dt
             * np.r_[cfg.theta_rate, np.full(self.n_scale, cfg.s_rate), np.full(2, cfg.shift_rate)]
         )
         self._build_pattern()
