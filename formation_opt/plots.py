@@ -148,9 +148,12 @@ def centroid_obstacle_distance(result: SimResult) -> np.ndarray:
     centroid = result.positions[:, : result.scenario.n_leaders].mean(axis=1)
     if not len(radii):
         return np.full(len(result.t), np.inf)
-    from formation_opt.dynamics import min_clearance  # one sample at a time: no (K, M) array
+    from formation_opt.obstacles import Obstacles, min_clearance_kernel
 
-    return np.array([min_clearance(c[None], centres, radii, 0.0) for c in centroid])
+    circles = Obstacles.from_arrays(centres, radii)  # one sample at a time: no (K, M) array
+    c0, r0 = np.ascontiguousarray(circles.centres), np.ascontiguousarray(circles.radii)
+    pv, ps = circles.poly_vertices, circles.poly_start
+    return np.array([min_clearance_kernel(c[None], c0, r0, pv, ps, 0.0) for c in centroid])
 
 
 def plot_scale(result: SimResult, path: Path) -> Path:
