@@ -17,15 +17,19 @@ objects → :func:`~formation_opt.simulator.simulate` → metrics, outputs, figu
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from formation_opt.numba_cache import ensure_writable_cache
 
-from formation_opt.controllers import Command, HeuristicController
-from formation_opt.dynamics import FollowerLaw
-from formation_opt.formation import Formation
-from formation_opt.obstacles import Obstacles
-from formation_opt.robots import unicycle_command
-from formation_opt.scenario import Scenario, load_scenario
-from formation_opt.settings import HeuristicSettings, MpcSettings, PlannerSettings
+ensure_writable_cache()  # before any module defines a cached numba kernel
+
+from typing import TYPE_CHECKING, Any  # noqa: E402
+
+from formation_opt.controllers import Command, HeuristicController  # noqa: E402
+from formation_opt.dynamics import FollowerLaw  # noqa: E402
+from formation_opt.formation import Formation  # noqa: E402
+from formation_opt.obstacles import Obstacles  # noqa: E402
+from formation_opt.robots import unicycle_command  # noqa: E402
+from formation_opt.scenario import Scenario, load_scenario  # noqa: E402
+from formation_opt.settings import HeuristicSettings, MpcSettings, PlannerSettings  # noqa: E402
 
 if TYPE_CHECKING:
     from formation_opt.controllers.mpc import MpcController

@@ -1,14 +1,20 @@
 """The ``formation-opt`` command line (README, "Command line").
 
 Exit status: 0 success; 1 the run finished but the mission failed (collision, goal not
-reached, blocked); 2 bad input (one line naming the field and the rule, no traceback);
-3 an internal error (a bug: one line; ``FORMATION_OPT_DEBUG=1`` shows the traceback).
+reached, blocked, diverged), or a study lost tasks to its Dask cluster (``--resume``
+finishes them); 2 bad input (one line naming the field and the rule, no traceback), a
+folder locked by another process, or a write the environment refused (disk full,
+read-only); 3 an internal error (a bug: one line; ``FORMATION_OPT_DEBUG=1`` shows the
+traceback); 130 / 143 interrupted by SIGINT / SIGTERM.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import logging
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -18,7 +24,7 @@ from typer.exceptions import TyperException
 
 from formation_opt.errors import FormationOptError, ScenarioError
 from formation_opt.metrics import exit_status, summary_line
-from formation_opt.outputs import prepare_out_dir, remove_if_empty
+from formation_opt.outputs import STUDY_FILES, STUDY_MARKER, output_folder
 from formation_opt.scenario import Scenario, builtin_names, load_scenario
 
 app = typer.Typer(
@@ -55,6 +61,7 @@ def run(
 ) -> None:
     """Run one simulation and write its outputs."""
     from formation_opt.controllers import CONTROLLERS
+    from formation_opt.cost import cost_warnings
     from formation_opt.runner import preflight_warnings, run_scenario
 
     if controller not in CONTROLLERS:
@@ -64,12 +71,10 @@ def run(
     sc = _load(scenario, sets)
     for warning in preflight_warnings(sc):
         typer.echo(f"formation-opt: warning: {warning} (see `formation-opt stability`)", err=True)
-    out_dir = prepare_out_dir(out, f"{sc.name}-{controller}", force)
-    try:
+    for warning in cost_warnings(sc, controller):
+        typer.echo(f"formation-opt: warning: {warning}", err=True)
+    with output_folder(out, f"{sc.name}-{controller}", force) as out_dir:
         outcome = run_scenario(sc, controller, out_dir, plots=not no_plots, animate=animate)
-    except BaseException:
-        remove_if_empty(out_dir)
-        raise
     typer.echo(summary_line(outcome.metrics))
     typer.echo(f"outputs in {out_dir}")
     raise typer.Exit(exit_status(outcome.metrics))
@@ -88,10 +93,9 @@ def stability(
     from analysis.report import write_stability_report
 
     sc = _load(scenario, sets)
-    out_dir = prepare_out_dir(
-        out, f"{sc.name}-stability", force, stale=("stability.json", "stability.md")
-    )
-    report = write_stability_report(sc, out_dir)
+    stale = ("stability.json", "stability.md")
+    with output_folder(out, f"{sc.name}-stability", force, stale=stale) as out_dir:
+        report = write_stability_report(sc, out_dir)
     for loop in report["loops"]:
         where = "continuous" if loop["time"] == "continuous" else f"discrete, dt = {loop['dt']:g} s"
         typer.echo(f"{'stable  ' if loop['stable'] else 'UNSTABLE'}  {loop['name']} ({where})")
@@ -135,8 +139,15 @@ def study(
     ] = None,
     out: OutOption = None,
     resume: Annotated[
-        bool, typer.Option("--resume", help="Skip rows already in runs.csv.")
+        bool,
+        typer.Option(
+            "--resume", help="Continue the study in --out: skip rows already in runs.csv."
+        ),
     ] = False,
+    worker_timeout: Annotated[
+        float,
+        typer.Option("--worker-timeout", help="Seconds to wait for a Dask worker (--scheduler)."),
+    ] = 30.0,
     sets: SetOption = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress bar.")] = False,
     force: ForceOption = False,
@@ -156,25 +167,55 @@ def study(
         raise ScenarioError("--workers", "must be at least 1")
     if random < 0:
         raise ScenarioError("--random", "must be at least 0")
+    if seed < 0:
+        raise ScenarioError("--seed", f"must be at least 0, got {seed}")
+    if not worker_timeout > 0:
+        raise ScenarioError("--worker-timeout", "must be a positive number of seconds")
     scs = collect_scenarios(random, seed, scenarios or [], sets or [], field)
     design_study(scs[:1], arms, sweep)  # bad arm or sweep overrides: refused before any output
-    if out is not None and out.is_dir() and any(out.iterdir()) and not (force or resume):
-        raise ScenarioError(
-            "--out", f"{out} exists and is not empty; use --resume to continue the study in it, "
-            "or --force to write into it",
-        )  # fmt: skip
-    out_dir = prepare_out_dir(out, "study", force or resume)
+    _warn_costs(scs, list(dict.fromkeys(a.controller for a in arms)))
+    client = None
+    if scheduler is not None:  # reach the cluster before anything is written
+        from formation_opt.study.engines import connect_dask
+
+        if "FORMATION_OPT_LOG" not in os.environ:  # its failures are ours to report, once
+            _quiet_distributed()
+        client = connect_dask(scheduler, worker_timeout)
     try:
-        summary = run_study(
-            scs, arms, out_dir, workers=workers, scheduler=scheduler, resume=resume,
-            progress=not no_progress, sweep=sweep,
-        )  # fmt: skip
-    except ScenarioError:
-        remove_if_empty(out_dir)
-        raise
+        with output_folder(
+            out, "study", force, stale=STUDY_FILES, marker=STUDY_MARKER, resume=resume
+        ) as out_dir:
+            summary = run_study(
+                scs, arms, out_dir, workers=workers, scheduler=client, resume=resume,
+                progress=not no_progress, sweep=sweep, worker_timeout=worker_timeout,
+            )  # fmt: skip
+    finally:
+        if client is not None:
+            client.close()
     typer.echo(summary.to_text())
     typer.echo(f"study in {out_dir}")
     raise typer.Exit(0)
+
+
+def _warn_costs(scenarios: list[Scenario], controllers: list[str]) -> None:
+    """Announce the scenarios estimated to run slower than real time (the first few)."""
+    from formation_opt.cost import cost_warnings
+
+    slow = [(sc.name, w) for sc in scenarios for c in controllers for w in cost_warnings(sc, c)]
+    for name, warning in slow[:3]:
+        typer.echo(f"formation-opt: warning: {name}/mpc: {warning}", err=True)
+    if len(slow) > 3:
+        typer.echo(f"formation-opt: warning: and {len(slow) - 3} more such runs", err=True)
+
+
+def _quiet_distributed() -> None:
+    """Silence Dask's own log records (connection tracebacks): the study reports a lost
+    scheduler or worker itself, in one line."""
+    import distributed  # noqa: F401  (creates its loggers)
+
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]
+    for name in ["distributed", *names]:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 @app.command("scenarios")
@@ -243,6 +284,37 @@ def spread_values(argv: list[str]) -> list[str]:
     return out
 
 
+_TERMINATED = False
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    """SIGTERM is handled like Ctrl-C: unwind (workers stopped, locks released, no
+    half-written file), then exit 143."""
+    global _TERMINATED
+    _TERMINATED = True
+    raise KeyboardInterrupt
+
+
+#: errno values that mean the environment refused a write (not a bug): exit 2.
+_ENVIRONMENT_ERRNOS = {
+    errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+}
+
+
+def _environment_error(exc: BaseException) -> str | None:
+    """One line for a write the environment refused (disk full, read-only, ...)."""
+    while exc is not None:
+        if isinstance(exc, OSError) and exc.errno in _ENVIRONMENT_ERRNOS:
+            where = f" ({exc.filename})" if exc.filename else ""
+            return f"{_ENVIRONMENT_ERRNOS[exc.errno]}{where}; outputs written so far are complete"
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: maps errors to the exit statuses above."""
     logging.basicConfig(
@@ -250,6 +322,8 @@ def main(argv: list[str] | None = None) -> None:
         format="%(levelname)s %(name)s: %(message)s",
     )
     args = spread_values(sys.argv[1:] if argv is None else list(argv))
+    with contextlib.suppress(ValueError):  # only possible in the main thread
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         code = app(args=args, prog_name="formation-opt", standalone_mode=False)
     except TyperException as exc:  # usage errors: unknown option, missing argument, ...
@@ -263,9 +337,13 @@ def main(argv: list[str] | None = None) -> None:
         print(f"formation-opt: error: {exc}", file=sys.stderr)
         sys.exit(2 if isinstance(exc, ScenarioError) else 1)
     except (typer.Abort, KeyboardInterrupt):
-        print("formation-opt: interrupted", file=sys.stderr)
-        sys.exit(130)
+        print(f"formation-opt: {'terminated' if _TERMINATED else 'interrupted'}", file=sys.stderr)
+        sys.exit(143 if _TERMINATED else 130)
     except Exception as exc:  # a bug: one line (and the traceback on request), exit 3
+        refused = _environment_error(exc)
+        if refused is not None:
+            print(f"formation-opt: error: {refused}", file=sys.stderr)
+            sys.exit(2)
         if os.environ.get("FORMATION_OPT_DEBUG"):
             raise
         print(
@@ -274,6 +352,9 @@ def main(argv: list[str] | None = None) -> None:
             file=sys.stderr,
         )
         sys.exit(3)
+    if code == 130 or _TERMINATED:  # click turned the interrupt into exit status 130
+        print(f"formation-opt: {'terminated' if _TERMINATED else 'interrupted'}", file=sys.stderr)
+        sys.exit(143 if _TERMINATED else 130)
     sys.exit(code if isinstance(code, int) else 0)
 
 

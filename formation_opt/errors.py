@@ -35,3 +35,8 @@ class ScenarioError(FormationOptError, ValueError):
 
 class FormationGraphError(ScenarioError):
     """The formation's nominal shape or graph cannot realise affine formations."""
+
+
+class StudyIncompleteError(FormationOptError, RuntimeError):
+    """Some tasks of a study were lost to the execution engine (not to the runs
+    themselves): their rows are missing, and ``--resume`` runs them."""

@@ -1,5 +1,10 @@
-"""Run metrics, computed from the logged samples exactly as the README ("Outputs of a run") defines them,
-so that a checker recomputing them from the CSVs gets the same numbers."""
+"""Run metrics, computed from the logged samples exactly as the README ("Outputs of a
+run") defines them, so that a checker recomputing them from the CSVs gets the same
+numbers.
+
+Memory: every pairwise quantity (robot–obstacle clearance, robot–robot gap) is reduced
+one sample at a time by a compiled loop, so computing the metrics of a run of K samples,
+N robots and M obstacles needs no more than the run's own O(K·N + M) arrays."""
 
 from __future__ import annotations
 
