@@ -15,7 +15,8 @@ The obstacle distances are defined here, once:
 Each kind has one numpy reference (vectorised over points and obstacles:
 :func:`circle_signed_distance`, :func:`circle_nearest`, :func:`polygon_signed_distance`,
 :func:`polygon_nearest`) and numba twins for the hot loops (:func:`min_clearance_kernel`,
-:func:`clearance_kernel`, :func:`point_polygon_signed_distance`,
+:func:`clearance_kernel`, :func:`point_circle_signed_distance`,
+:func:`point_polygon_signed_distance`,
 :func:`point_polygon_nearest`, :func:`nearest_points_kernel`,
 :func:`min_robot_gap_kernel`); the test suite checks the twins against the references.
 
@@ -216,6 +217,15 @@ def polygon_nearest(
 
 # -- compiled twins --------------------------------------------------------------------
 @numba.njit(cache=True)
+def point_circle_signed_distance(px: float, py: float, cx: float, cy: float, r: float) -> float:
+    """Signed distance ``‖p − c‖ − R`` (m) of ``(px, py)`` to the circle ``(cx, cy), r``
+    (negative inside); compiled twin of :func:`circle_signed_distance`."""
+    dx = px - cx
+    dy = py - cy
+    return np.sqrt(dx * dx + dy * dy) - r
+
+
+@numba.njit(cache=True)
 def point_polygon_signed_distance(
     px: float, py: float, vertices: np.ndarray, start: int, stop: int
 ) -> float:
@@ -296,9 +306,7 @@ def _point_clearance(
 ) -> float:
     best = np.inf
     for o in range(centres.shape[0]):
-        dx = px - centres[o, 0]
-        dy = py - centres[o, 1]
-        c = np.sqrt(dx * dx + dy * dy) - radii[o]
+        c = point_circle_signed_distance(px, py, centres[o, 0], centres[o, 1], radii[o])
         if c < best:
             best = c
     for j in range(poly_start.shape[0] - 1):

@@ -263,6 +263,12 @@ class AffineSettings(_Section):
     """What re-solves a QP that OSQP ends unsolved (iteration limit, inaccurate,
     infeasible): ``"daqp"`` (exact dense active set, same data; its duals warm-start
     OSQP's next step) or ``"none"`` (the step falls back as a failed solve)."""
+    obstacle_velocity: Literal["known", "estimated"] = "known"
+    """Velocities of the moving circles the mpc predicts them with: ``"known"`` (the
+    obstacles' given constant velocities) or ``"estimated"`` (the given velocities are
+    ignored; each circle's velocity is the finite difference of its centre between the
+    two latest observations of the obstacles with different times, circles matched by
+    index; zero until a second observation)."""
 
     @model_validator(mode="after")
     def _check_bounds(self) -> AffineSettings:

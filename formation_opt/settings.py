@@ -151,6 +151,7 @@ class MpcSettings(_Validated):
     )
     settle_time: float = _num(20.0, ">=0", "s: lag statistics from here on")
     goal_tolerance: float = _num(0.5, ">0", "m")
+    obstacle_velocity: Literal["known", "estimated"] = _choice("known", ("known", "estimated"))
     planning: PlannerSettings = field(default_factory=PlannerSettings)
 
     def __post_init__(self) -> None:

@@ -18,7 +18,6 @@ from formation_opt.affine import affine_image
 from formation_opt.build import formation_of, make_controller
 from formation_opt.controllers.mpc.backends import DaqpBackend, OsqpBackend
 from formation_opt.controllers.mpc.casadi_model import casadi_row_function
-from formation_opt.controllers.mpc.geometry import exact_clearance
 from formation_opt.controllers.mpc.model import clearance_rows
 from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import load_scenario, scenario_from_dict
@@ -26,6 +25,7 @@ from formation_opt.simulator import initial_positions, simulate
 from tests.conftest import cli
 
 CLI = Path(sys.executable).with_name("formation-opt")
+NO_POLYGONS = (np.zeros((0, 2)), np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
 
 
 def _scenario(obstacles, scaling="uniform", start=(0.0, 0.0), goal=(80.0, 0.0), **affine):
@@ -52,7 +52,8 @@ def test_casadi_model_matches_kernel():
     off = rng.normal(size=(4, 2)) * 5
     cen = rng.normal(size=(1, 2)) * 20
     rad = np.array([2.0])
-    grad, slack, _ = clearance_rows(lin, pv, tg, off, cen, rad, 1)
+    grad, slack, _, _ = clearance_rows(lin, pv, tg, off, cen, rad, np.zeros((1, 2)),
+                                       np.zeros(3), *NO_POLYGONS, 1)  # fmt: skip
     for k in range(3):
         for i in range(4):
             geo = np.r_[pv[k], tg[k], off[i], cen[0], rad]
@@ -79,8 +80,8 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
     violations = []
     accept = c._accept
 
-    def recording_accept(res, data, st_, span):
-        z = accept(res, data, st_, span)
+    def recording_accept(res, data, st_, *args):
+        z = accept(res, data, st_, *args)
         if z is not None:
             violations.append(c.layout.violation(data, res.dz))
             if st_.soft:  # the predicted steps' slack variables are non-negative
@@ -107,7 +108,7 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
         assert np.linalg.norm(c.shift - shift) <= math.sqrt(2) * cfg.shift_rate * h + 1e-3
         tg = affine_image(cmd.centroid, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
         np.testing.assert_allclose(tg[: sc.n_leaders], cmd.targets, atol=1e-12)
-        assert exact_clearance(tg, c.centres, c.radii) >= need - 1e-9
+        assert c.obstacles.min_clearance(tg) >= need - 1e-9
         theta, scales, shift = cmd.theta, c.scales.copy(), c.shift.copy()
         # move the leaders onto their targets (the QP is what is under test here)
         p[: sc.n_leaders] = cmd.targets
@@ -260,11 +261,9 @@ def test_blocked_layout_exit_status(tmp_path):
 def test_compiled_kernels_match_numpy_reference():
     """The loop's compiled preview / candidate / violation / clearance kernels give the
     values of the numpy reference code they replace."""
-    from formation_opt.controllers.mpc.geometry import candidate_obstacles, robot_clearances
     from formation_opt.controllers.mpc.model import (
         affine_points,
         near_obstacles,
-        nearest_edge,
         path_preview,
         row_violation,
     )
@@ -278,16 +277,14 @@ def test_compiled_kernels_match_numpy_reference():
     np.testing.assert_allclose(tan, c.tangent(sig), atol=1e-12)
     np.testing.assert_allclose(np.cos(ref), tan[:, 0], atol=1e-12)
     assert np.abs(np.diff(ref)).max() < math.pi
+    o = c.obstacles
     for dist in (0.0, 5.0, 30.0):
         np.testing.assert_array_equal(
-            near_obstacles(pts, c.centres, c.radii, dist),
-            candidate_obstacles(pts, c.centres, c.radii, dist),
+            near_obstacles(pts, o.centres, o.radii, o.poly_vertices, o.poly_start, dist),
+            o.near(pts, dist),
         )
     tg = affine_points(3.0, -2.0, c.offsets, 0.7, 0.8, 0.65)
     np.testing.assert_allclose(tg, affine_image(np.array([3.0, -2.0]), c.offsets, 0.7, 0.8, 0.65))
-    np.testing.assert_allclose(
-        nearest_edge(tg, c.centres, c.radii), robot_clearances(tg, c.centres, c.radii)
-    )
     st_ = c._state(c.sigma, c.centre)
     data = c.layout.build(st_)
     dz = np.random.default_rng(1).normal(size=c.layout.n_var) * 0.01

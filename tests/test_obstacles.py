@@ -22,6 +22,7 @@ from formation_opt.obstacles import (
     min_clearance_kernel,
     min_robot_gap_kernel,
     nearest_points_kernel,
+    point_circle_signed_distance,
     point_polygon_nearest,
     point_polygon_signed_distance,
     polygon_nearest,
@@ -141,6 +142,10 @@ def test_compiled_kernels_match_the_numpy_references():
         s0, s1 = obs.poly_start[j], obs.poly_start[j + 1]
         got = [point_polygon_signed_distance(x, y, obs.poly_vertices, s0, s1) for x, y in pts]
         np.testing.assert_allclose(got, ref[:, m + j], rtol=0, atol=1e-12)
+    for o in range(m):
+        cx, cy = obs.centres[o]
+        got = [point_circle_signed_distance(x, y, cx, cy, obs.radii[o]) for x, y in pts]
+        np.testing.assert_allclose(got, ref[:, o], rtol=0, atol=1e-12)
     np.testing.assert_allclose(obs.clearance(pts, 0.3), ref.min(axis=1) - 0.3, atol=1e-12)
     args = (obs.centres, obs.radii, obs.poly_vertices, obs.poly_start, 0.3)
     np.testing.assert_allclose(clearance_kernel(pts, *args), ref.min(axis=1) - 0.3, atol=1e-12)

@@ -1,6 +1,7 @@
 """The optimised controller's model in CasADi: the reference the compiled kernels of
 :mod:`~formation_opt.controllers.mpc.model` are checked against (the targets and the
-gradient and value of one clearance row; see that module's docstring for the maths).
+gradient and value of one clearance row, of a circle or of a polygon; see that module's
+docstring for the maths).
 """
 
 from __future__ import annotations
@@ -32,3 +33,17 @@ def casadi_row_function() -> ca.Function:
     dist = ca.sqrt(ca.dot(d, d) + _DIST_EPS)
     grad = ca.mtimes((d / dist).T, ca.jacobian(x, z)).T
     return ca.Function("clearance_row", [z, geo], [grad, dist - geo[8]])
+
+
+def casadi_halfplane_row_function() -> ca.Function:
+    """CasADi ``Function`` ``(z̄ (5), geometry (10)) -> (gradient (5), value)`` of one
+    polygon row, geometry = ``(P (2), t (2), r (2), q (2), ν (2))`` with q the
+    polygon's point nearest to x̄ and ν its outward unit normal there; value =
+    ν·(x̄ − q), the signed distance."""
+    z = ca.SX.sym("z", 5)
+    geo = ca.SX.sym("geo", 10)
+    x = casadi_target(z, geo[0:2], geo[2:4], geo[4:6])
+    nu = geo[8:10]
+    value = ca.dot(nu, x - geo[6:8])
+    grad = ca.gradient(value, z)
+    return ca.Function("halfplane_row", [z, geo], [grad, value])

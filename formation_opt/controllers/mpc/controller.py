@@ -43,9 +43,39 @@ keeps ``margin`` while its lag stays within ``lag_allowance``; ``stats()`` repor
 worst lag (``max_robot_deviation_m``) and the smallest ``C_i − ‖p_i − x_i‖ −
 robot_radius`` seen (``min_lag_bound_clearance_m``).
 
-The run ends blocked when the centre has not advanced for ``affine.block_time``, or at
-once when no path exists for the formation at ``s_min`` (the planners report the goal
-unreachable against the inflated obstacles).
+Obstacles (:mod:`~formation_opt.controllers.mpc.obstacle_state`): static circles and
+convex polygons, and circles moving at constant velocity (given, or estimated from
+successive ``update_obstacles`` calls: ``affine.obstacle_velocity``). A polygon's rows
+are the separating half-planes at its nearest points (:mod:`.model`); a moving circle
+enters horizon step k at its position at that step's time (step 0 is the command's
+time, the end of the interval the solve covers; step k is k·horizon_dt later). Every
+check of a command (the QP's returned point, every interpolated or held command) uses
+the true distance to every obstacle, the moving circles where they are at the time the
+command applies, inflated by ``|v| · max(control_period, call interval)`` for the time
+it stays applied.
+
+Moving circles (while one can come within reach during the horizon):
+
+- **wait or give way**: the first two attempts advance along the path only if no
+  moving circle is predicted to come too near over the whole horizon (its rows stay
+  hard while the static obstacles' rows may go soft); next the formation *waits*: the
+  horizon is previewed standing at the current path point, the moving circles' rows
+  hard, so the shape, rotation and shift make room if the circle comes at it (within
+  the rate limits); then the same with soft predictions, then step 0 alone;
+- the lag governor throttles the progress only, not step 0's rate windows, and never
+  holds the targets without a solve (they must be free to give way); its φ uses the
+  clearance to the static obstacles;
+- an interpolated command that fails its check is replaced by a solve at once;
+- **blocked only for a static blockage**: a solve that wanted to advance and could not
+  while a moving circle was among its obstacles is probed once more without the moving
+  circles (same QP, exact check against the static obstacles only); if that would have
+  advanced, the formation is waiting for a moving circle and the time does not count
+  towards ``affine.block_time`` (``moving_wait_steps`` in ``stats()``).
+
+The run ends blocked when the centre has not advanced for ``affine.block_time`` (time
+spent waiting for a moving circle excepted, as above), or at once when no path exists
+for the formation at ``s_min`` (the planners report the goal unreachable against the
+inflated static obstacles), or when the start shape is not safe from a static obstacle.
 """
 
 from __future__ import annotations
@@ -61,23 +91,18 @@ from formation_opt.affine import affine_image, formation_offsets, max_reach
 from formation_opt.apf import ApfPath
 from formation_opt.controllers.base import Command, Controller, ControllerStatus
 from formation_opt.controllers.mpc.backends import QpResult, make_backend
-from formation_opt.controllers.mpc.geometry import (
-    exact_clearance,
-    reach,
-    robot_clearances,
-    scale_profile,
-    window_min,
-)
+from formation_opt.controllers.mpc.geometry import reach, scale_profile, window_min
 from formation_opt.controllers.mpc.model import (
     affine_points,
     clearance_rows,
     near_obstacles,
-    nearest_edge,
     path_preview,
     row_violation,
     shifted_plan,
 )
+from formation_opt.controllers.mpc.obstacle_state import ObstacleState
 from formation_opt.controllers.mpc.qp import QpConfig, QpData, QpLayout, StepState
+from formation_opt.obstacles import clearance_kernel
 from formation_opt.planning import plan_for_formation
 from formation_opt.settings import MpcSettings
 
@@ -95,12 +120,15 @@ def _compile_kernels() -> None:
     """Call every compiled kernel once on tiny inputs (compiled or loaded from numba's
     cache outside the step timing)."""
     z2, o2, one = np.zeros((1, 2)), np.ones((1, 2)), np.ones(1)
-    clearance_rows(np.zeros((1, 5)), z2, o2, z2, o2, one, 1)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    start = np.array([0, 3], dtype=np.int64)
+    ids = np.zeros(1, dtype=np.int64)
+    clearance_rows(np.zeros((1, 5)), z2, o2, z2, o2, one, z2, one, square, start, ids, 1)
     row_violation(one, np.zeros(1, dtype=np.int32), np.array([0, 1], dtype=np.int32), one,
                   one, one)  # fmt: skip
-    nearest_edge(z2, o2, one)
+    clearance_kernel(z2, o2, one, square, start, 0.0)
     path_preview(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0]]), one, 0.1, 0.0)
-    near_obstacles(z2, o2, one, 1.0)
+    near_obstacles(z2, o2, one, square, start, 1.0)
     for nvk in (4, 5):
         shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
         shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
@@ -127,6 +155,9 @@ class MpcCounters:
     """Failed attempts that wanted to advance along the path."""
     fallback_steps: int = 0
     """Accepted solves that needed the step-0-only fallback."""
+    moving_waits: int = 0
+    """Solves that did not advance because of a moving circle (the same step without
+    the moving circles would have advanced)."""
     interp_holds: int = 0
     """Interpolated commands that failed their exact check (held instead)."""
     throttled_steps: int = 0
@@ -143,8 +174,9 @@ class MpcCounters:
 
 @dataclass(frozen=True)
 class AcceptedCommand:
-    """A verified command: θ (rad), scales, shift (m, world frame), centre (m), and
-    the targets ``(N, 2)`` of all robots with their exact clearances ``(N,)`` (m)."""
+    """A verified command: θ (rad), scales, shift (m, world frame), centre (m), the
+    targets ``(N, 2)`` of all robots with their exact clearances ``(N,)`` (m; to every
+    obstacle, and to the static ones only) and the time (s) it was verified for."""
 
     theta: float
     scales: np.ndarray
@@ -152,6 +184,8 @@ class AcceptedCommand:
     centre: np.ndarray
     targets: np.ndarray
     clearances: np.ndarray
+    static_clearances: np.ndarray
+    time: float
 
 
 #: Two call times closer than this are the same instant (s).
@@ -194,6 +228,9 @@ class MpcController(Controller):
         """Build the QP layout and the persistent solver for this run."""
         a = self.settings
         f = self.formation
+        self._ready = False
+        self.scene = ObstacleState(a.obstacle_velocity)
+        self._saw_moving = False
         self._obstacles_changed()
         self.k_dmax = a.k_dmax if a.k_dmax is not None else max_reach(self.offsets)
         self.cfg = QpConfig.from_settings(a, f.n_robots, self.k_dmax, f.robot_radius)
@@ -217,10 +254,13 @@ class MpcController(Controller):
             self.cfg.s_rate * self.cfg.horizon_dt * self.cfg.horizon
         )
         self.settle = a.settle_time
+        self.hold = self.cfg.period  # how long a command stays applied (s)
         self.theta = 0.0
         self._scale_profile()
+        self._ready = True
         h = self.cfg.horizon
         self._step_ahead = np.arange(h) * self.cfg.horizon_dt * self.speed  # arc length ahead (m)
+        self._ahead_steps = np.arange(h) * self.cfg.horizon_dt  # time of step k after step 0 (s)
         # applied command: θ, scale(s), world shift
         self.theta = 0.0
         s0 = min(max(1.0, a.s_min), a.s_max)  # nominal shape, or the bound nearest to it
@@ -230,7 +270,9 @@ class MpcController(Controller):
         self.index = 0
         self.centre = self.path_points[0].copy()
         self.targets_all = affine_image(self.centre, self.offsets, 0.0, s0, s0)
-        self.target_clear = robot_clearances(self.targets_all, self.centres, self.radii)
+        # the start shape against the static obstacles (the moving ones it gives way to)
+        self.target_clear = self.scene.static_clearance(self.targets_all)
+        self.target_static = self.target_clear
         self.t_wait: float | None = None  # since when the lag governor has been waiting
         self.prev: np.ndarray | None = None  # (H, nvk) previous solution
         self._goal: AcceptedCommand | None = None  # the last accepted solution
@@ -252,7 +294,8 @@ class MpcController(Controller):
 
     def _scale_profile(self) -> None:
         """The cost's scale reference along the path: the largest scales at which the
-        formation fits at each path point (:func:`scale_profile`), minimised over the
+        formation fits among the static obstacles at each path point
+        (:func:`scale_profile`; recomputed when they change), minimised over the
         stretch of path the formation covers (its length behind and ahead of the centre,
         plus 1 m). The formation does not grow into every notch of a wall while part of
         it is still in a passage: a uniformly scaled formation that grows there cannot
@@ -260,9 +303,11 @@ class MpcController(Controller):
         cfg = self.cfg
         tang = self.tangent(self.arc)
         nominal = min(cfg.s_max, max(1.0, cfg.s_min))  # never wish for more than s = 1
+        sc = self.scene
         fit = scale_profile(
-            self.path_points, tang, self.offsets, self.centres, self.radii, cfg.need + 1e-2,
-            cfg.s_min, nominal, cfg.nonuniform,
+            self.path_points, tang, self.offsets, sc.static_centres, sc.static_radii,
+            sc.poly_vertices, sc.poly_start, cfg.need + 1e-2, cfg.s_min, nominal,
+            cfg.nonuniform,
         )  # fmt: skip
         ext = cfg.s_max * self.offsets[:, 0]
         self.scale_ref_profile = window_min(
@@ -292,14 +337,13 @@ class MpcController(Controller):
 
     # -- one step -------------------------------------------------------------------
     def _obstacles_changed(self) -> None:
-        o = self.obstacles
-        if o.n_polygons or not o.is_static:
-            raise ValueError(
-                "obstacles: the optimised controller handles static circles only here; "
-                "polygons and moving circles need the obstacle-aware version"
-            )
-        self.centres = np.ascontiguousarray(o.centres, dtype=float)
-        self.radii = np.ascontiguousarray(o.radii, dtype=float)
+        """Take in ``self.obstacles`` (velocities given or estimated, see
+        :mod:`~formation_opt.controllers.mpc.obstacle_state`); a change of the static
+        obstacles recomputes the scale profile."""
+        changed = self.scene.observe(self.obstacles)
+        self._saw_moving |= self.scene.has_moving
+        if changed and self._ready:
+            self._scale_profile()
 
     def _command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> Command:
         """Leader targets for the measured ``positions`` (see module docstring)."""
@@ -309,7 +353,16 @@ class MpcController(Controller):
         else:
             elapsed = t - self._t_last
         dev = np.linalg.norm(positions - self.targets_all, axis=1)
-        bound = self.target_clear - dev - self.radius  # lower bound of the robots' clearance
+        clear = self.target_clear
+        moving_near = False
+        if self.scene.has_moving:
+            self.hold = max(self.cfg.period, elapsed)
+            clear = self.scene.clearance(self.targets_all, t, 0.0)  # where they are now
+            ahead = self.cfg.horizon * self.cfg.horizon_dt
+            moving_near = self.scene.moving_near(
+                self.centre, self.reach + ahead * self.speed, t, t + ahead
+            )
+        bound = clear - dev - self.radius  # lower bound of the robots' clearance
         self.counters.min_lag_bound = min(
             self.counters.min_lag_bound, float(bound.min(initial=math.inf))
         )
@@ -324,7 +377,7 @@ class MpcController(Controller):
             if not self.path.reached:
                 self._block(f"no passage for the formation at s_min: {self.path.reason}")
             elif elapsed > TIME_EPS or self._t_last is None:
-                self._step(t, elapsed, positions, self._throttle(dev))
+                self._step(t, elapsed, positions, self._throttle(dev), moving_near)
         ms = (time.perf_counter() - t0) * 1e3
         self.counters.step_ms.append(ms)
         if self._solving:
@@ -333,21 +386,25 @@ class MpcController(Controller):
         return self._result(positions)
 
     def _throttle(self, dev: np.ndarray) -> float:
-        """The lag governor's φ (module docstring, item 2)."""
+        """The lag governor's φ (module docstring, item 2), from the targets' clearance
+        to the static obstacles."""
         if self.allowance <= 0.0:
             return 1.0
-        slack = float((self.target_clear - self.need0 - dev).min(initial=math.inf))
+        slack = float((self.target_static - self.need0 - dev).min(initial=math.inf))
         phi = min(max(slack / self.allowance, 0.0), 1.0)
         if phi < 1.0:
             self.counters.throttled_steps += 1
         return phi
 
-    def _progress(self, t: float, advanced: bool, waiting: bool) -> None:
+    def _progress(self, t: float, advanced: bool, waiting: bool, moving_wait: bool = False) -> None:
         """Book-keeping of ``affine.block_time``: progress is the centre advancing along
-        the path; waiting for lagging robots (the governor throttling) also counts, but
-        only for up to ``WAIT_BLOCK_FACTOR × block_time`` in a row."""
+        the path; waiting for a moving circle (``moving_wait``) counts too; waiting for
+        lagging robots (the governor throttling) also counts, but only for up to
+        ``WAIT_BLOCK_FACTOR × block_time`` in a row."""
         if advanced:
             self.t_progress, self.t_wait = t, None
+        elif moving_wait:
+            self.t_progress = t
         elif waiting:
             if self.t_wait is None:
                 self.t_wait = t
@@ -356,10 +413,12 @@ class MpcController(Controller):
         else:
             self.t_wait = None
 
-    def _step(self, t: float, elapsed: float, positions: np.ndarray, phi: float) -> None:
+    def _step(
+        self, t: float, elapsed: float, positions: np.ndarray, phi: float, moving_near: bool
+    ) -> None:
         first = self._t_last is None
         t_prev = t - elapsed
-        if phi <= 0.0 and not first:
+        if phi <= 0.0 and not first and not moving_near:
             # the governor stops the targets: hold them (no QP; the plan stays valid,
             # and the interpolation towards it pauses)
             self._t_goal += elapsed
@@ -368,13 +427,17 @@ class MpcController(Controller):
             # between two solves: one verified step towards the accepted solution; the
             # progress it makes was booked when the solution was accepted
             if t < self._t_goal - TIME_EPS:
-                self._advance(_fraction(elapsed, self._t_goal - t_prev))
-            elif self._advance(1.0) and t - self._t_goal > TIME_EPS:
-                # the call came after the solution's time: solve on from that time, so
-                # no elapsed time is lost between solves
-                self._solve_step(t, t - self._t_goal, positions, phi, False)
+                if not self._advance(_fraction(elapsed, self._t_goal - t_prev), t) and moving_near:
+                    self._solve_step(t, elapsed, positions, phi, False, moving_near)
+            elif self._advance(1.0, t):
+                if t - self._t_goal > TIME_EPS:
+                    # the call came after the solution's time: solve on from that time,
+                    # so no elapsed time is lost between solves
+                    self._solve_step(t, t - self._t_goal, positions, phi, False, moving_near)
+            elif moving_near:
+                self._solve_step(t, elapsed, positions, phi, False, moving_near)
         else:
-            self._solve_step(t, elapsed, positions, phi, first)
+            self._solve_step(t, elapsed, positions, phi, first, moving_near)
         block_time = self.settings.block_time
         if not self.path_done and t - self.t_progress > block_time:
             self._block(
@@ -386,7 +449,13 @@ class MpcController(Controller):
             )
 
     def _solve_step(
-        self, t: float, elapsed: float, positions: np.ndarray, phi: float, first: bool
+        self,
+        t: float,
+        elapsed: float,
+        positions: np.ndarray,
+        phi: float,
+        first: bool,
+        moving_near: bool = False,
     ) -> None:
         """Solve for the command at the end of the interval that started ``elapsed``
         seconds ago (at the previous call, or when the previous solution was reached)
@@ -394,54 +463,95 @@ class MpcController(Controller):
         share of it that ``elapsed`` covers."""
         self._solving = True
         span = min(max(self.cfg.period, elapsed), self.cfg.horizon_dt)
+        t_cmd = t - elapsed + span  # when the solved command applies
         p_cm = positions[: self.n_leaders].mean(axis=0)
         new = self.sigma if first else min(self.sigma + phi * self.speed * span, self.length)
-        attempts = [(new, False, False), (new, False, True)]
-        if new != self.sigma:
-            attempts.append((self.sigma, False, True))
-        attempts.append((self.sigma, True, True))
+        # with a moving circle near, φ throttles the progress only (module docstring)
+        windows = (1.0 if moving_near else phi) * span / self.cfg.period
+        st = self._state(new, p_cm, windows, span, t_cmd)
+        # (centre at, waiting preview, only step 0's rows, soft predictions, moving hard)
+        moving = st.hard_moving
+        if moving:  # a moving circle among the obstacles: go on, or wait / give way
+            attempts = [(new, False, False, False, False), (new, False, False, True, True),
+                        (self.sigma, True, False, True, True),
+                        (self.sigma, True, False, True, False),
+                        (self.sigma, True, True, True, False)]  # fmt: skip
+        else:
+            attempts = [(new, False, False, False, False), (new, False, False, True, False)]
+            if new != self.sigma:
+                attempts.append((self.sigma, False, False, True, False))
+            attempts.append((self.sigma, False, True, True, False))
         accepted = None
-        windows = phi * span / self.cfg.period
-        for sigma, short, soft in attempts:
-            st = self._state(sigma, p_cm, windows, span)
-            st.short, st.soft = short, soft
+        for j, (sigma, wait, short, soft, hard_moving) in enumerate(attempts):
+            if j > 0:
+                st = self._state(sigma, p_cm, windows, span, t_cmd, wait=wait)
+            st.short, st.soft, st.hard_moving = short, soft, hard_moving
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.counters.iters.append(res.iterations)
             self.counters.rescues += res.rescued
-            accepted = self._accept(res, data, st, span)
+            accepted = self._accept(res, data, st, span, t_cmd)
             if accepted is not None:
                 break
             self.counters.qp_failures += 1
             if sigma != self.sigma:
                 self.counters.advance_refused += 1
+        advanced = accepted is not None and sigma > self.sigma
+        moving_wait = False
+        if moving and not advanced and new > self.sigma:
+            moving_wait = self._static_would_advance(new, p_cm, windows, span, t_cmd)
+            self.counters.moving_waits += moving_wait
         if accepted is None:
             self.counters.held_steps += 1
             self.prev = None
+            if moving_wait:
+                self._progress(t, advanced=False, waiting=False, moving_wait=True)
         else:
-            self._t_goal = t - elapsed + span
-            self._advance(_fraction(elapsed, span))
+            self._t_goal = t_cmd
+            self._advance(_fraction(elapsed, span), t)
             if short:
                 self.counters.fallback_steps += 1
                 self.prev = None
             else:
                 self.prev = accepted
-            self._progress(t, advanced=sigma > self.sigma, waiting=phi < 1.0)
+            self._progress(t, advanced=advanced, waiting=phi < 1.0, moving_wait=moving_wait)
             self.sigma = sigma
             self.index = int(np.searchsorted(self.arc, sigma + 1e-9, side="right") - 1)
             if sigma >= self.length:
                 self.index = len(self.path_points) - 1
 
+    def _static_would_advance(
+        self, sigma: float, p_cm: np.ndarray, windows: float, span: float, t_cmd: float
+    ) -> bool:
+        """Whether the step advancing to ``sigma`` would be accepted without the moving
+        circles (soft predictions; exact check against the static obstacles only)."""
+        st = self._state(sigma, p_cm, windows, span, t_cmd, with_moving=False)
+        st.soft = True
+        data = self.layout.build(st)
+        res = self.backend.solve(data)
+        return self._checked(res, data, st, span, t_cmd, static_only=True) is not None
+
     def _state(
-        self, sigma: float, p_cm: np.ndarray, windows: float = 1.0, span: float | None = None
+        self,
+        sigma: float,
+        p_cm: np.ndarray,
+        windows: float = 1.0,
+        span: float | None = None,
+        t_cmd: float | None = None,
+        wait: bool = False,
+        with_moving: bool = True,
     ) -> StepState:
-        """Preview, references and linearisation point of the step with the centre at
-        arc length ``sigma`` (m); ``windows`` scales step 0's rate windows (the lag
-        governor's φ times span / control_period), ``span`` the time the step covers
-        (s; default control_period)."""
+        """Preview, references, linearisation point and obstacles of the step with the
+        centre at arc length ``sigma`` (m); ``windows`` scales step 0's rate windows
+        (the lag governor's φ times span / control_period), ``span`` the time the step
+        covers (s; default control_period), ``t_cmd`` the time step 0 applies at (s;
+        default: the obstacles' time), ``wait`` previews the horizon standing at
+        ``sigma``, ``with_moving = False`` leaves the moving circles out. The state's
+        ``hard_moving`` says whether a moving circle is among its obstacles."""
         span = self.cfg.period if span is None else span
+        t_cmd = self.scene.time if t_cmd is None else t_cmd
         h = self.cfg.horizon
-        sig = sigma + self._step_ahead
+        sig = np.full(h, sigma) if wait else sigma + self._step_ahead
         # points, tangents and heading references (the path's tangent, unwrapped): the
         # compiled equivalent of point() / tangent() / _wrap_near
         preview, tang, ref = path_preview(self.arc, self.path_points, sig, self.tan_d, self.theta)
@@ -459,16 +569,41 @@ class MpcController(Controller):
             prev = np.tile(applied, (h, 1))
         lin = shifted_plan(prev, applied, min(span / self.cfg.horizon_dt, 1.0),
                            self.cfg.s_min, self.cfg.s_max, self.cfg.tube)  # fmt: skip
-        cand = near_obstacles(preview, self.centres, self.radii, self.reach)
+        sc = self.scene
+        t_end = t_cmd + (h - 1) * self.cfg.horizon_dt
+        cand = sc.candidates(preview, self.reach, t_cmd, t_end, self.hold, with_moving)
         sref = np.column_stack([np.interp(sig, self.arc, col) for col in self.scale_ref_profile.T])
         return StepState(
             lin=lin, preview=preview, tangents=tang, theta_ref=ref, applied=applied,
-            centres=np.ascontiguousarray(self.centres[cand]),
-            radii=np.ascontiguousarray(self.radii[cand]), throttle=windows, scale_ref=sref,
+            centres=cand.centres, radii=cand.radii, throttle=windows, scale_ref=sref,
+            velocities=cand.velocities, ahead=self._ahead_steps + (t_cmd - sc.time),
+            poly_vertices=sc.poly_vertices, poly_start=sc.poly_start,
+            poly_ids=cand.poly_ids, hard_moving=cand.n_moving > 0,
         )  # fmt: skip
 
-    def _accept(self, res: QpResult, data: QpData, st: StepState, span: float) -> np.ndarray | None:
-        """The solution ``(H, nvk)`` if it passes every check, applied; else None."""
+    def _accept(
+        self, res: QpResult, data: QpData, st: StepState, span: float, t_cmd: float
+    ) -> np.ndarray | None:
+        """The solution ``(H, nvk)`` if it passes every check (:meth:`_checked`; its
+        step 0 becomes ``self._goal``); else None."""
+        checked = self._checked(res, data, st, span, t_cmd)
+        if checked is None:
+            return None
+        z, self._goal = checked
+        return z
+
+    def _checked(
+        self,
+        res: QpResult,
+        data: QpData,
+        st: StepState,
+        span: float,
+        t_cmd: float,
+        static_only: bool = False,
+    ) -> tuple[np.ndarray, AcceptedCommand] | None:
+        """The solution ``(H, nvk)`` and its step 0 as a verified command for time
+        ``t_cmd`` (s), if the solver succeeded, every QP row holds and the exact check
+        passes (against the static obstacles only with ``static_only``); else None."""
         if not res.ok or res.dz is None or not np.all(np.isfinite(res.dz)):
             self.counters.last_status = res.status
             return None
@@ -489,58 +624,69 @@ class MpcController(Controller):
         tx, ty = float(st.tangents[0, 0]), float(st.tangents[0, 1])
         shift = np.array([al * tx - be * ty, al * ty + be * tx])
         centre = st.preview[0] + shift
-        checked = self._verified(centre, theta, scales)
+        checked = self._verified(centre, theta, scales, t_cmd, static_only)
         if checked is None:
             return None
-        self._goal = AcceptedCommand(theta, scales, shift, centre, *checked)
-        return z
+        return z, AcceptedCommand(theta, scales, shift, centre, *checked, t_cmd)
 
     def _verified(
-        self, centre: np.ndarray, theta: float, scales: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """All N targets ``(N, 2)`` and their exact clearances ``(N,)`` (m) of the command
-        (centre (m), θ (rad), scale(s)), or None if a target comes nearer than
-        ``robot_radius + margin + lag_allowance`` to an obstacle edge (or the envelope
-        rule, if on, fails)."""
-        cfg = self.cfg
+        self, centre: np.ndarray, theta: float, scales: np.ndarray, t: float,
+        static_only: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
+        """All N targets ``(N, 2)`` of the command (centre (m), θ (rad), scale(s)) and
+        their exact clearances ``(N,)`` (m) to every obstacle and to the static ones,
+        the moving circles at time ``t`` (s) inflated by ``|v| · hold``; None if a
+        target comes nearer than ``robot_radius + margin + lag_allowance`` to an
+        obstacle edge (or the envelope rule, if on, fails). ``static_only`` leaves the
+        moving circles out."""
+        cfg, sc = self.cfg, self.scene
         s_par, s_perp = (float(scales[0]), float(scales[-1]))
         targets = affine_points(centre[0], centre[1], self.offsets, theta, s_par, s_perp)
-        clear = nearest_edge(targets, self.centres, self.radii)
+        static = sc.static_clearance(targets)
+        clear = static
+        moving = sc.has_moving and not static_only
+        if moving:
+            clear = np.minimum(static, sc.moving_clearance(targets, t, self.hold))
         if clear.min(initial=math.inf) < cfg.need - CLEARANCE_TOLERANCE:
             self.counters.last_status = "exact clearance violated"
             return None
         if cfg.envelope:
-            d = exact_clearance(centre[None], self.centres, self.radii)
+            c = centre[None]
+            d = float(sc.clearance(c, t, self.hold)[0] if moving else sc.static_clearance(c)[0])
             if d < cfg.k_dmax * max(s_par, s_perp) - 1e-6:
                 self.counters.last_status = "envelope violated"
                 return None
-        return targets, clear
+        return targets, clear, static
 
-    def _advance(self, fraction: float) -> bool:
+    def _advance(self, fraction: float, t: float) -> bool:
         """Move the command ``fraction`` of the way towards the last accepted solution
         (``self._goal``), so every step stays within the rate limits; ``fraction = 1``
-        applies the solution itself (verified in ``_accept``). An intermediate command
-        is verified exactly (:meth:`_verified`) and, if it fails, the current (verified)
-        command is held and the next step solves anew. Returns whether the command
-        moved."""
+        applies the solution itself (verified in ``_accept``; again at the call time
+        ``t`` (s) if that differs from the time it was verified for and a circle
+        moves). An intermediate command is verified exactly (:meth:`_verified`) and, if
+        it fails, the current (verified) command is held and the next step solves anew.
+        Returns whether the command moved."""
         g = self._goal
         theta, scales, shift, centre = g.theta, g.scales, g.shift, g.centre
-        targets, clear = g.targets, g.clearances
-        if fraction < 1.0:
-            f = fraction
-            theta = self.theta + f * (theta - self.theta)
-            scales = self.scales + f * (scales - self.scales)
-            shift = self.shift + f * (shift - self.shift)
-            centre = self.centre + f * (centre - self.centre)
-            checked = self._verified(centre, theta, scales)
+        targets, clear, static = g.targets, g.clearances, g.static_clearances
+        recheck = self.scene.has_moving and abs(t - g.time) > TIME_EPS
+        if fraction < 1.0 or recheck:
+            if fraction < 1.0:
+                f = fraction
+                theta = self.theta + f * (theta - self.theta)
+                scales = self.scales + f * (scales - self.scales)
+                shift = self.shift + f * (shift - self.shift)
+                centre = self.centre + f * (centre - self.centre)
+            checked = self._verified(centre, theta, scales, t)
             if checked is None:
                 self._t_goal = -math.inf
                 self.prev = None  # relinearise about the command actually held
                 self.counters.interp_holds += 1
                 return False
-            targets, clear = checked
+            targets, clear, static = checked
         self.theta, self.scales, self.shift = theta, scales, shift
         self.centre, self.targets_all, self.target_clear = centre, targets, clear
+        self.target_static = static
         return True
 
     def _result(self, positions: np.ndarray) -> Command:
@@ -566,11 +712,12 @@ class MpcController(Controller):
         """``solve_time_ms`` (median, p99, max over the steps that solve the QP: data
         build, solve and checks), ``step_time_ms`` (the same over every controller step,
         including the cheap steps between solves when ``affine.control_period`` is longer
-        than ``control.dt``), ``qp_failures`` and diagnostics."""
+        than ``control.dt``), ``qp_failures`` and diagnostics (with moving circles also
+        ``moving_wait_steps``: solves that waited for one)."""
         ms = np.asarray(self.counters.step_ms) if self.counters.step_ms else np.zeros(1)
         qs = np.asarray(self.counters.solve_ms) if self.counters.solve_ms else np.zeros(1)
         it = np.asarray(self.counters.iters) if self.counters.iters else np.zeros(1)
-        return {
+        out = {
             "solve_time_ms": {
                 "median": float(np.median(qs)),
                 "p99": float(np.percentile(qs, 99)),
@@ -600,3 +747,6 @@ class MpcController(Controller):
             "path_planner": self.path_planner,
             "blocked_reason": self._status.reason,
         }
+        if self._saw_moving:
+            out["moving_wait_steps"] = int(self.counters.moving_waits)
+        return out

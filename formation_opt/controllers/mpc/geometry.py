@@ -1,12 +1,15 @@
-"""Geometry of the optimised controller: how small the formation can get, which
-obstacles can matter, and the exact clearance of a set of targets.
+"""Geometry of the optimised controller: how far the targets can reach, and the
+largest scales at which the formation fits along its path.
 
-Shapes follow the package convention: positions ``(N, 2)`` in metres.
+Shapes follow the package convention: positions ``(N, 2)`` in metres. Distances to
+obstacles come from :mod:`formation_opt.obstacles` (one routine per obstacle kind).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from formation_opt.obstacles import clearance_kernel
 
 
 def reach(offsets: np.ndarray, s_max: float, tube: float, need: float) -> float:
@@ -16,40 +19,14 @@ def reach(offsets: np.ndarray, s_max: float, tube: float, need: float) -> float:
     return s_max * float(np.linalg.norm(offsets, axis=1).max()) + np.sqrt(2.0) * tube + need
 
 
-def candidate_obstacles(
-    preview: np.ndarray, centres: np.ndarray, radii: np.ndarray, distance: float
-) -> np.ndarray:
-    """Indices of the obstacles whose edge is within ``distance`` (m) of any preview
-    point ``(H, 2)``."""
-    if len(radii) == 0:
-        return np.zeros(0, dtype=np.int64)
-    d = np.linalg.norm(preview[:, None, :] - centres[None], axis=-1) - radii[None]
-    return np.flatnonzero((d <= distance).any(axis=0))
-
-
-def exact_clearance(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> float:
-    """Smallest distance from any point ``(K, 2)`` to any obstacle edge (m); inf if none."""
-    if len(radii) == 0:
-        return float("inf")
-    d = np.linalg.norm(points[:, None, :] - centres[None], axis=-1) - radii[None]
-    return float(d.min())
-
-
-def robot_clearances(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Distance from every point ``(K, 2)`` to its nearest obstacle edge ``(K,)`` (m);
-    inf without obstacles."""
-    if len(radii) == 0:
-        return np.full(len(points), np.inf)
-    d = np.linalg.norm(points[:, None, :] - centres[None], axis=-1) - radii[None]
-    return d.min(axis=1)
-
-
 def scale_profile(
     points: np.ndarray,
     tangents: np.ndarray,
     offsets: np.ndarray,
     centres: np.ndarray,
     radii: np.ndarray,
+    poly_vertices: np.ndarray,
+    poly_start: np.ndarray,
     need: float,
     s_min: float,
     s_max: float,
@@ -58,14 +35,15 @@ def scale_profile(
 ) -> np.ndarray:
     """Largest scales ``(K, n_scale)`` at which the formation, placed at each path point
     ``(K, 2)`` heading along its unit tangent ``(K, 2)`` without shift, keeps ``need``
-    (m) from every obstacle edge (``s_min`` where none does).
+    (m) from every obstacle edge (``s_min`` where none does): circles ``(M, 2)``,
+    ``(M,)`` and packed convex polygons ``poly_vertices``, ``poly_start`` (m).
 
     Uniform: one scale s. Non-uniform: the largest s_perp with s_par = s_max, then the
     largest s_par with that s_perp. Searched on ``n_grid`` values in [s_min, s_max].
     """
     k = len(points)
     grid = np.linspace(s_max, s_min, n_grid)
-    if len(radii) == 0:
+    if len(radii) == 0 and len(poly_start) < 2:
         return np.full((k, 2 if nonuniform else 1), s_max)
     c, s = tangents[:, 0], tangents[:, 1]
 
@@ -75,10 +53,9 @@ def scale_profile(
         y = offsets[None, :, 1] * b[:, None]
         px = points[:, 0, None] + c[:, None] * x - s[:, None] * y
         py = points[:, 1, None] + s[:, None] * x + c[:, None] * y
-        clear = np.full(px.shape, np.inf)
-        for cc, r in zip(centres, radii, strict=True):
-            np.minimum(clear, np.hypot(px - cc[0], py - cc[1]) - r, out=clear)
-        return clear.min(axis=1) >= need
+        pts = np.column_stack([px.ravel(), py.ravel()])
+        clear = clearance_kernel(pts, centres, radii, poly_vertices, poly_start, 0.0)
+        return clear.reshape(px.shape).min(axis=1) >= need
 
     def largest(fun) -> np.ndarray:
         best = np.full(k, s_min)

@@ -14,9 +14,22 @@ the (inflated) circle nearest to the linearisation point x̄ (unit normal
 ``ν = (x̄ − c)/‖x̄ − c‖``): ``ν·(x − c) ≥ R + robot_radius + margin``. The half-plane lies
 outside the circle, so a point satisfying it is collision-free (convex inner
 approximation). Linearised in z about z̄ the row is
-``ν·J Δz ≥ R + need − ‖x̄ − c‖``.
+``ν·J Δz ≥ R + need − ‖x̄ − c‖``. A moving circle (constant velocity v) enters step k
+at its predicted centre ``c + v τ_k``, τ_k the step's time ahead of the time c refers
+to.
 
-:func:`~formation_opt.controllers.mpc.casadi_model.casadi_row_function` is the
+A convex polygon becomes the separating half-plane at its point q nearest to x̄, with
+the outward unit normal ν there (:func:`~formation_opt.obstacles.point_polygon_nearest`:
+``(x̄ − q)/‖x̄ − q‖`` outside, the nearest edge's normal inside):
+``ν·(x − q) ≥ need``. The whole polygon lies in ``ν·(y − q) ≤ 0``, so again a point
+satisfying the row keeps ``need`` from the polygon. Linearised:
+``ν·J Δz ≥ need − d(x̄)``, d the signed distance (``ν·(x̄ − q) = d``).
+
+Each robot and step gets rows for its ``slots`` nearest candidates of either kind, by
+signed distance.
+
+:func:`~formation_opt.controllers.mpc.casadi_model.casadi_row_function` and
+:func:`~formation_opt.controllers.mpc.casadi_model.casadi_halfplane_row_function` are the
 reference model (CasADi symbolics and automatic derivatives). The loop evaluates the
 same formulas with the compiled kernel :func:`clearance_rows`, checked against the
 CasADi model in the test suite, because evaluating the CasADi model costs more than the
@@ -32,6 +45,11 @@ import numba
 import numpy as np
 
 from formation_opt.affine import affine_image_kernel
+from formation_opt.obstacles import (
+    point_circle_signed_distance,
+    point_polygon_nearest,
+    point_polygon_signed_distance,
+)
 
 #: Added under the square root of a distance so its derivative stays finite (m²).
 _DIST_EPS = 1e-12
@@ -40,8 +58,11 @@ _DIST_EPS = 1e-12
 @numba.njit(cache=True)
 def clearance_rows(lin: np.ndarray, preview: np.ndarray, tangents: np.ndarray,
                    offsets: np.ndarray, centres: np.ndarray, radii: np.ndarray,
-                   slots: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """Linearised clearance rows of every robot against its ``slots`` nearest obstacles.
+                   velocities: np.ndarray, ahead: np.ndarray, poly_vertices: np.ndarray,
+                   poly_start: np.ndarray, poly_ids: np.ndarray,
+                   slots: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Linearised clearance rows of every robot against its ``slots`` nearest obstacles
+    (circles and convex polygons, by signed distance; see the module docstring).
 
     Parameters
     ----------
@@ -51,29 +72,50 @@ def clearance_rows(lin: np.ndarray, preview: np.ndarray, tangents: np.ndarray,
         ``(H, 2)`` path point P_k (m) and unit tangent t_k per step.
     offsets
         ``(N, 2)`` nominal offsets r_i (m).
-    centres, radii
-        Candidate obstacles ``(M, 2)``, ``(M,)`` (m).
+    centres, radii, velocities
+        Candidate circles: ``(M, 2)`` centres at the reference time (m), ``(M,)`` radii
+        (m) and ``(M, 2)`` constant velocities (m/s; zero for a static circle).
+    ahead
+        ``(H,)`` time of every step after the reference time (s): circle ``o`` is at
+        ``centres[o] + velocities[o] · ahead[k]`` at step k.
+    poly_vertices, poly_start
+        Packed convex counter-clockwise polygons (as in
+        :class:`~formation_opt.obstacles.Obstacles`).
+    poly_ids
+        ``(Q,)`` int64 indices of the candidate polygons in the pack.
     slots
         Rows per robot and step.
 
     Returns
     -------
-    grad, slack, valid
-        ``(H, N, slots, 5)`` ν·∂x/∂z, ``(H, N, slots)`` ‖x̄ − c‖ − R (m) and whether the
-        slot holds an obstacle (fewer than ``slots`` candidates leave empty slots).
+    grad, slack, valid, moving
+        ``(H, N, slots, 5)`` ν·∂x/∂z, ``(H, N, slots)`` the row's value at z̄ (m: ‖x̄ − c‖
+        − R for a circle, ν·(x̄ − q) = the signed distance for a polygon), whether the
+        slot holds an obstacle (fewer than ``slots`` candidates leave empty slots) and
+        whether it holds a moving circle.
     """
     h, n, m = lin.shape[0], offsets.shape[0], radii.shape[0]
+    nq = poly_ids.shape[0]
+    total = m + nq
     grad = np.zeros((h, n, slots, 5))
     slack = np.zeros((h, n, slots))
     valid = np.zeros((h, n, slots), dtype=np.bool_)
-    dist = np.empty(m)
-    taken = np.zeros(m, dtype=np.bool_)
+    moving = np.zeros((h, n, slots), dtype=np.bool_)
+    dist = np.empty(total)
+    taken = np.zeros(total, dtype=np.bool_)
+    pnx = np.empty(nq)
+    pny = np.empty(nq)
+    cx = np.empty(m)
+    cy = np.empty(m)
     for k in range(h):
         th, a, b, al, be = lin[k, 0], lin[k, 1], lin[k, 2], lin[k, 3], lin[k, 4]
         c, s = math.cos(th), math.sin(th)
         tx, ty = tangents[k, 0], tangents[k, 1]
         bx = preview[k, 0] + al * tx - be * ty
         by = preview[k, 1] + al * ty + be * tx
+        for o in range(m):  # the circles where they are at step k
+            cx[o] = centres[o, 0] + velocities[o, 0] * ahead[k]
+            cy[o] = centres[o, 1] + velocities[o, 1] * ahead[k]
         for i in range(n):
             rx, ry = offsets[i, 0], offsets[i, 1]
             vx, vy = a * rx, b * ry
@@ -84,25 +126,38 @@ def clearance_rows(lin: np.ndarray, preview: np.ndarray, tangents: np.ndarray,
             jx1, jy1 = c * rx, s * rx
             jx2, jy2 = -s * ry, c * ry
             for o in range(m):
-                dist[o] = math.hypot(x - centres[o, 0], y - centres[o, 1]) - radii[o]
+                dist[o] = point_circle_signed_distance(x, y, cx[o], cy[o], radii[o])
                 taken[o] = False
-            for q in range(min(slots, m)):
+            for j in range(nq):
+                p = poly_ids[j]
+                _, _, nx, ny, sd = point_polygon_nearest(
+                    x, y, poly_vertices, poly_start[p], poly_start[p + 1]
+                )
+                pnx[j], pny[j], dist[m + j] = nx, ny, sd
+                taken[m + j] = False
+            for q in range(min(slots, total)):
                 best = -1
-                for o in range(m):
+                for o in range(total):
                     if not taken[o] and (best < 0 or dist[o] < dist[best]):
                         best = o
                 taken[best] = True
-                dx, dy = x - centres[best, 0], y - centres[best, 1]
-                nd = math.sqrt(dx * dx + dy * dy + _DIST_EPS)
-                nx, ny = dx / nd, dy / nd
+                if best < m:  # tangent half-plane of the circle
+                    dx, dy = x - cx[best], y - cy[best]
+                    nd = math.sqrt(dx * dx + dy * dy + _DIST_EPS)
+                    nx, ny = dx / nd, dy / nd
+                    value = nd - radii[best]
+                    moving[k, i, q] = velocities[best, 0] != 0.0 or velocities[best, 1] != 0.0
+                else:  # separating half-plane at the polygon's nearest point
+                    nx, ny = pnx[best - m], pny[best - m]
+                    value = dist[best]
                 grad[k, i, q, 0] = nx * jx0 + ny * jy0
                 grad[k, i, q, 1] = nx * jx1 + ny * jy1
                 grad[k, i, q, 2] = nx * jx2 + ny * jy2
                 grad[k, i, q, 3] = nx * tx + ny * ty
                 grad[k, i, q, 4] = -nx * ty + ny * tx
-                slack[k, i, q] = nd - radii[best]
+                slack[k, i, q] = value
                 valid[k, i, q] = True
-    return grad, slack, valid
+    return grad, slack, valid, moving
 
 
 @numba.njit(cache=True)
@@ -122,20 +177,6 @@ def row_violation(a_csc: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
         if ax[r] - up[r] > worst:
             worst = ax[r] - up[r]
     return worst
-
-
-@numba.njit(cache=True)
-def nearest_edge(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Distance ``(K,)`` (m) from every point ``(K, 2)`` to its nearest obstacle edge;
-    inf without obstacles."""
-    k = points.shape[0]
-    out = np.full(k, np.inf)
-    for i in range(k):
-        for o in range(radii.shape[0]):
-            d = math.hypot(points[i, 0] - centres[o, 0], points[i, 1] - centres[o, 1]) - radii[o]
-            if d < out[i]:
-                out[i] = d
-    return out
 
 
 @numba.njit(cache=True)
@@ -179,15 +220,30 @@ def path_preview(arc: np.ndarray, path: np.ndarray, sig: np.ndarray, tan_d: floa
 
 @numba.njit(cache=True)
 def near_obstacles(preview: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                   poly_vertices: np.ndarray, poly_start: np.ndarray,
                    distance: float) -> np.ndarray:  # fmt: skip
-    """Indices of the obstacles whose edge is within ``distance`` (m) of any preview
-    point ``(H, 2)`` (same as ``geometry.candidate_obstacles``)."""
-    keep = np.zeros(radii.shape[0], dtype=np.bool_)
-    for o in range(radii.shape[0]):
+    """Sorted indices of the obstacles whose edge is within ``distance`` (m) of any
+    preview point ``(H, 2)``: circles ``(M, 2)``, ``(M,)`` (m) numbered ``0 … M−1``,
+    then the packed polygons (the numbering of
+    :class:`~formation_opt.obstacles.Obstacles`; the same set as its ``near``)."""
+    m = radii.shape[0]
+    nq = poly_start.shape[0] - 1
+    keep = np.zeros(m + nq, dtype=np.bool_)
+    for o in range(m):
         for j in range(preview.shape[0]):
-            d = math.hypot(preview[j, 0] - centres[o, 0], preview[j, 1] - centres[o, 1])
-            if d - radii[o] <= distance:
+            d = point_circle_signed_distance(
+                preview[j, 0], preview[j, 1], centres[o, 0], centres[o, 1], radii[o]
+            )
+            if d <= distance:
                 keep[o] = True
+                break
+    for p in range(nq):
+        for j in range(preview.shape[0]):
+            d = point_polygon_signed_distance(
+                preview[j, 0], preview[j, 1], poly_vertices, poly_start[p], poly_start[p + 1]
+            )
+            if d <= distance:
+                keep[m + p] = True
                 break
     return np.flatnonzero(keep)
 

@@ -21,7 +21,8 @@ Rows of A, in order:
 2. rotation rate |θ_{k+1} − θ_k| ≤ θ̇_max h;
 3. scale rate |s_{k+1} − s_k| ≤ ṡ_max h, per scale;
 3b. shift rate |α_{k+1} − α_k|, |β_{k+1} − β_k| ≤ v_shift h;
-4. clearance, every robot × its ``obstacle_slots`` nearest candidate obstacles × step
+4. clearance, every robot × its ``obstacle_slots`` nearest candidate obstacles
+   (circles, moving circles at their predicted positions, convex polygons) × step
    (:mod:`~formation_opt.controllers.mpc.model`); at k = 0 tightened by a bound on the
    linearisation error that is proportional to |Δθ_0| (two rows, ±Δθ_0; the second
    copy of step 0's rows comes last, after the envelope rows), so the exact targets of
@@ -38,7 +39,9 @@ reached yet) can be infeasible although the true problem is not; hard prediction
 the whole QP infeasible, and the formation stopped at the corridor exit. The linear
 penalty slows OSQP (ADMM) down by two orders of magnitude, so the controller first solves
 with the slack pinned to zero (``StepState.soft = False``) and frees it only when that
-fails.
+fails. With ``StepState.hard_moving`` the rows against moving circles keep no slack
+(the slack's coefficient in them is zero) while those against static obstacles stay
+soft.
 
 Empty obstacle slots keep their place with zero coefficients and ``l = −inf``: the
 sparsity pattern never changes, so one OSQP object serves the whole run.
@@ -65,6 +68,10 @@ SOFT_QUADRATIC = 0.01
 #: Extra clearance (m) the QP rows demand beyond robot_radius + margin, so that solver
 #: tolerance never eats into the margin.
 QP_BACKOFF = 1e-3
+
+_NO_VERTICES = np.zeros((0, 2))
+_NO_START = np.zeros(1, dtype=np.int64)
+_NO_IDS = np.zeros(0, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -137,7 +144,8 @@ class StepState:
         ``(nvk,)`` the command applied at the previous step (θ, scale(s), α, β in the
         frame of step 0).
     centres, radii
-        Candidate obstacles ``(M, 2)``, ``(M,)`` (m).
+        Candidate circles ``(M, 2)``, ``(M,)`` (m; centres at the time the obstacle
+        data refer to, moving circles' radii inflated).
     first_rate
         Whether the k = 0 rate windows apply (False only for a free initial solve).
     short
@@ -161,6 +169,20 @@ class StepState:
     to zero (hard predictions: the controller's first attempt, fast for OSQP)."""
     throttle: float = 1.0
     """φ ∈ [0, 1]: scales step 0's rate windows (the lag governor of the controller)."""
+    velocities: np.ndarray | None = None
+    """``(M, 2)`` velocities of the candidate circles (m/s); None: all static."""
+    ahead: np.ndarray | None = None
+    """``(H,)`` time of every step after the time the circle centres refer to (s)."""
+    poly_vertices: np.ndarray | None = None
+    """Packed convex polygons (m), as in :class:`~formation_opt.obstacles.Obstacles`
+    (with ``poly_start``); None: none."""
+    poly_start: np.ndarray | None = None
+    poly_ids: np.ndarray | None = None
+    """``(Q,)`` candidate polygons (indices into the pack); None: none."""
+    hard_moving: bool = False
+    """The predicted steps' rows against moving circles stay hard (no slack) even when
+    ``soft``: the formation only goes on along the path if no moving circle is predicted
+    to come too near over the horizon."""
 
 
 @dataclass
@@ -391,9 +413,7 @@ class QpLayout:
             u_parts.append(lim - dzs[:, j])
         # clearance
         lin5 = self.to_lin5(zl)
-        grad, slack, valid = clearance_rows(
-            lin5, st.preview, st.tangents, self.offsets, st.centres, st.radii, cfg.slots
-        )
+        grad, slack, valid, moving = self._rows(st, lin5, self.offsets)
         g = grad.reshape(-1, 5)
         if self.n_scale == 1:
             g1 = np.empty((g.shape[0], 4))
@@ -404,6 +424,9 @@ class QpLayout:
         a = self._a_coo.copy()
         a[self._clear_off : self._env_off] = g.ravel()
         a[self._soft_off :] = 0.0 if st.short else 1.0
+        if st.hard_moving and not st.short:  # no slack in the moving circles' rows
+            n_soft_clear = self.n_clear - self.n_mirror
+            a[self._soft_off : self._soft_off + n_soft_clear][moving[1:].ravel()] = 0.0
         lc = cfg.need + QP_BACKOFF - slack
         ok = valid.copy()
         if st.short:
@@ -421,8 +444,11 @@ class QpLayout:
         l_parts.append(lc)
         u_parts.append(np.full(self.n_clear, np.inf))
         if self.n_env:
-            le, ae = self._envelope(st, zl)
+            le, ae, env_moving = self._envelope(st, zl)
             a[self._env_off : self._mirror_off] = ae
+            if st.hard_moving and not st.short:
+                first = self._soft_off + self.n_clear - self.n_mirror
+                a[first:][env_moving[1:].ravel()] = 0.0
             l_parts.append(le)
             u_parts.append(np.full(self.n_env, np.inf))
         l_parts.append(lc[:m])
@@ -431,23 +457,40 @@ class QpLayout:
         uv = np.concatenate(u_parts)
         return QpData(q, a, a[self.csc_perm], lv, uv, zf)
 
-    def _envelope(self, st: StepState, zl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _rows(
+        self, st: StepState, lin5: np.ndarray, offsets: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`~formation_opt.controllers.mpc.model.clearance_rows` of the step."""
+        vel = st.velocities
+        if vel is None:
+            vel = np.zeros((len(st.radii), 2))
+        ahead = np.zeros(len(lin5)) if st.ahead is None else st.ahead
+        if st.poly_ids is None or st.poly_vertices is None or st.poly_start is None:
+            polygons = (_NO_VERTICES, _NO_START, _NO_IDS)
+        else:
+            polygons = (st.poly_vertices, st.poly_start, st.poly_ids)
+        return clearance_rows(
+            lin5, st.preview, st.tangents, offsets, st.centres, st.radii, vel, ahead,
+            *polygons, self.cfg.slots,
+        )  # fmt: skip
+
+    def _envelope(self, st: StepState, zl: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.cfg
         lin5 = self.to_lin5(zl)
-        grad, slack, valid = clearance_rows(
-            lin5, st.preview, st.tangents, np.zeros((1, 2)), st.centres, st.radii, cfg.slots
-        )  # centroid only: (H, 1, slots, ·)
+        # centroid only: (H, 1, slots, ·)
+        grad, slack, valid, moving = self._rows(st, lin5, np.zeros((1, 2)))
         ns = self.n_scale
         g = np.repeat(grad[:, 0], ns, axis=1)  # (H, slots*ns, 5)
         sl = np.repeat(slack[:, 0], ns, axis=1)
         ok = np.repeat(valid[:, 0], ns, axis=1)
+        mv = np.repeat(moving[:, 0], ns, axis=1)
         if st.short:
             ok[1:] = False
         sbar = np.tile(zl[:, 1 : 1 + ns], (1, cfg.slots))  # (H, slots*ns)
         coef = np.stack([g[..., 3], g[..., 4], np.full(sl.shape, -cfg.k_dmax)], axis=-1)
         coef *= ok[..., None]
         low = np.where(ok, cfg.k_dmax * sbar + QP_BACKOFF - sl, -np.inf)
-        return low.ravel(), coef.ravel()
+        return low.ravel(), coef.ravel(), mv
 
     # -- checks ----------------------------------------------------------------------
     def matrix(self, data: QpData) -> sp.csc_matrix:
