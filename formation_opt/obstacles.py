@@ -5,6 +5,8 @@ The obstacle distances are defined here, once:
 
 - **point–circle**: signed distance ``‖p − c‖ − R`` (negative inside), nearest boundary
   point ``c + R u`` and outward unit normal ``u = (p − c)/‖p − c‖``;
+- **point–moving circle over a time interval** (the centre moving from c to c + v T):
+  the distance to that segment of centres minus R, the circle's swept capsule;
 - **point–polygon** (convex, counter-clockwise): the distance to the nearest edge
   segment, negative when the point is inside (on the left of every edge); the nearest
   boundary point is the closest point of that edge, and the outward unit normal is the
@@ -13,11 +15,12 @@ The obstacle distances are defined here, once:
   point of an inside point is the foot of the perpendicular on its nearest edge).
 
 Each kind has one numpy reference (vectorised over points and obstacles:
-:func:`circle_signed_distance`, :func:`circle_nearest`, :func:`polygon_signed_distance`,
+:func:`circle_signed_distance`, :func:`circle_nearest`,
+:func:`swept_circle_signed_distance`, :func:`polygon_signed_distance`,
 :func:`polygon_nearest`) and numba twins for the hot loops (:func:`min_clearance_kernel`,
 :func:`clearance_kernel`, :func:`point_circle_signed_distance`,
-:func:`point_polygon_signed_distance`,
-:func:`point_polygon_nearest`, :func:`nearest_points_kernel`,
+:func:`point_polygon_signed_distance`, :func:`point_polygon_nearest`,
+:func:`nearest_points_kernel`, :func:`swept_clearance_kernel`,
 :func:`min_robot_gap_kernel`); the test suite checks the twins against the references.
 
 :class:`Obstacles` is the immutable obstacle set the planners, controllers, safety filter
@@ -111,6 +114,41 @@ def circle_nearest(
     )
     nearest = centres + radii[..., None] * normal
     return nearest, normal, dist - radii
+
+
+def swept_circle_signed_distance(
+    points: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    velocities: np.ndarray,
+    duration: float,
+) -> np.ndarray:
+    """Smallest signed distance (m) of every point to every circle while the circle
+    moves from ``c`` to ``c + v · duration``: the distance to that segment of centres
+    minus R (a capsule).
+
+    Parameters
+    ----------
+    points
+        ``(P, 2)`` points (m).
+    centres, radii, velocities
+        ``(M, 2)`` centres at the start of the interval (m), ``(M,)`` radii (m) and
+        ``(M, 2)`` constant velocities (m/s).
+    duration
+        Length of the interval (s, ≥ 0).
+
+    Returns
+    -------
+    np.ndarray
+        ``(P, M)``; negative where a circle covers the point at some time of the
+        interval.
+    """
+    d = np.asarray(velocities, dtype=float) * float(duration)
+    dd = (d * d).sum(axis=-1)
+    ap = points[:, None, :] - centres[None]
+    t = np.clip((ap * d[None]).sum(axis=-1) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+    q = ap - t[..., None] * d[None]
+    return np.sqrt((q * q).sum(axis=-1)) - radii[None]
 
 
 def _next_vertex(start: np.ndarray) -> np.ndarray:
@@ -416,6 +454,32 @@ def _pair_polygon_distances(
         out[a] = point_polygon_signed_distance(
             points[pi[a], 0], points[pi[a], 1], poly_vertices, poly_start[j], poly_start[j + 1]
         )
+    return out
+
+
+@numba.njit(cache=True)
+def swept_clearance_kernel(
+    points: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    velocities: np.ndarray,
+    duration: float,
+) -> np.ndarray:
+    """``(P,)`` min over circles of :func:`swept_circle_signed_distance` (m) of every
+    point ``(P, 2)``; inf without circles (compiled twin)."""
+    out = np.full(points.shape[0], np.inf)
+    for o in range(centres.shape[0]):
+        dx = velocities[o, 0] * duration
+        dy = velocities[o, 1] * duration
+        dd = dx * dx + dy * dy
+        for i in range(points.shape[0]):
+            ax = points[i, 0] - centres[o, 0]
+            ay = points[i, 1] - centres[o, 1]
+            t = (ax * dx + ay * dy) / dd if dd > 0.0 else 0.0
+            t = min(max(t, 0.0), 1.0)
+            c = point_circle_signed_distance(ax, ay, t * dx, t * dy, radii[o])
+            if c < out[i]:
+                out[i] = c
     return out
 
 

@@ -255,6 +255,10 @@ class MpcController(Controller):
         )
         self.settle = a.settle_time
         self.hold = self.cfg.period  # how long a command stays applied (s)
+        self._preview_length = self.cfg.horizon * self.cfg.horizon_dt * self.speed  # (m)
+        # a safe stop keeps clear of the moving circles this long (s): the time to move
+        # twice the formation's reach at full speed
+        self.stop_time = 2.0 * self.reach / self.speed
         self.theta = 0.0
         self._scale_profile()
         self._ready = True
@@ -469,36 +473,39 @@ class MpcController(Controller):
         # with a moving circle near, φ throttles the progress only (module docstring)
         windows = (1.0 if moving_near else phi) * span / self.cfg.period
         st = self._state(new, p_cm, windows, span, t_cmd)
-        # (centre at, waiting preview, only step 0's rows, soft predictions, moving hard)
-        moving = st.hard_moving
-        if moving:  # a moving circle among the obstacles: go on, or wait / give way
-            attempts = [(new, False, False, False, False), (new, False, False, True, True),
-                        (self.sigma, True, False, True, True),
-                        (self.sigma, True, False, True, False),
-                        (self.sigma, True, True, True, False)]  # fmt: skip
+        # (centre at, preview pace, only step 0's rows, soft predictions, moving hard)
+        sc = self.scene
+        watch = sc.has_moving and (
+            st.hard_moving
+            or sc.moving_near(self.centre, self.reach + self._preview_length, t,
+                              t + self.stop_time)
+        )  # fmt: skip
+        gate = False
+        if watch:  # a moving circle may come: go on to safe stops only, or wait
+            attempts, gate = self._moving_attempts(t, new, t_cmd, span)
         else:
-            attempts = [(new, False, False, False, False), (new, False, False, True, False)]
+            attempts = [(new, 1, False, False, False), (new, 1, False, True, False)]
             if new != self.sigma:
-                attempts.append((self.sigma, False, False, True, False))
-            attempts.append((self.sigma, False, True, True, False))
+                attempts.append((self.sigma, 1, False, True, False))
+            attempts.append((self.sigma, 1, True, True, False))
         accepted = None
-        for j, (sigma, wait, short, soft, hard_moving) in enumerate(attempts):
-            if j > 0:
-                st = self._state(sigma, p_cm, windows, span, t_cmd, wait=wait)
+        for j, (sigma, pace, short, soft, hard_moving) in enumerate(attempts):
+            if j > 0 or pace != 1 or sigma != new:
+                st = self._state(sigma, p_cm, windows, span, t_cmd, pace=pace)
             st.short, st.soft, st.hard_moving = short, soft, hard_moving
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.counters.iters.append(res.iterations)
             self.counters.rescues += res.rescued
-            accepted = self._accept(res, data, st, span, t_cmd)
+            accepted = self._accept(res, data, st, span, t_cmd, gate and sigma > self.sigma)
             if accepted is not None:
                 break
             self.counters.qp_failures += 1
-            if sigma != self.sigma:
+            if sigma > self.sigma:
                 self.counters.advance_refused += 1
         advanced = accepted is not None and sigma > self.sigma
         moving_wait = False
-        if moving and not advanced and new > self.sigma:
+        if watch and not advanced and new > self.sigma:
             moving_wait = self._static_would_advance(new, p_cm, windows, span, t_cmd)
             self.counters.moving_waits += moving_wait
         if accepted is None:
@@ -520,6 +527,42 @@ class MpcController(Controller):
             if sigma >= self.length:
                 self.index = len(self.path_points) - 1
 
+    def _moving_attempts(
+        self, t: float, new: float, t_cmd: float, span: float
+    ) -> tuple[list[tuple[float, int, bool, bool, bool]], bool]:
+        """The attempts of a step with a moving circle about (module docstring) and
+        whether an advancing solution must be a safe stop.
+
+        A command is a *safe stop* when its targets keep ``need`` from every moving
+        circle for ``stop_time`` from the time it applies (the formation could wait
+        there). Where the current command is one, the formation only goes on to safe
+        stops (tried first with the current shape moved along the path: no QP when
+        that fails); where it is not, it goes on only along a horizon the moving
+        circles' rows (hard) say is clear. Then it waits (the horizon previewed
+        standing at the current point, moving rows hard), then backs off (the centre
+        going back along the path at ``speed``, moving rows hard), then waits with soft
+        predictions, then with step 0's rows only."""
+        back = max(self.sigma - self.speed * span, 0.0)
+        wait = [(self.sigma, 0, False, True, True)]
+        if back < self.sigma:
+            wait.append((back, -1, False, True, True))
+        wait += [(self.sigma, 0, False, True, False), (self.sigma, 0, True, True, False)]
+        if new == self.sigma:
+            return wait, False
+        if not self._safe_stop(self.targets_all, t):
+            return [(new, 1, False, False, False), (new, 1, False, True, True), *wait], False
+        step = self.point(np.array([new, self.sigma]))
+        if not self._safe_stop(self.targets_all + (step[0] - step[1]), t_cmd):
+            self.counters.advance_refused += 1
+            return wait, True
+        return [(new, 1, False, False, False), (new, 1, False, True, False), *wait], True
+
+    def _safe_stop(self, targets: np.ndarray, t: float) -> bool:
+        """Whether ``targets (N, 2)`` keep ``need`` from every moving circle during
+        ``[t, t + stop_time]`` (s), the circles inflated by ``|v| · hold``."""
+        clear = self.scene.swept_clearance(targets, t, self.stop_time, self.hold)
+        return bool(clear.min(initial=math.inf) >= self.cfg.need - CLEARANCE_TOLERANCE)
+
     def _static_would_advance(
         self, sigma: float, p_cm: np.ndarray, windows: float, span: float, t_cmd: float
     ) -> bool:
@@ -538,20 +581,21 @@ class MpcController(Controller):
         windows: float = 1.0,
         span: float | None = None,
         t_cmd: float | None = None,
-        wait: bool = False,
+        pace: int = 1,
         with_moving: bool = True,
     ) -> StepState:
         """Preview, references, linearisation point and obstacles of the step with the
         centre at arc length ``sigma`` (m); ``windows`` scales step 0's rate windows
         (the lag governor's φ times span / control_period), ``span`` the time the step
         covers (s; default control_period), ``t_cmd`` the time step 0 applies at (s;
-        default: the obstacles' time), ``wait`` previews the horizon standing at
-        ``sigma``, ``with_moving = False`` leaves the moving circles out. The state's
+        default: the obstacles' time), ``pace`` the preview's speed along the path in
+        units of ``speed`` (1: forward, 0: standing at ``sigma``, −1: going back),
+        ``with_moving = False`` leaves the moving circles out. The state's
         ``hard_moving`` says whether a moving circle is among its obstacles."""
         span = self.cfg.period if span is None else span
         t_cmd = self.scene.time if t_cmd is None else t_cmd
         h = self.cfg.horizon
-        sig = np.full(h, sigma) if wait else sigma + self._step_ahead
+        sig = sigma + self._step_ahead if pace == 1 else sigma + pace * self._step_ahead
         # points, tangents and heading references (the path's tangent, unwrapped): the
         # compiled equivalent of point() / tangent() / _wrap_near
         preview, tang, ref = path_preview(self.arc, self.path_points, sig, self.tan_d, self.theta)
@@ -582,12 +626,22 @@ class MpcController(Controller):
         )  # fmt: skip
 
     def _accept(
-        self, res: QpResult, data: QpData, st: StepState, span: float, t_cmd: float
+        self,
+        res: QpResult,
+        data: QpData,
+        st: StepState,
+        span: float,
+        t_cmd: float,
+        safe_stop: bool = False,
     ) -> np.ndarray | None:
-        """The solution ``(H, nvk)`` if it passes every check (:meth:`_checked`; its
-        step 0 becomes ``self._goal``); else None."""
+        """The solution ``(H, nvk)`` if it passes every check (:meth:`_checked`, and
+        with ``safe_stop`` its step 0 must be a safe stop, :meth:`_safe_stop`); its step
+        0 becomes ``self._goal``. Else None."""
         checked = self._checked(res, data, st, span, t_cmd)
         if checked is None:
+            return None
+        if safe_stop and not self._safe_stop(checked[1].targets, t_cmd):
+            self.counters.last_status = "no safe stop from a moving circle"
             return None
         z, self._goal = checked
         return z

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_opt.controllers.mpc.model import near_obstacles
-from formation_opt.obstacles import Obstacles, clearance_kernel
+from formation_opt.obstacles import Obstacles, clearance_kernel, swept_clearance_kernel
 
 #: Two observation times closer than this are the same instant (s).
 TIME_EPS = 1e-9
@@ -205,6 +205,19 @@ class ObstacleState:
         if self.has_moving:
             np.minimum(out, self.moving_clearance(points, t, hold), out=out)
         return out
+
+    def swept_clearance(
+        self, points: np.ndarray, t: float, duration: float, hold: float
+    ) -> np.ndarray:
+        """``(P,)`` smallest signed distance (m) of every point ``(P, 2)`` to any moving
+        circle during ``[t, t + duration]`` (s), inflated by ``|v| · hold``; inf without
+        one."""
+        if not self.has_moving:
+            return np.full(len(points), np.inf)
+        return swept_clearance_kernel(
+            points, self.moving_centres(t), self._moving_radii + self._moving_speeds * hold,
+            self._moving_velocities, duration,
+        )  # fmt: skip
 
     def moving_near(self, point: np.ndarray, distance: float, t0: float, t1: float) -> bool:
         """Whether a moving circle comes within ``distance`` (m) of ``point (2,)`` at a
