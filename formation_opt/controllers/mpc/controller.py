@@ -95,6 +95,7 @@ from formation_opt.controllers.mpc.geometry import reach, scale_profile, window_
 from formation_opt.controllers.mpc.model import (
     affine_points,
     clearance_rows,
+    gather_candidates,
     near_obstacles,
     path_preview,
     row_violation,
@@ -102,7 +103,7 @@ from formation_opt.controllers.mpc.model import (
 )
 from formation_opt.controllers.mpc.obstacle_state import ObstacleState
 from formation_opt.controllers.mpc.qp import QpConfig, QpData, QpLayout, StepState
-from formation_opt.obstacles import clearance_kernel
+from formation_opt.obstacles import clearance_kernel, swept_clearance_kernel
 from formation_opt.planning import plan_for_formation
 from formation_opt.settings import MpcSettings
 
@@ -129,6 +130,8 @@ def _compile_kernels() -> None:
     clearance_kernel(z2, o2, one, square, start, 0.0)
     path_preview(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0]]), one, 0.1, 0.0)
     near_obstacles(z2, o2, one, square, start, 1.0)
+    gather_candidates(z2, o2, one, square, start, o2, one, one, o2, 1.0)
+    swept_clearance_kernel(z2, o2, one, o2, 1.0)
     for nvk in (4, 5):
         shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
         shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
@@ -361,10 +364,11 @@ class MpcController(Controller):
         moving_near = False
         if self.scene.has_moving:
             self.hold = max(self.cfg.period, elapsed)
-            clear = self.scene.clearance(self.targets_all, t, 0.0)  # where they are now
-            ahead = self.cfg.horizon * self.cfg.horizon_dt
+            # the targets' clearance with the moving circles where they are now
+            clear = np.minimum(self.target_static, self.scene.moving_clearance(
+                self.targets_all, t, 0.0))  # fmt: skip
             moving_near = self.scene.moving_near(
-                self.centre, self.reach + ahead * self.speed, t, t + ahead
+                self.centre, self.reach + self._preview_length, t, self.stop_time
             )
         bound = clear - dev - self.radius  # lower bound of the robots' clearance
         self.counters.min_lag_bound = min(
@@ -474,12 +478,7 @@ class MpcController(Controller):
         windows = (1.0 if moving_near else phi) * span / self.cfg.period
         st = self._state(new, p_cm, windows, span, t_cmd)
         # (centre at, preview pace, only step 0's rows, soft predictions, moving hard)
-        sc = self.scene
-        watch = sc.has_moving and (
-            st.hard_moving
-            or sc.moving_near(self.centre, self.reach + self._preview_length, t,
-                              t + self.stop_time)
-        )  # fmt: skip
+        watch = moving_near or st.hard_moving
         gate = False
         if watch:  # a moving circle may come: go on to safe stops only, or wait
             attempts, gate = self._moving_attempts(t, new, t_cmd, span)
@@ -620,7 +619,7 @@ class MpcController(Controller):
         return StepState(
             lin=lin, preview=preview, tangents=tang, theta_ref=ref, applied=applied,
             centres=cand.centres, radii=cand.radii, throttle=windows, scale_ref=sref,
-            velocities=cand.velocities, ahead=self._ahead_steps + (t_cmd - sc.time),
+            velocities=cand.velocities, ahead=self._ahead_steps,
             poly_vertices=sc.poly_vertices, poly_start=sc.poly_start,
             poly_ids=cand.poly_ids, hard_moving=cand.n_moving > 0,
         )  # fmt: skip

@@ -249,6 +249,50 @@ def near_obstacles(preview: np.ndarray, centres: np.ndarray, radii: np.ndarray,
 
 
 @numba.njit(cache=True)
+def gather_candidates(preview: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                      poly_vertices: np.ndarray, poly_start: np.ndarray,
+                      moving_centres: np.ndarray, moving_radii: np.ndarray,
+                      moving_reach: np.ndarray, moving_velocities: np.ndarray,
+                      distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                np.ndarray, int]:  # fmt: skip
+    """The obstacles of one QP step, packed for :func:`clearance_rows`: the static
+    circles ``(M, 2)``, ``(M,)`` and polygons within ``distance`` (m) of a preview
+    point ``(H, 2)`` (:func:`near_obstacles`), then the moving circles (centres
+    ``(M_mov, 2)`` at step 0's time, row radii ``(M_mov,)``, velocities) whose disc of
+    radius ``moving_reach`` comes within ``distance`` of one.
+
+    Returns
+    -------
+    centres, radii, velocities, poly_ids, n_moving
+        The candidate circles (static first, velocities zero for them), the candidate
+        polygons' indices and how many of the circles move (the last ones).
+    """
+    cand = near_obstacles(preview, centres, radii, poly_vertices, poly_start, distance)
+    ms = radii.shape[0]
+    mov = near_obstacles(preview, moving_centres, moving_reach, poly_vertices[:0],
+                         poly_start[:1], distance)  # fmt: skip
+    nc = 0
+    while nc < cand.shape[0] and cand[nc] < ms:
+        nc += 1
+    nm = mov.shape[0]
+    out_c = np.zeros((nc + nm, 2))
+    out_r = np.empty(nc + nm)
+    out_v = np.zeros((nc + nm, 2))
+    for a in range(nc):
+        out_c[a, 0] = centres[cand[a], 0]
+        out_c[a, 1] = centres[cand[a], 1]
+        out_r[a] = radii[cand[a]]
+    for b in range(nm):
+        o = mov[b]
+        out_c[nc + b, 0] = moving_centres[o, 0]
+        out_c[nc + b, 1] = moving_centres[o, 1]
+        out_r[nc + b] = moving_radii[o]
+        out_v[nc + b, 0] = moving_velocities[o, 0]
+        out_v[nc + b, 1] = moving_velocities[o, 1]
+    return out_c, out_r, out_v, cand[nc:] - ms, nm
+
+
+@numba.njit(cache=True)
 def shifted_plan(prev: np.ndarray, applied: np.ndarray, f: float, s_min: float,
                  s_max: float, tube: float) -> np.ndarray:  # fmt: skip
     """Linearisation point ``(H, nvk)``: row 0 the applied command ``(nvk,)``, rows

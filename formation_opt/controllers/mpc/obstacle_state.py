@@ -32,11 +32,12 @@ the circle during ``[T − hold, T + hold]``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from formation_opt.controllers.mpc.model import near_obstacles
+from formation_opt.controllers.mpc.model import gather_candidates
 from formation_opt.obstacles import Obstacles, clearance_kernel, swept_clearance_kernel
 
 #: Two observation times closer than this are the same instant (s).
@@ -44,7 +45,7 @@ TIME_EPS = 1e-9
 
 _NO_VERTICES = np.zeros((0, 2))
 _NO_START = np.zeros(1, dtype=np.int64)
-_NO_IDS = np.zeros(0, dtype=np.int64)
+_NO_RADII = np.zeros(0)
 
 
 @dataclass(frozen=True)
@@ -54,9 +55,9 @@ class Candidates:
     Attributes
     ----------
     centres, radii, velocities
-        Circles: ``(M, 2)`` centres at :attr:`ObstacleState.time` (m), ``(M,)`` radii
-        (m; moving ones inflated by |v| · hold) and ``(M, 2)`` velocities (m/s); the
-        static circles first, then the moving ones.
+        Circles: ``(M, 2)`` centres at the time of the step's first horizon step (m),
+        ``(M,)`` radii (m; moving ones inflated by |v| · hold) and ``(M, 2)`` velocities
+        (m/s); the static circles first, then the moving ones.
     poly_ids
         ``(Q,)`` int64 indices of the candidate polygons in the pack.
     n_moving
@@ -113,6 +114,8 @@ class ObstacleState:
         self._moving_velocities = self.velocities
         self._moving_speeds = self.radii
         self._observed = False
+        self._centres_at: tuple[float, np.ndarray] = (math.nan, self.centres)
+        self._radii_for: tuple[float, np.ndarray] = (math.nan, self.radii)
 
     # -- observations -------------------------------------------------------------------
     def observe(self, obstacles: Obstacles) -> bool:
@@ -137,6 +140,8 @@ class ObstacleState:
         self.velocities = np.ascontiguousarray(velocities, dtype=float)
         self.poly_vertices = np.ascontiguousarray(obstacles.poly_vertices, dtype=float)
         self.poly_start = np.ascontiguousarray(obstacles.poly_start, dtype=np.int64)
+        self._centres_at = (math.nan, self.centres)
+        self._radii_for = (math.nan, self.radii)
         moving = np.any(self.velocities != 0.0, axis=1)
         self.has_moving = bool(moving.any())
         if self.has_moving:
@@ -180,6 +185,17 @@ class ObstacleState:
         """``(M_mov, 2)`` velocities of the moving circles (m/s)."""
         return self._moving_velocities
 
+    def _moving_at(self, t: float, hold: float) -> tuple[np.ndarray, np.ndarray]:
+        """Centres at ``t`` and radii inflated by ``|v| · hold`` of the moving circles
+        (both kept for the next call with the same ``t`` or ``hold``)."""
+        if self._centres_at[0] != t:
+            self._centres_at = (t, self.moving_centres(t))
+        if hold == 0.0:
+            return self._centres_at[1], self._moving_radii
+        if self._radii_for[0] != hold:
+            self._radii_for = (hold, self._moving_radii + self._moving_speeds * hold)
+        return self._centres_at[1], self._radii_for[1]
+
     # -- exact clearance ---------------------------------------------------------------
     def static_clearance(self, points: np.ndarray) -> np.ndarray:
         """``(P,)`` signed distance (m) of every point ``(P, 2)`` to the nearest static
@@ -193,10 +209,8 @@ class ObstacleState:
         """``(P,)`` signed distance (m) of every point ``(P, 2)`` to the nearest moving
         circle at time ``t`` (s), inflated by ``|v| · hold`` (hold in s); inf without
         one."""
-        return clearance_kernel(
-            points, self.moving_centres(t), self._moving_radii + self._moving_speeds * hold,
-            _NO_VERTICES, _NO_START, 0.0,
-        )  # fmt: skip
+        centres, radii = self._moving_at(t, hold)
+        return clearance_kernel(points, centres, radii, _NO_VERTICES, _NO_START, 0.0)
 
     def clearance(self, points: np.ndarray, t: float, hold: float) -> np.ndarray:
         """``(P,)`` signed distance (m) to the nearest obstacle edge of any kind, the
@@ -214,21 +228,15 @@ class ObstacleState:
         one."""
         if not self.has_moving:
             return np.full(len(points), np.inf)
-        return swept_clearance_kernel(
-            points, self.moving_centres(t), self._moving_radii + self._moving_speeds * hold,
-            self._moving_velocities, duration,
-        )  # fmt: skip
+        centres, radii = self._moving_at(t, hold)
+        return swept_clearance_kernel(points, centres, radii, self._moving_velocities, duration)
 
-    def moving_near(self, point: np.ndarray, distance: float, t0: float, t1: float) -> bool:
-        """Whether a moving circle comes within ``distance`` (m) of ``point (2,)`` at a
-        time in ``[t0, t1]`` (s) (tested on its disc at t0 grown by |v| (t1 − t0))."""
+    def moving_near(self, point: np.ndarray, distance: float, t: float, duration: float) -> bool:
+        """Whether a moving circle comes within ``distance`` (m) of ``point (2,)``
+        during ``[t, t + duration]`` (s)."""
         if not self.has_moving:
             return False
-        grown = self._moving_radii + self._moving_speeds * (t1 - t0)
-        d = clearance_kernel(
-            point[None], self.moving_centres(t0), grown, _NO_VERTICES, _NO_START, 0.0
-        )
-        return bool(d[0] <= distance)
+        return bool(self.swept_clearance(point[None], t, duration, 0.0)[0] <= distance)
 
     # -- the obstacles of one QP step ----------------------------------------------------
     def candidates(
@@ -243,29 +251,18 @@ class ObstacleState:
         """The obstacles whose edge comes within ``distance`` (m) of a preview point
         ``(H, 2)`` while the horizon runs from ``t0`` to ``t1`` (s): static ones by
         their true distance, moving ones by their disc at t0 grown by
-        ``|v| (t1 − t0 + hold)``; ``with_moving = False`` leaves the moving ones out."""
-        cand = near_obstacles(
-            preview, self.static_centres, self.static_radii, self.poly_vertices,
-            self.poly_start, distance,
-        )  # fmt: skip
-        ms = len(self.static_radii)
-        cut = int(np.searchsorted(cand, ms))
-        ci, pi = cand[:cut], cand[cut:] - ms
-        centres = np.ascontiguousarray(self.static_centres[ci])
-        radii = np.ascontiguousarray(self.static_radii[ci])
-        if not (with_moving and self.has_moving):
-            return Candidates(centres, radii, np.zeros((len(ci), 2)), pi, 0)
-        speeds = self._moving_speeds
-        grown = self._moving_radii + speeds * (t1 - t0 + hold)
-        mi = near_obstacles(
-            preview, self.moving_centres(t0), grown, _NO_VERTICES, _NO_START, distance
-        )
-        if len(mi) == 0:
-            return Candidates(centres, radii, np.zeros((len(ci), 2)), pi, 0)
+        ``|v| (t1 − t0 + hold)`` (:func:`~.model.gather_candidates`); the moving
+        circles' centres are those at t0 and their radii inflated by ``|v| · hold``.
+        ``with_moving = False`` leaves the moving ones out."""
+        if with_moving and self.has_moving:
+            centres, radii = self._moving_at(t0, hold)
+            reach = radii + self._moving_speeds * (t1 - t0)
+            velocities = self._moving_velocities
+        else:
+            centres, radii, reach, velocities = _NO_VERTICES, _NO_RADII, _NO_RADII, _NO_VERTICES
         return Candidates(
-            np.concatenate([centres, self._moving_centres[mi]]),
-            np.concatenate([radii, self._moving_radii[mi] + speeds[mi] * hold]),
-            np.concatenate([np.zeros((len(ci), 2)), self._moving_velocities[mi]]),
-            pi,
-            len(mi),
-        )
+            *gather_candidates(
+                preview, self.static_centres, self.static_radii, self.poly_vertices,
+                self.poly_start, centres, radii, reach, velocities, distance,
+            )
+        )  # fmt: skip
