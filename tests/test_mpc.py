@@ -17,7 +17,10 @@ from hypothesis import strategies as st
 from formation_opt.affine import affine_image
 from formation_opt.build import formation_of, make_controller
 from formation_opt.controllers.mpc.backends import DaqpBackend, OsqpBackend
-from formation_opt.controllers.mpc.casadi_model import casadi_row_function
+from formation_opt.controllers.mpc.casadi_model import (
+    casadi_halfplane_row_function,
+    casadi_row_function,
+)
 from formation_opt.controllers.mpc.model import clearance_rows
 from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import load_scenario, scenario_from_dict
@@ -41,9 +44,12 @@ def _controller(sc):
 
 
 def test_casadi_model_matches_kernel():
-    """The loop's compiled rows equal CasADi's automatic derivatives."""
+    """The loop's compiled rows equal CasADi's automatic derivatives: a static and a
+    moving circle (at its position at each step's time) and a convex polygon (the
+    separating half-plane at the nearest point of the numpy reference)."""
     rng = np.random.default_rng(0)
-    f = casadi_row_function()
+    circle_row = casadi_row_function()
+    plane_row = casadi_halfplane_row_function()
     lin = rng.normal(size=(3, 5))
     lin[:, 1:3] = rng.uniform(0.6, 1.0, (3, 2))
     pv = rng.normal(size=(3, 2)) * 5
@@ -52,14 +58,35 @@ def test_casadi_model_matches_kernel():
     off = rng.normal(size=(4, 2)) * 5
     cen = rng.normal(size=(1, 2)) * 20
     rad = np.array([2.0])
-    grad, slack, _, _ = clearance_rows(lin, pv, tg, off, cen, rad, np.zeros((1, 2)),
-                                       np.zeros(3), *NO_POLYGONS, 1)  # fmt: skip
+    ahead = np.array([0.0, 0.5, 1.0])
+    for vel in (np.zeros((1, 2)), np.array([[1.5, -0.7]])):
+        grad, slack, _, moving = clearance_rows(lin, pv, tg, off, cen, rad, vel, ahead,
+                                                *NO_POLYGONS, 1)  # fmt: skip
+        assert moving.all() == bool(vel.any())
+        for k in range(3):
+            for i in range(4):
+                geo = np.r_[pv[k], tg[k], off[i], cen[0] + vel[0] * ahead[k], rad]
+                g, s = circle_row(lin[k], geo)
+                np.testing.assert_allclose(np.asarray(g).ravel(), grad[k, i, 0], atol=1e-9)
+                assert abs(float(s) - slack[k, i, 0]) < 1e-9
+    poly = Obstacles(
+        polygons=[rng.normal(size=(3, 2)) * 4 + [4.0, 1.0], [[-30, -30], [-20, -30], [-20, -20]]]
+    )
+    grad, slack, valid, _ = clearance_rows(
+        lin, pv, tg, off, np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), ahead,
+        poly.poly_vertices, poly.poly_start, np.array([0, 1]), 2,
+    )  # fmt: skip
+    assert valid.all()
     for k in range(3):
         for i in range(4):
-            geo = np.r_[pv[k], tg[k], off[i], cen[0], rad]
-            g, s = f(lin[k], geo)
+            x = affine_image(pv[k] + lin[k, 3] * tg[k] + lin[k, 4] * np.array([-tg[k, 1], tg[k, 0]]),
+                             off[i : i + 1], lin[k, 0], lin[k, 1], lin[k, 2])  # fmt: skip
+            q, nu, d = poly.nearest_points(x)
+            j = int(np.argmin(d[0]))  # slot 0: the nearer polygon
+            g, s = plane_row(lin[k], np.r_[pv[k], tg[k], off[i], q[0, j], nu[0, j]])
             np.testing.assert_allclose(np.asarray(g).ravel(), grad[k, i, 0], atol=1e-9)
             assert abs(float(s) - slack[k, i, 0]) < 1e-9
+            assert abs(float(s) - d[0, j]) < 1e-9  # the value is the signed distance
 
 
 layouts = st.lists(
