@@ -2,13 +2,26 @@
 qpsolvers' per-call OSQP on the same closed-loop scenarios, and the nonlinear problem
 through CasADi ``nlpsol`` with IPOPT.
 
-Run: ``python benchmarks/bench_mpc.py [--quick]`` (prints two tables).
+Run: ``python benchmarks/bench_mpc.py [--quick] [--obstacles]`` (prints three tables;
+``--obstacles`` only table 3).
 
 Table 1 replays a closed-loop mpc run per backend (``osqp+daqp`` is the default: OSQP
 with the DAQP rescue; ``rescue`` counts the steps DAQP re-solved) (paper scenario at N = 7; a random
 field with ``grid_formation(n)`` at N = 20, 50) and times the controller steps that solve
 the QP (data build + solve + checks; with the default ``affine.control_period`` = 0.1 s
 that is every 5th simulator step).
+
+Table 3 (printed first): the paper scenario (8 static circles) and a
+scene with 5 circles crossing the path at 0.5–1 m/s and 5 convex polygons (a doorway
+wall, two shelves, a triangle), both N = 7, in the same run, through the array API from
+the same plant loop of our own (leaders behind a velocity lag, followers on the
+distributed law, the controller called every 0.02 s like the simulator; the moving scene
+gets ``update_obstacles(obs.at(t))`` before every call, timed separately). Each case runs
+``--repeat`` times (default 3), alternating; it reports the medians over the runs of
+the median and p99 of the solving steps (``solve_time_ms``) and of the median of all
+calls, the ratio of the solve medians to the static case (and per run), and that every
+run reached the goal, with the smallest target clearance beyond what is required and
+the smallest robot clearance (edge to edge).
 
 Table 2 ("IPOPT"): during the OSQP run, every 10th step's QP is captured (up to 150);
 the same problem — same variables, cost, bounds and rate rows — is solved by IPOPT with
@@ -28,7 +41,8 @@ import time
 import casadi as ca
 import numpy as np
 
-from formation_opt.build import make_controller
+import formation_opt as fo
+from formation_opt.build import make_controller, obstacles_of
 from formation_opt.controllers.mpc import MpcController
 from formation_opt.controllers.mpc.casadi_model import casadi_target
 from formation_opt.formations import grid_formation
@@ -166,11 +180,111 @@ def lay_matrix_rows(lay, r0: int, r1: int) -> np.ndarray:
     return a[r0:r1]
 
 
+def obstacle_scene() -> tuple:
+    """The paper formation among 5 moving circles and 5 convex polygons: ``(formation,
+    obstacles, start, goal)``."""
+    polygons = [
+        [(30, 4.6), (32, 4.6), (32, 25), (30, 25)],  # a wall with a 9.2 m door
+        [(30, -25), (32, -25), (32, -4.6), (30, -4.6)],
+        [(50, 9), (65, 9), (65, 12), (50, 12)],  # shelves
+        [(56, -12), (70, -12), (70, -8.5), (56, -8.5)],
+        [(84, 7), (94, 7), (89, 13)],
+    ]
+    # (x where it crosses the path, time it is there (s), speed (m/s), up/down, radius)
+    crossings = [(14, 16, 0.8, 1, 1.5), (42, 48, 0.6, -1, 2.0), (60, 62, 1.0, 1, 1.5),
+                 (78, 80, 0.5, -1, 1.2), (98, 105, 0.9, 1, 2.0)]  # fmt: skip
+    circles, velocities = [], []
+    for x, t_cross, speed, sign, r in crossings:
+        v = np.array([0.25 * speed, sign * speed])
+        circles.append((tuple(np.array([x, 0.0]) - v * t_cross), r))
+        velocities.append(v)
+    obs = fo.Obstacles(circles=circles, polygons=polygons, circle_velocities=velocities)
+    return fo.Formation.paper(), obs, (0.0, 0.0), (110.0, 0.0)
+
+
+def own_loop(ctl, obs, moving: bool, t_max: float = 250.0, call_dt: float = 0.02) -> dict:
+    """Drive ``ctl`` from a plant loop of our own at 100 Hz, calling it every
+    ``call_dt`` s (``update_obstacles(obs.at(t))`` first when ``moving``); returns the
+    controller's stats with the outcome, the smallest clearances and the median
+    ``update_obstacles`` time."""
+    f = ctl.formation
+    nl, n = f.n_leaders, f.n_robots
+    law = fo.FollowerLaw(f, kp=0.5, kv=3.0, kind="delayed")
+    p = np.asarray(ctl.start) + f.nominal - f.nominal[:nl].mean(axis=0)
+    v, a = np.zeros((n, 2)), np.zeros((n, 2))
+    need = f.robot_radius + ctl.settings.margin + ctl.settings.lag_allowance
+    dt, t, t_next = 0.01, 0.0, 0.0
+    target_gap, robot_gap, update_s, done = math.inf, math.inf, [], False
+    while t < t_max and not done:
+        if t >= t_next - 1e-9:
+            if moving:
+                t0 = time.perf_counter()
+                ctl.update_obstacles(obs.at(t))
+                update_s.append(time.perf_counter() - t0)
+            cmd = ctl.step(t, p, v)
+            target_gap = min(target_gap, obs.at(t).min_clearance(ctl.targets_all) - need)
+            done = cmd.done or cmd.blocked
+            t_next += call_dt
+        acc = np.empty((n, 2))
+        acc[:nl] = (5.0 * (cmd.targets - p[:nl]) - v[:nl]) / 0.1
+        acc[nl:] = law.accelerations(p, v, a)
+        v = v + dt * acc
+        p = p + dt * v
+        a, t = acc, t + dt
+        robot_gap = min(robot_gap, obs.at(t).min_clearance(p, f.robot_radius))
+    st = ctl.stats()
+    st.update(reached=bool(cmd.done), t_end=t, target_gap=target_gap, robot_gap=robot_gap,
+              update_ms=1e3 * float(np.median(update_s)) if update_s else 0.0)  # fmt: skip
+    return st
+
+
+def obstacle_table(repeat: int = 3) -> None:
+    """Print table 3 (see module docstring): each case run ``repeat`` times, in
+    alternation; the medians are those of the per-run medians."""
+    sc = load_scenario("paper")
+    f, obs, start, goal = obstacle_scene()
+    runs: dict[str, list[dict]] = {"static": [], "mixed": []}
+    for _ in range(repeat):
+        runs["static"].append(own_loop(make_controller(sc, "mpc"), obstacles_of(sc), False))
+        runs["mixed"].append(own_loop(fo.MpcController(f, obs, start, goal), obs, True))
+
+    def med(rs, *keys):
+        vals = []
+        for r in rs:
+            v = r
+            for k in keys:
+                v = v[k]
+            vals.append(v)
+        return float(np.median(vals))
+
+    print(f"{'case (N = 7), ' + str(repeat) + ' runs':34} {'solve med ms':>12} {'p99 ms':>8} "
+          f"{'step med ms':>11} {'ratio':>6} {'update ms':>9} {'goal':>5} {'t s':>6} "
+          f"{'target gap':>10} {'robot gap':>9}")  # fmt: skip
+    base = med(runs["static"], "solve_time_ms", "median")
+    for label, rs in (("paper: 8 static circles", runs["static"]),
+                      ("5 moving circles + 5 polygons", runs["mixed"])):  # fmt: skip
+        solve = med(rs, "solve_time_ms", "median")
+        print(f"{label:34} {solve:12.3f} {med(rs, 'solve_time_ms', 'p99'):8.3f} "
+              f"{med(rs, 'step_time_ms', 'median'):11.3f} {solve / base:6.2f} "
+              f"{med(rs, 'update_ms'):9.3f} {all(r['reached'] for r in rs)!s:>5} "
+              f"{rs[0]['t_end']:6.1f} {min(r['target_gap'] for r in rs):10.3f} "
+              f"{min(r['robot_gap'] for r in rs):9.3f}")  # fmt: skip
+    ratios = [m["solve_time_ms"]["median"] / s_["solve_time_ms"]["median"]
+              for m, s_ in zip(runs["mixed"], runs["static"], strict=True)]  # fmt: skip
+    print(f"per-run ratios of the solve medians: {', '.join(f'{r:.2f}' for r in ratios)}")
+    print()
+
+
 def main() -> None:
     """Print the tables."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="N = 7 only")
+    ap.add_argument("--obstacles", action="store_true", help="table 3 only")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per case of table 3")
     args = ap.parse_args()
+    obstacle_table(args.repeat)
+    if args.obstacles:
+        return
     cases = [("paper N=7", load_scenario("paper"))]
     if not args.quick:
         for n in (20, 50):

@@ -27,6 +27,8 @@ from formation_opt.obstacles import (
     point_polygon_signed_distance,
     polygon_nearest,
     polygon_signed_distance,
+    swept_circle_signed_distance,
+    swept_clearance_kernel,
 )
 
 SQUARE = [(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0)]
@@ -171,6 +173,34 @@ def test_compiled_kernels_match_the_numpy_references():
         np.testing.assert_allclose(
             [qx, qy, nx, ny, sd], [*rq[0, 0], *rn[0, 0], rd[0, 0]], atol=1e-9
         )
+
+
+def test_swept_circle_distance_matches_dense_sampling():
+    """The distance to a circle moving over an interval (its capsule) equals the
+    smallest distance over finely sampled times; the compiled twin takes the minimum
+    over circles; a static circle gives its plain distance."""
+    rng = np.random.default_rng(11)
+    pts = rng.uniform(-12, 12, (80, 2))
+    centres = rng.uniform(-8, 8, (5, 2))
+    radii = rng.uniform(0.5, 2.0, 5)
+    vel = rng.normal(size=(5, 2))
+    vel[0] = 0.0
+    duration = 3.0
+    ref = swept_circle_signed_distance(pts, centres, radii, vel, duration)
+    taus = np.linspace(0.0, duration, 6001)
+    sampled = np.full(ref.shape, np.inf)
+    for tau in taus:
+        d = circle_signed_distance(pts[:, None], (centres + vel * tau)[None], radii[None])
+        np.minimum(sampled, d, out=sampled)
+    step = np.linalg.norm(vel, axis=1).max() * duration / (len(taus) - 1)
+    assert (ref <= sampled + 1e-12).all() and (sampled - ref).max() <= step
+    np.testing.assert_allclose(
+        ref[:, 0], circle_signed_distance(pts, centres[:1], radii[:1]), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        swept_clearance_kernel(pts, centres, radii, vel, duration), ref.min(axis=1), atol=1e-12
+    )
+    assert swept_clearance_kernel(pts, centres[:0], radii[:0], vel[:0], 1.0)[0] == np.inf
 
 
 def test_min_robot_gap_kernel_matches_brute_force():

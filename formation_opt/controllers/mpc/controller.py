@@ -66,11 +66,12 @@ Moving circles (while one can come within reach during the horizon):
   holds the targets without a solve (they must be free to give way); its φ uses the
   clearance to the static obstacles;
 - an interpolated command that fails its check is replaced by a solve at once;
-- **blocked only for a static blockage**: a solve that wanted to advance and could not
-  while a moving circle was among its obstacles is probed once more without the moving
-  circles (same QP, exact check against the static obstacles only); if that would have
-  advanced, the formation is waiting for a moving circle and the time does not count
-  towards ``affine.block_time`` (``moving_wait_steps`` in ``stats()``).
+- **blocked only for a static blockage**: when ``affine.block_time`` runs out and the
+  last solve wanted to advance and could not while a moving circle was about, that
+  step is solved once more without the moving circles (exact check against the static
+  obstacles only); if it would have advanced, the formation is waiting for a moving
+  circle: the timer starts again instead of blocking (``moving_wait_steps`` in
+  ``stats()`` counts the stalled solves).
 
 The run ends blocked when the centre has not advanced for ``affine.block_time`` (time
 spent waiting for a moving circle excepted, as above), or at once when no path exists
@@ -159,8 +160,7 @@ class MpcCounters:
     fallback_steps: int = 0
     """Accepted solves that needed the step-0-only fallback."""
     moving_waits: int = 0
-    """Solves that did not advance because of a moving circle (the same step without
-    the moving circles would have advanced)."""
+    """Solves that wanted to advance and did not, with a moving circle about."""
     interp_holds: int = 0
     """Interpolated commands that failed their exact check (held instead)."""
     throttled_steps: int = 0
@@ -288,6 +288,7 @@ class MpcController(Controller):
         self.counters = MpcCounters()
         self._no_plan = np.zeros((0, self.layout.nvk))
         self.t_progress = 0.0
+        self._stall: tuple | None = None  # the last solve's state if it stalled (moving)
         worst = int(np.argmin(self.target_clear)) if len(self.target_clear) else -1
         if worst >= 0 and self.target_clear[worst] - self.radius < a.margin:
             # the start command would be "the last safe targets" held on a failure: it
@@ -404,15 +405,13 @@ class MpcController(Controller):
             self.counters.throttled_steps += 1
         return phi
 
-    def _progress(self, t: float, advanced: bool, waiting: bool, moving_wait: bool = False) -> None:
+    def _progress(self, t: float, advanced: bool, waiting: bool) -> None:
         """Book-keeping of ``affine.block_time``: progress is the centre advancing along
-        the path; waiting for a moving circle (``moving_wait``) counts too; waiting for
-        lagging robots (the governor throttling) also counts, but only for up to
-        ``WAIT_BLOCK_FACTOR × block_time`` in a row."""
+        the path; waiting for lagging robots (the governor throttling) also counts, but
+        only for up to ``WAIT_BLOCK_FACTOR × block_time`` in a row (waiting for a moving
+        circle: see :meth:`_step`)."""
         if advanced:
             self.t_progress, self.t_wait = t, None
-        elif moving_wait:
-            self.t_progress = t
         elif waiting:
             if self.t_wait is None:
                 self.t_wait = t
@@ -447,6 +446,12 @@ class MpcController(Controller):
         else:
             self._solve_step(t, elapsed, positions, phi, first, moving_near)
         block_time = self.settings.block_time
+        if not self.path_done and t - self.t_progress > block_time and self._stall is not None:
+            # the last solve stalled with a moving circle about: blocked only if the same
+            # step without the moving circles could not go on either
+            if self._static_would_advance(*self._stall):
+                self.t_progress = t
+            self._stall = None
         if not self.path_done and t - self.t_progress > block_time:
             self._block(
                 f"no progress for {block_time:g} s at arc length "
@@ -503,15 +508,13 @@ class MpcController(Controller):
             if sigma > self.sigma:
                 self.counters.advance_refused += 1
         advanced = accepted is not None and sigma > self.sigma
-        moving_wait = False
+        self._stall = None
         if watch and not advanced and new > self.sigma:
-            moving_wait = self._static_would_advance(new, p_cm, windows, span, t_cmd)
-            self.counters.moving_waits += moving_wait
+            self.counters.moving_waits += 1
+            self._stall = (new, p_cm, windows, span, t_cmd)
         if accepted is None:
             self.counters.held_steps += 1
             self.prev = None
-            if moving_wait:
-                self._progress(t, advanced=False, waiting=False, moving_wait=True)
         else:
             self._t_goal = t_cmd
             self._advance(_fraction(elapsed, span), t)
@@ -520,7 +523,7 @@ class MpcController(Controller):
                 self.prev = None
             else:
                 self.prev = accepted
-            self._progress(t, advanced=advanced, waiting=phi < 1.0, moving_wait=moving_wait)
+            self._progress(t, advanced=advanced, waiting=phi < 1.0)
             self.sigma = sigma
             self.index = int(np.searchsorted(self.arc, sigma + 1e-9, side="right") - 1)
             if sigma >= self.length:
@@ -766,7 +769,8 @@ class MpcController(Controller):
         build, solve and checks), ``step_time_ms`` (the same over every controller step,
         including the cheap steps between solves when ``affine.control_period`` is longer
         than ``control.dt``), ``qp_failures`` and diagnostics (with moving circles also
-        ``moving_wait_steps``: solves that waited for one)."""
+        ``moving_wait_steps``: solves that wanted to advance and did not, with a moving
+        circle about)."""
         ms = np.asarray(self.counters.step_ms) if self.counters.step_ms else np.zeros(1)
         qs = np.asarray(self.counters.solve_ms) if self.counters.solve_ms else np.zeros(1)
         it = np.asarray(self.counters.iters) if self.counters.iters else np.zeros(1)
