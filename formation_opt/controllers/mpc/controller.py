@@ -54,14 +54,23 @@ the true distance to every obstacle, the moving circles where they are at the ti
 command applies, inflated by ``|v| · max(control_period, call interval)`` for the time
 it stays applied.
 
-Moving circles (while one can come within reach during the horizon):
+Moving circles (while one can come within reach of the formation, ``reach`` plus the
+horizon's length of path, during ``stop_time`` = 2 · reach / speed):
 
-- **wait or give way**: the first two attempts advance along the path only if no
-  moving circle is predicted to come too near over the whole horizon (its rows stay
-  hard while the static obstacles' rows may go soft); next the formation *waits*: the
-  horizon is previewed standing at the current path point, the moving circles' rows
-  hard, so the shape, rotation and shift make room if the circle comes at it (within
-  the rate limits); then the same with soft predictions, then step 0 alone;
+- **safe stops**: a command is a safe stop when its targets keep ``need`` from every
+  moving circle's swept disc over ``[T, T + stop_time]`` (T the command's time;
+  :func:`~formation_opt.obstacles.swept_circle_signed_distance`): the formation could
+  wait there. From a safe stop the formation only goes on to safe stops (first tested
+  with the current shape moved along the path, with no QP if that fails), so it stops
+  *before* the band a crossing circle will sweep rather than in it; from a command that
+  is not one (a circle heading for it) it goes on only along a horizon whose moving
+  rows (hard, the static ones soft) say it stays clear;
+- **wait, give way, back off**: then the formation waits (the horizon previewed
+  standing at the current path point, the moving circles' rows hard: shape, rotation
+  and shift make room within the rate limits), then backs off (the centre going back
+  along the path at ``speed``, moving rows hard), then waits with soft predictions,
+  then with step 0's rows only; it goes on once the circle has passed (the band is no
+  longer in its future sweep);
 - the lag governor throttles the progress only, not step 0's rate windows, and never
   holds the targets without a solve (they must be free to give way); its φ uses the
   clearance to the static obstacles;
@@ -481,7 +490,7 @@ class MpcController(Controller):
         new = self.sigma if first else min(self.sigma + phi * self.speed * span, self.length)
         # with a moving circle near, φ throttles the progress only (module docstring)
         windows = (1.0 if moving_near else phi) * span / self.cfg.period
-        st = self._state(new, p_cm, windows, span, t_cmd)
+        st = None if moving_near else self._state(new, p_cm, windows, span, t_cmd)
         # (centre at, preview pace, only step 0's rows, soft predictions, moving hard)
         watch = moving_near or st.hard_moving
         gate = False
@@ -494,7 +503,7 @@ class MpcController(Controller):
             attempts.append((self.sigma, 1, True, True, False))
         accepted = None
         for j, (sigma, pace, short, soft, hard_moving) in enumerate(attempts):
-            if j > 0 or pace != 1 or sigma != new:
+            if st is None or j > 0 or pace != 1 or sigma != new:
                 st = self._state(sigma, p_cm, windows, span, t_cmd, pace=pace)
             st.short, st.soft, st.hard_moving = short, soft, hard_moving
             data = self.layout.build(st)
