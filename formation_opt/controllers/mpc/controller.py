@@ -297,6 +297,7 @@ class MpcController(Controller):
         self.counters = MpcCounters()
         self._no_plan = np.zeros((0, self.layout.nvk))
         self.t_progress = 0.0
+        self._near: bool | None = None  # _moving_near of this call, once computed
         self._stall: tuple | None = None  # the last solve's state if it stalled (moving)
         worst = int(np.argmin(self.target_clear)) if len(self.target_clear) else -1
         if worst >= 0 and self.target_clear[worst] - self.radius < a.margin:
@@ -371,15 +372,12 @@ class MpcController(Controller):
             elapsed = t - self._t_last
         dev = np.linalg.norm(positions - self.targets_all, axis=1)
         clear = self.target_clear
-        moving_near = False
+        self._near = None
         if self.scene.has_moving:
             self.hold = max(self.cfg.period, elapsed)
             # the targets' clearance with the moving circles where they are now
             clear = np.minimum(self.target_static, self.scene.moving_clearance(
                 self.targets_all, t, 0.0))  # fmt: skip
-            moving_near = self.scene.moving_near(
-                self.centre, self.reach + self._preview_length, t, self.stop_time
-            )
         bound = clear - dev - self.radius  # lower bound of the robots' clearance
         self.counters.min_lag_bound = min(
             self.counters.min_lag_bound, float(bound.min(initial=math.inf))
@@ -395,7 +393,7 @@ class MpcController(Controller):
             if not self.path.reached:
                 self._block(f"no passage for the formation at s_min: {self.path.reason}")
             elif elapsed > TIME_EPS or self._t_last is None:
-                self._step(t, elapsed, positions, self._throttle(dev), moving_near)
+                self._step(t, elapsed, positions, self._throttle(dev))
         ms = (time.perf_counter() - t0) * 1e3
         self.counters.step_ms.append(ms)
         if self._solving:
@@ -429,12 +427,20 @@ class MpcController(Controller):
         else:
             self.t_wait = None
 
-    def _step(
-        self, t: float, elapsed: float, positions: np.ndarray, phi: float, moving_near: bool
-    ) -> None:
+    def _moving_near(self, t: float) -> bool:
+        """Whether a moving circle can come within reach of the formation (``reach``
+        plus the horizon's length of path from the centre) during ``stop_time`` from
+        ``t`` (computed once per call)."""
+        if self._near is None:
+            self._near = self.scene.has_moving and self.scene.moving_near(
+                self.centre, self.reach + self._preview_length, t, self.stop_time
+            )
+        return self._near
+
+    def _step(self, t: float, elapsed: float, positions: np.ndarray, phi: float) -> None:
         first = self._t_last is None
         t_prev = t - elapsed
-        if phi <= 0.0 and not first and not moving_near:
+        if phi <= 0.0 and not first and not self._moving_near(t):
             # the governor stops the targets: hold them (no QP; the plan stays valid,
             # and the interpolation towards it pauses)
             self._t_goal += elapsed
@@ -443,17 +449,18 @@ class MpcController(Controller):
             # between two solves: one verified step towards the accepted solution; the
             # progress it makes was booked when the solution was accepted
             if t < self._t_goal - TIME_EPS:
-                if not self._advance(_fraction(elapsed, self._t_goal - t_prev), t) and moving_near:
-                    self._solve_step(t, elapsed, positions, phi, False, moving_near)
+                fraction = _fraction(elapsed, self._t_goal - t_prev)
+                if not self._advance(fraction, t) and self._moving_near(t):
+                    self._solve_step(t, elapsed, positions, phi, False)
             elif self._advance(1.0, t):
                 if t - self._t_goal > TIME_EPS:
                     # the call came after the solution's time: solve on from that time,
                     # so no elapsed time is lost between solves
-                    self._solve_step(t, t - self._t_goal, positions, phi, False, moving_near)
-            elif moving_near:
-                self._solve_step(t, elapsed, positions, phi, False, moving_near)
+                    self._solve_step(t, t - self._t_goal, positions, phi, False)
+            elif self._moving_near(t):
+                self._solve_step(t, elapsed, positions, phi, False)
         else:
-            self._solve_step(t, elapsed, positions, phi, first, moving_near)
+            self._solve_step(t, elapsed, positions, phi, first)
         block_time = self.settings.block_time
         if not self.path_done and t - self.t_progress > block_time and self._stall is not None:
             # the last solve stalled with a moving circle about: blocked only if the same
@@ -477,7 +484,6 @@ class MpcController(Controller):
         positions: np.ndarray,
         phi: float,
         first: bool,
-        moving_near: bool = False,
     ) -> None:
         """Solve for the command at the end of the interval that started ``elapsed``
         seconds ago (at the previous call, or when the previous solution was reached)
@@ -487,6 +493,7 @@ class MpcController(Controller):
         span = min(max(self.cfg.period, elapsed), self.cfg.horizon_dt)
         t_cmd = t - elapsed + span  # when the solved command applies
         p_cm = positions[: self.n_leaders].mean(axis=0)
+        moving_near = self._moving_near(t)
         new = self.sigma if first else min(self.sigma + phi * self.speed * span, self.length)
         # with a moving circle near, φ throttles the progress only (module docstring)
         windows = (1.0 if moving_near else phi) * span / self.cfg.period
@@ -562,7 +569,8 @@ class MpcController(Controller):
             return wait, False
         if not self._safe_stop(self.targets_all, t):
             return [(new, 1, False, False, False), (new, 1, False, True, True), *wait], False
-        step = self.point(np.array([new, self.sigma]))
+        step, _, _ = path_preview(self.arc, self.path_points, np.array([new, self.sigma]),
+                                  self.tan_d, self.theta)  # fmt: skip
         if not self._safe_stop(self.targets_all + (step[0] - step[1]), t_cmd):
             self.counters.advance_refused += 1
             return wait, True

@@ -114,7 +114,8 @@ class ObstacleState:
         self._moving_velocities = self.velocities
         self._moving_speeds = self.radii
         self._observed = False
-        self._centres_at: tuple[float, np.ndarray] = (math.nan, self.centres)
+        none = (math.nan, self.centres)
+        self._centres_at: tuple[tuple[float, np.ndarray], ...] = (none, none)
         self._radii_for: tuple[float, np.ndarray] = (math.nan, self.radii)
 
     # -- observations -------------------------------------------------------------------
@@ -140,7 +141,7 @@ class ObstacleState:
         self.velocities = np.ascontiguousarray(velocities, dtype=float)
         self.poly_vertices = np.ascontiguousarray(obstacles.poly_vertices, dtype=float)
         self.poly_start = np.ascontiguousarray(obstacles.poly_start, dtype=np.int64)
-        self._centres_at = (math.nan, self.centres)
+        self._centres_at = ((math.nan, self.centres), (math.nan, self.centres))
         self._radii_for = (math.nan, self.radii)
         moving = np.any(self.velocities != 0.0, axis=1)
         self.has_moving = bool(moving.any())
@@ -187,14 +188,20 @@ class ObstacleState:
 
     def _moving_at(self, t: float, hold: float) -> tuple[np.ndarray, np.ndarray]:
         """Centres at ``t`` and radii inflated by ``|v| · hold`` of the moving circles
-        (both kept for the next call with the same ``t`` or ``hold``)."""
-        if self._centres_at[0] != t:
-            self._centres_at = (t, self.moving_centres(t))
+        (the centres of the last two times and the radii of the last hold are kept)."""
+        a, b = self._centres_at
+        if a[0] == t:
+            centres = a[1]
+        elif b[0] == t:
+            centres = b[1]
+        else:
+            centres = self.moving_centres(t)
+            self._centres_at = ((t, centres), a)
         if hold == 0.0:
-            return self._centres_at[1], self._moving_radii
+            return centres, self._moving_radii
         if self._radii_for[0] != hold:
             self._radii_for = (hold, self._moving_radii + self._moving_speeds * hold)
-        return self._centres_at[1], self._radii_for[1]
+        return centres, self._radii_for[1]
 
     # -- exact clearance ---------------------------------------------------------------
     def static_clearance(self, points: np.ndarray) -> np.ndarray:
