@@ -96,12 +96,15 @@ def row_model_times(repeat: int = 300) -> dict[str, float]:
     offsets = fo.Formation.paper().nominal - fo.Formation.paper().nominal[:3].mean(axis=0)
     centres = rng.normal(size=(4, 2)) * 20
     radii = np.full(4, 2.0)
-    clearance_rows(lin, preview, tang, offsets, centres, radii, slots)  # compile
+    # static circles, no polygons (the rows the CasADi circle model below evaluates)
+    args = (lin, preview, tang, offsets, centres, radii, np.zeros((4, 2)), np.zeros(h),
+            np.zeros((0, 2)), np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64), slots)  # fmt: skip
+    clearance_rows(*args)  # compile
     out = {}
     t = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        clearance_rows(lin, preview, tang, offsets, centres, radii, slots)
+        clearance_rows(*args)
         t.append(time.perf_counter() - t0)
     out["compiled kernel (numba)"] = statistics.median(t) * 1e3
     # the same rows through CasADi: one column of inputs per row

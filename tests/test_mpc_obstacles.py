@@ -206,8 +206,7 @@ def test_crossing_circle_makes_the_formation_wait_then_reach_the_goal():
     assert _longest_stall(history) > 8.0  # it waited, for longer than block_time
     assert ctl.stats()["moving_wait_steps"] > 0
     assert target_margin >= 0.0 and robot_gap >= ctl.settings.margin
-    # while waiting, the front robot stayed out of the band the circle sweeps
-    assert arrival > 70.0 + 8.0
+    assert arrival > 70.0 + 8.0  # 70 m at 1 m/s, plus the wait
 
 
 def test_estimated_velocities_also_pass_the_crossing():
@@ -225,6 +224,10 @@ def test_estimated_velocities_also_pass_the_crossing():
     np.testing.assert_allclose(ctl.scene.velocities, [[0.0, 1.0]], atol=1e-9)
     assert _longest_stall(history) > 8.0
     assert target_margin >= 0.0 and robot_gap > 0.0
+    latest = ctl.obstacles
+    with pytest.raises(ValueError, match="obstacles: time went backwards") as info:
+        ctl.update_obstacles(observe(1.0))  # an observation older than the latest
+    assert "\n" not in str(info.value) and ctl.obstacles is latest
 
 
 def test_circle_coming_at_the_formation_makes_it_back_off():

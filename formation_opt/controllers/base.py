@@ -183,9 +183,13 @@ class Controller(abc.ABC):
 
     def update_obstacles(self, obstacles: Any) -> None:
         """Replace the obstacles the controller avoids from the next :meth:`step` on (the
-        planned path is kept)."""
-        self.obstacles = check_obstacles(obstacles)
-        self._obstacles_changed()
+        planned path is kept); on a ``ValueError`` the previous obstacles stay."""
+        old, self.obstacles = self.obstacles, check_obstacles(obstacles)
+        try:
+            self._obstacles_changed()
+        except ValueError:
+            self.obstacles = old
+            raise
 
     def _obstacles_changed(self) -> None:  # noqa: B027 (an optional hook)
         """Hook: refresh cached obstacle data."""
