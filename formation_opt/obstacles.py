@@ -20,8 +20,8 @@ Each kind has one numpy reference (vectorised over points and obstacles:
 :func:`polygon_nearest`) and numba twins for the hot loops (:func:`min_clearance_kernel`,
 :func:`clearance_kernel`, :func:`point_circle_signed_distance`,
 :func:`point_polygon_signed_distance`, :func:`point_polygon_nearest`,
-:func:`nearest_points_kernel`, :func:`swept_clearance_kernel`,
-:func:`min_robot_gap_kernel`); the test suite checks the twins against the references.
+:func:`nearest_points_kernel`, :func:`timed_clearance_kernel`,
+:func:`swept_clearance_kernel`, :func:`min_robot_gap_kernel`); the test suite checks the twins against the references.
 
 :class:`Obstacles` is the immutable obstacle set the planners, controllers, safety filter
 and metrics share. Its obstacles are indexed ``k = 0 … K−1``: circles first (in the
@@ -454,6 +454,30 @@ def _pair_polygon_distances(
         out[a] = point_polygon_signed_distance(
             points[pi[a], 0], points[pi[a], 1], poly_vertices, poly_start[j], poly_start[j + 1]
         )
+    return out
+
+
+@numba.njit(cache=True)
+def timed_clearance_kernel(
+    points: np.ndarray,
+    times: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    velocities: np.ndarray,
+) -> np.ndarray:
+    """``(P,)`` min over circles moving at constant velocity of the signed distance (m)
+    of point ``i`` ``(P, 2)`` to the circles where they are at ``times[i]`` (s after
+    the time ``centres (M, 2)`` refer to): :func:`circle_signed_distance` at the moved
+    centres ``c + v · times[i]``; inf without circles (compiled twin)."""
+    out = np.full(points.shape[0], np.inf)
+    for i in range(points.shape[0]):
+        for o in range(centres.shape[0]):
+            c = point_circle_signed_distance(
+                points[i, 0], points[i, 1], centres[o, 0] + velocities[o, 0] * times[i],
+                centres[o, 1] + velocities[o, 1] * times[i], radii[o],
+            )  # fmt: skip
+            if c < out[i]:
+                out[i] = c
     return out
 
 

@@ -29,6 +29,7 @@ from formation_opt.obstacles import (
     polygon_signed_distance,
     swept_circle_signed_distance,
     swept_clearance_kernel,
+    timed_clearance_kernel,
 )
 
 SQUARE = [(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0)]
@@ -178,7 +179,8 @@ def test_compiled_kernels_match_the_numpy_references():
 def test_swept_circle_distance_matches_dense_sampling():
     """The distance to a circle moving over an interval (its capsule) equals the
     smallest distance over finely sampled times; the compiled twin takes the minimum
-    over circles; a static circle gives its plain distance."""
+    over circles; a static circle gives its plain distance; the distance at a time of
+    the interval is never below the capsule's."""
     rng = np.random.default_rng(11)
     pts = rng.uniform(-12, 12, (80, 2))
     centres = rng.uniform(-8, 8, (5, 2))
@@ -201,6 +203,16 @@ def test_swept_circle_distance_matches_dense_sampling():
         swept_clearance_kernel(pts, centres, radii, vel, duration), ref.min(axis=1), atol=1e-12
     )
     assert swept_clearance_kernel(pts, centres[:0], radii[:0], vel[:0], 1.0)[0] == np.inf
+    # each point against the circles where they are at its own time
+    times = rng.uniform(0.0, duration, len(pts))
+    moved = centres[None] + vel[None] * times[:, None, None]  # (P, M, 2)
+    expected = circle_signed_distance(pts[:, None], moved, radii[None]).min(axis=1)
+    np.testing.assert_allclose(
+        timed_clearance_kernel(pts, times, centres, radii, vel), expected, atol=1e-12
+    )
+    assert (
+        timed_clearance_kernel(pts, times, centres, radii, vel) >= ref.min(axis=1) - 1e-12
+    ).all()
 
 
 def test_min_robot_gap_kernel_matches_brute_force():

@@ -113,7 +113,11 @@ from formation_opt.controllers.mpc.model import (
 )
 from formation_opt.controllers.mpc.obstacle_state import ObstacleState
 from formation_opt.controllers.mpc.qp import QpConfig, QpData, QpLayout, StepState
-from formation_opt.obstacles import clearance_kernel, swept_clearance_kernel
+from formation_opt.obstacles import (
+    clearance_kernel,
+    swept_clearance_kernel,
+    timed_clearance_kernel,
+)
 from formation_opt.planning import plan_for_formation
 from formation_opt.settings import MpcSettings
 
@@ -125,6 +129,8 @@ ROW_TOLERANCE = 1e-5
 WAIT_BLOCK_FACTOR = 3.0
 #: Exact clearance tolerance of the accepted targets (m).
 CLEARANCE_TOLERANCE = 1e-9
+#: Sampling interval (s) of the runs along the path tested against moving circles.
+RUN_STEP = 0.25
 
 
 def _compile_kernels() -> None:
@@ -142,6 +148,7 @@ def _compile_kernels() -> None:
     near_obstacles(z2, o2, one, square, start, 1.0)
     gather_candidates(z2, o2, one, square, start, o2, one, one, o2, 1.0)
     swept_clearance_kernel(z2, o2, one, o2, 1.0)
+    timed_clearance_kernel(z2, np.zeros(1), o2, one, o2)
     for nvk in (4, 5):
         shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
         shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
@@ -271,6 +278,7 @@ class MpcController(Controller):
         # a safe stop keeps clear of the moving circles this long (s): the time to move
         # twice the formation's reach at full speed
         self.stop_time = 2.0 * self.reach / self.speed
+        self._run_times = RUN_STEP * np.arange(1, math.ceil(self.stop_time / RUN_STEP) + 1)
         self.theta = 0.0
         self._scale_profile()
         self._ready = True
@@ -556,7 +564,9 @@ class MpcController(Controller):
         there). Where the current command is one, the formation only goes on to safe
         stops (tried first with the current shape moved along the path: no QP when
         that fails); where it is not, it goes on only along a horizon the moving
-        circles' rows (hard) say is clear. Then it waits (the horizon previewed
+        circles' rows (hard) say is clear, except when running on along the path at
+        ``speed`` would meet a moving circle within ``stop_time`` and running back would
+        not (:meth:`_clear_run`): then it backs off first. Then it waits (the horizon previewed
         standing at the current point, moving rows hard), then backs off (the centre
         going back along the path at ``speed``, moving rows hard), then waits with soft
         predictions, then with step 0's rows only."""
@@ -568,13 +578,33 @@ class MpcController(Controller):
         if new == self.sigma:
             return wait, False
         if not self._safe_stop(self.targets_all, t):
-            return [(new, 1, False, False, False), (new, 1, False, True, True), *wait], False
+            on = [(new, 1, False, False, False), (new, 1, False, True, True)]
+            if not self._clear_run(1, t) and back < self.sigma and self._clear_run(-1, t):
+                return [wait[1], wait[0], *wait[2:]], False  # back off first
+            return [*on, *wait], False
         step, _, _ = path_preview(self.arc, self.path_points, np.array([new, self.sigma]),
                                   self.tan_d, self.theta)  # fmt: skip
         if not self._safe_stop(self.targets_all + (step[0] - step[1]), t_cmd):
             self.counters.advance_refused += 1
             return wait, True
         return [(new, 1, False, False, False), (new, 1, False, True, False), *wait], True
+
+    def _clear_run(self, direction: int, t: float) -> bool:
+        """Whether the current shape, run along the path at ``speed`` forwards
+        (``direction = 1``) or backwards (−1) from time ``t`` (s), stays ``need`` clear
+        of every moving circle for ``stop_time`` (sampled every ``RUN_STEP`` s, the
+        circles inflated by what either can move in half a sample, and by the hold)."""
+        taus = self._run_times
+        sig = np.empty(len(taus) + 1)
+        sig[0] = self.sigma
+        sig[1:] = self.sigma + direction * self.speed * taus
+        pts, _, _ = path_preview(self.arc, self.path_points, sig, self.tan_d, self.theta)
+        moved = self.targets_all[None] + (pts[1:] - pts[0])[:, None, :]
+        times = np.repeat(t + taus, len(self.targets_all))
+        grow = self.hold + 0.5 * RUN_STEP
+        clear = self.scene.timed_clearance(moved.reshape(-1, 2), times, grow)
+        slack = self.cfg.need + 0.5 * RUN_STEP * self.speed
+        return bool(clear.min(initial=math.inf) >= slack - CLEARANCE_TOLERANCE)
 
     def _safe_stop(self, targets: np.ndarray, t: float) -> bool:
         """Whether ``targets (N, 2)`` keep ``need`` from every moving circle during

@@ -38,7 +38,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_opt.controllers.mpc.model import gather_candidates
-from formation_opt.obstacles import Obstacles, clearance_kernel, swept_clearance_kernel
+from formation_opt.obstacles import (
+    Obstacles,
+    clearance_kernel,
+    swept_clearance_kernel,
+    timed_clearance_kernel,
+)
 
 #: Two observation times closer than this are the same instant (s).
 TIME_EPS = 1e-9
@@ -237,6 +242,17 @@ class ObstacleState:
             return np.full(len(points), np.inf)
         centres, radii = self._moving_at(t, hold)
         return swept_clearance_kernel(points, centres, radii, self._moving_velocities, duration)
+
+    def timed_clearance(self, points: np.ndarray, times: np.ndarray, grow: float) -> np.ndarray:
+        """``(P,)`` signed distance (m) of point i ``(P, 2)`` to the nearest moving circle
+        where it is at time ``times[i]`` (s), inflated by ``|v| · grow`` (grow in s);
+        inf without one."""
+        if not self.has_moving:
+            return np.full(len(points), np.inf)
+        return timed_clearance_kernel(
+            points, times - self.time, self._moving_centres,
+            self._moving_radii + self._moving_speeds * grow, self._moving_velocities,
+        )  # fmt: skip
 
     def moving_near(self, point: np.ndarray, distance: float, t: float, duration: float) -> bool:
         """Whether a moving circle comes within ``distance`` (m) of ``point (2,)``
