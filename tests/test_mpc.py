@@ -17,8 +17,10 @@ from hypothesis import strategies as st
 from formation_opt.affine import affine_image
 from formation_opt.build import formation_of, make_controller
 from formation_opt.controllers.mpc.backends import DaqpBackend, OsqpBackend
-from formation_opt.controllers.mpc.casadi_model import casadi_row_function
-from formation_opt.controllers.mpc.geometry import exact_clearance
+from formation_opt.controllers.mpc.casadi_model import (
+    casadi_halfplane_row_function,
+    casadi_row_function,
+)
 from formation_opt.controllers.mpc.model import clearance_rows
 from formation_opt.obstacles import Obstacles
 from formation_opt.scenario import load_scenario, scenario_from_dict
@@ -26,6 +28,7 @@ from formation_opt.simulator import initial_positions, simulate
 from tests.conftest import cli
 
 CLI = Path(sys.executable).with_name("formation-opt")
+NO_POLYGONS = (np.zeros((0, 2)), np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
 
 
 def _scenario(obstacles, scaling="uniform", start=(0.0, 0.0), goal=(80.0, 0.0), **affine):
@@ -41,9 +44,12 @@ def _controller(sc):
 
 
 def test_casadi_model_matches_kernel():
-    """The loop's compiled rows equal CasADi's automatic derivatives."""
+    """The loop's compiled rows equal CasADi's automatic derivatives: a static and a
+    moving circle (at its position at each step's time) and a convex polygon (the
+    separating half-plane at the nearest point of the numpy reference)."""
     rng = np.random.default_rng(0)
-    f = casadi_row_function()
+    circle_row = casadi_row_function()
+    plane_row = casadi_halfplane_row_function()
     lin = rng.normal(size=(3, 5))
     lin[:, 1:3] = rng.uniform(0.6, 1.0, (3, 2))
     pv = rng.normal(size=(3, 2)) * 5
@@ -52,13 +58,35 @@ def test_casadi_model_matches_kernel():
     off = rng.normal(size=(4, 2)) * 5
     cen = rng.normal(size=(1, 2)) * 20
     rad = np.array([2.0])
-    grad, slack, _ = clearance_rows(lin, pv, tg, off, cen, rad, 1)
+    ahead = np.array([0.0, 0.5, 1.0])
+    for vel in (np.zeros((1, 2)), np.array([[1.5, -0.7]])):
+        grad, slack, _, moving = clearance_rows(lin, pv, tg, off, cen, rad, vel, ahead,
+                                                *NO_POLYGONS, 1)  # fmt: skip
+        assert moving.all() == bool(vel.any())
+        for k in range(3):
+            for i in range(4):
+                geo = np.r_[pv[k], tg[k], off[i], cen[0] + vel[0] * ahead[k], rad]
+                g, s = circle_row(lin[k], geo)
+                np.testing.assert_allclose(np.asarray(g).ravel(), grad[k, i, 0], atol=1e-9)
+                assert abs(float(s) - slack[k, i, 0]) < 1e-9
+    poly = Obstacles(
+        polygons=[rng.normal(size=(3, 2)) * 4 + [4.0, 1.0], [[-30, -30], [-20, -30], [-20, -20]]]
+    )
+    grad, slack, valid, _ = clearance_rows(
+        lin, pv, tg, off, np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), ahead,
+        poly.poly_vertices, poly.poly_start, np.array([0, 1]), 2,
+    )  # fmt: skip
+    assert valid.all()
     for k in range(3):
         for i in range(4):
-            geo = np.r_[pv[k], tg[k], off[i], cen[0], rad]
-            g, s = f(lin[k], geo)
+            x = affine_image(pv[k] + lin[k, 3] * tg[k] + lin[k, 4] * np.array([-tg[k, 1], tg[k, 0]]),
+                             off[i : i + 1], lin[k, 0], lin[k, 1], lin[k, 2])  # fmt: skip
+            q, nu, d = poly.nearest_points(x)
+            j = int(np.argmin(d[0]))  # slot 0: the nearer polygon
+            g, s = plane_row(lin[k], np.r_[pv[k], tg[k], off[i], q[0, j], nu[0, j]])
             np.testing.assert_allclose(np.asarray(g).ravel(), grad[k, i, 0], atol=1e-9)
             assert abs(float(s) - slack[k, i, 0]) < 1e-9
+            assert abs(float(s) - d[0, j]) < 1e-9  # the value is the signed distance
 
 
 layouts = st.lists(
@@ -79,8 +107,8 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
     violations = []
     accept = c._accept
 
-    def recording_accept(res, data, st_, span):
-        z = accept(res, data, st_, span)
+    def recording_accept(res, data, st_, *args):
+        z = accept(res, data, st_, *args)
         if z is not None:
             violations.append(c.layout.violation(data, res.dz))
             if st_.soft:  # the predicted steps' slack variables are non-negative
@@ -107,7 +135,7 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
         assert np.linalg.norm(c.shift - shift) <= math.sqrt(2) * cfg.shift_rate * h + 1e-3
         tg = affine_image(cmd.centroid, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
         np.testing.assert_allclose(tg[: sc.n_leaders], cmd.targets, atol=1e-12)
-        assert exact_clearance(tg, c.centres, c.radii) >= need - 1e-9
+        assert c.obstacles.min_clearance(tg) >= need - 1e-9
         theta, scales, shift = cmd.theta, c.scales.copy(), c.shift.copy()
         # move the leaders onto their targets (the QP is what is under test here)
         p[: sc.n_leaders] = cmd.targets
@@ -260,11 +288,9 @@ def test_blocked_layout_exit_status(tmp_path):
 def test_compiled_kernels_match_numpy_reference():
     """The loop's compiled preview / candidate / violation / clearance kernels give the
     values of the numpy reference code they replace."""
-    from formation_opt.controllers.mpc.geometry import candidate_obstacles, robot_clearances
     from formation_opt.controllers.mpc.model import (
         affine_points,
         near_obstacles,
-        nearest_edge,
         path_preview,
         row_violation,
     )
@@ -278,16 +304,14 @@ def test_compiled_kernels_match_numpy_reference():
     np.testing.assert_allclose(tan, c.tangent(sig), atol=1e-12)
     np.testing.assert_allclose(np.cos(ref), tan[:, 0], atol=1e-12)
     assert np.abs(np.diff(ref)).max() < math.pi
+    o = c.obstacles
     for dist in (0.0, 5.0, 30.0):
         np.testing.assert_array_equal(
-            near_obstacles(pts, c.centres, c.radii, dist),
-            candidate_obstacles(pts, c.centres, c.radii, dist),
+            near_obstacles(pts, o.centres, o.radii, o.poly_vertices, o.poly_start, dist),
+            o.near(pts, dist),
         )
     tg = affine_points(3.0, -2.0, c.offsets, 0.7, 0.8, 0.65)
     np.testing.assert_allclose(tg, affine_image(np.array([3.0, -2.0]), c.offsets, 0.7, 0.8, 0.65))
-    np.testing.assert_allclose(
-        nearest_edge(tg, c.centres, c.radii), robot_clearances(tg, c.centres, c.radii)
-    )
     st_ = c._state(c.sigma, c.centre)
     data = c.layout.build(st_)
     dz = np.random.default_rng(1).normal(size=c.layout.n_var) * 0.01
