@@ -292,6 +292,125 @@ class FollowerLaw:
 
 
 @numba.njit(cache=True, fastmath=False)
+def follower_feedforward(
+    msg_a: np.ndarray,
+    w_own: np.ndarray,
+    n_leaders: int,
+    ff_l: np.ndarray,
+    ff_f: np.ndarray,
+    impulse: bool,
+    h: float,
+    ff: np.ndarray,
+    v_plus: np.ndarray,
+) -> None:
+    """First half of the follower law on what each follower has received: the
+    feedforward ``ff = F_l A_l + F_f A_f`` and the velocity after it, ``v⁺ = w + h ff``
+    for the exact law (``impulse``), else ``v⁺ = w``.
+
+    Parameters
+    ----------
+    msg_a
+        ``(R, N, 2)`` the accelerations (m/s²) in the messages follower i holds from
+        every robot (leaders first), row ``i``; ``R = 1``: every follower holds the same.
+        Without delay these are the leaders' accelerations of this step and the
+        followers' of the last step.
+    w_own
+        ``(N_f, 2)`` each follower's own (measured) velocity now (m/s).
+    n_leaders
+        N_l.
+    ff_l, ff_f, impulse
+        The law's F_l, F_f and impulse flag (:class:`LawMatrices`).
+    h
+        Step (s).
+    ff, v_plus
+        ``(N_f, 2)`` outputs (m/s², m/s).
+    """
+    nf = w_own.shape[0]
+    shared = msg_a.shape[0] == 1
+    for i in range(nf):
+        r = 0 if shared else i
+        for d in range(2):
+            acc = 0.0
+            for j in range(n_leaders):
+                acc += ff_l[i, j] * msg_a[r, j, d]
+            for j in range(nf):
+                acc += ff_f[i, j] * msg_a[r, n_leaders + j, d]
+            ff[i, d] = acc
+            v_plus[i, d] = w_own[i, d] + (h * acc if impulse else 0.0)
+
+
+@numba.njit(cache=True, fastmath=False)
+def follower_feedback(
+    p_own: np.ndarray,
+    v_plus: np.ndarray,
+    msg_p: np.ndarray,
+    msg_v: np.ndarray,
+    n_leaders: int,
+    lff: np.ndarray,
+    lfl: np.ndarray,
+    gain: np.ndarray,
+    kp: float,
+    kv: float,
+    ff: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Second half of the follower law: ``a = ff − M (k_p e + k_v ė)`` into ``out``,
+    where row i of ``e`` and ``ė`` reads follower i's own position and ``v⁺`` now and
+    every other robot's position and velocity from the messages it holds:
+    ``e_i = ℓ_ii p_i + Σ_{j≠i} ℓ_ij P_j + Σ_l ℓ_il P_l`` (likewise ``ė`` with ``v⁺_i``
+    and the messages' velocities).
+
+    Parameters
+    ----------
+    p_own, v_plus
+        ``(N_f, 2)`` each follower's own (measured) position (m) and velocity after the
+        feedforward (m/s, :func:`follower_feedforward`) now.
+    msg_p, msg_v
+        ``(R, N, 2)`` the positions (m) and velocities (m/s) in the messages follower i
+        holds from every robot, row ``i`` (``R = 1``: the same for all); a follower's own
+        entry is not read. A follower's message velocity is its ``v⁺``, a leader's the
+        velocity it moves with in this step.
+    n_leaders
+        N_l.
+    lff, lfl
+        Blocks L_ff ``(N_f, N_f)`` and L_fl ``(N_f, N_l)`` of the signed Laplacian.
+    gain
+        The law's M.
+    kp, kv
+        Gains k_p (1/s²), k_v (1/s).
+    ff
+        ``(N_f, 2)`` the feedforward (m/s², :func:`follower_feedforward`).
+    out
+        ``(N_f, 2)`` output (m/s²).
+    """
+    nf = p_own.shape[0]
+    shared = msg_p.shape[0] == 1
+    err = np.zeros((nf, 2))
+    for i in range(nf):
+        r = 0 if shared else i
+        for d in range(2):
+            e = 0.0
+            de = 0.0
+            for j in range(nf):
+                if j == i:
+                    e += lff[i, j] * p_own[i, d]
+                    de += lff[i, j] * v_plus[i, d]
+                else:
+                    e += lff[i, j] * msg_p[r, n_leaders + j, d]
+                    de += lff[i, j] * msg_v[r, n_leaders + j, d]
+            for j in range(n_leaders):
+                e += lfl[i, j] * msg_p[r, j, d]
+                de += lfl[i, j] * msg_v[r, j, d]
+            err[i, d] = kp * e + kv * de
+    for i in range(nf):
+        for d in range(2):
+            fb = 0.0
+            for j in range(nf):
+                fb -= gain[i, j] * err[j, d]
+            out[i, d] = ff[i, d] + fb
+
+
+@numba.njit(cache=True, fastmath=False)
 def follower_accelerations(
     p: np.ndarray,
     v: np.ndarray,
@@ -314,6 +433,10 @@ def follower_accelerations(
     compiled twin of :meth:`FollowerLaw.accelerations`, with the leaders' accelerations
     of this step and their velocities after it, and the exact law's feedforward taken as
     the velocity jump it is before ``ė`` is evaluated.
+
+    This is the law of :func:`follower_feedforward` and :func:`follower_feedback` with
+    every robot's current state as the message every follower holds (no delay, no
+    noise, no loss).
 
     Parameters
     ----------
@@ -339,37 +462,25 @@ def follower_accelerations(
     """
     n = p.shape[0]
     nf = n - n_leaders
-    ff = np.zeros((nf, 2))
+    msg_a = np.empty((1, n, 2))
+    msg_p = np.empty((1, n, 2))
+    msg_v = np.empty((1, n, 2))
+    for j in range(n):
+        for d in range(2):
+            msg_p[0, j, d] = p[j, d]
+            if j < n_leaders:
+                msg_a[0, j, d] = leader_acc[j, d]
+                msg_v[0, j, d] = leader_v_next[j, d]
+            else:
+                msg_a[0, j, d] = a_prev[j, d]
+    ff = np.empty((nf, 2))
+    v_plus = np.empty((nf, 2))
+    follower_feedforward(msg_a, v[n_leaders:], n_leaders, ff_l, ff_f, impulse, h, ff, v_plus)
     for i in range(nf):
         for d in range(2):
-            acc = 0.0
-            for j in range(n_leaders):
-                acc += ff_l[i, j] * leader_acc[j, d]
-            for j in range(nf):
-                acc += ff_f[i, j] * a_prev[n_leaders + j, d]
-            ff[i, d] = acc
-    vplus = np.empty((nf, 2))
-    for i in range(nf):
-        for d in range(2):
-            vplus[i, d] = v[n_leaders + i, d] + (h * ff[i, d] if impulse else 0.0)
-    err = np.zeros((nf, 2))
-    for i in range(nf):
-        for d in range(2):
-            e = 0.0
-            de = 0.0
-            for j in range(nf):
-                e += lff[i, j] * p[n_leaders + j, d]
-                de += lff[i, j] * vplus[j, d]
-            for j in range(n_leaders):
-                e += lfl[i, j] * p[j, d]
-                de += lfl[i, j] * leader_v_next[j, d]
-            err[i, d] = kp * e + kv * de
-    for i in range(nf):
-        for d in range(2):
-            fb = 0.0
-            for j in range(nf):
-                fb -= gain[i, j] * err[j, d]
-            out[i, d] = ff[i, d] + fb
+            msg_v[0, n_leaders + i, d] = v_plus[i, d]
+    follower_feedback(p[n_leaders:], v_plus, msg_p, msg_v, n_leaders, lff, lfl, gain, kp, kv,
+                      ff, out)  # fmt: skip
 
 
 @numba.njit(cache=True)
@@ -441,18 +552,27 @@ def plant_step(
 
 
 @numba.njit(cache=True)
-def formation_error(p: np.ndarray, n_leaders: int, target_map: np.ndarray) -> float:
-    """Mean over followers of ‖p_f,i − (G p_l)_i‖ (m)."""
+def formation_errors(p: np.ndarray, n_leaders: int, target_map: np.ndarray) -> tuple[float, float]:
+    """Mean over followers of ‖p_f,i − (G p_l)_i‖ (m) and of its square (m²)."""
     nf = p.shape[0] - n_leaders
     total = 0.0
+    total_sq = 0.0
     for i in range(nf):
         ex = p[n_leaders + i, 0]
         ey = p[n_leaders + i, 1]
         for j in range(n_leaders):
             ex -= target_map[i, j] * p[j, 0]
             ey -= target_map[i, j] * p[j, 1]
-        total += np.sqrt(ex * ex + ey * ey)
-    return total / nf
+        sq = ex * ex + ey * ey
+        total += np.sqrt(sq)
+        total_sq += sq
+    return total / nf, total_sq / nf
+
+
+@numba.njit(cache=True)
+def formation_error(p: np.ndarray, n_leaders: int, target_map: np.ndarray) -> float:
+    """Mean over followers of ‖p_f,i − (G p_l)_i‖ (m) (:func:`formation_errors`)."""
+    return formation_errors(p, n_leaders, target_map)[0]
 
 
 # -- closed-form step limits (also the stability report's cross-checks) ---------------

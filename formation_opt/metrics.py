@@ -54,7 +54,9 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
 
     Definitions: clearance and inter-robot distance over all logged samples;
     formation error = mean over followers of ‖δp_f,i‖, averaged (``mean_formation_error``)
-    and maximised (``max_formation_error``) over samples with t ≥ ``metrics.settle_time``;
+    and maximised (``max_formation_error``) over samples with t ≥ ``metrics.settle_time``,
+    and its root mean square over followers and those samples (``formation_error_rms``,
+    ``sqrt(mean ‖δp_f,i‖²)``: √2 times the RMS per coordinate);
     ``path_length`` is the distance the leader centroid travelled (the APF path's own
     length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost).
     """
@@ -109,6 +111,9 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "apf_path_points": len(result.path.points),
         "apf_escapes": result.path.escapes,
         "max_formation_error_all": float(err.max()),
+        "formation_error_rms": (
+            math.sqrt(float(result.formation_error_ms[settle].mean())) if settle.any() else None
+        ),
         "mean_deformation": float(deformation.mean()),
         "max_deformation": float(deformation.max()),
         "k_dmax": sc.k_dmax,

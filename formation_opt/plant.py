@@ -24,6 +24,17 @@ Every step at time t with leader targets p_l^tar:
 
 With no limit (``inf``), no filter and double integrators this is exactly
 :func:`~formation_opt.dynamics.plant_step`, the paper's ideal model, which is used then.
+
+Sensing (:mod:`formation_opt.sensing`): with a :class:`~formation_opt.sensing.
+SensingModel` the followers' law of step 1 runs on what they measure and receive — its
+own measured position and velocity now, every other robot's message ``delay`` steps
+old, held over lost messages — through :func:`~formation_opt.dynamics.
+follower_feedforward` and :func:`~formation_opt.dynamics.follower_feedback`, the two
+halves of :func:`~formation_opt.dynamics.follower_accelerations`. :meth:`Plant.measure`
+is what the formation controller is given. The leaders' tracking law, the safety filter,
+the limits and the robot model act on the true state: they are the robot itself, and
+the noise reaches the leaders through the targets their controller computes from its
+measurements. The state (``p``, ``v``, ``a``, what the run records) is always the truth.
 """
 
 from __future__ import annotations
@@ -37,6 +48,8 @@ import numpy as np
 from formation_opt.dynamics import (
     LawMatrices,
     follower_accelerations,
+    follower_feedback,
+    follower_feedforward,
     leader_velocities,
     plant_step,
 )
@@ -49,6 +62,7 @@ from formation_opt.robots import (
     unicycle_step,
 )
 from formation_opt.safety import SafetyFilter
+from formation_opt.sensing import SensingModel, Sensors
 
 #: An applied acceleration further than this from the command counts as saturated (m/s²).
 SATURATION_TOLERANCE = 1e-9
@@ -113,6 +127,9 @@ class Plant:
     positions
         ``(N, 2)`` start positions of the robots' centres (m); unicycles start heading
         along +x, their look-ahead point ``lookahead`` ahead.
+    sensing
+        Imperfect sensing, or None: the robots measure and hear the exact state (a
+        model with no effect takes the sensing path all the same, with the same result).
     """
 
     def __init__(
@@ -125,6 +142,7 @@ class Plant:
         safety: SafetyFilter | None,
         obstacles: Obstacles,
         positions: np.ndarray,
+        sensing: SensingModel | None = None,
     ) -> None:
         self.formation, self.law, self.dt = formation, law, dt
         self.kp, self.kv, self.kj = gains
@@ -144,6 +162,9 @@ class Plant:
         self._lff = np.ascontiguousarray(formation.l_ff)
         self._lfl = np.ascontiguousarray(formation.l_fl)
         self.stats = PlantStats()
+        self.sensors = (
+            None if sensing is None else Sensors(sensing, n, formation.n_leaders, self.p)
+        )
 
     @property
     def centres(self) -> np.ndarray:
@@ -155,12 +176,23 @@ class Plant:
         """``(N,)`` unicycle headings (rad), or None."""
         return None if self.poses is None else self.poses[:, 2]
 
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """This step's measured positions (m) and velocities (m/s), ``(N, 2)`` each (the
+        look-ahead points of unicycles): what the formation controller is given. The
+        true state without sensing."""
+        if self.sensors is None:
+            return self.p, self.v
+        return self.sensors.measure(self.p, self.v)
+
     def step(self, t: float, targets: np.ndarray) -> None:
         """Advance all robots by one step from time ``t`` towards leader ``targets``."""
         m, h = self.law, self.dt
         st = self.stats
         n = len(self.p)
         st.robot_steps += n
+        if self.ideal and self.sensors is not None:
+            self._ideal_sensed_step(targets)
+            return
         if self.ideal:
             plant_step(self.p, self.v, self.a, targets, self.formation.n_leaders, self._lff,
                        self._lfl, m.gain, m.ff_leaders, m.ff_followers, m.impulse, self.kp,
@@ -180,9 +212,12 @@ class Plant:
         al = limit_acceleration(self.v[:nl], wanted, r.a_max, r.v_max, h)
         st.saturated += int((np.abs(al - wanted).max(axis=1) > SATURATION_TOLERANCE).sum())
         self._a_nom[:nl] = al
-        follower_accelerations(self.p, self.v, self.a, al, self.v[:nl] + h * al, nl,
-                               self._lff, self._lfl, m.gain, m.ff_leaders, m.ff_followers,
-                               m.impulse, self.kp, self.kv, h, self._a_nom[nl:])  # fmt: skip
+        if self.sensors is None:
+            follower_accelerations(self.p, self.v, self.a, al, self.v[:nl] + h * al, nl,
+                                   self._lff, self._lfl, m.gain, m.ff_leaders, m.ff_followers,
+                                   m.impulse, self.kp, self.kv, h, self._a_nom[nl:])  # fmt: skip
+        else:
+            self._sensed_followers(al, self.v[:nl] + h * al, self._a_nom[nl:])
         command = self._a_nom
         if self.safety is not None:
             t0 = time.perf_counter()
@@ -205,6 +240,45 @@ class Plant:
         self.p, self.v = p_new, v_new
         st.max_omega = max(st.max_omega, float(np.abs(omega).max(initial=0.0)))
         self._record(np.column_stack([lin, np.zeros_like(lin)]), self.a)
+
+    def _ideal_sensed_step(self, targets: np.ndarray) -> None:
+        """:func:`~formation_opt.dynamics.plant_step` with the followers' law on the
+        sensed messages (same integration, in the same order)."""
+        h, nl = self.dt, self.formation.n_leaders
+        vl = leader_velocities(self.p, targets, self.kj)
+        al = (vl - self.v[:nl]) / h
+        af = np.empty((len(self.p) - nl, 2))
+        self._sensed_followers(al, vl, af)
+        self.a[nl:] = af
+        self.v[nl:] += h * af
+        self.p[nl:] += h * self.v[nl:]
+        self.a[:nl] = al
+        self.v[:nl] = vl
+        self.p[:nl] += h * vl
+        self._record(self.v, self.a)
+
+    def _sensed_followers(self, al: np.ndarray, vl: np.ndarray, out: np.ndarray) -> None:
+        """The followers' law on what they measure and receive (module docstring) into
+        ``out`` ``(N_f, 2)``, given the leaders' accelerations ``al`` and velocities ``vl``
+        of this step (true: the leaders' own commands); ends the sensing step."""
+        s, m, h = self.sensors, self.law, self.dt
+        nl = self.formation.n_leaders
+        pm, wm = s.measure(self.p, self.v)
+        acc = np.empty_like(self.a)
+        acc[:nl] = al
+        acc[nl:] = self.a[nl:]
+        msg_p, msg_a = s.send_positions(pm, acc)
+        nf = len(out)
+        ff, v_plus = np.empty((nf, 2)), np.empty((nf, 2))
+        follower_feedforward(msg_a, wm[nl:], nl, m.ff_leaders, m.ff_followers, m.impulse, h,
+                             ff, v_plus)  # fmt: skip
+        vel = np.empty_like(self.v)
+        vel[:nl] = vl + s.velocity_error[:nl]
+        vel[nl:] = v_plus
+        msg_v = s.send_velocities(vel)
+        follower_feedback(pm[nl:], v_plus, msg_p, msg_v, nl, self._lff, self._lfl, m.gain,
+                          self.kp, self.kv, ff, out)  # fmt: skip
+        s.advance()
 
     def _record(self, speed_vectors: np.ndarray, accelerations: np.ndarray) -> None:
         st = self.stats

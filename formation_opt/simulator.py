@@ -1,8 +1,10 @@
 """Fixed-step closed-loop simulation: scenario + controller → :class:`SimResult`.
 
 Each step at time ``t = k h``: the controller's :meth:`~formation_opt.controllers.base.
-Controller.step` (the same call a user's robot loop makes) turns the measured state into
-leader targets, then :func:`~formation_opt.dynamics.plant_step` moves every robot. The run
+Controller.step` (the same call a user's robot loop makes) turns the measured state
+(:meth:`~formation_opt.plant.Plant.measure`: the truth, or with ``[sensing]`` the noisy
+measurements) into leader targets, then the plant (:class:`~formation_opt.plant.Plant`)
+moves every robot. Everything recorded is the true state. The run
 stops when the path is done, the leader centroid is within ``mission.goal_tolerance`` of
 the goal and the formation error is below ``mission.formation_tolerance`` (goal
 reached); when the controller reports itself blocked; when a robot diverges; or at
@@ -21,17 +23,14 @@ import numpy as np
 from formation_opt.apf import ApfPath
 from formation_opt.build import formation_of, obstacles_of
 from formation_opt.controllers.base import Controller
-from formation_opt.dynamics import (
-    LawMatrices,
-    formation_error,
-    make_follower_law,
-)
+from formation_opt.dynamics import LawMatrices, formation_errors, make_follower_law
 from formation_opt.errors import ScenarioError
 from formation_opt.formation import Formation
 from formation_opt.obstacles import Obstacles, min_clearance_kernel, min_robot_gap_kernel
 from formation_opt.plant import Plant, PlantStats, RobotModel
 from formation_opt.safety import SafetyFilter
 from formation_opt.scenario import Scenario
+from formation_opt.sensing import SensingModel
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +61,8 @@ class SimResult:
         ``(K,)`` path index.
     formation_error, min_clearance
         ``(K,)`` (m); clearance per contract (robot radius included).
+    formation_error_ms
+        ``(K,)`` mean over followers of ‖δp_f,i‖² (m²).
     """
 
     scenario: Scenario
@@ -79,6 +80,7 @@ class SimResult:
     centroid_target: np.ndarray
     path_index: np.ndarray
     formation_error: np.ndarray
+    formation_error_ms: np.ndarray
     min_clearance: np.ndarray
     reached_goal: bool
     blocked: bool
@@ -197,15 +199,15 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
     loop0 = time.perf_counter()
     while True:
         t = k * h
-        cmd = controller.step(t, p, v)
-        err = formation_error(p, nl, gmap)
+        cmd = controller.step(t, *plant.measure())
+        err, err_ms = formation_errors(p, nl, gmap)
         centres = centres0 + velocities * t if moving else centres0
         discs = plant.centres
         clear = min_clearance_kernel(discs, centres, radii, poly_v, poly_s, robot_radius)
         worst_clear = min(worst_clear, clear)
         worst_gap = min(worst_gap, min_robot_gap_kernel(discs, robot_radius))
         if k % every == 0:
-            logs.record(t, discs, v, a[:nl], cmd, err, clear, plant.headings)
+            logs.record(t, discs, v, a[:nl], cmd, err, err_ms, clear, plant.headings)
         status = controller.status
         if status.blocked:
             reason = status.reason
@@ -230,7 +232,7 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         k += 1
     loop_time = time.perf_counter() - loop0
     if k % every != 0:  # always keep the final state
-        logs.record(t, plant.centres, v, a[:nl], cmd, err, clear, plant.headings)
+        logs.record(t, plant.centres, v, a[:nl], cmd, err, err_ms, clear, plant.headings)
     status = controller.status
     return SimResult(
         scenario=scenario,
@@ -258,7 +260,8 @@ def make_plant(
     scenario: Scenario, graph: Formation, law: LawMatrices, obstacles: Obstacles,
     positions: np.ndarray,
 ) -> Plant:  # fmt: skip
-    """The robots of ``scenario`` (``[robots]``, ``[safety]``) at ``positions``."""
+    """The robots of ``scenario`` (``[robots]``, ``[safety]``, ``[sensing]``) at
+    ``positions``."""
     r, sf = scenario.robots, scenario.safety
     cs = scenario.control
     model = RobotModel(r.model, r.v_max, r.a_max, r.omega_max, r.lookahead)
@@ -271,7 +274,9 @@ def make_plant(
             scenario.formation.robot_radius + grow, a_max, r.v_max, sf.separation, sf.mode,
             sf.range, cs.dt, solver=FILTER_SOLVER,
         )  # fmt: skip
-    return Plant(graph, law, (cs.kp, cs.kv, cs.kj), cs.dt, model, safety, obstacles, positions)
+    sensing = SensingModel.from_scenario(scenario)
+    return Plant(graph, law, (cs.kp, cs.kv, cs.kj), cs.dt, model, safety, obstacles, positions,
+                 sensing if sensing.active else None)  # fmt: skip
 
 
 class _Logs:
@@ -286,10 +291,11 @@ class _Logs:
         self.params = np.empty((size, 4))  # theta, s_par, s_perp, path_index
         self.centroid_target = np.empty((size, 2))
         self.err = np.empty(size)
+        self.err_ms = np.empty(size)
         self.clear = np.empty(size)
         self.headings: np.ndarray | None = None
 
-    def record(self, t, p, v, al, cmd, err, clear, headings=None) -> None:
+    def record(self, t, p, v, al, cmd, err, err_ms, clear, headings=None) -> None:
         k = self.k
         self.t[k] = t
         self.positions[k] = p
@@ -298,6 +304,7 @@ class _Logs:
         self.params[k] = (cmd.theta, cmd.s_par, cmd.s_perp, cmd.path_index)
         self.centroid_target[k] = cmd.centroid
         self.err[k] = err
+        self.err_ms[k] = err_ms
         self.clear[k] = clear
         if headings is not None:
             if self.headings is None:
@@ -318,6 +325,7 @@ class _Logs:
             "path_index": self.params[:k, 3].astype(int),
             "centroid_target": self.centroid_target[:k].copy(),
             "formation_error": self.err[:k].copy(),
+            "formation_error_ms": self.err_ms[:k].copy(),
             "min_clearance": self.clear[:k].copy(),
             "headings": None if self.headings is None else self.headings[:k].copy(),
         }
