@@ -162,9 +162,7 @@ class Plant:
         self._lff = np.ascontiguousarray(formation.l_ff)
         self._lfl = np.ascontiguousarray(formation.l_fl)
         self.stats = PlantStats()
-        self.sensors = (
-            None if sensing is None else Sensors(sensing, n, formation.n_leaders, self.p)
-        )
+        self.sensors = None if sensing is None else Sensors(sensing, n, formation.n_leaders, self.p)
 
     @property
     def centres(self) -> np.ndarray:

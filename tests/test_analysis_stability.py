@@ -137,6 +137,8 @@ def dt_scenario(**control):
             "formation": {"nominal": paper_formation().nominal, "leaders": 3, "edges": DT_EDGES},
             "mission": {"start": [0.0, 0.0], "goal": [1.0, 0.0]},
             "control": {"t_max": 40.0, "follower_law": "no_feedforward", **control},
+            # the linear analysis' ideal robots (no limits)
+            "robots": {"v_max": math.inf, "a_max": math.inf},
         }
     )
 
@@ -164,9 +166,10 @@ def test_dt_aware_d_is_stable_in_simulation_where_the_constructed_d_is_not():
     # without dt the law keeps the constructed D (earlier behaviour)
     assert np.array_equal(make_follower_law(graph, "no_feedforward", None, (kp, kv)).d_gains, old)
     # the simulator: the constructed D diverges, the dt-aware D settles
-    r_old = simulate(sc.with_overrides([f"control.d_gains={old.tolist()}"]), HeuristicController())
+    sc_old = sc.with_overrides([f"control.d_gains={old.tolist()}"])
+    r_old = simulate(sc_old, make_controller(sc_old, "heuristic"))
     assert r_old.diverged or r_old.formation_error[-1] > 100 * r_old.formation_error[0]
-    r_new = simulate(sc, HeuristicController())
+    r_new = simulate(sc, make_controller(sc, "heuristic"))
     assert np.array_equal(r_new.law.d_gains, new)
     assert not r_new.diverged
     assert r_new.formation_error[-1] < 0.05 * r_new.formation_error[0]
