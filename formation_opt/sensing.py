@@ -26,8 +26,10 @@ its own stream (adding dropout leaves the noise samples unchanged).
 
 :class:`~formation_opt.plant.Plant` runs the law on these messages through
 :func:`~formation_opt.dynamics.follower_feedforward` and
-:func:`~formation_opt.dynamics.follower_feedback`; with no effect at all it takes the
-exact path of today's ideal model instead.
+:func:`~formation_opt.dynamics.follower_feedback`. When every value is 0 the simulator
+gives the plant no model and it runs its plain path
+(:func:`~formation_opt.dynamics.plant_step` for ideal robots); the sensing path with
+no effect gives the same numbers bit for bit.
 """
 
 from __future__ import annotations
