@@ -32,6 +32,7 @@ class SampleLog:
             "params": (4,),  # theta, s_par, s_perp, path_index
             "centroid_target": (2,),
             "err": (),
+            "err_ms": (),
             "clear": (),
         }
         self._buf = {name: np.empty((capacity, *shape)) for name, shape in self._shapes.items()}
@@ -50,9 +51,11 @@ class SampleLog:
             self._buf[name] = new
 
     def record(self, t: float, p: np.ndarray, v: np.ndarray, al: np.ndarray, cmd: Any,
-               err: float, clear: float, headings: np.ndarray | None = None) -> None:  # fmt: skip
+               err: float, err_ms: float, clear: float,
+               headings: np.ndarray | None = None) -> None:  # fmt: skip
         """Append one sample (``cmd`` has ``theta``, ``s_par``, ``s_perp``,
-        ``path_index`` and ``centroid``; ``headings`` ``(N,)``, rad, for unicycles)."""
+        ``path_index`` and ``centroid``; ``err`` the formation error (m), ``err_ms`` its
+        mean square over followers (m²); ``headings`` ``(N,)``, rad, for unicycles)."""
         if headings is not None and not self._has_headings:
             self._buf["headings"] = np.empty((self.capacity, len(headings)))
             self._has_headings = True
@@ -66,6 +69,7 @@ class SampleLog:
         b["params"][k] = (cmd.theta, cmd.s_par, cmd.s_perp, cmd.path_index)
         b["centroid_target"][k] = cmd.centroid
         b["err"][k] = err
+        b["err_ms"][k] = err_ms
         b["clear"][k] = clear
         if self._has_headings:
             b["headings"][k] = headings
@@ -85,6 +89,7 @@ class SampleLog:
             "path_index": b["params"][:k, 3].astype(int),
             "centroid_target": b["centroid_target"][:k].copy(),
             "formation_error": b["err"][:k].copy(),
+            "formation_error_ms": b["err_ms"][:k].copy(),
             "min_clearance": b["clear"][:k].copy(),
             "headings": b["headings"][:k].copy() if self._has_headings else None,
         }
