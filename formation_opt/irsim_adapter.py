@@ -38,8 +38,8 @@ as finite differences of those positions):
 6. ``env.step``: IR-SIM moves every robot and obstacle and sets each robot's own
    ``collision`` flag (its shapely geometry intersecting another object's).
 
-The run ends when the goal is reached (the controller's ``done`` and the formation error
-below ``mission.formation_tolerance``), when the controller is blocked, at IR-SIM's first
+The run ends as the simulator's does (:class:`~formation_opt.goal.GoalMonitor`: settled
+at the goal, diverged, or ``t_max``), when the controller is blocked, at IR-SIM's first
 collision (with ``stop_at_collision``, IR-SIM's ``unobstructed_obstacles`` mode stops
 colliding robots), when a robot leaves the ±``control.divergence_limit`` box, or at
 ``t_max``. Clearances are recomputed by formation-opt on the exact circles and polygons
@@ -65,6 +65,7 @@ import numpy as np
 
 from formation_opt import build
 from formation_opt.dynamics import FollowerLaw
+from formation_opt.goal import GoalMonitor
 from formation_opt.obstacles import Obstacles, min_robot_gap_kernel
 from formation_opt.plant import leader_accelerations
 from formation_opt.robots import limit_acceleration, lookahead_points, unicycle_command
@@ -471,9 +472,9 @@ def _loop(
     formation = law.formation
     n, nl = formation.n_robots, formation.n_leaders
     radius = scenario.formation.robot_radius
-    origin = np.asarray(scenario.mission.start, dtype=float)
     n_steps = int(np.floor(t_max / dt + 1e-9))
     robots = _Robots(env, scenario)
+    goal = GoalMonitor(scenario, formation, law.matrices, ctl.path.points[-1])
 
     centres, headings = robots.state()
     p = robots.controlled_points(centres, headings)
@@ -505,12 +506,11 @@ def _loop(
         if cmd.blocked:
             blocked, reason = True, cmd.reason
             break
-        if cmd.done and formation.formation_error(p) <= scenario.mission.formation_tolerance:
-            reached = True
-            break
-        if not np.all(np.isfinite(p)) or np.abs(p - origin).max() > cs.divergence_limit:
-            diverged = True
-            reason = f"diverged at t = {t:.2f} s (a robot left the ±{cs.divergence_limit:g} m box)"
+        end = goal.check(k, t, p, v, float(formation.formation_error(p)), ctl.path_done)
+        if end is not None:  # the simulator's own end test: settled, diverged or out of time
+            reached = end.reached and ctl.path.reached
+            diverged = end.diverged
+            reason = end.reason
             break
         if k >= n_steps:
             reason = f"goal not reached within t_max = {t_max:g} s"

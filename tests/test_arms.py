@@ -25,8 +25,6 @@ from formation_opt.study.design import design_study, parse_sweeps, sweep_points
 from formation_opt.study.summary import ablation
 from tests.conftest import cli, make_scenario
 
-HAS_SAFETY = "safety" in Scenario.model_fields
-
 
 def _tiny(name: str, **tables) -> Scenario:
     """A short free-field mission (a few seconds of simulation)."""
@@ -52,25 +50,15 @@ def test_builtin_arms_resolve_and_unknown_names_are_refused():
 
 
 def test_arm_keys_exist_in_the_scenario_schema():
-    """Every built-in arm's overrides (but the safety filter's, added with [safety])
-    validate on a real scenario."""
+    """Every built-in arm's overrides validate on a real scenario."""
     sc = load_scenario("paper")
     for arm in BUILTIN_ARMS.values():
-        if arm.keys and arm.keys[0].startswith("safety.") and not HAS_SAFETY:
-            continue
         applied = arm.apply(sc)
         for key, value in arm.overrides:
             table, field = key.split(".")
             assert getattr(getattr(applied, table), field) == value, (arm.name, key)
 
 
-@pytest.mark.skipif(HAS_SAFETY, reason="the scenario schema has [safety]: the cbf arms apply")
-def test_cbf_arms_give_the_unknown_key_error_until_the_schema_has_safety():
-    with pytest.raises(ScenarioError, match=r"arm 'mpc-cbf'.*safety.*unknown key"):
-        BUILTIN_ARMS["mpc-cbf"].apply(load_scenario("paper"))
-
-
-@pytest.mark.skipif(not HAS_SAFETY, reason="the scenario schema has no [safety] table yet")
 def test_cbf_arms_switch_the_filter_on():
     for name in ("mpc-cbf", "heuristic-cbf"):
         assert BUILTIN_ARMS[name].apply(load_scenario("paper")).safety.filter == "cbf"

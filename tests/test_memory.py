@@ -68,10 +68,11 @@ def test_sample_log_grows_and_keeps_every_sample():
     log = SampleLog(n=4, nl=3, capacity=2)
     for k in range(37):
         p = np.full((4, 2), float(k))
-        log.record(0.5 * k, p, -p, p[:3], Cmd, 0.01 * k, 2.0 * k)
+        log.record(0.5 * k, p, -p, p[:3], Cmd, 0.01 * k, 1e-4 * k * k, 2.0 * k)
     a = log.arrays()
     assert log.capacity == 64
     assert a["t"].tolist() == [0.5 * k for k in range(37)]
     assert (a["positions"][:, 0, 0] == np.arange(37)).all()
     assert (a["velocities"][5] == -5.0).all() and a["path_index"].tolist() == [3] * 37
     assert a["min_clearance"][-1] == 72.0 and a["formation_error"][10] == pytest.approx(0.1)
+    assert a["formation_error_ms"][10] == pytest.approx(0.01)

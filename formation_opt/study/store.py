@@ -114,7 +114,7 @@ def _bad_field(row: Mapping[str, Any]) -> str | None:
     """The first field of a decoded row that cannot be what its column holds: an empty
     key, or text in one of the numeric or boolean columns of :data:`COLUMNS`."""
     for c in KEY_COLUMNS:
-        if not row.get(c):
+        if c != "sweep_point" and not row.get(c):  # a study without sweeps has no point
             return c
     for c in COLUMNS:  # extra metrics (e.g. a planner's name) may be text
         if c not in STRING_COLUMNS and isinstance(row.get(c), str):
