@@ -285,7 +285,7 @@ def write_trajectory_csv(path: Path, result: SimResult) -> None:
         fh.write("t,robot,role,x,y,vx,vy,heading\n")
         fh.writelines(
             f"{t[r]:.15g},{robot[r]},{roles[robot[r]]},{pos[r, 0]:.10g},{pos[r, 1]:.10g},"
-            f"{vel[r, 0]:.8g},{vel[r, 1]:.8g},{'' if head is None else f'{head[r]:.10g}'}\n"
+            f"{vel[r, 0]:.15g},{vel[r, 1]:.15g},{'' if head is None else f'{head[r]:.10g}'}\n"
             for r in range(k * n)
         )
 
