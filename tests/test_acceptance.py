@@ -15,7 +15,7 @@ from formation_opt.scenario import builtin_names
 from tests.conftest import cli
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from acceptance import check_run, verdict  # noqa: E402
+from acceptance import check_run, verdict
 
 CBF = ["--set", 'safety.filter="cbf"', "--set", "robots.v_max=1.5", "--set",
        "robots.a_max=1.5", "--set", "control.log_every=1"]  # fmt: skip
