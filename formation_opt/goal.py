@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from formation_opt.dynamics import LawMatrices
@@ -44,6 +45,16 @@ def formation_radius(graph: Formation) -> float:
     """Largest distance of a nominal robot from the leaders' nominal centroid (m)."""
     centre = graph.nominal[: graph.n_leaders].mean(axis=0)
     return float(np.linalg.norm(graph.nominal - centre, axis=1).max())
+
+
+@numba.njit(cache=True)
+def max_offset(p: np.ndarray, start: np.ndarray) -> float:
+    """Largest |p_i,d − start_d| over robots and coordinates (m)."""
+    out = 0.0
+    for i in range(p.shape[0]):
+        for d in range(2):
+            out = max(out, abs(p[i, d] - start[d]))
+    return out
 
 
 class GoalMonitor:
@@ -114,7 +125,7 @@ class GoalMonitor:
             return RunEnd(False, True, f"diverged at t = {t:.2f} s (formation error {err:.4g} m "
                           f"exceeds control.error_limit = {self.error_limit:.4g} m"
                           f"{self.loop_note()})")  # fmt: skip
-        if np.abs(p - self.start).max() > self.box:
+        if max_offset(p, self.start) > self.box:
             return RunEnd(False, True, f"diverged at t = {t:.2f} s (a robot left the "
                           f"±{self.box:g} m box{self.loop_note()})")  # fmt: skip
         if self._at_goal(p, v, err, path_done):

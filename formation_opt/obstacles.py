@@ -679,6 +679,7 @@ class Obstacles:
 
     __slots__ = (
         "_index",
+        "_moving",
         "centres",
         "poly_start",
         "poly_vertices",
@@ -743,6 +744,7 @@ class Obstacles:
         put(self, "centres", _readonly(np.asarray(centres, dtype=float).reshape(-1, 2)))
         put(self, "radii", _readonly(np.asarray(radii, dtype=float).ravel()))
         put(self, "velocities", _readonly(np.asarray(velocities, dtype=float).reshape(-1, 2)))
+        put(self, "_moving", bool(np.any(self.velocities != 0.0)))
         if packed is None:  # pack, and make the polygons read-only views of the pack
             polys = [np.asarray(p, dtype=float) for p in polygons]
             start = np.zeros(len(polys) + 1, dtype=np.int64)
@@ -789,7 +791,7 @@ class Obstacles:
     @property
     def is_static(self) -> bool:
         """True when no circle moves."""
-        return not bool(np.any(self.velocities != 0.0))
+        return not self._moving
 
     @property
     def is_empty(self) -> bool:

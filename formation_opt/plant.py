@@ -43,6 +43,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from formation_opt.dynamics import (
@@ -318,7 +319,24 @@ class Plant:
 
     def _record(self, speed_vectors: np.ndarray, accelerations: np.ndarray) -> None:
         st = self.stats
-        st.max_speed = max(st.max_speed, float(np.sqrt((speed_vectors**2).sum(axis=1)).max()))
-        a2 = (accelerations**2).sum(axis=1)
-        st.max_acceleration = max(st.max_acceleration, float(np.sqrt(a2.max())))
-        st.effort += float(a2.sum()) * self.dt
+        speed, acc, a2 = motion_extremes(speed_vectors, accelerations)
+        st.max_speed = max(st.max_speed, speed)
+        st.max_acceleration = max(st.max_acceleration, acc)
+        st.effort += a2 * self.dt
+
+
+@numba.njit(cache=True)
+def motion_extremes(
+    velocities: np.ndarray, accelerations: np.ndarray
+) -> tuple[float, float, float]:
+    """Largest speed (m/s) and acceleration norm (m/s²) over robots, and ∑‖a‖² (m²/s⁴)."""
+    vmax = 0.0
+    amax2 = 0.0
+    total = 0.0
+    for i in range(velocities.shape[0]):
+        v2 = velocities[i, 0] ** 2 + velocities[i, 1] ** 2
+        a2 = accelerations[i, 0] ** 2 + accelerations[i, 1] ** 2
+        vmax = max(vmax, v2)
+        amax2 = max(amax2, a2)
+        total += a2
+    return math.sqrt(vmax), math.sqrt(amax2), total

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import numba
 import numpy as np
 
 from formation_opt.apf import ApfPath
@@ -84,6 +85,16 @@ def check_obstacles(obstacles: Any) -> Any:
             f"obstacles: expected a formation_opt.Obstacles, got {type(obstacles).__name__}"
         )
     return obstacles
+
+
+@numba.njit(cache=True)
+def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether every entry of the ``(N, 2)`` arrays ``a`` and ``b`` is finite."""
+    for i in range(a.shape[0]):
+        for d in range(2):
+            if not (math.isfinite(a[i, d]) and math.isfinite(b[i, d])):
+                return False
+    return True
 
 
 class Controller(abc.ABC):
@@ -175,7 +186,7 @@ class Controller(abc.ABC):
             raise ValueError(f"positions: expected shape ({n}, 2), got {p.shape}")
         if v.shape != (n, 2):
             raise ValueError(f"velocities: expected shape ({n}, 2), got {v.shape}")
-        if not (np.isfinite(p).all() and np.isfinite(v).all()):
+        if not all_finite(p, v):
             raise ValueError("positions/velocities: must be finite (no NaN or inf)")
         cmd = self._command(t, p, v)
         self._t_last = t

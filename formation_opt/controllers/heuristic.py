@@ -23,12 +23,23 @@ import math
 import numba
 import numpy as np
 
-from formation_opt.affine import affine_image, formation_offsets, max_reach
+from formation_opt.affine import affine_image_kernel, formation_offsets, max_reach
 from formation_opt.apf import ApfPath
 from formation_opt.controllers.base import Command, Controller
 from formation_opt.obstacles import min_clearance_kernel
 from formation_opt.planning import plan_apf, plan_for_formation
 from formation_opt.settings import HeuristicSettings
+
+
+@numba.njit(cache=True)
+def leader_centroid(positions: np.ndarray, n_leaders: int) -> tuple[float, float]:
+    """The leaders' centroid p_cm (m) of positions ``(N, 2)``."""
+    cx = 0.0
+    cy = 0.0
+    for j in range(n_leaders):
+        cx += positions[j, 0]
+        cy += positions[j, 1]
+    return cx / n_leaders, cy / n_leaders
 
 
 @numba.njit(cache=True)
@@ -123,28 +134,37 @@ class HeuristicController(Controller):
         o = self.obstacles
         self._poly = (np.ascontiguousarray(o.poly_vertices), np.ascontiguousarray(o.poly_start))
         self._radii = np.ascontiguousarray(o.radii)
+        self._centres = np.ascontiguousarray(o.centres)
+        self._static = o.is_static
 
     def _command(self, t: float, positions: np.ndarray, velocities: np.ndarray) -> Command:
         nl = self.formation.n_leaders
-        c = positions[:nl].mean(axis=0)
+        p = np.ascontiguousarray(positions, dtype=float)
+        cx, cy = leader_centroid(p, nl)
         index, theta = path_index_and_heading(
-            c[0], c[1], self._points, self._index, self._theta, self.settings.ptar_min,
+            cx, cy, self._points, self._index, self._theta, self.settings.ptar_min,
             self._t_last is not None,
         )  # fmt: skip
-        o = self.obstacles
-        centres = o.centres if o.is_static else o.centres + o.velocities * (t - o.time)
-        d = min_clearance_kernel(
-            c[None, :], np.ascontiguousarray(centres), self._radii, *self._poly, 0.0
-        )
+        if self._static:
+            centres = self._centres
+        else:
+            o = self.obstacles
+            centres = np.ascontiguousarray(o.centres + o.velocities * (t - o.time))
+        d = min_clearance_kernel(np.array([[cx, cy]]), centres, self._radii, *self._poly, 0.0)
         s = heuristic_scale(d, self.k_dmax)
         if self._bounds is not None:
             s = min(max(s, self._bounds[0]), self._bounds[1])
         self._index, self._theta = index, theta
         centre = self._points[index]
-        targets = affine_image(centre, self._leader_offsets, theta, s, s)
+        targets = affine_image_kernel(centre[0], centre[1], self._leader_offsets, theta, s, s)
         blocked = not self.path.reached
+        done = (
+            blocked is False
+            and index == len(self._points) - 1
+            and math.hypot(cx - self.goal[0], cy - self.goal[1]) <= self.settings.goal_tolerance
+        )
         return Command(
-            targets, centre.copy(), theta, s, s, self._done(positions), blocked,
+            targets, centre.copy(), theta, s, s, done, blocked,
             self.path.reason if blocked else "", index,
         )  # fmt: skip
 
