@@ -269,28 +269,9 @@ def point_polygon_signed_distance(
 ) -> float:
     """Signed distance (m) of ``(px, py)`` to the convex counter-clockwise polygon
     ``vertices[start:stop]`` (negative inside); compiled twin of
-    :func:`polygon_signed_distance`."""
-    best = np.inf
-    inside = True
-    for e in range(start, stop):
-        f = e + 1 if e + 1 < stop else start
-        ax = vertices[e, 0]
-        ay = vertices[e, 1]
-        abx = vertices[f, 0] - ax
-        aby = vertices[f, 1] - ay
-        apx = px - ax
-        apy = py - ay
-        if abx * apy - aby * apx < 0.0:
-            inside = False
-        t = (apx * abx + apy * aby) / (abx * abx + aby * aby)
-        t = min(max(t, 0.0), 1.0)
-        dx = apx - t * abx
-        dy = apy - t * aby
-        d2 = dx * dx + dy * dy
-        if d2 < best:
-            best = d2
-    d = np.sqrt(best)
-    return -d if inside else d
+    :func:`polygon_signed_distance` (the distance part of
+    :func:`point_polygon_nearest`)."""
+    return point_polygon_nearest(px, py, vertices, start, stop)[4]
 
 
 @numba.njit(cache=True)
