@@ -345,7 +345,7 @@ def plot_comparison(results: Sequence[SimResult], path: Path) -> Path:
         _mark_collisions_on_map(ax, result)
         ax.set_title(f"{result.controller}")
         if collisions(result)[0].size:
-            ax.legend(fontsize=7, loc="lower right")
+            ax.legend(fontsize=7, loc="upper left")
         ax = fig.add_subplot(grid[1, col])
         ax.plot(result.t, result.s_par, label="s_par")
         ax.plot(result.t, result.s_perp, ls="--", label="s_perp")
