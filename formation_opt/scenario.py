@@ -267,16 +267,11 @@ class AffineSettings(_Section):
     would use up more than its target's clearance beyond robot_radius + margin, so the
     recorded robots keep ``margin`` while their lag stays below this."""
     control_period: PositiveFloat | None = 0.1
-    """Time between two QP solves of the mpc (s; rounded to a multiple of
-    ``control.dt``, at least one step); default 0.1 s (5 steps at dt = 0.02 s: on the
-    paper, corridor and 20 random scenarios the same clearance to ±0.016 m and time to
-    goal to ±0.16 s as solving every step, 2.7–4× faster); ``control.dt`` solves every
-    simulator step. Longer
-    periods solve the QP for a command one period ahead (rate windows and progress per
-    solve scale with the period) and move the command towards it evenly over the
-    period's simulator steps, every intermediate command verified exactly (all targets
-    keep robot_radius + margin + lag_allowance) and held if it fails: the commanded
-    rates stay within their limits and no unverified target is ever commanded."""
+    """Time between two QP solves of the mpc (s); None: every ``control.dt``. Between
+    solves the command moves towards the accepted solution linearly in time, every
+    intermediate command verified exactly (all targets keep robot_radius + margin +
+    lag_allowance) and held if it fails: the commanded rates stay within their limits and
+    no unverified target is ever commanded."""
     block_time: PositiveFloat = 10.0
     """The mpc run ends blocked when the path index has not advanced for this long (s)."""
     w_heading: NonNegativeFloat = 10.0
@@ -298,10 +293,9 @@ class AffineSettings(_Section):
     """Absolute and relative tolerance of OSQP (units of the offsets: m, rad)."""
     qp_max_iter: Annotated[StrictInt, Field(ge=10)] = 50
     """Iteration limit of OSQP's ADMM (DAQP uses at least 4000 active-set iterations).
-    Low for OSQP on purpose: its median step needs 5–10 iterations, and the few steps
-    that would need hundreds (the initial turn, with the rate limit active over the whole
-    horizon) are re-solved exactly by ``qp_rescue``, sooner: 50 instead of 200 took the
-    N = 7 p99 step from 1.46 to 0.77 ms and N = 50 from 6.5 to 3.6 ms, same results."""
+    Low on purpose: a typical step needs 5–10 iterations, and the few that would need
+    hundreds (the initial turn, with the rate limit active over the whole horizon) are
+    re-solved exactly by ``qp_rescue``, sooner."""
     qp_rescue: Literal["daqp", "none"] = "daqp"
     """What re-solves a QP that OSQP ends unsolved (iteration limit, inaccurate,
     infeasible): ``"daqp"`` (exact dense active set, same data; its duals warm-start
