@@ -215,7 +215,11 @@ class Controller(abc.ABC):
         return {"path_planner": self.path_planner}
 
     def _done(self, positions: np.ndarray) -> bool:
+        c = positions[: self.formation.n_leaders].mean(axis=0)
+        return self._done_at(float(c[0]), float(c[1]))
+
+    def _done_at(self, cx: float, cy: float) -> bool:
+        """``Command.done`` for the measured leader centroid ``(cx, cy)`` (m)."""
         if not (self.path.reached and self.path_done):
             return False
-        c = positions[: self.formation.n_leaders].mean(axis=0)
-        return math.hypot(c[0] - self.goal[0], c[1] - self.goal[1]) <= self.settings.goal_tolerance
+        return math.hypot(cx - self.goal[0], cy - self.goal[1]) <= self.settings.goal_tolerance

@@ -158,13 +158,8 @@ class HeuristicController(Controller):
         centre = self._points[index]
         targets = affine_image_kernel(centre[0], centre[1], self._leader_offsets, theta, s, s)
         blocked = not self.path.reached
-        done = (
-            blocked is False
-            and index == len(self._points) - 1
-            and math.hypot(cx - self.goal[0], cy - self.goal[1]) <= self.settings.goal_tolerance
-        )
         return Command(
-            targets, centre.copy(), theta, s, s, done, blocked,
+            targets, centre.copy(), theta, s, s, self._done_at(cx, cy), blocked,
             self.path.reason if blocked else "", index,
         )  # fmt: skip
 
