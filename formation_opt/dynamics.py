@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from formation_opt import checks
 from formation_opt.formation import Formation, FormationGraph
 from formation_opt.stabilize import d_for_step, gain_scaled_d, stabilising_d
 
@@ -210,18 +211,11 @@ class FollowerLaw:
 
     def _check(self, positions, velocities, accelerations) -> tuple[np.ndarray, ...]:
         n = self.formation.n_robots
-        out = []
-        for name, x in (
-            ("positions", positions), ("velocities", velocities),
-            ("accelerations", accelerations),
-        ):  # fmt: skip
-            x = np.asarray(x, dtype=float)
-            if x.shape != (n, 2):
-                raise ValueError(f"{name}: expected shape ({n}, 2), got {x.shape}")
-            if not np.all(np.isfinite(x)):
-                raise ValueError(f"{name}: must be finite (no NaN or inf)")
-            out.append(x)
-        return tuple(out)
+        return (
+            checks.array("positions", positions, 2, n),
+            checks.array("velocities", velocities, 2, n),
+            checks.array("accelerations", accelerations, 2, n),
+        )
 
     def accelerations(
         self, positions: np.ndarray, velocities: np.ndarray, accelerations: np.ndarray

@@ -18,6 +18,7 @@ optimised controller gets.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numba
@@ -108,18 +109,20 @@ class HeuristicController(Controller):
         if s.heuristic_path == "apf":
             return plan_apf(self.start, self.goal, self.obstacles, s.planning), "apf"
         return plan_for_formation(
-            self.start, self.goal, self.obstacles, self._offsets(), s.s_min, s.s_max,
+            self.start, self.goal, self.obstacles, self._offsets, s.s_min, s.s_max,
             self.formation.robot_radius, s.margin + s.lag_allowance, s.planning,
         )  # fmt: skip
 
+    @functools.cached_property
     def _offsets(self) -> np.ndarray:
+        """Every robot's nominal offset from the nominal leader centroid (m)."""
         return formation_offsets(self.formation.nominal, self.formation.n_leaders)
 
     def _setup(self) -> None:
         s = self.settings
         f = self.formation
         self._points = np.ascontiguousarray(self.path.points, dtype=float)
-        offsets = self._offsets()
+        offsets = self._offsets
         self._leader_offsets = np.ascontiguousarray(offsets[: f.n_leaders])
         k = s.k_dmax if s.k_dmax is not None else max_reach(offsets)
         if s.heuristic_radius_aware:
