@@ -5,8 +5,11 @@ velocities) against the scenario's limits.
 
 Run: ``python benchmarks/acceptance.py [--controller mpc] [--set KEY=VALUE ...] SCENARIO ...``
 runs each scenario with ``control.log_every = 1`` into a temporary folder and prints one
-line per run; ``--dirs DIR ...`` checks finished runs instead. Exit status 1 if any
-check fails.
+line per run; ``--random N --seed S --field static|moving|polygons|mixed`` adds the
+study's random fields (the same scenarios as ``formation-opt study --random N --seed S
+--field F``); ``--jobs J`` runs J at once; ``--dirs DIR ...`` checks finished runs
+instead. A last line counts goal / blocked / other ends and failed checks. Exit status 1
+if any check fails or a run ends neither at the goal nor blocked.
 """
 
 from __future__ import annotations
@@ -14,14 +17,17 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
 from formation_opt.obstacles import Obstacles
+from formation_opt.random_field import FieldParams, random_scenarios
 from formation_opt.scenario import load_scenario
 
 
@@ -43,7 +49,13 @@ def check_run(out: Path) -> dict:
     clear = np.inf
     if len(radii) or polys:
         obs = Obstacles.from_arrays(centres0, radii, moving, polys)
-        clear = min(obs.at(float(tk)).min_clearance(xy[k], radius) for k, tk in enumerate(t))
+        if obs.static().n_circles or obs.n_polygons:  # static obstacles: all samples at once
+            clear = obs.static().min_clearance(xy.reshape(-1, 2), radius)
+        still = np.all(moving == 0.0, axis=1)
+        if not still.all():  # moving circles at every sample's time: centre(t) = c0 + v t
+            c = centres0[~still][None] + t[:, None, None] * moving[~still][None]  # (K, M, 2)
+            d = np.linalg.norm(xy[:, :, None, :] - c[:, None, :, :], axis=-1)  # (K, N, M)
+            clear = min(clear, float((d - radii[~still] - radius).min()))
     if (out / "obstacles.csv").exists():  # the obstacles as recorded agree with the scenario
         with open(out / "obstacles.csv", newline="") as fh:
             ob_rows = [r for r in csv.DictReader(fh) if r["kind"] == "circle"]
@@ -84,32 +96,87 @@ def verdict(r: dict) -> list[str]:
     return bad
 
 
+def _run_and_check(name: str, out: Path, controller: str, sets: list[str]) -> dict:
+    """Run scenario ``name`` (a built-in or a file) into ``out`` at ``log_every = 1`` and
+    return its recomputed figures; the bulky CSVs are deleted afterwards."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "formation_opt",
+        "run",
+        name,
+        "--controller",
+        controller,
+        "--no-plots",
+        "--out",
+        str(out),
+        "--set",
+        "control.log_every=1",
+    ]
+    cmd += [x for s in sets for x in ("--set", s)]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if not (out / "metrics.json").exists():
+        return {"scenario": Path(name).stem, "error": proc.stderr.strip()[-300:]}
+    r = check_run(out)
+    shutil.rmtree(out, ignore_errors=True)
+    return r
+
+
+def _line(r: dict) -> tuple[str, list[str]]:
+    if "error" in r:
+        return f"FAIL {r['scenario']:16s} no run: {r['error']}", ["no run"]
+    bad = verdict(r)
+    end = "goal" if r["reached_goal"] else ("blocked" if r["blocked"] else "NO GOAL")
+    if end == "NO GOAL":
+        bad = [*bad, "ended neither at the goal nor blocked"]
+    text = (f"{'FAIL' if bad else 'ok  '} {r['scenario']:16s} {end:8s} gap "
+            f"{r['min_robot_gap_m']:7.3f} m  clearance {r['min_clearance_m']:7.3f} m  speed "
+            f"{r['max_speed']:.4f}/{r['v_max']:g}  accel {r['max_acceleration']:.4f}/"
+            f"{r['a_max']:g}  {'; '.join(bad)}")  # fmt: skip
+    return text, bad
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="*")
     ap.add_argument("--controller", default="mpc")
     ap.add_argument("--set", action="append", default=[], dest="sets")
     ap.add_argument("--dirs", nargs="*", default=[])
+    ap.add_argument("--random", type=int, default=0, help="number of random fields")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random fields")
+    ap.add_argument("--field", default="static", help="kind of random field")
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once")
     args = ap.parse_args()
-    dirs = [Path(d) for d in args.dirs]
     tmp = tempfile.TemporaryDirectory()
-    for name in args.scenarios:
-        out = Path(tmp.name) / Path(name).stem
-        cmd = [sys.executable, "-m", "formation_opt", "run", name, "--controller",
-               args.controller, "--no-plots", "--out", str(out), "--set",
-               "control.log_every=1"] + [x for s in args.sets for x in ("--set", s)]  # fmt: skip
-        subprocess.run(cmd, capture_output=True, text=True, check=False)
-        dirs.append(out)
-    failed = 0
-    for d in dirs:
-        r = check_run(d)
-        bad = verdict(r)
-        failed += bool(bad)
-        end = "goal" if r["reached_goal"] else ("blocked" if r["blocked"] else "NO GOAL")
-        print(f"{'FAIL' if bad else 'ok  '} {r['scenario']:12s} {end:8s} gap {r['min_robot_gap_m']:7.3f} m  "
-              f"clearance {r['min_clearance_m']:7.3f} m  speed {r['max_speed']:.4f}/"
-              f"{r['v_max']:g}  accel {r['max_acceleration']:.4f}/{r['a_max']:g}  "
-              f"{'; '.join(bad)}")  # fmt: skip
+    names = list(args.scenarios)
+    if args.random:
+        for sc in random_scenarios(args.random, args.seed, FieldParams(field=args.field)):
+            path = Path(tmp.name) / f"{sc.name}.toml"
+            path.write_text(sc.to_toml())
+            names.append(str(path))
+    results = [check_run(Path(d)) for d in args.dirs]
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        futures = [
+            pool.submit(
+                _run_and_check, name, Path(tmp.name) / f"run-{k}", args.controller, args.sets
+            )
+            for k, name in enumerate(names)
+        ]
+        for fut in as_completed(futures):
+            results.append(fut.result())
+            print(_line(results[-1])[0], flush=True)
+    failed = goal = blocked = 0
+    for r in sorted(results, key=lambda r: r["scenario"]):
+        if r in results[: len(args.dirs)]:
+            print(_line(r)[0])
+        failed += bool(_line(r)[1])
+        goal += bool(r.get("reached_goal"))
+        blocked += bool(r.get("blocked")) and not r.get("reached_goal")
+    gaps = [r["min_robot_gap_m"] for r in results if "error" not in r]
+    clears = [r["min_clearance_m"] for r in results if "error" not in r]
+    print(f"{len(results)} runs: goal {goal}, blocked {blocked}, other {len(results) - goal - blocked}; "
+          f"failed checks {failed}; min robot gap {min(gaps, default=np.inf):.3f} m, "
+          f"min clearance {min(clears, default=np.inf):.3f} m")  # fmt: skip
     return 1 if failed else 0
 
 
