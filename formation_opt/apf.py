@@ -55,6 +55,11 @@ class ApfPath:
         """Polyline length (m)."""
         return float(np.linalg.norm(np.diff(self.points, axis=0), axis=1).sum())
 
+    @property
+    def arc_lengths(self) -> np.ndarray:
+        """``(K,)`` arc length from the first point to each point along the polyline (m)."""
+        return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))]
+
 
 def apf_force(
     p: np.ndarray,

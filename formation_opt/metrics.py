@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numba
 import numpy as np
 
 from formation_opt.build import obstacles_of
@@ -48,6 +49,109 @@ def theta_rate(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
     dt = np.diff(t)
     ok = dt > 0
     return np.abs(np.diff(np.unwrap(theta))[ok] / dt[ok])
+
+
+#: Length of the final window of a run over which :func:`progress_metrics` measures
+#: what the formation was doing when the run ended (s).
+FINAL_WINDOW_S = 60.0
+#: θ reverses when it turns back by more than this from its last extreme (deg).
+THETA_REVERSAL_DEG = 10.0
+
+
+@numba.njit(cache=True)
+def theta_reversals(theta: np.ndarray, hysteresis: float) -> int:
+    """Number of reversals of the unwrapped rotation θ (rad): changes of its direction
+    of turning, a turn counting once θ has moved ``hysteresis`` (rad) from its last
+    extreme (smaller wiggles are not reversals); the first turn is not a reversal."""
+    n = theta.shape[0]
+    if n == 0:
+        return 0
+    count = 0
+    direction = 0
+    lo = hi = extreme = theta[0]
+    for k in range(1, n):
+        x = theta[k]
+        if direction == 0:
+            lo = min(lo, x)
+            hi = max(hi, x)
+            if x - lo >= hysteresis:
+                direction, extreme = 1, x
+            elif hi - x >= hysteresis:
+                direction, extreme = -1, x
+        elif direction == 1:
+            if x > extreme:
+                extreme = x
+            elif extreme - x >= hysteresis:
+                count += 1
+                direction, extreme = -1, x
+        else:
+            if x < extreme:
+                extreme = x
+            elif x - extreme >= hysteresis:
+                count += 1
+                direction, extreme = 1, x
+    return count
+
+
+def progress_metrics(result: SimResult) -> dict[str, Any]:
+    """How far along its path a run got, and what the formation was doing in the last
+    :data:`FINAL_WINDOW_S` seconds (the samples with t ≥ t_end − window): the quantities
+    the study uses to say why a run that ran out of time stalled.
+
+    Keys: ``path_progress`` (arc length of the path up to the command's final path
+    index / the path's length, 0–1), ``path_progress_m`` (that arc length, m),
+    ``time_since_path_advance_s`` (t_end − the last time the path index increased; t_end
+    if it never did), ``leaders_limited_fraction`` (samples at which a limit changed
+    some leader's acceleration in the step that led to them), ``theta_reversals``
+    (:func:`theta_reversals` with :data:`THETA_REVERSAL_DEG`), and over the final window
+    (``final_window_s``: its length, from the first sample at t ≥ t_end −
+    :data:`FINAL_WINDOW_S`, at least two samples; the other ``final_`` keys are None
+    when the run has fewer than two samples): ``final_path_advance_m`` (arc length the path index
+    advanced), ``final_theta_swing_rate_deg_s`` (∑ |Δθ| of the unwrapped θ / window),
+    ``final_theta_reversals_per_min``, ``final_leaders_limited_fraction``,
+    ``final_filter_active_fraction`` (samples at which the safety filter changed some
+    robot's command; None without the filter) and ``final_scale_mean`` (mean of
+    min(s_par, s_perp)).
+    """
+    t = result.t
+    arc = result.path.arc_lengths
+    idx = np.clip(result.path_index, 0, len(arc) - 1)
+    theta = np.unwrap(result.theta)
+    hysteresis = math.radians(THETA_REVERSAL_DEG)
+    limited = result.leaders_limited > 0
+    t_end = float(t[-1])
+    advanced = np.nonzero(np.diff(idx) > 0)[0]
+    out: dict[str, Any] = {
+        "path_progress": float(arc[idx[-1]] / arc[-1]) if arc[-1] > 0 else 1.0,
+        "path_progress_m": float(arc[idx[-1]]),
+        "time_since_path_advance_s": t_end - float(t[advanced[-1] + 1] if advanced.size else t[0]),
+        "leaders_limited_fraction": float(limited[1:].mean()) if t.size > 1 else 0.0,
+        "theta_reversals": int(theta_reversals(theta, hysteresis)),
+    }
+    keys = ("final_path_advance_m", "final_theta_swing_rate_deg_s",
+            "final_theta_reversals_per_min", "final_leaders_limited_fraction",
+            "final_filter_active_fraction", "final_scale_mean")  # fmt: skip
+    if t.size < 2 or t_end <= t[0]:
+        return out | {"final_window_s": 0.0} | dict.fromkeys(keys)
+    # the window: from the first sample at t ≥ t_end − FINAL_WINDOW_S (at least two samples)
+    first = min(int(np.argmax(t >= t_end - FINAL_WINDOW_S)), t.size - 2)
+    window = t_end - float(t[first])
+    steps = slice(first + 1, None)  # the flags of sample k describe the step k − 1 → k
+    th = theta[first:]
+    out |= {
+        "final_window_s": window,
+        "final_path_advance_m": float(arc[idx[-1]] - arc[idx[first]]),
+        "final_theta_swing_rate_deg_s": math.degrees(float(np.abs(np.diff(th)).sum())) / window,
+        "final_theta_reversals_per_min": 60.0 * theta_reversals(th, hysteresis) / window,
+        "final_leaders_limited_fraction": float(limited[steps].mean()),
+        "final_filter_active_fraction": (
+            float((result.filter_active[steps] > 0).mean())
+            if result.filter_stats is not None
+            else None
+        ),
+        "final_scale_mean": float(np.minimum(result.s_par, result.s_perp)[first:].mean()),
+    }
+    return out
 
 
 def _finite(x: float) -> float | None:
@@ -134,7 +238,8 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     length is ``apf_path_length``); deformation = 1 − s_par·s_perp (area lost);
     ``jerk_rms`` from the logged velocities (:func:`jerk_rms`); ``mission_heading_deg`` is
     the heading of the straight start → goal line; the robots' and filter's metrics
-    (:func:`robot_metrics`); ``formation_error_leader_independent``
+    (:func:`robot_metrics`); path progress and the final window's motion
+    (:func:`progress_metrics`); ``formation_error_leader_independent``
     (:func:`leader_independent_error`).
     """
     sc = result.scenario
@@ -206,6 +311,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "jerk_rms": jerk_rms(t, result.velocities),
     }
     metrics.update(robot_metrics(result))
+    metrics.update(progress_metrics(result))
     metrics["formation_error_leader_independent"] = leader_independent_error(
         sc, metrics["saturated_fraction"], metrics.get("filter_active_fraction")
     )

@@ -291,18 +291,23 @@ def write_trajectory_csv(path: Path, result: SimResult) -> None:
 
 
 def write_params_csv(path: Path, result: SimResult) -> None:
-    """``t,cx,cy,theta,s_par,s_perp,path_index,min_clearance,formation_error`` per sample;
-    (cx, cy) is the measured leader centroid, θ and s the commanded parameters."""
+    """``t,cx,cy,theta,s_par,s_perp,path_index,min_clearance,formation_error,
+    leaders_limited,filter_active`` per sample; (cx, cy) is the measured leader centroid,
+    θ and s the commanded parameters, the last two the leaders whose acceleration a limit
+    changed and the robots whose command the safety filter changed in the step that led
+    to the sample."""
     centroid = result.positions[:, : result.scenario.n_leaders].mean(axis=1)
     cols = np.column_stack([result.t, centroid, result.theta, result.s_par, result.s_perp])
     with atomic_open(path) as fh:
-        fh.write("t,cx,cy,theta,s_par,s_perp,path_index,min_clearance,formation_error\n")
-        for row, idx, clear, err in zip(
-            cols, result.path_index, result.min_clearance, result.formation_error, strict=True
-        ):
+        fh.write("t,cx,cy,theta,s_par,s_perp,path_index,min_clearance,formation_error,"
+                 "leaders_limited,filter_active\n")  # fmt: skip
+        for row, idx, clear, err, limited, active in zip(
+            cols, result.path_index, result.min_clearance, result.formation_error,
+            result.leaders_limited, result.filter_active, strict=True,
+        ):  # fmt: skip
             fh.write(
                 f"{row[0]:.15g},{row[1]:.10g},{row[2]:.10g},{row[3]:.12g},{row[4]:.12g},"
-                f"{row[5]:.12g},{idx},{clear:.10g},{err:.10g}\n"
+                f"{row[5]:.12g},{idx},{clear:.10g},{err:.10g},{limited},{active}\n"
             )
 
 

@@ -207,6 +207,10 @@ class Plant:
         self._lff = np.ascontiguousarray(formation.l_ff)
         self._lfl = np.ascontiguousarray(formation.l_fl)
         self.stats = PlantStats()
+        self.last_leaders_limited = 0
+        """Leaders whose acceleration a limit changed in the last :meth:`step`."""
+        self.last_filter_active = 0
+        """Robots whose command the safety filter changed in the last :meth:`step`."""
         self.sensors = None if sensing is None else Sensors(sensing, n, formation.n_leaders, self.p)
 
     @property
@@ -247,7 +251,8 @@ class Plant:
         al, wanted = leader_accelerations(
             self.p[:nl], self.v[:nl], targets, self.kj, r.a_max, r.v_max, h, wanted=True
         )
-        st.saturated += int((np.abs(al - wanted).max(axis=1) > SATURATION_TOLERANCE).sum())
+        leader_limited = np.abs(al - wanted).max(axis=1) > SATURATION_TOLERANCE
+        st.saturated += int(leader_limited.sum())
         self._a_nom[:nl] = al
         if self.sensors is None:
             follower_accelerations(self.p, self.v, self.a, al, self.v[:nl] + h * al, nl,
@@ -260,8 +265,11 @@ class Plant:
             t0 = time.perf_counter()
             command = self.safety.filter(self.p, self.v, command, self.obstacles, t=t)
             st.filter_ms.append((time.perf_counter() - t0) * 1e3)
+            self.last_filter_active = int(np.count_nonzero(self.safety.last_active))
         applied = limit_acceleration(self.v, command, r.a_max, r.v_max, h)
-        st.saturated += int((np.abs(applied - command).max(axis=1) > SATURATION_TOLERANCE).sum())
+        limited = np.abs(applied - command).max(axis=1) > SATURATION_TOLERANCE
+        st.saturated += int(limited.sum())
+        self.last_leaders_limited = int(np.count_nonzero(leader_limited | limited[:nl]))
         if not self.unicycle:
             self.v = self.v + h * applied
             self.p = self.p + h * self.v

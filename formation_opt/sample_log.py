@@ -34,6 +34,7 @@ class SampleLog:
             "err": (),
             "err_ms": (),
             "clear": (),
+            "flags": (2,),  # leaders limited, robots the filter changed
         }
         self._buf = {name: np.empty((capacity, *shape)) for name, shape in self._shapes.items()}
         self._has_headings = False
@@ -52,10 +53,14 @@ class SampleLog:
 
     def record(self, t: float, p: np.ndarray, v: np.ndarray, al: np.ndarray, cmd: Any,
                err: float, err_ms: float, clear: float,
-               headings: np.ndarray | None = None) -> None:  # fmt: skip
+               headings: np.ndarray | None = None, leaders_limited: int = 0,
+               filter_active: int = 0) -> None:  # fmt: skip
         """Append one sample (``cmd`` has ``theta``, ``s_par``, ``s_perp``,
         ``path_index`` and ``centroid``; ``err`` the formation error (m), ``err_ms`` its
-        mean square over followers (m²); ``headings`` ``(N,)``, rad, for unicycles)."""
+        mean square over followers (m²); ``headings`` ``(N,)``, rad, for unicycles;
+        ``leaders_limited`` and ``filter_active`` the number of leaders whose acceleration
+        a limit changed and of robots whose command the safety filter changed in the step
+        that led to this state)."""
         if headings is not None and not self._has_headings:
             self._buf["headings"] = np.empty((self.capacity, len(headings)))
             self._has_headings = True
@@ -71,6 +76,7 @@ class SampleLog:
         b["err"][k] = err
         b["err_ms"][k] = err_ms
         b["clear"][k] = clear
+        b["flags"][k] = (leaders_limited, filter_active)
         if self._has_headings:
             b["headings"][k] = headings
         self.k += 1
@@ -91,5 +97,7 @@ class SampleLog:
             "formation_error": b["err"][:k].copy(),
             "formation_error_ms": b["err_ms"][:k].copy(),
             "min_clearance": b["clear"][:k].copy(),
+            "leaders_limited": b["flags"][:k, 0].astype(int),
+            "filter_active": b["flags"][:k, 1].astype(int),
             "headings": b["headings"][:k].copy() if self._has_headings else None,
         }

@@ -83,6 +83,8 @@ class SimResult:
     formation_error: np.ndarray
     formation_error_ms: np.ndarray
     min_clearance: np.ndarray
+    leaders_limited: np.ndarray
+    filter_active: np.ndarray
     reached_goal: bool
     blocked: bool
     diverged: bool
@@ -203,7 +205,8 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         worst_clear = min(worst_clear, clear)
         worst_gap = min(worst_gap, min_robot_gap_kernel(discs, robot_radius))
         if k % every == 0:
-            logs.record(t, discs, v, a[:nl], cmd, err, err_ms, clear, plant.headings)
+            logs.record(t, discs, v, a[:nl], cmd, err, err_ms, clear, plant.headings,
+                        plant.last_leaders_limited, plant.last_filter_active)  # fmt: skip
         status = controller.status
         if status.blocked:
             reason = status.reason
@@ -219,7 +222,8 @@ def simulate(scenario: Scenario, controller: Controller) -> SimResult:
         k += 1
     loop_time = time.perf_counter() - loop0
     if k % every != 0:  # always keep the final state
-        logs.record(t, plant.centres, v, a[:nl], cmd, err, err_ms, clear, plant.headings)
+        logs.record(t, plant.centres, v, a[:nl], cmd, err, err_ms, clear, plant.headings,
+                    plant.last_leaders_limited, plant.last_filter_active)  # fmt: skip
     status = controller.status
     return SimResult(
         scenario=scenario,

@@ -92,7 +92,8 @@ def test_paper_run_outputs_present_and_consistent(paper_run):
     assert m["time_to_goal"] == pytest.approx(mine["t"][-1])
     header, params = _read_csv(paper_run / "params.csv")
     assert header == ["t", "cx", "cy", "theta", "s_par", "s_perp", "path_index",
-                      "min_clearance", "formation_error"]  # fmt: skip
+                      "min_clearance", "formation_error", "leaders_limited",
+                      "filter_active"]  # fmt: skip
     s = np.array([float(r["s_par"]) for r in params])
     assert m["scale_min"] == pytest.approx(s.min()) and m["scale_max"] == pytest.approx(s.max())
     assert len(params) == len(mine["t"])

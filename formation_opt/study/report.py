@@ -1,5 +1,5 @@
 """The study's tables: ``summary.csv``, ``comparisons.csv``, ``ablation.csv``,
-``sweep.csv`` (with a sweep), ``summary.json``, the human-readable ``summary.md`` and
+``sweep.csv`` (with a sweep), ``stalls.csv`` (the runs that stalled), ``summary.json``, the human-readable ``summary.md`` and
 ``timings.md``; each written atomically.
 
 Every number measured on the wall clock (run wall time, QP solve times) goes to
@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from formation_opt.outputs import atomic_write_text, write_json
+from formation_opt.study.stalls import CAUSES, QUANTITIES, STALLED_RUN_COLUMNS, rules_markdown
 from formation_opt.study.store import _line, encode
 from formation_opt.study.summary import (
     ABLATION_COLUMNS,
@@ -187,14 +188,51 @@ def _sweep_section(sweep: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> s
     )  # fmt: skip
 
 
+def _stalls_section(tables: Mapping[str, Any], arms: Sequence[str]) -> str:
+    rates = tables.get("stall_rates") or []
+    if not rates:
+        return ""
+    text = ["\n## Runs that stall\n\n" + rules_markdown() + "\n"]
+    present = [name for name, _ in CAUSES if any(e[name] for e in rates)]
+    text.append(_md_table(
+        ["arm", "completed", "stalled (95 % Wilson CI)", *present],
+        [[e["arm"], str(e["completed"]),
+          f"{e['stalled']} = {_pct(e['stalled_rate'])} ({_pct(e['ci_low'])}–{_pct(e['ci_high'])})",
+          *(str(e[name]) for name in present)] for e in rates],
+    ))  # fmt: skip
+    causes = tables.get("stall_causes") or []
+    if not causes:
+        return "".join(text) + "\nNo run stalled.\n"
+    text.append(
+        "\nMedians over the stalled runs of each arm and cause (the `final_` quantities "
+        "over the final window); one line per stalled run in `stalls.csv`.\n\n"
+    )
+
+    def cell(e: Mapping[str, Any], q: str, factor: float) -> str:
+        v = e[f"{q}_median"]
+        if v is None:
+            return "–"
+        return f"{factor * v:.1f}" if factor != 1.0 else _fmt(v, 2)
+
+    text.append(_md_table(
+        ["arm", "cause", "runs", *(label for _, label, _ in QUANTITIES)],
+        [[e["arm"], e["cause"], str(e["runs"]), *(cell(e, q, f) for q, _, f in QUANTITIES)]
+         for e in causes],
+    ))  # fmt: skip
+    return "".join(text)
+
+
 def summary_markdown(
     tables: Mapping[str, Any], n_scenarios: int, figures: Sequence[Path] = ()
 ) -> str:
-    """``summary.md``: the arms, the per-arm table, the ablation, the paired tests, the
-    sweep, success by density and the figures (no wall-clock numbers).
+    """``summary.md``: the arms, the per-arm table, the runs that stall and why, the
+    ablation, the paired tests, the sweep, success by density and the figures (no
+    wall-clock numbers).
 
     ``tables`` holds ``per_arm``, ``comparisons``, ``ablation``, ``sweep``,
-    ``by_density`` and ``arms`` (see :func:`~formation_opt.study.runner.finish_study`).
+    ``by_density`` and ``arms``, and optionally ``stall_rates``, ``stall_causes`` and
+    ``stalled_runs`` (:mod:`formation_opt.study.stalls`; see
+    :func:`~formation_opt.study.runner.finish_study`).
     """
     per_arm = tables["per_arm"]
     comps = tables["comparisons"]
@@ -224,9 +262,16 @@ def summary_markdown(
         ["diverged rate"] + [_pct(s["diverged_rate"]) for s in per_arm],
         ["robot–robot overlap rate (not prevented by the method)"]
         + [_pct(s["robot_overlap_rate"]) for s in per_arm],
+        ["contact of any kind (obstacle or robot, at any step)"]
+        + [_pct(s.get("contact_rate")) for s in per_arm],
     ]  # fmt: skip
+    stall_rate = {e["arm"]: e["stalled_rate"] for e in tables.get("stall_rates") or []}
+    if stall_rate:
+        body.append(["stalled rate (out of time; see below)"]
+                    + [_pct(stall_rate.get(a)) for a in ctrls])  # fmt: skip
     body += _stat_rows(per_arm, MD_METRICS)
     out.append("\n## Per arm\n\n" + _md_table(["", *ctrls], body))
+    out.append(_stalls_section(tables, ctrls))
     out.append(_ablation_section(tables["ablation"]))
     if comps:
         out.append(
@@ -273,7 +318,9 @@ def summary_markdown(
     if figures:
         out.append("\n## Figures\n\n" + "".join(f"![{p.stem}]({p.name})\n\n" for p in figures))
     out.append("\nRows: `runs.csv`; tables: `summary.csv`, `comparisons.csv`, `ablation.csv`"
-               + (", `sweep.csv`" if tables["sweep"] else "") + ", `summary.json`.\n")  # fmt: skip
+               + (", `sweep.csv`" if tables["sweep"] else "")
+               + (", `stalls.csv`" if "stalled_runs" in tables else "")
+               + ", `summary.json`.\n")  # fmt: skip
     return "\n".join(out)
 
 
@@ -298,7 +345,8 @@ def write_tables(
     meta: Mapping[str, Any] | None = None,
 ) -> list[Path]:
     """Write ``summary.csv``, ``comparisons.csv``, ``ablation.csv``, ``sweep.csv`` (with
-    a sweep), ``summary.json``, ``summary.md`` and ``timings.md``; returns their paths."""
+    a sweep), ``stalls.csv`` (with ``stalled_runs``), ``summary.json``, ``summary.md`` and
+    ``timings.md``; returns their paths."""
     out_dir = Path(out_dir)
     per = tables["per_arm"]
     files = [write_csv(out_dir / "summary.csv", summary_columns(), per),
@@ -307,10 +355,15 @@ def write_tables(
     if tables["sweep"]:
         cols = list(tables["sweep"][0])
         files.append(write_csv(out_dir / "sweep.csv", cols, tables["sweep"]))
+    if "stalled_runs" in tables:
+        files.append(write_csv(out_dir / "stalls.csv", STALLED_RUN_COLUMNS, tables["stalled_runs"]))
     write_json(out_dir / "summary.json", {
         "meta": dict(meta or {}), "arms": list(per), "comparisons": list(tables["comparisons"]),
         "ablation": list(tables["ablation"]), "sweep": list(tables["sweep"]),
         "success_by_density": list(tables["by_density"]),
+        "stall_rates": list(tables.get("stall_rates", ())),
+        "stall_causes": list(tables.get("stall_causes", ())),
+        "stalled_runs": list(tables.get("stalled_runs", ())),
     })  # fmt: skip
     files.append(out_dir / "summary.json")
     atomic_write_text(out_dir / "summary.md", summary_markdown(tables, n_scenarios, figures))

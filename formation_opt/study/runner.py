@@ -321,6 +321,7 @@ def finish_study(
     the reference arm first; ``sweep`` gives the swept keys and the order of their
     values (default: the rows' dotted columns, values sorted)."""
     from formation_opt.study.report import write_tables
+    from formation_opt.study.stalls import stall_causes, stall_rates, stalled_runs
 
     arm_objs = _arm_objects(arms)
     names = [a.name if isinstance(a, Arm) else a for a in arms]
@@ -333,7 +334,9 @@ def finish_study(
     by_density = success_by_density(rows, names, n_bins)
     meta = {"arms": names, "scenarios": n_scenarios, "rows": len(rows), "sweep_keys": keys}
     tables = {"per_arm": per, "comparisons": comps, "ablation": abl, "sweep": by_point,
-              "by_density": by_density, "arms": arm_objs}  # fmt: skip
+              "by_density": by_density, "arms": arm_objs,
+              "stall_rates": stall_rates(rows, names), "stall_causes": stall_causes(rows, names),
+              "stalled_runs": stalled_runs(rows)}  # fmt: skip
     files = write_tables(out_dir, tables, n_scenarios, rows=rows, meta=meta)
     figs: list[Path] = []
     if figures:

@@ -5,8 +5,9 @@ Rows belong to an *arm* (column ``arm``; older files: ``controller``) and a *uni
 scenario and, in a sweep, the sweep point (``sweep_point``). Paired statistics pair two
 arms' rows of the same unit.
 
-Per arm: run counts, success / collision / blocked rates over the completed runs (rows
-without an error), a Wilson 95 % interval of the success rate, and
+Per arm: run counts, success / collision / blocked rates and the rate of runs with a
+contact of any kind (:data:`CONTACT_FLAGS`) over the completed runs (rows without an
+error), a Wilson 95 % interval of the success rate, and
 mean / std / median / min / max / n of each metric over its finite values.
 
 Paired comparisons, on the units both arms completed: the difference ``other −
@@ -32,6 +33,10 @@ from scipy import stats
 RATE_FLAGS = ("success", "reached_goal", "collision", "blocked", "diverged", "robot_overlap")
 """Boolean columns summarised as rates (over completed runs; ``robot_overlap``: robots
 touched each other at some step, which the method does not prevent)."""
+
+CONTACT_FLAGS = ("collision", "collision_all_steps", "robot_overlap")
+"""A run made contact of some kind when any of these is true: an obstacle at a logged
+sample or at any simulated step, or two robots at any step (``contact_rate``)."""
 
 STAT_METRICS = (
     "min_clearance", "min_inter_robot_distance", "mean_formation_error",
@@ -164,6 +169,8 @@ def arm_summary(rows: Sequence[Mapping[str, Any]], arm: str) -> dict[str, Any]:
     for flag in RATE_FLAGS:
         k = sum(bool(r.get(flag)) for r in done)
         out[f"{flag}_rate"] = k / len(done) if done else None
+    contact = sum(any(bool(r.get(f)) for f in CONTACT_FLAGS) for r in done)
+    out["contact_rate"] = contact / len(done) if done else None
     ci = wilson_interval(sum(bool(r.get("success")) for r in done), len(done))
     out["success_ci_low"], out["success_ci_high"] = ci if ci else (None, None)
     # a run that raised counts as a failure here: a controller that crashes cannot
@@ -180,7 +187,8 @@ def arm_summary(rows: Sequence[Mapping[str, Any]], arm: str) -> dict[str, Any]:
 def summary_columns() -> list[str]:
     """Columns of ``summary.csv``, in order."""
     cols = ["arm", "controller", "runs", "errors", "completed"]
-    cols += [f"{f}_rate" for f in RATE_FLAGS] + ["success_ci_low", "success_ci_high"]
+    cols += [f"{f}_rate" for f in RATE_FLAGS] + ["contact_rate"]
+    cols += ["success_ci_low", "success_ci_high"]
     cols += ["success_rate_all_runs"]
     cols += [f"{m}_{s}" for m in STAT_METRICS for s in STATS]
     return cols
