@@ -4,6 +4,7 @@ formation_opt.study.stalls, and the study summary's section on them."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 
 import numpy as np
@@ -96,10 +97,27 @@ def _row(**kw):
             stalls.OSCILLATION_LIMITED,
         ),
         (
-            _row(final_theta_reversals_per_min=6.0, final_leaders_limited_fraction=0.4),
+            _row(
+                final_theta_reversals_per_min=6.0,
+                final_leaders_limited_fraction=1.0,
+                final_filter_active_fraction=0.5,
+            ),
+            stalls.OSCILLATION_LIMITED_FILTER,
+        ),
+        (
+            _row(
+                final_theta_reversals_per_min=6.0,
+                final_leaders_limited_fraction=0.4,
+                final_filter_active_fraction=0.9,
+            ),
             stalls.OSCILLATION,
         ),
         (_row(final_theta_reversals_per_min=5.9, final_leaders_limited_fraction=1.0), stalls.SLOW),
+        (
+            _row(final_theta_reversals_per_min=5.9, final_filter_active_fraction=0.5),
+            stalls.SLOW_FILTER,
+        ),
+        (_row(final_theta_reversals_per_min=5.9, final_filter_active_fraction=None), stalls.SLOW),
         (_row(path_progress=None), stalls.NOT_MEASURED),
     ],
 )
@@ -125,7 +143,9 @@ def test_study_summary_lists_the_stalled_run_with_its_cause(stalled_row, reached
     assert f"≥ {stalls.REVERSALS_PER_MIN:g} times a minute" in md
     cause_lines = [ln for ln in md.splitlines() if ln.startswith("| heuristic-cbf | θ osc")]
     assert len(cause_lines) == 1 and stalls.OSCILLATION_LIMITED in cause_lines[0]
-    assert not [ln for ln in md.splitlines() if ln.startswith("| heuristic | θ")]
+    assert f"| heuristic-cbf | {stalls.ALL} | 1 |" in md
+    causes = json.loads((tmp_path / "summary.json").read_text())["stall_causes"]
+    assert {e["arm"] for e in causes} == {"heuristic-cbf"}  # the run that reached: not listed
     with open(tmp_path / "stalls.csv", newline="", encoding="utf-8") as fh:
         listed = list(csv.DictReader(fh))
     assert [(r["arm"], r["cause"]) for r in listed] == [

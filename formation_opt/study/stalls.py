@@ -30,30 +30,38 @@ FINISHED = "path finished, not settled"
 HELD_FILTER = "held by the safety filter"
 HELD = "held, filter mostly inactive"
 OSCILLATION_LIMITED = "θ oscillation, leaders at their limits"
+OSCILLATION_LIMITED_FILTER = "θ oscillation, leaders at their limits, filter active"
 OSCILLATION = "θ oscillation, leaders within their limits"
-SLOW = "slow progress without θ oscillation"
+SLOW_FILTER = "slow progress, filter active"
+SLOW = "slow progress, no θ oscillation, filter mostly inactive"
 NOT_MEASURED = "not measured"
+ALL = "all stalled runs"
 
+_F = f"{100 * FILTER_ACTIVE_FRACTION:.0f} %"
+_L = f"{100 * LEADERS_LIMITED_FRACTION:.0f} %"
+_R = f"{REVERSALS_PER_MIN:g}"
 CAUSES: tuple[tuple[str, str], ...] = (
     (FINISHED, "the path index is at the path's last point (`path_progress` = 1): the "
      "formation did not settle at the goal in time"),
     (HELD_FILTER, "the path index did not advance in the final window "
      "(`final_path_advance_m` = 0) and the safety filter changed some robot's command in "
-     f"≥ {100 * FILTER_ACTIVE_FRACTION:.0f} % of its steps "
-     "(`final_filter_active_fraction`)"),
-    (HELD, "the path index did not advance in the final window, the filter changed "
-     f"commands in < {100 * FILTER_ACTIVE_FRACTION:.0f} % of its steps (or there is no "
-     "filter)"),
+     f"≥ {_F} of its steps (`final_filter_active_fraction`)"),
+    (HELD, "the path index did not advance in the final window; the filter changed "
+     f"commands in < {_F} of its steps (or there is no filter)"),
     (OSCILLATION_LIMITED, "the path index advances, but θ reverses (turns back by more "
-     f"than {THETA_REVERSAL_DEG:g}° from its last extreme) ≥ {REVERSALS_PER_MIN:g} times a "
-     "minute (`final_theta_reversals_per_min`) while a limit changed some leader's "
-     f"acceleration in ≥ {100 * LEADERS_LIMITED_FRACTION:.0f} % of the steps "
-     "(`final_leaders_limited_fraction`)"),
-    (OSCILLATION, f"the path index advances, θ reverses ≥ {REVERSALS_PER_MIN:g} times a "
-     f"minute, the leaders were limited in < {100 * LEADERS_LIMITED_FRACTION:.0f} % of "
-     "the steps"),
-    (SLOW, f"the path index advances and θ reverses < {REVERSALS_PER_MIN:g} times a "
-     "minute: the formation moves along its path, too slowly to finish in time"),
+     f"than {THETA_REVERSAL_DEG:g}° from its last extreme) ≥ {_R} times a minute "
+     "(`final_theta_reversals_per_min`) while a limit changed some leader's acceleration "
+     f"in ≥ {_L} of the steps (`final_leaders_limited_fraction`); the filter changed "
+     f"commands in < {_F} of the steps (or there is no filter)"),
+    (OSCILLATION_LIMITED_FILTER, f"as rule 4, but the filter changed commands in ≥ {_F} "
+     "of the steps"),
+    (OSCILLATION, f"the path index advances, θ reverses ≥ {_R} times a minute, the leaders "
+     f"were limited in < {_L} of the steps"),
+    (SLOW_FILTER, f"the path index advances, θ reverses < {_R} times a minute, and the "
+     f"filter changed commands in ≥ {_F} of the steps"),
+    (SLOW, f"the path index advances, θ reverses < {_R} times a minute, the filter changed "
+     f"commands in < {_F} of the steps (or there is no filter): the formation moves along "
+     "its path, too slowly to finish in time"),
     (NOT_MEASURED, "the row has none of these metrics (written before they existed)"),
 )  # fmt: skip
 """Causes in the order they are tried, each with its rule (markdown)."""
@@ -103,13 +111,16 @@ def stall_cause(row: Mapping[str, Any]) -> str:
         return NOT_MEASURED
     if progress >= 1.0:
         return FINISHED
+    active = _value(row, "final_filter_active_fraction")
+    filtered = active is not None and active >= FILTER_ACTIVE_FRACTION
     if advance <= 0.0:
-        active = _value(row, "final_filter_active_fraction")
-        return HELD_FILTER if active is not None and active >= FILTER_ACTIVE_FRACTION else HELD
+        return HELD_FILTER if filtered else HELD
     if reversals >= REVERSALS_PER_MIN:
         limited = _value(row, "final_leaders_limited_fraction") or 0.0
-        return OSCILLATION_LIMITED if limited >= LEADERS_LIMITED_FRACTION else OSCILLATION
-    return SLOW
+        if limited < LEADERS_LIMITED_FRACTION:
+            return OSCILLATION
+        return OSCILLATION_LIMITED_FILTER if filtered else OSCILLATION_LIMITED
+    return SLOW_FILTER if filtered else SLOW
 
 
 def stalled_runs(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -143,13 +154,16 @@ def stall_rates(rows: Sequence[Mapping[str, Any]], arms: Sequence[str]) -> list[
 
 
 def stall_causes(rows: Sequence[Mapping[str, Any]], arms: Sequence[str]) -> list[dict[str, Any]]:
-    """Per arm and cause with at least one stalled run: ``runs`` and the median of each
-    of :data:`QUANTITIES` over them (:data:`STALL_SUMMARY_COLUMNS`)."""
+    """Per arm with stalled runs: one entry over all of them (cause :data:`ALL`), then
+    one per cause with at least one: ``runs`` and the median of each of
+    :data:`QUANTITIES` over them (:data:`STALL_SUMMARY_COLUMNS`)."""
     out = []
     for arm in arms:
         stalled = [r for r in rows if arm_of(r) == arm and is_stall(r)]
+        groups = [(ALL, stalled)] if stalled else []
         for name, _ in CAUSES:
-            mine = [r for r in stalled if stall_cause(r) == name]
+            groups.append((name, [r for r in stalled if stall_cause(r) == name]))
+        for name, mine in groups:
             if not mine:
                 continue
             entry: dict[str, Any] = {"arm": arm, "cause": name, "runs": len(mine)}
