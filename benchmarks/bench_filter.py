@@ -2,22 +2,27 @@
 
     python benchmarks/bench_filter.py [--steps 800] [--n 7,50]
 
-Closed loop per case: ``N`` robots (radius 0.5 m, ``v_max = 2 m/s``, ``a_max = 3 m/s²``,
-``Δt = 0.02 s``) start on a circle (jittered, spacing about 2.5 m) at full speed towards
-the antipodal point, so that they all meet in the middle; the nominal command drives each
-robot at full speed to its goal. The plant is :func:`~formation_opt.robots.limit_acceleration`
-and the semi-implicit Euler step. One warm-up run triggers numba's compilation (cached on
-disk afterwards).
+Closed loop per case (:func:`crossing`): ``N`` robots (radius 0.5 m, ``v_max = 2 m/s``,
+``a_max = 3 m/s²``, ``Δt = 0.02 s``) in two platoons (grids at 2.5 m, jittered) 20 m
+apart at full speed towards each other, each robot's goal its mirror image beyond the
+other platoon; the nominal command drives each robot at full speed to its goal. The
+plant is :func:`~formation_opt.robots.limit_acceleration` and the semi-implicit Euler
+step. One warm-up run triggers numba's compilation (cached on disk afterwards).
 
 Rows:
 
-- ``centralized osqp`` / ``centralized daqp``: wall time of a whole ``filter`` call
-  (checks, limits, rows, QP, give-back), over every call and over the calls that solved
-  the joint QP (the others return the nominal command after the row check);
-- ``qp only, persistent osqp``: the QP step inside those calls (update of values and
-  bounds, warm-started solve) against ``qpsolvers.solve_qp(..., solver="osqp")`` on the
-  same QPs (captured from the run; ``G x <= h`` of the finite rows plus the identity rows
-  as bounds, same tolerances), one fresh problem per call, and the ratio of medians;
+- ``centralized osqp`` / ``centralized daqp``: a whole ``filter`` call (checks, limits,
+  rows, QP, give-back), over every call and over the calls that solved the joint QP (the
+  others return the nominal command after the row check);
+- ``qp only, persistent osqp`` / ``qp only, generated daqp``: the QP step inside those
+  calls (:meth:`CentralQp.solve <formation_opt.cbf.CentralQp.solve>`: update of the
+  fixed-sparsity OSQP problem and warm-started solve; :meth:`GeneratedQp.solve
+  <formation_opt.cbf.GeneratedQp.solve>`: constraint generation with DAQP), each followed
+  by ``qpsolvers.solve_qp`` with the ``osqp`` and with the ``daqp`` backend on the same
+  QPs — the whole joint QP of each captured call (every finite pair row, every polygon
+  face; :func:`~formation_opt.cbf.joint_problem`), one fresh solve per call, matrices
+  built beforehand and not timed, OSQP with the filter's OSQP settings and tolerance —
+  and the ratio of the medians;
 - ``decentralized``: a whole ``filter`` call divided by ``N`` (the compiled per-robot
   QPs in one call), and ``filter_robot`` (one robot's QP through the Python API, what a
   robot calls on board) on states recorded from the run.
@@ -37,7 +42,7 @@ import numpy as np
 
 from formation_opt import cbf
 from formation_opt.robots import limit_acceleration
-from formation_opt.safety import SafetyFilter
+from formation_opt.safety import OSQP_EPS, SafetyFilter
 
 R, V_MAX, A_MAX, DT = 0.5, 2.0, 3.0, 0.02
 
@@ -88,13 +93,15 @@ def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None):
 
 
 class _Capture:
-    """Wraps ``CentralQp.solve`` to time it and keep each solved problem's data."""
+    """Wraps the solve of the centralised QP class ``cls`` to time it (CPU) and keep the
+    arguments of each call (the rows of that step's QP)."""
 
-    def __init__(self) -> None:
+    def __init__(self, cls) -> None:
+        self.cls = cls
         self.times: list[float] = []
         self.iterations: list[int] = []
         self.problems: list[tuple] = []
-        self._orig = cbf.CentralQp.solve
+        self._orig = cls.solve
 
     def __enter__(self):
         cap = self
@@ -104,36 +111,48 @@ class _Capture:
             x = cap._orig(qp, *args)
             cap.times.append(time.process_time() - t0)
             cap.iterations.append(qp.iterations)
-            cap.problems.append((qp._rows, qp._cols, qp.n_rows, qp.r_ident, qp.s, qp.eps,
-                                 qp.q.copy(), qp.vals.copy(), qp.lower.copy(),
-                                 qp.upper.copy()))  # fmt: skip
+            cap.problems.append(tuple(np.copy(a) for a in args))
             return x
 
-        cbf.CentralQp.solve = solve
+        self.cls.solve = solve
         return self
 
     def __exit__(self, *exc) -> None:
-        cbf.CentralQp.solve = self._orig
+        self.cls.solve = self._orig
 
 
-def qpsolvers_times(problems, limit: int = 300) -> list[float]:
-    """Time ``qpsolvers.solve_qp(solver="osqp")`` on captured problems, per call."""
+#: qpsolvers backends the QP step is compared with, and their settings: OSQP with the
+#: filter's own OSQP settings and tolerance, DAQP with its defaults.
+BACKENDS = {
+    "osqp": dict(eps_abs=OSQP_EPS, eps_rel=OSQP_EPS, polishing=False, rho=1.0,
+                 adaptive_rho=False, scaling=0, verbose=False),
+    "daqp": {},
+}  # fmt: skip
+
+
+def qpsolvers_times(flt: SafetyFilter, problems, backend: str, limit: int = 1000):
+    """CPU time of ``qpsolvers.solve_qp(..., solver=backend)`` on the whole joint QP of
+    each captured call (:func:`~formation_opt.cbf.joint_problem`: every finite pair row,
+    every face), one fresh solve per call; the matrices are built beforehand and not
+    timed (sparse CSC for OSQP, dense for DAQP)."""
     import qpsolvers
     import scipy.sparse as sp
 
     out = []
-    for rows_i, cols_i, n_rows, r_ident, slots, eps, q, vals, lo, up in problems[:limit]:
+    for args in problems[:limit]:
+        _robots, f, a, upper, _lower, sense = cbf.joint_problem(
+            *args, flt._poly_x, flt._poly_y, flt.a_bound, flt._backoff
+        )
+        ineq = sense == 0
+        if backend == "osqp":
+            mats = (sp.identity(f.size, format="csc"), sp.csc_matrix(a[ineq]),
+                    sp.csc_matrix(a[~ineq]) if (~ineq).any() else None)  # fmt: skip
+        else:
+            mats = (np.identity(f.size), a[ineq], a[~ineq] if (~ineq).any() else None)
         t0 = time.process_time()
-        n_var = 2 * slots
-        a = sp.csr_matrix((vals, (rows_i, cols_i)), shape=(n_rows, n_var))
-        fu = np.isfinite(up[:r_ident])
-        g = a[:r_ident][fu]
-        h = up[:r_ident][fu]
-        qpsolvers.solve_qp(
-            sp.identity(n_var, format="csc"), q, sp.csc_matrix(g), h, lb=lo[r_ident:],
-            ub=up[r_ident:], solver="osqp", eps_abs=eps, eps_rel=eps, polishing=False,
-            rho=1.0, adaptive_rho=False, scaling=0, verbose=False,
-        )  # fmt: skip
+        qpsolvers.solve_qp(mats[0], f, mats[1], upper[ineq], mats[2],
+                           upper[~ineq] if mats[2] is not None else None, solver=backend,
+                           **BACKENDS[backend])  # fmt: skip
         out.append(time.process_time() - t0)
     return out
 
@@ -164,26 +183,27 @@ def main() -> None:
     for n in sizes:
         for solver in ("osqp", "daqp"):
             flt = make("centralized", solver)
-            with _Capture() as cap:
+            qp_class = cbf.CentralQp if solver == "osqp" else cbf.GeneratedQp
+            with _Capture(qp_class) as cap:
                 gap, solved, cpu = closed_loop(flt, n, args.steps)
             wall = np.asarray(flt._times)
             st = flt.stats()
-            slots = flt._qp.s if flt._qp is not None else 0
             note = (f"min gap {gap:.3f} m, QP in {solved.mean():.0%} of calls, "
-                    f"{slots} slots, {st['qp_failures']} failures, "
+                    f"{st['qp_failures']} failures, "
                     f"{st['filter_infeasible_robot_steps']} braking robot-steps")  # fmt: skip
             label = f"N={n} centralized {solver}"
             print(f"{label + ', every call':40s} {ms(cpu)} ({np.median(wall) * 1e3:7.3f})   {note}")
             print(f"{label + ', QP calls':40s} {ms(cpu[solved])} "
                   f"({np.median(wall[solved]) * 1e3:7.3f})")  # fmt: skip
-            if solver == "osqp":
-                theirs = qpsolvers_times(cap.problems)
+            what = "persistent osqp" if solver == "osqp" else "generated daqp"
+            print(f"{f'N={n} qp only, {what}':40s} {ms(cap.times)}{'':12s}"
+                  f"{np.median(cap.iterations):.0f} iterations (median), "
+                  f"{max(cap.iterations)} max")  # fmt: skip
+            for backend in BACKENDS:
+                theirs = qpsolvers_times(flt, cap.problems, backend)
                 ratio = np.median(theirs) / np.median(cap.times[: len(theirs)])
-                print(f"{f'N={n} qp only, persistent osqp':40s} {ms(cap.times)}{'':12s}"
-                      f"{np.median(cap.iterations):.0f} iterations (median), "
-                      f"{max(cap.iterations)} max")  # fmt: skip
-                print(f"{f'N={n} qp only, qpsolvers osqp per call':40s} {ms(theirs)}{'':12s}"
-                      f"{ratio:.1f}x slower (median, same {len(theirs)} QPs)")  # fmt: skip
+                print(f"{f'N={n}   qpsolvers {backend}, same QPs':40s} {ms(theirs)}{'':12s}"
+                      f"{ratio:.1f}x the {what} step (median, {len(theirs)} QPs)")  # fmt: skip
         flt = make("decentralized")
         record: list = []
         gap, _, cpu = closed_loop(flt, n, args.steps, record)

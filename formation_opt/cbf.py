@@ -1,6 +1,7 @@
 """Compiled pieces of the safety filter (:mod:`formation_opt.safety` holds the maths
 and the public class): the barrier bound of one contact, the rows of every contact, the
-exact two-variable QP, and the centralised QP of fixed sparsity.
+exact two-variable QP, and the centralised QP (OSQP, fixed sparsity; DAQP, constraint
+generation).
 
 Notation (see :mod:`formation_opt.safety`): a contact has unit normal ``n`` (from the
 other body to the robot), gap ``g`` to the closest allowed distance, relative velocity
@@ -344,7 +345,9 @@ def speed_rows(vel, a_max, dt, v_bound, coef, upper):
 
 
 class CentralQp:
-    """The centralised QP of one filter, over the robots that take part in it.
+    """The centralised QP of one filter, over the robots that take part in it, as one
+    persistent OSQP problem of fixed sparsity (the ``"osqp"`` solver of
+    :class:`~formation_opt.safety.SafetyFilter`).
 
     A robot takes part when it has a barrier row that can bind (or is pinned to its
     braking command); every other robot's rows are all free, so its variables would equal
@@ -361,10 +364,10 @@ class CentralQp:
       overlaps a body);
 
     rows that do not apply (free rows, empty slots) have infinite bounds, so that the
-    sparsity never changes. ``solver = "osqp"`` keeps one OSQP problem, updated (values of
-    A, q, l, u) and warm-started every call, and rebuilt only when more robots take part
-    than it has slots (it then grows to the next power of two, at most N); ``"daqp"``
-    solves the rows that apply densely every call.
+    sparsity never changes. The OSQP problem is updated (values of A, q, l, u) and
+    warm-started every call (new values of A mean a new numeric factorisation of its KKT
+    matrix each call), and rebuilt only when more robots take part than it has slots (it
+    then grows to the next power of two, at most N).
 
     Parameters
     ----------
@@ -374,8 +377,6 @@ class CentralQp:
         Normals of the acceleration polygon.
     a_bound
         Its inner radius (m/s²).
-    solver
-        ``"osqp"`` or ``"daqp"``.
     backoff
         Amount (m/s²) subtracted from every barrier bound, so that a solution within the
         solver's tolerance satisfies the exact rows.
@@ -383,8 +384,8 @@ class CentralQp:
         OSQP's absolute and relative tolerance.
     """
 
-    def __init__(self, n, k, poly_x, poly_y, a_bound, solver, backoff, eps) -> None:
-        self.n, self.k, self.solver, self.backoff, self.eps = n, k, solver, backoff, eps
+    def __init__(self, n, k, poly_x, poly_y, a_bound, backoff, eps) -> None:
+        self.n, self.k, self.backoff, self.eps = n, k, backoff, eps
         self.poly_x, self.poly_y, self.a_bound = poly_x, poly_y, a_bound
         self.slot_of = np.full(n, -1, dtype=np.int64)
         self.iterations = 0
@@ -450,8 +451,7 @@ class CentralQp:
             self.a_bound, self.backoff, self.vals, self.lower, self.upper, self.q,
             self.off_obs, self.off_speed, self.r_obs, self.r_poly, self.r_speed, self.r_ident,
         )  # fmt: skip
-        used = np.repeat(self.robot_in >= 0, 2)
-        x = self._solve_osqp() if self.solver == "osqp" else self._solve_daqp(used)
+        x = self._solve_osqp()
         if x is None:
             return None
         out = a_nom.copy()
@@ -475,33 +475,6 @@ class CentralQp:
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or res.x is None:
             return None
         return np.array(res.x)
-
-    def _solve_daqp(self, var_mask):
-        """Dense DAQP on the used slots' variables and the rows that apply."""
-        import daqp
-
-        cols = np.flatnonzero(var_mask)
-        x = -self.q.copy()
-        if cols.size == 0:
-            return x
-        col_of = np.full(2 * self.s, -1)
-        col_of[cols] = np.arange(cols.size)
-        keep = np.flatnonzero(np.isfinite(self.upper) | np.isfinite(self.lower))
-        row_of = np.full(self.n_rows, -1)
-        row_of[keep] = np.arange(keep.size)
-        sel = (row_of[self._rows] >= 0) & (col_of[self._cols] >= 0)
-        a = np.zeros((keep.size, cols.size))
-        a[row_of[self._rows[sel]], col_of[self._cols[sel]]] = self.vals[sel]
-        big = 1e30
-        xs, _f, flag, info = daqp.solve(
-            np.identity(cols.size), self.q[cols], a, np.minimum(self.upper[keep], big),
-            np.maximum(self.lower[keep], -big), np.zeros(keep.size, dtype=np.int32),
-        )  # fmt: skip
-        self.iterations = int(info.get("iterations", 0))
-        if flag != 1:
-            return None
-        x[cols] = xs
-        return x
 
 
 @numba.njit(cache=True)
@@ -599,3 +572,394 @@ def _fill_problem(
             else:
                 lower[r_ident + 2 * a + c] = -FREE
                 upper[r_ident + 2 * a + c] = FREE
+
+
+class GeneratedQp:
+    """The centralised QP of one filter, solved exactly by constraint generation (the
+    ``"daqp"`` solver of :class:`~formation_opt.safety.SafetyFilter`).
+
+    The problem is the one of :class:`CentralQp`: ``min Σ‖a_i − a_nom,i‖²`` over the
+    robots that take part, subject to every joint pair row and every robot's obstacle
+    rows (bounds less ``backoff``), polygon faces and speed row, a braking robot pinned
+    to its braking command. Most of its rows are slack at the optimum, so it is solved on
+    a working set: the pair rows in ``work`` and, per robot, the polygon faces in
+    ``pwork``. Each round
+
+    1. solves every robot that no working-set pair row couples on its own, over all of
+       its own rows, with the exact two-variable solver (:func:`solve_2d`);
+    2. solves the coupled robots together, over the working-set pair rows, their
+       obstacle rows, working-set faces and speed rows, as one dense problem with DAQP
+       (its connected components are independent blocks of it), DAQP starting from the
+       active set of its previous solve (sense 1);
+    3. adds every pair row and every face of a coupled robot that the solution violates
+       by more than :data:`ROW_SLACK` to the working set; when there is none, stops.
+
+    A restricted problem has a subset of the rows, so its optimum costs at most the full
+    problem's; the last one's optimum satisfies every row, so it is feasible for the full
+    problem, hence the full problem's optimum (the objective is strictly convex, the
+    optimum unique): the result is the full problem's solution up to DAQP's tolerance and
+    ``ROW_SLACK``. Each round that does not stop adds a row, so the rounds end. Robots
+    solved on their own in step 1 satisfy their own rows exactly, which is why only pair
+    rows and coupled robots' faces need generating. The working set carries over between
+    calls: the rows within :data:`TIGHT` of their bound at the last solution, the rows
+    that solution violates or meets under the new bounds, and each robot's face furthest
+    along its nominal command (a persistent problem, but not of fixed size:
+    :class:`CentralQp` is the fixed-sparsity one).
+
+    Parameters
+    ----------
+    n, k
+        Robots and obstacle slots per robot.
+    poly_x, poly_y
+        Normals of the acceleration polygon.
+    a_bound
+        Its inner radius (m/s²).
+    backoff
+        Amount (m/s²) subtracted from every barrier bound.
+
+    Attributes
+    ----------
+    iterations
+        DAQP iterations of the last call (all rounds).
+    rounds
+        Rounds of the last call.
+    coupled
+        Robots solved jointly in the last round of the last call.
+    """
+
+    def __init__(self, n, k, poly_x, poly_y, a_bound, backoff) -> None:
+        self.n, self.k, self.backoff = n, k, backoff
+        self.poly_x, self.poly_y, self.a_bound = poly_x, poly_y, a_bound
+        self.pair_i, self.pair_j = (a.astype(np.int64) for a in np.triu_indices(n, 1))
+        n_pair = n * (n - 1) // 2
+        self.work = np.zeros(n_pair, dtype=bool)
+        self.pwork = np.zeros((n, poly_x.shape[0]), dtype=bool)
+        #: rows DAQP ended with active, per kind: pairs, faces, obstacle slots, speed
+        self.warm = (np.zeros(n_pair, dtype=bool), np.zeros((n, poly_x.shape[0]), dtype=bool),
+                     np.zeros((n, k), dtype=bool), np.zeros(n, dtype=bool))  # fmt: skip
+        size = k + poly_x.shape[0] + 1
+        self._gx, self._gy, self._hb = np.empty(size), np.empty(size), np.empty(size)
+        self._label = np.empty(n, dtype=np.int64)
+        self._x_prev = np.zeros((0, 2))
+        self._max_rounds = n_pair + n * poly_x.shape[0] + 1
+        self.iterations = 0
+        self.rounds = 0
+        self.coupled = 0
+
+    def solve(self, a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value, involved):
+        """Solve the QP of one call (arguments as for :meth:`CentralQp.solve`).
+
+        Returns
+        -------
+        numpy.ndarray or None
+            ``(N, 2)`` accelerations (the nominal command for the robots that do not take
+            part), or None when some robot's own rows admit nothing or DAQP reports no
+            solution.
+        """
+        import daqp
+
+        x = a_nom.copy()
+        label = self._label
+        _start_working_set(self._x_prev, a_nom, pn, pb, self.pair_i, self.pair_j, self.backoff,
+                           TIGHT, self.poly_x, self.poly_y, self.work, self.pwork)  # fmt: skip
+        self.iterations = 0
+        for rounds in range(1, self._max_rounds + 1):
+            self.coupled = _coupled(self.work, self.pair_i, self.pair_j, label)
+            if not _solve_singles(
+                label, involved, a_nom, on, ob, speed_coef, speed_upper, pinned, pin_value,
+                self.poly_x, self.poly_y, self.a_bound, self.backoff, self._gx, self._gy,
+                self._hb, x,
+            ):  # fmt: skip
+                return None
+            if self.coupled:
+                robots = np.flatnonzero(label == 0)
+                f, a, upper, lower, sense = _dense_problem(
+                    robots, label, self.work, self.pwork, self.pair_i, self.pair_j, pn, pb,
+                    on, ob, speed_coef, speed_upper, pinned, pin_value, a_nom, self.poly_x,
+                    self.poly_y, self.a_bound, self.backoff, self.warm,
+                )  # fmt: skip
+                xs, _f, flag, info = daqp.solve(np.identity(f.size), f, a, upper, lower, sense)
+                self.iterations += int(info.get("iterations", 0))
+                if flag != 1:
+                    for flags in self.warm:
+                        flags[...] = False
+                    return None
+                x[robots] = np.asarray(xs).reshape(-1, 2)
+                _store_active(np.asarray(info["lam"]), robots, self.work, self.pwork, ob,
+                              speed_upper, pinned, self.warm)  # fmt: skip
+            added = _add_violated(x, pn, pb, self.pair_i, self.pair_j, self.backoff,
+                                  ROW_SLACK, self.work)  # fmt: skip
+            added += _add_violated_faces(x, label, self.poly_x, self.poly_y, self.a_bound,
+                                         ROW_SLACK, self.pwork)  # fmt: skip
+            if added == 0:
+                self.rounds = rounds
+                _keep_tight(x, pn, pb, self.pair_i, self.pair_j, self.backoff, TIGHT,
+                            self.poly_x, self.poly_y, self.a_bound, self.work,
+                            self.pwork)  # fmt: skip
+                self._x_prev = x.copy()
+                return x
+        return None  # not reached: every round that does not stop adds a row
+
+
+#: A pair row outside the working set that a solution exceeds by more than this (m/s²)
+#: is added to it.
+ROW_SLACK = 1e-9
+#: Rows within this (m/s²) of their bound at a solution start the next call's working set.
+TIGHT = 1e-6
+
+
+@numba.njit(cache=True)
+def _start_working_set(x_prev, a_nom, pn, pb, pair_i, pair_j, backoff, tight, poly_x,
+                       poly_y, work, pwork):  # fmt: skip
+    """Working set at the start of a call: the carried-over pair rows that are not free
+    now, plus the rows the previous solution ``x_prev`` violates or meets within
+    ``tight`` under this call's bounds (when it has this call's shape); per robot, the
+    carried-over faces plus the face furthest along ``a_nom``."""
+    same = x_prev.shape[0] == a_nom.shape[0]
+    for r in range(work.shape[0]):
+        if pb[r] == FREE:
+            work[r] = False
+        elif same and not work[r]:
+            i, j = pair_i[r], pair_j[r]
+            lhs = -(pn[r, 0] * (x_prev[i, 0] - x_prev[j, 0])
+                    + pn[r, 1] * (x_prev[i, 1] - x_prev[j, 1]))  # fmt: skip
+            work[r] = lhs >= pb[r] - backoff - tight
+    for i in range(a_nom.shape[0]):
+        best, far = 0, -math.inf
+        for t in range(poly_x.shape[0]):
+            along = poly_x[t] * a_nom[i, 0] + poly_y[t] * a_nom[i, 1]
+            if along > far:
+                best, far = t, along
+        pwork[i, best] = True
+
+
+@numba.njit(cache=True)
+def _coupled(work, pair_i, pair_j, label):
+    """``label[i] = 0`` for the robots with a row in the working set, ``-1`` for the
+    others; returns how many robots have one."""
+    label[:] = -1
+    for r in range(work.shape[0]):
+        if work[r]:
+            label[pair_i[r]] = 0
+            label[pair_j[r]] = 0
+    count = 0
+    for i in range(label.shape[0]):
+        if label[i] == 0:
+            count += 1
+    return count
+
+
+@numba.njit(cache=True)
+def _solve_singles(
+    label, involved, a_nom, on, ob, speed_coef, speed_upper, pinned, pin_value, poly_x,
+    poly_y, a_bound, backoff, gx, gy, hb, x,
+):  # fmt: skip
+    """Each robot that takes part but has no working-set row: its exact optimum over its
+    obstacle, polygon and speed rows (its braking command when pinned), into ``x``.
+    Returns False when some robot's rows admit no acceleration."""
+    for i in range(label.shape[0]):
+        if label[i] >= 0 or not involved[i]:
+            continue
+        if pinned[i]:
+            x[i, 0], x[i, 1] = pin_value[i, 0], pin_value[i, 1]
+            continue
+        m = 0
+        for t in range(ob.shape[1]):
+            if ob[i, t] != FREE:
+                gx[m], gy[m], hb[m] = -on[i, t, 0], -on[i, t, 1], ob[i, t] - backoff
+                m += 1
+        for t in range(poly_x.shape[0]):
+            gx[m], gy[m], hb[m] = poly_x[t], poly_y[t], a_bound
+            m += 1
+        if speed_upper[i] != FREE:
+            gx[m], gy[m], hb[m] = speed_coef[i, 0], speed_coef[i, 1], speed_upper[i]
+            m += 1
+        ax, ay, ok = solve_2d(a_nom[i, 0], a_nom[i, 1], gx, gy, hb, m, 1e-12)
+        if not ok:
+            return False
+        x[i, 0], x[i, 1] = ax, ay
+    return True
+
+
+@numba.njit(cache=True)
+def _dense_problem(
+    robots, label, work, pwork, pair_i, pair_j, pn, pb, on, ob, speed_coef,
+    speed_upper, pinned, pin_value, a_nom, poly_x, poly_y, a_bound, backoff, warm,
+):  # fmt: skip
+    """DAQP data ``(f, A, upper, lower, sense)`` of the coupled ``robots`` (sorted; the
+    variables are their accelerations in that order): the working-set pair rows, each
+    robot's finite obstacle rows, its polygon faces in ``pwork``, its finite speed row
+    and, when pinned, two equality rows; the cost is ``½‖x‖² + fᵀx``, ``f = −a_nom``.
+    The rows flagged in ``warm`` (:class:`Warm`) get sense 1: DAQP starts from them as its
+    active set."""
+    pair_warm, face_warm, obs_warm, speed_warm = warm
+    c = robots.shape[0]
+    n = label.shape[0]
+    col = np.full(n, -1)
+    for s in range(c):
+        col[robots[s]] = s
+    m_poly = poly_x.shape[0]
+    rows = 0
+    for r in range(work.shape[0]):
+        if work[r]:
+            rows += 1
+    for s in range(c):
+        i = robots[s]
+        for t in range(ob.shape[1]):
+            if ob[i, t] != FREE:
+                rows += 1
+        for t in range(m_poly):
+            if pwork[i, t]:
+                rows += 1
+        if speed_upper[i] != FREE:
+            rows += 1
+        if pinned[i]:
+            rows += 2
+    a = np.zeros((rows, 2 * c))
+    upper = np.empty(rows)
+    lower = np.full(rows, -1e30)
+    sense = np.zeros(rows, dtype=np.int32)
+    f = np.empty(2 * c)
+    m = 0
+    for r in range(work.shape[0]):
+        if work[r]:
+            u, v = 2 * col[pair_i[r]], 2 * col[pair_j[r]]
+            a[m, u], a[m, u + 1] = -pn[r, 0], -pn[r, 1]
+            a[m, v], a[m, v + 1] = pn[r, 0], pn[r, 1]
+            upper[m] = pb[r] - backoff
+            if pair_warm[r]:
+                sense[m] = 1
+            m += 1
+    for s in range(c):
+        i = robots[s]
+        f[2 * s], f[2 * s + 1] = -a_nom[i, 0], -a_nom[i, 1]
+        for t in range(ob.shape[1]):
+            if ob[i, t] != FREE:
+                a[m, 2 * s], a[m, 2 * s + 1] = -on[i, t, 0], -on[i, t, 1]
+                upper[m] = ob[i, t] - backoff
+                if obs_warm[i, t]:
+                    sense[m] = 1
+                m += 1
+        for t in range(m_poly):
+            if pwork[i, t]:
+                a[m, 2 * s], a[m, 2 * s + 1] = poly_x[t], poly_y[t]
+                upper[m] = a_bound
+                if face_warm[i, t]:
+                    sense[m] = 1
+                m += 1
+        if speed_upper[i] != FREE:
+            a[m, 2 * s], a[m, 2 * s + 1] = speed_coef[i, 0], speed_coef[i, 1]
+            upper[m] = speed_upper[i]
+            if speed_warm[i]:
+                sense[m] = 1
+            m += 1
+        if pinned[i]:
+            for e in range(2):
+                a[m, 2 * s + e] = 1.0
+                upper[m] = lower[m] = pin_value[i, e]
+                sense[m] = 5
+                m += 1
+    return f, a, upper, lower, sense
+
+
+@numba.njit(cache=True)
+def _store_active(lam, robots, work, pwork, ob, speed_upper, pinned, warm):
+    """Flag in ``warm`` the rows of :func:`_dense_problem` (same order) whose multiplier
+    ``lam`` is nonzero — the active set DAQP ended with."""
+    pair_warm, face_warm, obs_warm, speed_warm = warm
+    m = 0
+    for r in range(work.shape[0]):
+        pair_warm[r] = False
+        if work[r]:
+            pair_warm[r] = lam[m] != 0.0
+            m += 1
+    for s in range(robots.shape[0]):
+        i = robots[s]
+        for t in range(ob.shape[1]):
+            obs_warm[i, t] = False
+            if ob[i, t] != FREE:
+                obs_warm[i, t] = lam[m] != 0.0
+                m += 1
+        for t in range(face_warm.shape[1]):
+            face_warm[i, t] = False
+            if pwork[i, t]:
+                face_warm[i, t] = lam[m] != 0.0
+                m += 1
+        speed_warm[i] = False
+        if speed_upper[i] != FREE:
+            speed_warm[i] = lam[m] != 0.0
+            m += 1
+        if pinned[i]:
+            m += 2
+
+
+@numba.njit(cache=True)
+def _add_violated(x, pn, pb, pair_i, pair_j, backoff, slack, work):
+    """Add to the working set every finite pair row that ``x`` exceeds by more than
+    ``slack``; returns how many were added."""
+    added = 0
+    for r in range(work.shape[0]):
+        if work[r] or pb[r] == FREE:
+            continue
+        i, j = pair_i[r], pair_j[r]
+        lhs = -(pn[r, 0] * (x[i, 0] - x[j, 0]) + pn[r, 1] * (x[i, 1] - x[j, 1]))
+        if lhs > pb[r] - backoff + slack:
+            work[r] = True
+            added += 1
+    return added
+
+
+@numba.njit(cache=True)
+def _keep_tight(x, pn, pb, pair_i, pair_j, backoff, tight, poly_x, poly_y, a_bound, work,
+                pwork):  # fmt: skip
+    """Keep in the working sets only the pair rows and faces within ``tight`` of their
+    bound at ``x``."""
+    for r in range(work.shape[0]):
+        if work[r]:
+            i, j = pair_i[r], pair_j[r]
+            lhs = -(pn[r, 0] * (x[i, 0] - x[j, 0]) + pn[r, 1] * (x[i, 1] - x[j, 1]))
+            work[r] = lhs >= pb[r] - backoff - tight
+    for i in range(x.shape[0]):
+        for t in range(poly_x.shape[0]):
+            pwork[i, t] = poly_x[t] * x[i, 0] + poly_y[t] * x[i, 1] >= a_bound - tight
+
+
+@numba.njit(cache=True)
+def _add_violated_faces(x, label, poly_x, poly_y, a_bound, slack, pwork):
+    """Add to the working set every polygon face a coupled robot's ``x`` exceeds by more
+    than ``slack``; returns how many were added."""
+    added = 0
+    for i in range(x.shape[0]):
+        if label[i] < 0:
+            continue
+        for t in range(poly_x.shape[0]):
+            if not pwork[i, t] and poly_x[t] * x[i, 0] + poly_y[t] * x[i, 1] > a_bound + slack:
+                pwork[i, t] = True
+                added += 1
+    return added
+
+
+def joint_problem(a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value,
+                  involved, poly_x, poly_y, a_bound, backoff):  # fmt: skip
+    """The whole centralised QP of one call in dense form (every finite pair row, every
+    polygon face), for cross-checks against other solvers.
+
+    Returns
+    -------
+    robots : numpy.ndarray
+        The robots that take part; the variables are their accelerations in this order.
+    f, a, upper, lower, sense
+        ``min ½‖x‖² + fᵀx`` subject to ``a x <= upper`` on the rows with ``sense == 0``
+        and ``a x == upper`` on those with ``sense == 5`` (``lower`` is ``-1e30`` on the
+        inequality rows).
+    """
+    robots = np.flatnonzero(involved)
+    label = np.where(involved, 0, -1)
+    work = pb != FREE
+    pwork = np.ones((a_nom.shape[0], poly_x.shape[0]), dtype=bool)
+    pair_i, pair_j = (v.astype(np.int64) for v in np.triu_indices(a_nom.shape[0], 1))
+    cold = (np.zeros(pb.shape[0], dtype=bool), np.zeros(pwork.shape, dtype=bool),
+            np.zeros(ob.shape, dtype=bool), np.zeros(a_nom.shape[0], dtype=bool))  # fmt: skip
+    return (robots, *_dense_problem(robots, label, work, pwork, pair_i, pair_j, pn, pb, on,
+                                    ob, speed_coef, speed_upper, pinned, pin_value, a_nom,
+                                    poly_x, poly_y, a_bound, backoff, cold))  # fmt: skip

@@ -163,8 +163,11 @@ class SafetyFilter:
         Gain γ of the class-K function ``γ h³`` (s/m²), > 0.
     solver
         Centralised QP solver: ``"osqp"`` (one persistent problem of fixed sparsity,
-        updated and warm-started every call) or ``"daqp"`` (dense active set on the rows
-        that apply, every call).
+        updated and warm-started every call: :class:`~formation_opt.cbf.CentralQp`) or
+        ``"daqp"`` (the same problem solved exactly by constraint generation on a working
+        set carried over between calls, robots that no working-set row couples by the
+        exact two-variable solver, the coupled ones by DAQP hot-started from its last
+        active set: :class:`~formation_opt.cbf.GeneratedQp`).
     braking_fraction
         ψ in ``(0, 1]``: share of the braking capacity a barrier plans with.
 
@@ -465,8 +468,12 @@ class SafetyFilter:
         for i in np.flatnonzero(overlap):
             pin[i] = cbf.brake(v[i, 0], v[i, 1], self.a_max, self.dt)
         if self._qp is None or self._qp.n != n or self._qp.k != k:  # new robots or obstacles
-            self._qp = cbf.CentralQp(n, k, self._poly_x, self._poly_y, self.a_bound,
-                                     self.solver, self._backoff, OSQP_EPS)  # fmt: skip
+            if self.solver == "daqp":
+                self._qp = cbf.GeneratedQp(n, k, self._poly_x, self._poly_y, self.a_bound,
+                                           self._backoff)  # fmt: skip
+            else:
+                self._qp = cbf.CentralQp(n, k, self._poly_x, self._poly_y, self.a_bound,
+                                         self._backoff, OSQP_EPS)  # fmt: skip
         coef, upper = np.empty((n, 2)), np.empty(n)
         cbf.speed_rows(v, self.a_max, self.dt, self.v_bound, coef, upper)
         self._qp_solves += 1

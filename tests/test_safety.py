@@ -285,7 +285,7 @@ def test_bad_filter_inputs_raise_one_line(args, name):
 
 
 def test_centralised_problem_grows_with_the_robots_taking_part():
-    """12 robots crossing: more take part than the first problem has slots, it is
+    """12 robots crossing: more take part than the first OSQP problem has slots, it is
     rebuilt larger, and the run stays contact-free with both solvers."""
     ang = 2 * np.pi * (np.arange(12) + 0.1) / 12
     p = 7.0 * np.column_stack([np.cos(ang), np.sin(ang)])
@@ -294,5 +294,88 @@ def test_centralised_problem_grows_with_the_robots_taking_part():
         flt = make("centralized", solver=solver)
         gap, _, _ = run(p, v, -p, flt=flt, steps=300)
         assert gap >= SEP
-        assert flt._qp.rebuilds >= 1
-        assert flt._qp.s > 8
+        if solver == "osqp":  # the fixed-sparsity problem; DAQP's has no slots
+            assert flt._qp.rebuilds >= 1
+            assert flt._qp.s > 8
+
+
+def ring(n, spacing=2.5, seed=1):
+    """``n`` robots on a circle (about ``spacing`` apart, jittered) at full speed towards
+    the antipodal point: they all meet in the middle."""
+    rng = np.random.default_rng(seed)
+    radius = n * spacing / (2 * np.pi)
+    ang = 2 * np.pi * np.arange(n) / n + 0.1 * rng.standard_normal(n) / n
+    p = radius * np.column_stack([np.cos(ang), np.sin(ang)])
+    return p, -p / radius * V_MAX, -p
+
+
+def joint_qp_through_qpsolvers(flt, a_nom, pn, pb, on, ob, coef, upper, pinned, pin, involved):
+    """The whole centralised QP of one call, written out row by row from the filter's
+    rows and solved by qpsolvers (DAQP backend): the accelerations of ``involved``."""
+    import qpsolvers
+
+    robots = np.flatnonzero(involved)
+    col = {int(r): c for c, r in enumerate(robots)}
+    n_var = 2 * robots.size
+    g_rows, h, eq_rows, eq_b = [], [], [], []
+
+    def row(entries):
+        g = np.zeros(n_var)
+        for r, vec in entries:
+            g[2 * col[r] : 2 * col[r] + 2] = vec
+        return g
+
+    iu = np.triu_indices(len(a_nom), 1)
+    for k in np.flatnonzero(np.isfinite(pb)):
+        i, j = int(iu[0][k]), int(iu[1][k])
+        g_rows.append(row([(i, -pn[k]), (j, pn[k])]))
+        h.append(pb[k] - flt._backoff)
+    for i in robots:
+        for t in np.flatnonzero(np.isfinite(ob[i])):
+            g_rows.append(row([(i, -on[i, t])]))
+            h.append(ob[i, t] - flt._backoff)
+        for px, py in zip(flt._poly_x, flt._poly_y, strict=True):
+            g_rows.append(row([(i, np.array([px, py]))]))
+            h.append(flt.a_bound)
+        if np.isfinite(upper[i]):
+            g_rows.append(row([(i, coef[i])]))
+            h.append(upper[i])
+        if pinned[i]:
+            for e in range(2):
+                eq_rows.append(row([(i, np.eye(2)[e])]))
+                eq_b.append(pin[i, e])
+    x = qpsolvers.solve_qp(
+        np.identity(n_var), -a_nom[robots].ravel(), np.array(g_rows), np.array(h),
+        np.array(eq_rows) if eq_rows else None, np.array(eq_b) if eq_b else None,
+        solver="daqp",
+    )  # fmt: skip
+    return robots, x.reshape(-1, 2)
+
+
+def test_constraint_generation_gives_the_joint_qp_solution(monkeypatch):
+    """The DAQP path (working sets, robots solved on their own, warm starts) returns the
+    solution of the whole joint QP, on the dense states of a 24-robot ring."""
+    from formation_opt import cbf
+
+    calls = []
+    solve = cbf.GeneratedQp.solve
+
+    def record(qp, *args):
+        x = solve(qp, *args)
+        calls.append((tuple(np.copy(a) for a in args), None if x is None else x.copy(),
+                      qp.rounds, qp.coupled))  # fmt: skip
+        return x
+
+    monkeypatch.setattr(cbf.GeneratedQp, "solve", record)
+    flt = make("centralized", solver="daqp")
+    gap, _, _ = run(*ring(24), flt=flt, steps=450)
+    assert gap >= SEP
+    assert len(calls) > 100
+    assert max(c[2] for c in calls) > 1  # rows were generated beyond the carried-over set
+    assert max(c[3] for c in calls) >= 10  # and many robots were solved jointly
+    worst = 0.0
+    for args, x, _rounds, _coupled in calls:
+        assert x is not None
+        robots, ref = joint_qp_through_qpsolvers(flt, *args)
+        worst = max(worst, float(np.abs(x[robots] - ref).max()))
+    assert worst < 1e-6
