@@ -33,8 +33,11 @@ OSQP_SETTINGS = {
     "scaling": 0,
     "verbose": False,
 }
-#: Speed (m/s) added to both robots' closing speeds in :func:`responsibility`.
+#: Speed (m/s) added to both robots' approach speeds in the split of a pair's class-K
+#: term in :func:`own_pair_row`.
 SHARE_SPEED = 0.05
+#: Gain (1/s) of the class-K function ``k H`` of the decentralised pair barrier ``H`` (m).
+PAIR_GAIN = 5.0
 
 
 @numba.njit(cache=True)
@@ -52,22 +55,39 @@ def barrier_bound(nx, ny, gap, wx, wy, beta, gamma, cap):
 
 
 @numba.njit(cache=True)
-def responsibility(nx, ny, vix, viy, vjx, vjy, b):
-    """Robot ``i``'s share of the bound ``b`` of its pair with ``j`` (normal ``n`` from
-    ``j`` to ``i``) in the decentralised QP; ``j``'s share, computed from the same data,
-    is one minus it, so the two rows add up to the joint row.
+def own_pair_row(nx, ny, gap, dist, vix, viy, vjx, vjy, kappa, gain, cap, dt):
+    """Robot ``i``'s own rows against robot ``j`` in the decentralised QP and the pair's
+    barrier value ``H`` (m); the maths is in :mod:`formation_opt.safety` (decentralised
+    pairs). ``n`` is the unit normal from ``j`` to ``i``, ``gap`` the centre distance
+    ``dist`` less the closest allowed one (may be slightly negative), ``kappa`` the
+    deceleration ``κ`` each robot plans to brake with along its own velocity (m/s²),
+    ``gain`` and ``cap`` the two slopes of the class-K function (1/s), ``dt`` the step
+    (s).
 
-    A pair with slack (``b >= 0``) splits it half/half. A pair that needs pushing apart
-    (``b < 0``) splits the push in proportion to each robot's speed towards the other,
-    ``σ_i = max(−nᵀv_i, 0) + c``, ``σ_j = max(nᵀv_j, 0) + c`` (``c = SHARE_SPEED``): the
-    robot closing the gap does the braking (a robot catching up with a slower one takes
-    nearly all of it), two robots meeting head-on split it half/half.
+    Returns ``(gx, gy, b, b_off, H)``: the row ``gᵀa_i <= b`` (unit ``g``) for a step
+    after which ``i`` moves towards ``j``, and the row ``−nᵀa_i <= b_off`` for a step
+    after which it does not.
     """
-    if b >= 0.0:
-        return 0.5
-    si = max(-(nx * vix + ny * viy), 0.0) + SHARE_SPEED
-    sj = max(nx * vjx + ny * vjy, 0.0) + SHARE_SPEED
-    return si / (si + sj)
+    si, sj = math.hypot(vix, viy), math.hypot(vjx, vjy)
+    ci = -(nx * vix + ny * viy)  # i's speed towards j
+    cj = nx * vjx + ny * vjy  # j's speed towards i
+    cip, cjp = max(ci, 0.0), max(cj, 0.0)
+    hh = gap - (cip * si + cjp * sj) / (2.0 * kappa)
+    ah = min(gain, cap) * hh if hh >= 0.0 else cap * hh
+    share = (cip + SHARE_SPEED) / (cip + cjp + 2.0 * SHARE_SPEED)
+    room = share * ah - ci  # what i's part of the step may spend, per Δt
+    b_off = (room + cip * si / (2.0 * kappa * dt)) / dt
+    rx = -dt * nx  # the step's own part of the distance, and of i's braking distance
+    ry = -dt * ny  # towards j to first order
+    if si > 0.0:
+        rx += (ci * vix / si - si * nx) / (2.0 * kappa)
+        ry += (ci * viy / si - si * ny) / (2.0 * kappa)
+    wx, wy = vix - vjx, viy - vjy
+    wn = nx * wx + ny * wy
+    turn = max(-((wx - wn * nx) * vix + (wy - wn * ny) * viy) / dist, 0.0)
+    b = room - (ci - cip) * si / (2.0 * kappa * dt) - turn * si / (2.0 * kappa)
+    norm = math.hypot(rx, ry)
+    return rx / norm, ry / norm, b / norm, b_off, hh
 
 
 @numba.njit(cache=True)
@@ -241,19 +261,18 @@ def give_back(x, a_ref, pn, pb, on, ob, skip, tol, active_tol, active):
 
 @numba.njit(cache=True)
 def robot_qp(
-    i, pos, vel, a_nom_x, a_nom_y, a_ref_x, a_ref_y, d_pair, beta_pair, on, og, ov, use,
-    beta_obs, gamma, cap, a_max, a_bound, poly_x, poly_y, v_bound, dt, sensing_range,
+    i, pos, vel, a_nom_x, a_nom_y, a_ref_x, a_ref_y, d_pair, d_overlap, kappa, on, og, ov,
+    use, beta_obs, gamma, cap, a_max, a_bound, poly_x, poly_y, v_bound, dt, sensing_range,
     gx, gy, hb,
 ):  # fmt: skip
-    """Robot ``i``'s own QP (decentralised): its :func:`responsibility` share of each
-    pair's bound against the robots within ``sensing_range`` (their accelerations taken
-    as zero), its obstacle rows, the
-    acceleration polygon and the speed row. ``gx, gy, hb`` are work arrays of at least
-    ``N + K + M + 1`` entries.
+    """Robot ``i``'s own QP (decentralised): its :func:`own_pair_row` against each robot
+    within ``sensing_range`` (closest allowed centre distance ``d_pair``), its obstacle
+    rows, the acceleration polygon and the speed row. ``gx, gy, hb`` are work arrays of
+    at least ``2N + K + M + 1`` entries.
 
     Returns ``(ax, ay, infeasible, active)``: the limited nominal command when it already
-    satisfies the barrier rows; braking when the robot overlaps a body or no command
-    satisfies the rows.
+    satisfies the barrier rows; braking when the robot is closer than ``d_overlap`` to a
+    robot or inside an obstacle's allowed distance, or no command satisfies the rows.
     """
     n = pos.shape[0]
     m = 0
@@ -267,16 +286,16 @@ def robot_qp(
         if d2 > r2:
             continue
         dist = math.sqrt(d2)
-        gap = dist - d_pair
-        if gap <= 0.0:
+        if dist <= d_overlap:
             overlap = True
             continue
         nx, ny = dx / dist, dy / dist
-        b = barrier_bound(nx, ny, gap, vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1],
-                          beta_pair, gamma, cap)  # fmt: skip
-        share = responsibility(nx, ny, vel[i, 0], vel[i, 1], vel[j, 0], vel[j, 1], b)
-        gx[m], gy[m], hb[m] = -nx, -ny, share * b
-        m += 1
+        gx[m], gy[m], hb[m], hb[m + 1], _h = own_pair_row(
+            nx, ny, dist - d_pair, dist, vel[i, 0], vel[i, 1], vel[j, 0], vel[j, 1], kappa,
+            PAIR_GAIN, cap, dt,
+        )  # fmt: skip
+        gx[m + 1], gy[m + 1] = -nx, -ny
+        m += 2
     for k in range(og.shape[1]):
         if not use[i, k]:
             continue
@@ -313,17 +332,18 @@ def robot_qp(
 
 @numba.njit(cache=True)
 def decentralised(
-    pos, vel, a_nom, a_ref, d_pair, beta_pair, on, og, ov, use, beta_obs, gamma, cap,
-    a_max, a_bound, poly_x, poly_y, v_bound, dt, sensing_range, out, infeasible, active,
+    pos, vel, a_nom, a_ref, d_pair, d_overlap, kappa, on, og, ov, use, beta_obs, gamma,
+    cap, a_max, a_bound, poly_x, poly_y, v_bound, dt, sensing_range, out, infeasible,
+    active,
 ):  # fmt: skip
     """:func:`robot_qp` for every robot, into ``out``, ``infeasible``, ``active``."""
     n = pos.shape[0]
-    size = n + og.shape[1] + poly_x.shape[0] + 1
+    size = 2 * n + og.shape[1] + poly_x.shape[0] + 1
     gx, gy, hb = np.empty(size), np.empty(size), np.empty(size)
     for i in range(n):
         ax, ay, inf, act = robot_qp(
             i, pos, vel, a_nom[i, 0], a_nom[i, 1], a_ref[i, 0], a_ref[i, 1], d_pair,
-            beta_pair, on, og, ov, use, beta_obs, gamma, cap, a_max, a_bound, poly_x,
+            d_overlap, kappa, on, og, ov, use, beta_obs, gamma, cap, a_max, a_bound, poly_x,
             poly_y, v_bound, dt, sensing_range, gx, gy, hb,
         )  # fmt: skip
         out[i, 0], out[i, 1] = ax, ay

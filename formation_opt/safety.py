@@ -16,7 +16,8 @@ velocity ``w = v − v_other`` (an obstacle point moves with its circle, a polyg
 static) and the braking deceleration ``β`` the barrier counts on. With the gap
 ``g = d − D`` to the closest allowed distance ``D`` (``2r + separation + δ`` for pairs,
 ``r + separation + δ`` for obstacles; ``r`` the robot radius, ``δ`` the discretisation
-margin below), the barrier is
+margin below), the barrier of every obstacle contact, and of every pair in the
+centralised QP (the decentralised QP's pairs have their own, below), is
 
 .. math::
 
@@ -55,16 +56,55 @@ amount, so the credit it gives for sliding past a body lets robots creep into ea
 by about ``(‖w‖Δt)²/(2d)`` per step; without it, sliding only ever opens the gap.
 
 A pair's row holds both robots' accelerations in the centralised QP, which then decides
-how they share the effort. In the decentralised QP each robot takes a share of ``b``
-against the other's acceleration taken as zero, ``−nᵀa_i <= σ_i b`` and
-``nᵀa_j <= (1 − σ_i) b``, which add up to the joint row: half/half while the pair has
-slack (``b >= 0``, the split of the paper), and when it needs pushing apart (``b < 0``)
-in proportion to each robot's speed towards the other (plus 0.05 m/s each), so that a
-robot catching up with a slower one does the braking instead of counting on the one in
-front to speed away (which may be braking for a robot ahead of it); robots meeting
-head-on still split it half/half. An obstacle row is the robot's alone. A row whose
-``b`` exceeds the largest possible ``−nᵀ(a − a_other)`` (``2 a_max``, ``a_max``) cannot
-bind and is relaxed to ``+inf``.
+how they share the effort. An obstacle row is the robot's alone. A row whose ``b``
+exceeds the largest possible ``−nᵀ(a − a_other)`` cannot bind and is relaxed to
+``+inf``: every admissible acceleration has ``‖a‖ <= a_max``, so
+``−nᵀ(a − a_other) <= 2 a_max`` for a pair (``a_max`` for an obstacle) and such a row
+holds for every point of the feasible set; dropping it changes neither the feasible set
+nor the optimum.
+
+Decentralised pairs
+-------------------
+A robot on its own knows the others' positions and velocities, not their commands, so
+its pair rows count on no other robot's acceleration. With ``c_i = −nᵀv_i`` (robot
+``i``'s speed towards ``j``), ``c_j = nᵀv_j``, speeds ``s = ‖v‖`` and ``κ = ψ a_b``,
+the pair's barrier (m) is
+
+.. math::
+
+    H = g - \\frac{c_i^+ s_i + c_j^+ s_j}{2\\kappa},
+
+the gap less the distance each robot covers towards the other while braking along its
+own velocity at ``κ`` (its stopping distance ``s²/(2κ)`` times the share ``c/s`` of its
+motion that points at the other); ``H >= 0`` implies ``g >= 0``. A robot moving away
+from the other adds nothing to the second term, so whatever it does (brake, turn) it
+cannot lower ``H`` by more than its own motion raises ``g``. Over one sampled step the
+centre distance is at least ``nᵀ(p_i⁺ − p_j⁺) = d − Δt(c_i' + c_j')`` (``c'`` the new
+speeds towards each other; the distance is convex), so the change of ``H`` splits into
+one part per robot, and robot ``i``'s row keeps its part at least ``−w_i Δt α(H)``:
+
+.. math::
+
+    \\Big(-\\Delta t\\, n + \\frac{\\nabla Q_i}{2\\kappa}\\Big)^\\top a_i \\ \\le\\
+        w_i\\,\\alpha(H) - c_i - \\frac{\\max(-\\dot n^\\top v_i, 0)\\, s_i}{2\\kappa},
+
+with ``Q_i = c_i⁺ s_i`` to first order (``∇Q_i = c_i v̂_i − s_i n`` when ``c_i > 0``,
+else 0), the turning of the normal ``ṅ = (I − nnᵀ)(v_i − v_j)/d`` counted where it
+raises ``c_i``, shares ``w_i = (c_i⁺ + ε)/(c_i⁺ + c_j⁺ + 2ε)`` (``ε = 0.05 m/s``;
+``j``'s share, from the same data, is ``1 − w_i``) and ``α(H) = min(k, λ/Δt) H`` for
+``H >= 0``, ``(λ/Δt) H`` below (``k = 5 /s``; below the boundary the fastest recovery
+one step allows). Braking along its own velocity at any ``κ'`` in ``[κ, a_b]``
+satisfies all of a robot's pair rows at once (to first order, when ``α(H) >= 0`` and
+the normal does not turn against it): the left side is
+``−c_i (κ'/κ + Δt κ'/s_i) <= −c_i``. So a robot squeezed between others, or behind one
+that brakes, keeps the braking solution, and a robot that brakes because its rows admit
+nothing (its obstacle rows, a state too fast for ``H``) breaks no assumption of its
+neighbours' rows. The joint barrier ``h`` above would not do on its own: it lets both
+robots push along ``n``, which a robot between two others, or braking for the one ahead,
+cannot, and any split of its bound between the two then leaves such robots without a
+solution and their braking breaks the split of the robots behind them. The terms left
+out (second order in the step, the turning of ``n`` within it) are of order
+``a_max Δt²`` per step, within the margin ``δ``.
 
 Limits
 ------
@@ -97,11 +137,13 @@ comes closer than ``separation`` to a robot or an obstacle.
 
 Infeasible steps
 ----------------
-A robot closer to a body than ``D`` (e.g. started overlapping) or whose rows admit no
-acceleration (too fast for the gap left, conflicting rows) brakes at the largest
-deceleration, ``a = −v̂ min(a_max, ‖v‖/Δt)`` (it stops, it never reverses), never the
-unfiltered command; each such robot-step is counted. When the centralised QP has no
-usable solution, every robot solves its own (decentralised) QP instead.
+A robot closer to a body than ``D`` (e.g. started overlapping; in the decentralised QP,
+closer to a robot than ``2r + separation``: a sampled step may end within the margin
+``δ``, where ``H < 0`` pushes the pair back out) or whose rows admit no acceleration
+(too fast for the gap left, conflicting rows) brakes at the largest deceleration,
+``a = −v̂ min(a_max, ‖v‖/Δt)`` (it stops, it never reverses), never the unfiltered
+command; each such robot-step is counted. When the centralised QP has no usable
+solution, every robot solves its own (decentralised) QP instead.
 """
 
 from __future__ import annotations
@@ -151,8 +193,8 @@ class SafetyFilter:
         robots that have a row that can bind (no row constrains the others: they keep
         their nominal command limited to ``a_max`` and ``v_max``);
         ``"decentralized"``: each robot solves its own two-variable QP (exact, compiled)
-        from the robots and obstacles within ``range``, taking its share of each pair's
-        bound — what a robot computes on board.
+        from the robots and obstacles within ``range``, with its own pair rows
+        (decentralised pairs, above) — what a robot computes on board.
     range
         Sensing range of the decentralised mode (m; centre to centre for robots, centre
         to surface for obstacles), > 0. The centralised mode sees every robot and each
@@ -229,6 +271,10 @@ class SafetyFilter:
         #: Closest allowed centre distances (m): robot to robot, robot to obstacle.
         self.d_pair = 2.0 * self.robot_radius + self.separation + self.margin_pair
         self.d_obstacle = self.robot_radius + self.separation + self.margin_obstacle
+        #: Decentralised: centre distance below which a robot brakes (m), and the
+        #: deceleration along its own velocity its pair barriers plan with (m/s²).
+        self.d_overlap = 2.0 * self.robot_radius + self.separation
+        self.kappa = psi * self.a_bound
         rho = self.a_max * self.dt
         self.v_bound = (
             math.sqrt(max(self.v_max**2 - rho**2, 0.0)) if math.isfinite(self.v_max)
@@ -388,11 +434,12 @@ class SafetyFilter:
         a_ref = np.empty((1, 2))
         limit_acceleration_into(v[i : i + 1], a_i, self.a_max, self.v_max, self.dt, a_ref)
         on, og, ov, use = self._obstacle_contacts(p, obs, float(t), decentralised=True)
-        size = n + og.shape[1] + POLYGON_SIDES + 1
+        size = 2 * n + og.shape[1] + POLYGON_SIDES + 1
         gx, gy, hb = np.empty(size), np.empty(size), np.empty(size)
         ax, ay, infeasible, _active = cbf.robot_qp(
             int(i), p, v, a_i[0, 0], a_i[0, 1], a_ref[0, 0], a_ref[0, 1], self.d_pair,
-            self.beta_pair, on, og, ov, use, self.beta_obstacle, self.gamma, self._cap,
+            self.d_overlap, self.kappa, on, og, ov, use, self.beta_obstacle, self.gamma,
+            self._cap,
             self.a_max, self.a_bound, self._poly_x, self._poly_y, self.v_bound, self.dt,
             self.range, gx, gy, hb,
         )  # fmt: skip
@@ -443,7 +490,7 @@ class SafetyFilter:
     def _decentralised(self, p, v, a_nom, a_ref, contacts, out, infeasible, active):
         on, og, ov, use = contacts
         cbf.decentralised(
-            p, v, a_nom, a_ref, self.d_pair, self.beta_pair, on, og, ov, use,
+            p, v, a_nom, a_ref, self.d_pair, self.d_overlap, self.kappa, on, og, ov, use,
             self.beta_obstacle, self.gamma, self._cap, self.a_max, self.a_bound,
             self._poly_x, self._poly_y, self.v_bound, self.dt, self.range, out, infeasible,
             active,

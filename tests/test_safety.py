@@ -225,7 +225,7 @@ def test_centralised_solvers_agree_and_runs_are_deterministic():
 
 def test_filter_robot_is_the_decentralised_row():
     p, v, g = four_crossing()
-    p = p * 0.45  # close enough for the filter to act
+    p = p * 0.4  # close enough for the filter to act
     a_nom = nominal(p, v, g)
     flt = make("decentralized")
     a = flt.filter(p, v, a_nom)
@@ -379,3 +379,31 @@ def test_constraint_generation_gives_the_joint_qp_solution(monkeypatch):
         robots, ref = joint_qp_through_qpsolvers(flt, *args)
         worst = max(worst, float(np.abs(x[robots] - ref).max()))
     assert worst < 1e-6
+
+
+def platoons(n, seed=1):
+    """Two platoons of ``n/2`` robots (grids at 2.5 m, jittered) 20 m apart at full speed
+    towards each other; each robot's goal is its mirror image beyond the other."""
+    rng = np.random.default_rng(seed)
+    half = n // 2
+    cols = int(np.ceil(np.sqrt(half)))
+    k = np.arange(n)
+    side = np.where(k < half, -1.0, 1.0)
+    j = np.where(k < half, k, k - half)
+    x = side * (10.0 + 2.5 * (j // cols))
+    y = 2.5 * (j % cols - (cols - 1) / 2) + 0.25 * rng.standard_normal(n)
+    return np.column_stack([x, y]), np.column_stack([-side * V_MAX, np.zeros(n)]), \
+        np.column_stack([-x, y])  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("case", "mode"),
+    [("ring", "decentralized"), ("platoons", "decentralized"), ("ring", "centralized")],
+)
+def test_dense_crowds_of_fifty_never_touch(case, mode):
+    """50 robots meeting in the middle of a ring, or two platoons of 25 crossing: the
+    separation is kept at every step, decentralised as centralised."""
+    p, v, goals = ring(50) if case == "ring" else platoons(50)
+    flt = make(mode, solver="daqp")
+    gap, _, _ = run(p, v, goals, flt=flt, steps=800)
+    assert gap >= SEP
