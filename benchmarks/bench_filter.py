@@ -25,7 +25,10 @@ Rows:
   and the ratio of the medians;
 - ``decentralized``: a whole ``filter`` call divided by ``N`` (the compiled per-robot
   QPs in one call), and ``filter_robot`` (one robot's QP through the Python API, what a
-  robot calls on board) on states recorded from the run.
+  robot calls on board) on states recorded from the run;
+- ``ring``: :func:`ring`, ``N`` robots on a circle at full speed towards the antipodal
+  point (all meet in the middle), decentralised and centralised (DAQP): a whole
+  ``filter`` call, the smallest edge-to-edge gap and the braking robot-steps.
 
 Times are CPU time of this process (``time.process_time``), which a shared machine
 inflates much less than wall time; the wall-time median of each whole call is printed
@@ -63,6 +66,16 @@ def crossing(n: int, seed: int = 1):
     return p, v, np.column_stack([-x, y])
 
 
+def ring(n: int, spacing: float = 2.5, seed: int = 1):
+    """``n`` robots on a circle (about ``spacing`` apart, jittered) at full speed towards
+    the antipodal point, their goal: they all meet in the middle."""
+    rng = np.random.default_rng(seed)
+    radius = n * spacing / (2 * np.pi)
+    ang = 2 * np.pi * np.arange(n) / n + 0.1 * rng.standard_normal(n) / n
+    p = radius * np.column_stack([np.cos(ang), np.sin(ang)])
+    return p, -p / radius * V_MAX, -p
+
+
 def nominal(p, v, goals):
     d = goals - p
     dist = np.linalg.norm(d, axis=1, keepdims=True)
@@ -70,10 +83,10 @@ def nominal(p, v, goals):
     return 10.0 * (v_want - v)
 
 
-def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None):
-    """Run; returns the smallest edge-to-edge gap (m), per-call flags of QP solves and
-    the CPU time of each ``filter`` call (s)."""
-    p, v, goals = crossing(n)
+def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None, case=crossing):
+    """Run ``case``; returns the smallest edge-to-edge gap (m), per-call flags of QP
+    solves and the CPU time of each ``filter`` call (s)."""
+    p, v, goals = case(n)
     iu = np.triu_indices(n, 1)
     gap, solved, cpu = np.inf, [], []
     for _ in range(steps):
@@ -220,6 +233,12 @@ def main() -> None:
             f"{f'N={n} decentralized, filter_robot':40s} {ms(one)}{'':12s}"
             "one robot, through the Python API"
         )
+        for mode in ("decentralized", "centralized"):
+            flt = make(mode, "daqp")
+            gap, _, cpu = closed_loop(flt, n, args.steps, case=ring)
+            st = flt.stats()
+            print(f"{f'N={n} ring, {mode}':40s} {ms(cpu)}{'':12s}min gap {gap:.3f} m, "
+                  f"{st['filter_infeasible_robot_steps']} braking robot-steps")  # fmt: skip
 
 
 if __name__ == "__main__":

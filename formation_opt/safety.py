@@ -88,12 +88,15 @@ one part per robot, and robot ``i``'s row keeps its part at least ``−w_i Δt �
     \\Big(-\\Delta t\\, n + \\frac{\\nabla Q_i}{2\\kappa}\\Big)^\\top a_i \\ \\le\\
         w_i\\,\\alpha(H) - c_i - \\frac{\\max(-\\dot n^\\top v_i, 0)\\, s_i}{2\\kappa},
 
-with ``Q_i = c_i⁺ s_i`` to first order (``∇Q_i = c_i v̂_i − s_i n`` when ``c_i > 0``,
-else 0), the turning of the normal ``ṅ = (I − nnᵀ)(v_i − v_j)/d`` counted where it
-raises ``c_i``, shares ``w_i = (c_i⁺ + ε)/(c_i⁺ + c_j⁺ + 2ε)`` (``ε = 0.05 m/s``;
-``j``'s share, from the same data, is ``1 − w_i``) and ``α(H) = min(k, λ/Δt) H`` for
-``H >= 0``, ``(λ/Δt) H`` below (``k = 5 /s``; below the boundary the fastest recovery
-one step allows). Braking along its own velocity at any ``κ'`` in ``[κ, a_b]``
+for a step after which ``i`` moves towards ``j``, with ``Q_i = c_i⁺ s_i`` to first
+order (``∇Q_i = c_i v̂_i − s_i n``; when ``c_i <= 0`` the bound gains
+``−c_i s_i/(2κΔt)``) and the turning of the normal ``ṅ = (I − nnᵀ)(v_i − v_j)/d``
+counted where it raises ``c_i``; and ``−Δt nᵀa_i <= w_i α(H) − c_i + c_i⁺ s_i/(2κΔt)``
+for a step after which it does not (``Q_i⁺ = 0``). ``Q_i⁺`` is the larger of the two
+cases' values, so the step must satisfy both rows. The shares are
+``w_i = (c_i⁺ + ε)/(c_i⁺ + c_j⁺ + 2ε)`` (``ε = 0.05 m/s``; ``j``'s share, from the same
+data, is ``1 − w_i``) and ``α(H) = min(k, λ/Δt) H`` for ``H >= 0``, ``(λ/Δt) H``
+below (``k = 5 /s``; below the boundary the fastest recovery one step allows). Braking along its own velocity at any ``κ'`` in ``[κ, a_b]``
 satisfies all of a robot's pair rows at once (to first order, when ``α(H) >= 0`` and
 the normal does not turn against it): the left side is
 ``−c_i (κ'/κ + Δt κ'/s_i) <= −c_i``. So a robot squeezed between others, or behind one
