@@ -407,3 +407,36 @@ def test_dense_crowds_of_fifty_never_touch(case, mode):
     flt = make(mode, solver="daqp")
     gap, _, _ = run(p, v, goals, flt=flt, steps=800)
     assert gap >= SEP
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    angle=st.floats(0, 2 * np.pi),
+    speed=st.floats(0.1, V_MAX),
+    heading=st.floats(0, 2 * np.pi),
+    closing=st.floats(-2 * V_MAX, 2 * V_MAX),
+    extra=st.floats(0.0, 5.0),
+    brake_at=st.floats(0.0, 1.0),
+)
+def test_braking_along_its_velocity_satisfies_a_decentralised_pair_row(
+    angle, speed, heading, closing, extra, brake_at
+):
+    """Whatever the other robot does, a robot braking along its own velocity at between
+    the planned deceleration and full braking satisfies both of its rows of a pair whose
+    barrier holds (the other's velocity differs from its own along the normal only, so
+    the normal does not turn)."""
+    from formation_opt import cbf
+
+    flt = make("decentralized")
+    n = np.array([np.cos(angle), np.sin(angle)])
+    vi = speed * np.array([np.cos(heading), np.sin(heading)])
+    vj = vi + closing * n
+    ci, cj = -n @ vi, n @ vj
+    gap = (max(ci, 0) * speed + max(cj, 0) * np.linalg.norm(vj)) / (2 * flt.kappa) + extra
+    gx, gy, b, b_off, h = cbf.own_pair_row(
+        n[0], n[1], gap, gap + flt.d_pair, *vi, *vj, flt.kappa, cbf.PAIR_GAIN, flt._cap, DT
+    )
+    assert h >= -1e-12
+    a = -(flt.kappa + brake_at * (flt.a_bound - flt.kappa)) * vi / speed
+    assert gx * a[0] + gy * a[1] <= b + 1e-9
+    assert -n @ a <= b_off + 1e-9
