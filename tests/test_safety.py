@@ -225,7 +225,7 @@ def test_centralised_solvers_agree_and_runs_are_deterministic():
 
 def test_filter_robot_is_the_decentralised_row():
     p, v, g = four_crossing()
-    p = p * 0.45  # close enough for the filter to act
+    p = p * 0.4  # close enough for the filter to act
     a_nom = nominal(p, v, g)
     flt = make("decentralized")
     a = flt.filter(p, v, a_nom)
@@ -285,7 +285,7 @@ def test_bad_filter_inputs_raise_one_line(args, name):
 
 
 def test_centralised_problem_grows_with_the_robots_taking_part():
-    """12 robots crossing: more take part than the first problem has slots, it is
+    """12 robots crossing: more take part than the first OSQP problem has slots, it is
     rebuilt larger, and the run stays contact-free with both solvers."""
     ang = 2 * np.pi * (np.arange(12) + 0.1) / 12
     p = 7.0 * np.column_stack([np.cos(ang), np.sin(ang)])
@@ -294,5 +294,149 @@ def test_centralised_problem_grows_with_the_robots_taking_part():
         flt = make("centralized", solver=solver)
         gap, _, _ = run(p, v, -p, flt=flt, steps=300)
         assert gap >= SEP
-        assert flt._qp.rebuilds >= 1
-        assert flt._qp.s > 8
+        if solver == "osqp":  # the fixed-sparsity problem; DAQP's has no slots
+            assert flt._qp.rebuilds >= 1
+            assert flt._qp.s > 8
+
+
+def ring(n, spacing=2.5, seed=1):
+    """``n`` robots on a circle (about ``spacing`` apart, jittered) at full speed towards
+    the antipodal point: they all meet in the middle."""
+    rng = np.random.default_rng(seed)
+    radius = n * spacing / (2 * np.pi)
+    ang = 2 * np.pi * np.arange(n) / n + 0.1 * rng.standard_normal(n) / n
+    p = radius * np.column_stack([np.cos(ang), np.sin(ang)])
+    return p, -p / radius * V_MAX, -p
+
+
+def joint_qp_through_qpsolvers(flt, a_nom, pn, pb, on, ob, coef, upper, pinned, pin, involved):
+    """The whole centralised QP of one call, written out row by row from the filter's
+    rows and solved by qpsolvers (DAQP backend): the accelerations of ``involved``."""
+    import qpsolvers
+
+    robots = np.flatnonzero(involved)
+    col = {int(r): c for c, r in enumerate(robots)}
+    n_var = 2 * robots.size
+    g_rows, h, eq_rows, eq_b = [], [], [], []
+
+    def row(entries):
+        g = np.zeros(n_var)
+        for r, vec in entries:
+            g[2 * col[r] : 2 * col[r] + 2] = vec
+        return g
+
+    iu = np.triu_indices(len(a_nom), 1)
+    for k in np.flatnonzero(np.isfinite(pb)):
+        i, j = int(iu[0][k]), int(iu[1][k])
+        g_rows.append(row([(i, -pn[k]), (j, pn[k])]))
+        h.append(pb[k] - flt._backoff)
+    for i in robots:
+        for t in np.flatnonzero(np.isfinite(ob[i])):
+            g_rows.append(row([(i, -on[i, t])]))
+            h.append(ob[i, t] - flt._backoff)
+        for px, py in zip(flt._poly_x, flt._poly_y, strict=True):
+            g_rows.append(row([(i, np.array([px, py]))]))
+            h.append(flt.a_bound)
+        if np.isfinite(upper[i]):
+            g_rows.append(row([(i, coef[i])]))
+            h.append(upper[i])
+        if pinned[i]:
+            for e in range(2):
+                eq_rows.append(row([(i, np.eye(2)[e])]))
+                eq_b.append(pin[i, e])
+    x = qpsolvers.solve_qp(
+        np.identity(n_var), -a_nom[robots].ravel(), np.array(g_rows), np.array(h),
+        np.array(eq_rows) if eq_rows else None, np.array(eq_b) if eq_b else None,
+        solver="daqp",
+    )  # fmt: skip
+    return robots, x.reshape(-1, 2)
+
+
+def test_constraint_generation_gives_the_joint_qp_solution(monkeypatch):
+    """The DAQP path (working sets, robots solved on their own, warm starts) returns the
+    solution of the whole joint QP, on the dense states of a 24-robot ring."""
+    from formation_opt import cbf
+
+    calls = []
+    solve = cbf.GeneratedQp.solve
+
+    def record(qp, *args):
+        x = solve(qp, *args)
+        calls.append((tuple(np.copy(a) for a in args), None if x is None else x.copy(),
+                      qp.rounds, qp.coupled))  # fmt: skip
+        return x
+
+    monkeypatch.setattr(cbf.GeneratedQp, "solve", record)
+    flt = make("centralized", solver="daqp")
+    gap, _, _ = run(*ring(24), flt=flt, steps=450)
+    assert gap >= SEP
+    assert len(calls) > 100
+    assert max(c[2] for c in calls) > 1  # rows were generated beyond the carried-over set
+    assert max(c[3] for c in calls) >= 10  # and many robots were solved jointly
+    worst = 0.0
+    for args, x, _rounds, _coupled in calls:
+        assert x is not None
+        robots, ref = joint_qp_through_qpsolvers(flt, *args)
+        worst = max(worst, float(np.abs(x[robots] - ref).max()))
+    assert worst < 1e-6
+
+
+def platoons(n, seed=1):
+    """Two platoons of ``n/2`` robots (grids at 2.5 m, jittered) 20 m apart at full speed
+    towards each other; each robot's goal is its mirror image beyond the other."""
+    rng = np.random.default_rng(seed)
+    half = n // 2
+    cols = int(np.ceil(np.sqrt(half)))
+    k = np.arange(n)
+    side = np.where(k < half, -1.0, 1.0)
+    j = np.where(k < half, k, k - half)
+    x = side * (10.0 + 2.5 * (j // cols))
+    y = 2.5 * (j % cols - (cols - 1) / 2) + 0.25 * rng.standard_normal(n)
+    return np.column_stack([x, y]), np.column_stack([-side * V_MAX, np.zeros(n)]), \
+        np.column_stack([-x, y])  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("case", "mode"),
+    [("ring", "decentralized"), ("platoons", "decentralized"), ("ring", "centralized")],
+)
+def test_dense_crowds_of_fifty_never_touch(case, mode):
+    """50 robots meeting in the middle of a ring, or two platoons of 25 crossing: the
+    separation is kept at every step, decentralised as centralised."""
+    p, v, goals = ring(50) if case == "ring" else platoons(50)
+    flt = make(mode, solver="daqp")
+    gap, _, _ = run(p, v, goals, flt=flt, steps=800)
+    assert gap >= SEP
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    angle=st.floats(0, 2 * np.pi),
+    speed=st.floats(0.1, V_MAX),
+    heading=st.floats(0, 2 * np.pi),
+    closing=st.floats(-2 * V_MAX, 2 * V_MAX),
+    extra=st.floats(0.0, 5.0),
+    brake_at=st.floats(0.0, 1.0),
+)
+def test_braking_along_its_velocity_satisfies_a_decentralised_pair_row(
+    angle, speed, heading, closing, extra, brake_at
+):
+    """Whatever the other robot does, a robot braking along its own velocity at between
+    the planned deceleration and full braking satisfies both of its rows of a pair whose
+    barrier holds (the other's velocity differs from its own along the normal only, so
+    the normal does not turn)."""
+    from formation_opt import cbf
+
+    flt = make("decentralized")
+    n = np.array([np.cos(angle), np.sin(angle)])
+    vi = speed * np.array([np.cos(heading), np.sin(heading)])
+    vj = vi + closing * n
+    ci, cj = -n @ vi, n @ vj
+    gap = (max(ci, 0) * speed + max(cj, 0) * np.linalg.norm(vj)) / (2 * flt.kappa) + extra
+    gx, gy, b, b_off, h = cbf.own_pair_row(
+        n[0], n[1], gap, gap + flt.d_pair, *vi, *vj, flt.kappa, cbf.PAIR_GAIN, flt._cap, DT
+    )
+    assert h >= -1e-12
+    a = -(flt.kappa + brake_at * (flt.a_bound - flt.kappa)) * vi / speed
+    assert gx * a[0] + gy * a[1] <= b + 1e-9
+    assert -n @ a <= b_off + 1e-9
