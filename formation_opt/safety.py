@@ -207,7 +207,8 @@ class SafetyFilter:
     gamma
         Gain γ of the class-K function ``γ h³`` (s/m²), > 0.
     solver
-        Centralised QP solver: ``"osqp"`` (one persistent problem of fixed sparsity,
+        Centralised QP solver (default ``"daqp"``, the faster; the simulator uses it):
+        ``"osqp"`` (one persistent problem of fixed sparsity,
         updated and warm-started every call: :class:`~formation_opt.cbf.CentralQp`) or
         ``"daqp"`` (the same problem solved exactly by constraint generation on a working
         set carried over between calls, robots that no working-set row couples by the
@@ -240,7 +241,7 @@ class SafetyFilter:
         range: float = 15.0,
         dt: float = 0.02,
         gamma: float = 1.0,
-        solver: Literal["osqp", "daqp"] = "osqp",
+        solver: Literal["osqp", "daqp"] = "daqp",
         braking_fraction: float = 0.5,
     ) -> None:
         self.robot_radius = checks.scalar(

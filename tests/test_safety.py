@@ -214,13 +214,14 @@ def test_centralised_solvers_agree_and_runs_are_deterministic():
         outs[solver] = pp
         assert flt.stats()["qp_solves"] > 0
     np.testing.assert_allclose(outs["osqp"], outs["daqp"], atol=0.05)
-    again = make("centralized")
-    pp, vv = p.copy(), v.copy()
-    for _ in range(150):
-        a = again.filter(pp, vv, nominal(pp, vv, g))
-        vv = vv + DT * a
-        pp = pp + DT * vv
-    np.testing.assert_array_equal(pp, outs["osqp"])
+    for solver in ("osqp", "daqp"):  # a second run repeats the first bit for bit
+        again = make("centralized", solver=solver)
+        pp, vv = p.copy(), v.copy()
+        for _ in range(150):
+            a = again.filter(pp, vv, nominal(pp, vv, g))
+            vv = vv + DT * a
+            pp = pp + DT * vv
+        np.testing.assert_array_equal(pp, outs[solver])
 
 
 def test_filter_robot_is_the_decentralised_row():
