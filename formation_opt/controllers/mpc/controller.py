@@ -94,6 +94,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -102,6 +103,13 @@ from formation_opt.apf import ApfPath
 from formation_opt.controllers.base import Command, Controller, ControllerStatus
 from formation_opt.controllers.mpc.backends import QpResult, make_backend
 from formation_opt.controllers.mpc.geometry import reach, scale_profile, window_min
+from formation_opt.controllers.mpc.give_way import (
+    GiveWay,
+    cost_to_go,
+    free_cells,
+    give_way,
+    least_cost_way,
+)
 from formation_opt.controllers.mpc.model import (
     affine_points,
     clearance_rows,
@@ -153,6 +161,8 @@ def _compile_kernels() -> None:
         shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
         shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
     affine_points(0.0, 0.0, z2, 0.0, 1.0, 1.0)
+    free = free_cells(np.zeros(2), 1.0, 1, z2, np.zeros(2), o2, one, o2, 1.0, np.zeros(2))
+    least_cost_way(cost_to_go(free, np.zeros((3, 3))), 1, 1, 0)
 
 
 @dataclass
@@ -179,6 +189,10 @@ class MpcCounters:
     """Solves that wanted to advance and did not, with a moving circle about."""
     interp_holds: int = 0
     """Interpolated commands that failed their exact check (held instead)."""
+    give_way_steps: int = 0
+    """Accepted solves along a give-way plan."""
+    no_escape_steps: int = 0
+    """Solves where no way on stayed clear of the moving circles for ``stop_time``."""
     throttled_steps: int = 0
     """Calls at which the lag governor slowed the targets."""
     max_deviation: float = 0.0
@@ -209,6 +223,25 @@ class AcceptedCommand:
 
 #: Two call times closer than this are the same instant (s).
 TIME_EPS = 1e-9
+#: Speed of the give-way plan per axis, as a share of ``shift_rate_max`` (the QP follows
+#: it with the rest).
+GIVE_WAY_PACE = 0.8
+
+
+class Attempt(NamedTuple):
+    """One QP attempt of a step: the centre at arc length ``sigma`` (m), the preview's
+    ``pace`` along the path (1 forward, 0 standing, −1 back), only step 0's rows
+    (``short``), soft predictions, the moving circles' rows hard, previewed along the
+    give-way plan instead of the path (``give_way``), and whether its horizon must stay
+    where the formation can still give way (``checked``)."""
+
+    sigma: float
+    pace: int
+    short: bool
+    soft: bool
+    hard_moving: bool
+    give_way: bool = False
+    checked: bool = False
 
 
 def _fraction(elapsed: float, remaining: float) -> float:
@@ -508,25 +541,30 @@ class MpcController(Controller):
         st = None if moving_near else self._state(new, p_cm, windows, span, t_cmd)
         # (centre at, preview pace, only step 0's rows, soft predictions, moving hard)
         watch = moving_near or st.hard_moving
-        gate = False
+        gate, grid = False, None
         if watch:  # a moving circle may come: go on to safe stops only, or wait
-            attempts, gate = self._moving_attempts(t, new, t_cmd, span)
+            attempts, gate, grid = self._moving_attempts(t, new, t_cmd, span)
         else:
-            attempts = [(new, 1, False, False, False), (new, 1, False, True, False)]
+            attempts = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, False)]
             if new != self.sigma:
-                attempts.append((self.sigma, 1, False, True, False))
-            attempts.append((self.sigma, 1, True, True, False))
+                attempts.append(Attempt(self.sigma, 1, False, True, False))
+            attempts.append(Attempt(self.sigma, 1, True, True, False))
         accepted = None
-        for j, (sigma, pace, short, soft, hard_moving) in enumerate(attempts):
-            if st is None or j > 0 or pace != 1 or sigma != new:
-                st = self._state(sigma, p_cm, windows, span, t_cmd, pace=pace)
-            st.short, st.soft, st.hard_moving = short, soft, hard_moving
+        for j, at in enumerate(attempts):
+            sigma, short = at.sigma, at.short
+            if st is None or j > 0 or at.pace != 1 or sigma != new:
+                st = self._state(sigma, p_cm, windows, span, t_cmd, pace=at.pace,
+                                 plan=grid if at.give_way else None)  # fmt: skip
+            st.short, st.soft, st.hard_moving = short, at.soft, at.hard_moving
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.counters.iters.append(res.iterations)
             self.counters.rescues += res.rescued
-            accepted = self._accept(res, data, st, span, t_cmd, gate and sigma > self.sigma)
+            accepted = self._accept(res, data, st, span, t_cmd, gate and sigma > self.sigma,
+                                    grid if at.checked else None)  # fmt: skip
             if accepted is not None:
+                if at.give_way:
+                    self.counters.give_way_steps += 1
                 break
             self.counters.qp_failures += 1
             if sigma > self.sigma:
@@ -555,7 +593,7 @@ class MpcController(Controller):
 
     def _moving_attempts(
         self, t: float, new: float, t_cmd: float, span: float
-    ) -> tuple[list[tuple[float, int, bool, bool, bool]], bool]:
+    ) -> tuple[list[Attempt], bool, GiveWay | None]:
         """The attempts of a step with a moving circle about (module docstring) and
         whether an advancing solution must be a safe stop.
 
@@ -570,24 +608,71 @@ class MpcController(Controller):
         standing at the current point, moving rows hard), then backs off (the centre
         going back along the path at ``speed``, moving rows hard), then waits with soft
         predictions, then with step 0's rows only."""
-        back = max(self.sigma - self.speed * span, 0.0)
-        wait = [(self.sigma, 0, False, True, True)]
-        if back < self.sigma:
-            wait.append((back, -1, False, True, True))
-        wait += [(self.sigma, 0, False, True, False), (self.sigma, 0, True, True, False)]
-        if new == self.sigma:
-            return wait, False
-        if not self._safe_stop(self.targets_all, t):
-            on = [(new, 1, False, False, False), (new, 1, False, True, True)]
-            if not self._clear_run(1, t) and back < self.sigma and self._clear_run(-1, t):
-                return [wait[1], wait[0], *wait[2:]], False  # back off first
-            return [*on, *wait], False
-        step, _, _ = path_preview(self.arc, self.path_points, np.array([new, self.sigma]),
-                                  self.tan_d, self.theta)  # fmt: skip
-        if not self._safe_stop(self.targets_all + (step[0] - step[1]), t_cmd):
-            self.counters.advance_refused += 1
-            return wait, True
-        return [(new, 1, False, False, False), (new, 1, False, True, False), *wait], True
+        sg = self.sigma
+        back = max(sg - self.speed * span, 0.0)
+        if self._safe_stop(self.targets_all, t):
+            wait = [Attempt(sg, 0, False, True, True)]
+            if back < sg:
+                wait.append(Attempt(back, -1, False, True, True))
+            wait += [Attempt(sg, 0, False, True, False), Attempt(sg, 0, True, True, False)]
+            if new == sg:
+                return wait, False, None
+            step, _, _ = path_preview(self.arc, self.path_points, np.array([new, sg]),
+                                      self.tan_d, self.theta)  # fmt: skip
+            if not self._safe_stop(self.targets_all + (step[0] - step[1]), t_cmd):
+                self.counters.advance_refused += 1
+                return wait, True, None
+            on = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, False)]
+            return [*on, *wait], True, None
+        grid = self._give_way_grid(t_cmd - span)
+        check = grid.viable(self.centre, grid.time)
+        aside = [Attempt(sg, 0, False, True, True, give_way=True, checked=check)]
+        wait = [Attempt(sg, 0, False, True, True, checked=check)]
+        if back < sg:
+            wait.append(Attempt(back, -1, False, True, True, checked=check))
+        if check:
+            wait += aside
+        else:  # no way stays clear: the one that runs into a circle latest, first
+            self.counters.no_escape_steps += 1
+            wait = aside + wait
+        wait += [Attempt(sg, 0, False, True, False), Attempt(sg, 0, True, True, False)]
+        if new == sg:
+            return wait, False, grid
+        on = [Attempt(new, 1, False, False, False, checked=check),
+              Attempt(new, 1, False, True, True, checked=check)]  # fmt: skip
+        if check and not self._clear_run(1, t) and back < sg and self._clear_run(-1, t):
+            return [wait[1], wait[0], *wait[2:]], False, grid  # back off first
+        return [*on, *wait], False, grid
+
+    def _give_way_grid(self, t_cmd: float) -> GiveWay:
+        """Where the formation, rigid in its current shape, can be over ``stop_time``
+        from ``t_cmd`` (s) and stay clear of the moving circles
+        (:mod:`~formation_opt.controllers.mpc.give_way`): a grid of ``reach`` (m) about
+        the current centre, steps of ``horizon_dt``, cells of what the centre covers in
+        a step at ``GIVE_WAY_PACE · shift_rate_max``; home is the current path point.
+        ``t_cmd`` is the time the current command applies at: its centre is step 0."""
+        cfg, sc = self.cfg, self.scene
+        cell = GIVE_WAY_PACE * cfg.shift_rate * cfg.horizon_dt
+        half = math.ceil(self.reach / cell)
+        steps = math.ceil(self.stop_time / cfg.horizon_dt) + 1
+        centres, radii = sc.moving_at(t_cmd, self.hold)
+        velocities = sc.moving_velocities
+        # only the circles that can come within the grid (plus the formation) in time
+        span_t = (steps - 1) * cfg.horizon_dt
+        rel = self.centre[None] - centres
+        along = np.clip((rel * velocities).sum(axis=1) / np.maximum(
+            (velocities**2).sum(axis=1), 1e-12), 0.0, span_t)  # fmt: skip
+        closest = np.hypot(*(rel - velocities * along[:, None]).T) - radii
+        shape = self.targets_all - self.centre
+        keep = closest <= math.sqrt(2.0) * half * cell + float(
+            np.hypot(*shape.T).max(initial=0.0)) + cfg.need  # fmt: skip
+        small = affine_points(0.0, 0.0, self.offsets, self.theta, cfg.s_min, cfg.s_min)
+        return give_way(
+            self.centre, t_cmd, self.point(np.array([self.sigma]))[0], shape, small,
+            (centres[keep], radii[keep], velocities[keep]),
+            (sc.static_centres, sc.static_radii, sc.poly_vertices, sc.poly_start),
+            cfg.need, cell, half, cfg.horizon_dt, steps,
+        )  # fmt: skip
 
     def _clear_run(self, direction: int, t: float) -> bool:
         """Whether the current shape, run along the path at ``speed`` forwards
@@ -632,6 +717,7 @@ class MpcController(Controller):
         t_cmd: float | None = None,
         pace: int = 1,
         with_moving: bool = True,
+        plan: GiveWay | None = None,
     ) -> StepState:
         """Preview, references, linearisation point and obstacles of the step with the
         centre at arc length ``sigma`` (m); ``windows`` scales step 0's rate windows
@@ -639,8 +725,12 @@ class MpcController(Controller):
         covers (s; default control_period), ``t_cmd`` the time step 0 applies at (s;
         default: the obstacles' time), ``pace`` the preview's speed along the path in
         units of ``speed`` (1: forward, 0: standing at ``sigma``, −1: going back),
-        ``with_moving = False`` leaves the moving circles out. The state's
-        ``hard_moving`` says whether a moving circle is among its obstacles."""
+        ``with_moving = False`` leaves the moving circles out, ``plan`` previews the
+        horizon along a give-way plan instead (standing at ``sigma`` for the tangents
+        and references; shifts within ``tube`` of the plan). The state's
+        ``hard_moving`` says whether a moving circle is among its obstacles; its shift
+        bound is ``tube``, or the applied shift's where that is larger (the formation
+        comes back from giving way within the rate limits)."""
         span = self.cfg.period if span is None else span
         t_cmd = self.scene.time if t_cmd is None else t_cmd
         h = self.cfg.horizon
@@ -648,30 +738,46 @@ class MpcController(Controller):
         # points, tangents and heading references (the path's tangent, unwrapped): the
         # compiled equivalent of point() / tangent() / _wrap_near
         preview, tang, ref = path_preview(self.arc, self.path_points, sig, self.tan_d, self.theta)
+        home = preview[0].copy()
+        shift = self.shift
+        if plan is not None:
+            # the plan from where the applied command is (step 0 of the grid); it moves
+            # the preview as progress moves it along the path, the applied command on it
+            preview = plan.plan(t_cmd + self._ahead_steps)
+            shift = np.zeros(2)
         # applied command in the frame of step 0
         t0x, t0y = tang[0, 0], tang[0, 1]
         ns = self.layout.n_scale
         applied = np.empty(self.layout.nvk)
         applied[0] = self.theta
         applied[1 : 1 + ns] = self.scales
-        applied[-2] = self.shift[0] * t0x + self.shift[1] * t0y
-        applied[-1] = -self.shift[0] * t0y + self.shift[1] * t0x
+        applied[-2] = shift[0] * t0x + shift[1] * t0y
+        applied[-1] = -shift[0] * t0y + shift[1] * t0x
         # the previous plan, one control step later (linear interpolation in time)
         prev = self.prev if self.prev is not None and h > 1 else self._no_plan
         if prev is self._no_plan and h > 1:
             prev = np.tile(applied, (h, 1))
+        tube = self.cfg.tube
+        bound = np.maximum(np.abs(applied[-2:]), tube)
+        if plan is not None:  # close to the plan
+            bound = np.maximum(np.abs(applied[-2:]), plan.cell)
         lin = shifted_plan(prev, applied, min(span / self.cfg.horizon_dt, 1.0),
-                           self.cfg.s_min, self.cfg.s_max, self.cfg.tube)  # fmt: skip
+                           self.cfg.s_min, self.cfg.s_max, float(bound.max()))  # fmt: skip
+        if plan is not None:  # along the plan: linearised on it
+            lin[1:, -2:] = 0.0
+        np.clip(lin[:, -2:], -bound, bound, out=lin[:, -2:])
         sc = self.scene
         t_end = t_cmd + (h - 1) * self.cfg.horizon_dt
-        cand = sc.candidates(preview, self.reach, t_cmd, t_end, self.hold, with_moving)
+        far = self.reach + math.sqrt(2.0) * (float(bound.max()) - tube)
+        cand = sc.candidates(preview, far, t_cmd, t_end, self.hold, with_moving)
         sref = np.column_stack([np.interp(sig, self.arc, col) for col in self.scale_ref_profile.T])
         return StepState(
             lin=lin, preview=preview, tangents=tang, theta_ref=ref, applied=applied,
             centres=cand.centres, radii=cand.radii, throttle=windows, scale_ref=sref,
             velocities=cand.velocities, ahead=self._ahead_steps,
             poly_vertices=sc.poly_vertices, poly_start=sc.poly_start,
-            poly_ids=cand.poly_ids, hard_moving=cand.n_moving > 0,
+            poly_ids=cand.poly_ids, hard_moving=cand.n_moving > 0, shift_bound=bound,
+            home=home,
         )  # fmt: skip
 
     def _accept(
@@ -682,16 +788,26 @@ class MpcController(Controller):
         span: float,
         t_cmd: float,
         safe_stop: bool = False,
+        grid: GiveWay | None = None,
     ) -> np.ndarray | None:
-        """The solution ``(H, nvk)`` if it passes every check (:meth:`_checked`, and
-        with ``safe_stop`` its step 0 must be a safe stop, :meth:`_safe_stop`); its step
-        0 becomes ``self._goal``. Else None."""
+        """The solution ``(H, nvk)`` if it passes every check (:meth:`_checked`; with
+        ``safe_stop`` its step 0 must be a safe stop, :meth:`_safe_stop`; with ``grid``
+        the centres of its horizon must lie where the formation can still give way,
+        :meth:`GiveWay.viable_at`); its step 0 becomes ``self._goal``. Else None."""
         checked = self._checked(res, data, st, span, t_cmd)
         if checked is None:
             return None
         if safe_stop and not self._safe_stop(checked[1].targets, t_cmd):
             self.counters.last_status = "no safe stop from a moving circle"
             return None
+        if grid is not None:
+            z = checked[0]
+            tx, ty = st.tangents[:, 0], st.tangents[:, 1]
+            al, be = z[:, -2], z[:, -1]
+            centres = st.preview + np.column_stack([al * tx - be * ty, al * ty + be * tx])
+            if not grid.viable_at(centres, t_cmd + self._ahead_steps):
+                self.counters.last_status = "no way to give way to a moving circle from there"
+                return None
         z, self._goal = checked
         return z
 
@@ -722,11 +838,12 @@ class MpcController(Controller):
         theta = min(max(float(z[0, 0]), self.theta - w_th), self.theta + w_th)
         scales = np.clip(z[0, 1 : 1 + ns], self.scales - w_s, self.scales + w_s)
         scales = np.clip(scales, cfg.s_min, cfg.s_max)
-        al = min(max(float(z[0, -2]), -cfg.tube), cfg.tube)
-        be = min(max(float(z[0, -1]), -cfg.tube), cfg.tube)
+        bound = st.shift_bound if st.shift_bound is not None else np.full(2, cfg.tube)
+        al = min(max(float(z[0, -2]), -bound[0]), bound[0])
+        be = min(max(float(z[0, -1]), -bound[1]), bound[1])
         tx, ty = float(st.tangents[0, 0]), float(st.tangents[0, 1])
-        shift = np.array([al * tx - be * ty, al * ty + be * tx])
-        centre = st.preview[0] + shift
+        centre = st.preview[0] + np.array([al * tx - be * ty, al * ty + be * tx])
+        shift = centre - (st.preview[0] if st.home is None else st.home)
         checked = self._verified(centre, theta, scales, t_cmd, static_only)
         if checked is None:
             return None
@@ -853,4 +970,6 @@ class MpcController(Controller):
         }
         if self._saw_moving:
             out["moving_wait_steps"] = int(self.counters.moving_waits)
+            out["give_way_steps"] = int(self.counters.give_way_steps)
+            out["no_escape_steps"] = int(self.counters.no_escape_steps)
         return out

@@ -191,7 +191,7 @@ class ObstacleState:
         """``(M_mov, 2)`` velocities of the moving circles (m/s)."""
         return self._moving_velocities
 
-    def _moving_at(self, t: float, hold: float) -> tuple[np.ndarray, np.ndarray]:
+    def moving_at(self, t: float, hold: float) -> tuple[np.ndarray, np.ndarray]:
         """Centres at ``t`` and radii inflated by ``|v| · hold`` of the moving circles
         (the centres of the last two times and the radii of the last hold are kept)."""
         a, b = self._centres_at
@@ -221,7 +221,7 @@ class ObstacleState:
         """``(P,)`` signed distance (m) of every point ``(P, 2)`` to the nearest moving
         circle at time ``t`` (s), inflated by ``|v| · hold`` (hold in s); inf without
         one."""
-        centres, radii = self._moving_at(t, hold)
+        centres, radii = self.moving_at(t, hold)
         return clearance_kernel(points, centres, radii, _NO_VERTICES, _NO_START, 0.0)
 
     def clearance(self, points: np.ndarray, t: float, hold: float) -> np.ndarray:
@@ -240,7 +240,7 @@ class ObstacleState:
         one."""
         if not self.has_moving:
             return np.full(len(points), np.inf)
-        centres, radii = self._moving_at(t, hold)
+        centres, radii = self.moving_at(t, hold)
         return swept_clearance_kernel(points, centres, radii, self._moving_velocities, duration)
 
     def timed_clearance(self, points: np.ndarray, times: np.ndarray, grow: float) -> np.ndarray:
@@ -278,7 +278,7 @@ class ObstacleState:
         circles' centres are those at t0 and their radii inflated by ``|v| · hold``.
         ``with_moving = False`` leaves the moving ones out."""
         if with_moving and self.has_moving:
-            centres, radii = self._moving_at(t0, hold)
+            centres, radii = self.moving_at(t0, hold)
             reach = radii + self._moving_speeds * (t1 - t0)
             velocities = self._moving_velocities
         else:

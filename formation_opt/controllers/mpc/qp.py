@@ -14,7 +14,8 @@ up as centimetre violations.
 
 Rows of A, in order:
 
-1. bounds of every variable: s_min ≤ s ≤ s_max; |α|, |β| ≤ tube; θ_k within
+1. bounds of every variable: s_min ≤ s ≤ s_max; |α|, |β| ≤ tube (or the step's
+   ``StepState.shift_bound``); θ_k within
    ``theta_trust`` of θ̄_k; at k = 0 also the rate windows |θ_0 − θ_applied| ≤ φ θ̇_max dt,
    |s_0 − s_applied| ≤ φ ṡ_max dt and |α_0 − α_applied|, |β_0 − β_applied| ≤ φ v_shift dt
    (φ ∈ [0, 1]: the lag governor's throttle, ``StepState.throttle``);
@@ -179,6 +180,11 @@ class StepState:
     poly_start: np.ndarray | None = None
     poly_ids: np.ndarray | None = None
     """``(Q,)`` candidate polygons (indices into the pack); None: none."""
+    shift_bound: np.ndarray | None = None
+    """``(2,)`` bounds of |α| and |β| at every step (m); None: ``tube``."""
+    home: np.ndarray | None = None
+    """``(2,)`` the path point the controller measures its shift from (m); None: the
+    preview's step 0 (the QP itself does not use it)."""
     hard_moving: bool = False
     """The predicted steps' rows against moving circles stay hard (no slack) even when
     ``soft``: the formation only goes on along the path if no moving circle is predicted
@@ -397,8 +403,9 @@ class QpLayout:
         hi[:, 0] = zl[:, 0] + cfg.trust
         lo[:, 1 : 1 + self.n_scale] = cfg.s_min
         hi[:, 1 : 1 + self.n_scale] = cfg.s_max
-        lo[:, -2:] = -cfg.tube
-        hi[:, -2:] = cfg.tube
+        bound = cfg.tube if st.shift_bound is None else st.shift_bound
+        lo[:, -2:] = -bound
+        hi[:, -2:] = bound
         if st.first_rate:
             w = st.throttle * self.window
             a0 = st.applied
