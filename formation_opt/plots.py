@@ -42,20 +42,35 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 OBSTACLE_COLOUR = "tab:red"
 
 
-def _obstacles(ax: plt.Axes, result: SimResult) -> None:
-    """Obstacles at t = 0; a moving circle also drawn faint at the run's end, with its
-    track."""
+def _moving(result: SimResult) -> list:
+    """The scenario's moving circles."""
+    return [ob for ob in result.scenario.obstacles
+            if ob.is_circle and ob.velocity and any(ob.velocity)]  # fmt: skip
+
+
+def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
+    """Static obstacles; every moving circle's track over the run, dotted with an arrow
+    head at its end, and with ``moving = "ends"`` the circle at t = 0 (as static ones)
+    and faint at the run's end, the end labelled with its time (``"track"``: the track
+    only)."""
     t_end = float(result.t[-1]) if len(result.t) else 0.0
     for ob in result.scenario.obstacles:
         if not ob.is_circle:
             ax.add_patch(Polygon(ob.polygon, closed=True, color=OBSTACLE_COLOUR, alpha=0.55,
                                  lw=0))  # fmt: skip
-            continue
-        ax.add_patch(Circle(ob.center, ob.radius, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
-        if ob.velocity and any(ob.velocity):
-            end = np.asarray(ob.center) + t_end * np.asarray(ob.velocity)
+        elif not (ob.velocity and any(ob.velocity)):
+            ax.add_patch(Circle(ob.center, ob.radius, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
+    for ob in _moving(result):
+        start = np.asarray(ob.center, dtype=float)
+        end = start + t_end * np.asarray(ob.velocity)
+        ax.plot(*np.vstack([start, end]).T, color=OBSTACLE_COLOUR, lw=0.7, ls=":")
+        ax.annotate("", end, xytext=start + 0.97 * (end - start),
+                    arrowprops={"arrowstyle": "-|>", "color": OBSTACLE_COLOUR, "lw": 0.7})  # fmt: skip
+        if moving == "ends":
+            ax.add_patch(Circle(start, ob.radius, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
             ax.add_patch(Circle(end, ob.radius, color=OBSTACLE_COLOUR, alpha=0.18, lw=0))
-            ax.plot(*np.vstack([ob.center, end]).T, color=OBSTACLE_COLOUR, lw=0.7, ls=":")
+            ax.annotate(f"{t_end:.0f} s", end, fontsize=6.5, color=OBSTACLE_COLOUR,
+                        ha="center", va="center")  # fmt: skip
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -186,24 +201,54 @@ def plot_path(result: SimResult, path: Path) -> Path:
     return _save(fig, path)
 
 
+def snapshot_samples(result: SimResult, snapshots: int = 9) -> np.ndarray:
+    """The ``snapshots`` sample indices of Fig. 8a's formation snapshots (evenly spread
+    over the run, the first and last included)."""
+    return np.linspace(0, len(result.t) - 1, snapshots).astype(int)
+
+
+def snapshot_colours(count: int) -> np.ndarray:
+    """``(count, 4)`` RGBA colours of the snapshots, early (dark blue) to late (green)."""
+    return plt.get_cmap("viridis")(np.linspace(0.0, 0.8, count))
+
+
 def plot_trajectories(result: SimResult, path: Path, snapshots: int = 9) -> Path:
-    """Fig. 8a: every robot's trajectory with formation snapshots."""
+    """Fig. 8a: every robot's trajectory with formation snapshots, each in its own
+    colour and labelled with its time; every moving circle is drawn where it is at each
+    snapshot's time, outlined in that snapshot's colour and labelled with the same time
+    (its track dotted, the arrow at its end)."""
     fig, ax = plt.subplots(figsize=_map_figsize(result))
-    _obstacles(ax, result)
+    _obstacles(ax, result, moving="track")
     nl = result.scenario.n_leaders
     pos = result.positions
     for i in range(pos.shape[1]):
         ax.plot(pos[:, i, 0], pos[:, i, 1], lw=0.8,
                 color=LEADER_COLOUR if i < nl else FOLLOWER_COLOUR, alpha=0.8)  # fmt: skip
-    for k in np.linspace(0, len(result.t) - 1, snapshots).astype(int):
+    samples = snapshot_samples(result, snapshots)
+    movers = _moving(result)
+    for k, colour in zip(samples, snapshot_colours(len(samples)), strict=True):
         p = pos[k]
-        ax.add_patch(Polygon(_hull_order(p), closed=True, fill=False, ec="0.35", lw=0.7))
+        stamp = f"{result.t[k]:.0f} s"
+        ax.add_patch(Polygon(_hull_order(p), closed=True, fill=False, ec=colour, lw=0.9))
         ax.plot(p[:nl, 0], p[:nl, 1], "o", ms=3.5, color=LEADER_COLOUR)
         ax.plot(p[nl:, 0], p[nl:, 1], "s", ms=3, color=FOLLOWER_COLOUR)
-        ax.annotate(f"{result.t[k]:.0f} s", p.max(axis=0), fontsize=7, color="0.3")
+        text = colour * np.array([0.75, 0.75, 0.75, 1.0])  # darker: readable on white
+        ax.annotate(stamp, p.max(axis=0), fontsize=7, color=text)
+        for ob in movers:
+            v = np.asarray(ob.velocity, dtype=float)
+            c = np.asarray(ob.center) + result.t[k] * v
+            ax.add_patch(Circle(c, ob.radius, fc=OBSTACLE_COLOUR, alpha=0.3, lw=0))
+            ax.add_patch(Circle(c, ob.radius, fill=False, ec=colour, lw=1.1))
+            # beside the circle, to the right of its motion (clear of its track)
+            side = np.array([v[1], -v[0]]) / np.hypot(*v)
+            ax.annotate(stamp, c + (ob.radius + 0.6) * side, fontsize=6.5, color=text,
+                        ha="left" if side[0] >= 0 else "right", va="center")  # fmt: skip
     _endpoints(ax, result)
     ax.plot([], [], color=LEADER_COLOUR, label="leaders")
     ax.plot([], [], color=FOLLOWER_COLOUR, label="followers")
+    if movers:
+        ax.add_patch(Circle((np.nan, np.nan), 1.0, fc=OBSTACLE_COLOUR, alpha=0.3,
+                            ec=snapshot_colours(1)[0], label="moving obstacle at a snapshot's time"))  # fmt: skip
     _mark_collisions_on_map(ax, result)
     ax.set_title(f"{result.scenario.name} / {result.controller}: trajectories (Fig. 8a)")
     ax.legend(loc="best", fontsize=8, framealpha=0.85)
@@ -365,7 +410,8 @@ def plot_comparison(results: Sequence[SimResult], path: Path) -> Path:
 
 
 def write_animation(result: SimResult, path: Path, frames: int = 120, fps: int = 12) -> Path:
-    """An animated GIF (Pillow) of the formation moving along its path."""
+    """An animated GIF (Pillow) of the formation moving along its path, every moving
+    circle where it is at each frame's time (its track dotted)."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     nl = result.scenario.n_leaders
@@ -373,7 +419,7 @@ def write_animation(result: SimResult, path: Path, frames: int = 120, fps: int =
     lo, hi = pos.reshape(-1, 2).min(axis=0) - 5, pos.reshape(-1, 2).max(axis=0) + 5
     span = hi - lo
     fig, ax = plt.subplots(figsize=(6.0, float(np.clip(6.0 * span[1] / span[0], 2.0, 6.6)) + 0.8))
-    _obstacles(ax, result)
+    _obstacles(ax, result, moving="track")
     ax.set_aspect("equal", adjustable="box")  # fixed limits below: keep them, shape the box
     ax.plot(*result.path.points.T, "k-", lw=0.6, alpha=0.5)
     _endpoints(ax, result)
@@ -386,8 +432,7 @@ def write_animation(result: SimResult, path: Path, frames: int = 120, fps: int =
     idx = np.linspace(0, len(result.t) - 1, frames).astype(int)
     movers = [(ob, ax.add_patch(Circle(ob.center, ob.radius, color=OBSTACLE_COLOUR, alpha=0.8,
                                        lw=0)))
-              for ob in result.scenario.obstacles
-              if ob.is_circle and ob.velocity and any(ob.velocity)]  # fmt: skip
+              for ob in _moving(result)]  # fmt: skip
 
     def draw(k: int):
         p = pos[idx[k]]

@@ -109,6 +109,8 @@ from formation_opt.controllers.mpc.give_way import (
     free_cells,
     give_way,
     least_cost_way,
+    near_points,
+    viable_cells,
 )
 from formation_opt.controllers.mpc.model import (
     affine_points,
@@ -163,6 +165,8 @@ def _compile_kernels() -> None:
     affine_points(0.0, 0.0, z2, 0.0, 1.0, 1.0)
     free = free_cells(np.zeros(2), 1.0, 1, z2, np.zeros(2), o2, one, o2, 1.0, np.zeros(2))
     least_cost_way(cost_to_go(free, np.zeros((3, 3))), 1, 1, 0)
+    near_points(np.zeros(2), 1.0, 1, z2, 1.0)
+    viable_cells(free)
 
 
 @dataclass
@@ -624,6 +628,13 @@ class MpcController(Controller):
                 return wait, True, None
             on = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, False)]
             return [*on, *wait], True, None
+        if new > sg and self._clear_run(1, t):  # running on stays clear
+            wait = [Attempt(sg, 0, False, True, True)]
+            if back < sg:
+                wait.append(Attempt(back, -1, False, True, True))
+            wait += [Attempt(sg, 0, False, True, False), Attempt(sg, 0, True, True, False)]
+            on = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, True)]
+            return [*on, *wait], False, None
         grid = self._give_way_grid(t_cmd - span)
         check = grid.viable(self.centre, grid.time)
         aside = [Attempt(sg, 0, False, True, True, give_way=True, checked=check)]
@@ -667,11 +678,15 @@ class MpcController(Controller):
         keep = closest <= math.sqrt(2.0) * half * cell + float(
             np.hypot(*shape.T).max(initial=0.0)) + cfg.need  # fmt: skip
         small = affine_points(0.0, 0.0, self.offsets, self.theta, cfg.s_min, cfg.s_min)
+        # the path within the grid's reach, every cell
+        reach_m = math.sqrt(2.0) * half * cell
+        near = np.arange(max(self.sigma - reach_m, 0.0), min(self.sigma + reach_m, self.length)
+                         + cell, cell)  # fmt: skip
         return give_way(
             self.centre, t_cmd, self.point(np.array([self.sigma]))[0], shape, small,
             (centres[keep], radii[keep], velocities[keep]),
             (sc.static_centres, sc.static_radii, sc.poly_vertices, sc.poly_start),
-            cfg.need, cell, half, cfg.horizon_dt, steps,
+            self.point(near), cfg.tube, cfg.need, cell, half, cfg.horizon_dt, steps,
         )  # fmt: skip
 
     def _clear_run(self, direction: int, t: float) -> bool:

@@ -11,8 +11,9 @@ Cell (a, b) at step k is *free* when every target keeps
   anywhere in its cell and moving between samples (``√2 · cell`` more; the *plan*
   grid);
 - ``need`` from every static obstacle, with the formation's current shape or shrunk
-  to ``s_min`` about its centre (the formation can always shrink; static obstacles are
-  otherwise the QP's business).
+  to ``s_min`` about its centre (the formation can always shrink), unless the cell lies
+  within ``tube`` of the path: there the static obstacles are the QP's business (the
+  path is planned for the formation at s_min, which turns and shrinks along it).
 
 The centre moves by at most one cell along each axis per step (at most ``cell / dt``
 m/s per axis). The cost-to-go over the window is
@@ -83,8 +84,8 @@ def free_cells(
                 dx0 = (cx - shape[i, 0]) / cell
                 dy0 = (cy - shape[i, 1]) / cell
                 rc = lim / cell
-                a_lo = max(int(math.ceil(dx0 - rc)) + half, 0)
-                a_hi = min(int(math.floor(dx0 + rc)) + half, n - 1)
+                a_lo = max(math.ceil(dx0 - rc) + half, 0)
+                a_hi = min(math.floor(dx0 + rc) + half, n - 1)
                 for a in range(a_lo, a_hi + 1):
                     ex = a - half - dx0
                     w2 = rc * rc - ex * ex
@@ -92,10 +93,37 @@ def free_cells(
                         continue
                     w = math.sqrt(w2)
                     # strictly inside: the disc's boundary keeps exactly the clearance
-                    b_lo = max(int(math.floor(dy0 - w)) + 1 + half, 0)
-                    b_hi = min(int(math.ceil(dy0 + w)) - 1 + half, n - 1)
+                    b_lo = max(math.floor(dy0 - w) + 1 + half, 0)
+                    b_hi = min(math.ceil(dy0 + w) - 1 + half, n - 1)
                     for b in range(b_lo, b_hi + 1):
                         out[k, a, b] = False
+    return out
+
+
+@numba.njit(cache=True)
+def near_points(
+    origin: np.ndarray, cell: float, half: int, points: np.ndarray, radius: float
+) -> np.ndarray:
+    """``(n, n)`` whether cell (a, b) (as in :func:`free_cells`) lies within ``radius``
+    (m) of one of ``points (P, 2)`` (m)."""
+    n = 2 * half + 1
+    out = np.zeros((n, n), dtype=np.bool_)
+    rc = radius / cell
+    for j in range(points.shape[0]):
+        dx0 = (points[j, 0] - origin[0]) / cell
+        dy0 = (points[j, 1] - origin[1]) / cell
+        for a in range(
+            max(math.ceil(dx0 - rc) + half, 0), min(math.floor(dx0 + rc) + half, n - 1) + 1
+        ):
+            ex = a - half - dx0
+            w2 = rc * rc - ex * ex
+            if w2 < 0.0:
+                continue
+            w = math.sqrt(w2)
+            for b in range(
+                max(math.ceil(dy0 - w) + half, 0), min(math.floor(dy0 + w) + half, n - 1) + 1
+            ):
+                out[a, b] = True
     return out
 
 
@@ -136,6 +164,28 @@ def cost_to_go(free: np.ndarray, home2: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def viable_cells(free: np.ndarray) -> np.ndarray:
+    """``(K, n, n)`` whether some way on from cell (a, b) at step k stays on the cells
+    ``free (K, n, n)`` to the last step (moving at most one cell along each axis per
+    step): ``J_k < B`` without the costs."""
+    k_n, n = free.shape[0], free.shape[1]
+    out = np.empty_like(free)
+    out[k_n - 1] = free[k_n - 1]
+    row = np.empty((n, n), dtype=np.bool_)
+    for k in range(k_n - 2, -1, -1):
+        nxt = out[k + 1]
+        for a in range(n):
+            for b in range(n):
+                row[a, b] = nxt[a, b] or (b > 0 and nxt[a, b - 1]) or (b < n - 1 and nxt[a, b + 1])
+        for a in range(n):
+            for b in range(n):
+                out[k, a, b] = free[k, a, b] and (
+                    row[a, b] or (a > 0 and row[a - 1, b]) or (a < n - 1 and row[a + 1, b])
+                )
+    return out
+
+
+@numba.njit(cache=True)
 def least_cost_way(cost: np.ndarray, a: int, b: int, k0: int) -> np.ndarray:
     """``(K − k0, 2)`` int64 cells of the way of least cost from cell (a, b) at step
     ``k0``: at every step the neighbour of least cost at the next, staying put on a tie
@@ -154,7 +204,7 @@ def least_cost_way(cost: np.ndarray, a: int, b: int, k0: int) -> np.ndarray:
     return way
 
 
-@dataclass(frozen=True)
+@dataclass
 class GiveWay:
     """The give-way grid of one step (module docstring).
 
@@ -168,8 +218,12 @@ class GiveWay:
         Grid spacing (m) and time step (s).
     half
         The grid has ``2·half + 1`` cells a side.
-    cost, plan_cost
-        ``(K, n, n)`` cost-to-go (m²) on the check grid and on the plan grid.
+    free, free_plan
+        ``(K, n, n)`` the free cells of the check grid and of the plan grid.
+    home2
+        ``(n, n)`` squared distance of every cell to the home point (m²).
+    viable_cells
+        ``(K, n, n)`` the viable cells of the check grid.
     """
 
     origin: np.ndarray
@@ -177,22 +231,24 @@ class GiveWay:
     cell: float
     dt: float
     half: int
-    cost: np.ndarray
-    plan_cost: np.ndarray
+    free: np.ndarray
+    free_plan: np.ndarray
+    home2: np.ndarray
+    viable_cells: np.ndarray
 
     def _index(self, point: np.ndarray, t: float) -> tuple[int, int, int]:
         """Step (rounded down; at most the last) and cell (the nearest; at most the
         edge) of ``point (2,)`` (m) at time ``t`` (s)."""
-        k_n, n = self.cost.shape[0], self.cost.shape[1]
+        k_n, n = self.free.shape[0], self.free.shape[1]
         k = min(max(int((t - self.time) / self.dt + 1e-9), 0), k_n - 1)
-        a = int(round((point[0] - self.origin[0]) / self.cell)) + self.half
-        b = int(round((point[1] - self.origin[1]) / self.cell)) + self.half
+        a = round((point[0] - self.origin[0]) / self.cell) + self.half
+        b = round((point[1] - self.origin[1]) / self.cell) + self.half
         return k, min(max(a, 0), n - 1), min(max(b, 0), n - 1)
 
     def viable(self, point: np.ndarray, t: float) -> bool:
         """Whether some way on from ``point (2,)`` (m) at time ``t`` (s) stays free to
         the window's end (on the check grid)."""
-        return bool(self.cost[self._index(point, t)] < BLOCKED)
+        return bool(self.viable_cells[self._index(point, t)])
 
     def viable_at(self, centres: np.ndarray, times: np.ndarray) -> bool:
         """Whether every centre ``(H, 2)`` (m) is in a viable cell at its time ``(H,)``
@@ -205,7 +261,9 @@ class GiveWay:
         in time between the grid's steps, the last held): the way of least cost on the
         plan grid where the origin is viable there, else on the check grid."""
         h = self.half
-        cost = self.plan_cost if self.plan_cost[0, h, h] < BLOCKED else self.cost
+        cost = cost_to_go(self.free_plan, self.home2)
+        if cost[0, h, h] >= BLOCKED:
+            cost = cost_to_go(self.free, self.home2)
         way = self.origin + self.cell * (least_cost_way(cost, h, h, 0) - h)
         grid = self.time + self.dt * np.arange(len(way))
         return np.column_stack(
@@ -221,6 +279,8 @@ def give_way(
     small_shape: np.ndarray,
     moving: tuple[np.ndarray, np.ndarray, np.ndarray],
     static: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    path: np.ndarray,
+    tube: float,
     need: float,
     cell: float,
     half: int,
@@ -245,6 +305,8 @@ def give_way(
         The static obstacles: circles ``(S, 2)``, ``(S,)`` (m) and packed convex
         polygons ``poly_vertices``, ``poly_start`` (as in
         :class:`~formation_opt.obstacles.Obstacles`).
+    path, tube
+        ``(P, 2)`` points of the path, at most ``cell`` apart (m), and the tube (m).
     need
         Clearance every target keeps (m).
     cell, half, dt, steps
@@ -264,14 +326,14 @@ def give_way(
     s_centres, s_radii, poly_vertices, poly_start = static
     n = 2 * half + 1
     still = np.zeros(1)
-    fits = np.zeros((n, n), dtype=bool)
+    fits = near_points(origin, cell, half, np.ascontiguousarray(path, dtype=float), tube)
     for targets in (np.ascontiguousarray(shape), np.ascontiguousarray(small_shape)):
         ok = free_cells(origin, cell, half, targets, still, s_centres, s_radii,
                         np.zeros_like(s_centres), need, still)[0]  # fmt: skip
         if len(poly_start) > 1:
             axis = cell * (np.arange(n) - half)
             gx, gy = np.meshgrid(origin[0] + axis, origin[1] + axis, indexing="ij")
-            pts = (np.column_stack([gx.ravel(), gy.ravel()])[:, None, :] + targets[None])
+            pts = np.column_stack([gx.ravel(), gy.ravel()])[:, None, :] + targets[None]
             clear = clearance_kernel(pts.reshape(-1, 2), _NO_CENTRES, _NO_RADII,
                                      poly_vertices, poly_start, 0.0)  # fmt: skip
             ok &= (clear.reshape(n * n, -1).min(axis=1) >= need).reshape(n, n)
@@ -280,5 +342,4 @@ def give_way(
     free_plan &= fits[None]
     axis = cell * (np.arange(n) - half)
     home2 = (origin[0] + axis - home[0])[:, None] ** 2 + (origin[1] + axis - home[1])[None] ** 2
-    return GiveWay(origin, time, cell, dt, half, cost_to_go(free, home2),
-                   cost_to_go(free_plan, home2))  # fmt: skip
+    return GiveWay(origin, time, cell, dt, half, free, free_plan, home2, viable_cells(free))
