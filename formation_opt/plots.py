@@ -50,9 +50,9 @@ def _moving(result: SimResult) -> list:
 
 def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
     """Static obstacles; every moving circle's track over the run, dotted with an arrow
-    head at its end, and with ``moving = "ends"`` the circle at t = 0 (as static ones)
-    and faint at the run's end, the end labelled with its time (``"track"``: the track
-    only)."""
+    head at its end, and with ``moving = "ends"`` the circle at t = 0 (dashed outline,
+    with a legend entry) and faint at the run's end, the end labelled with its time
+    (``"track"``: the track only)."""
     t_end = float(result.t[-1]) if len(result.t) else 0.0
     for ob in result.scenario.obstacles:
         if not ob.is_circle:
@@ -67,10 +67,14 @@ def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
         ax.annotate("", end, xytext=start + 0.97 * (end - start),
                     arrowprops={"arrowstyle": "-|>", "color": OBSTACLE_COLOUR, "lw": 0.7})  # fmt: skip
         if moving == "ends":
-            ax.add_patch(Circle(start, ob.radius, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
+            ax.add_patch(Circle(start, ob.radius, fc=OBSTACLE_COLOUR, alpha=0.55, lw=0))
+            ax.add_patch(Circle(start, ob.radius, fill=False, ec="darkred", lw=0.9, ls="--"))
             ax.add_patch(Circle(end, ob.radius, color=OBSTACLE_COLOUR, alpha=0.18, lw=0))
             ax.annotate(f"{t_end:.0f} s", end, fontsize=6.5, color=OBSTACLE_COLOUR,
                         ha="center", va="center")  # fmt: skip
+    if moving == "ends" and _moving(result):
+        ax.add_patch(Circle((np.nan, np.nan), 1.0, fc=OBSTACLE_COLOUR, alpha=0.55, ec="darkred",
+                            ls="--", label=f"moving obstacle at 0 s (faint: {t_end:.0f} s)"))  # fmt: skip
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -83,18 +87,38 @@ def _endpoints(ax: plt.Axes, result: SimResult) -> None:
     ax.plot(*m.goal, marker="o", ms=9, color="tab:green", ls="none", label="goal")
 
 
+SCENE_MARGIN_M = 2.0
+"""Room (m) the maps leave around the scene."""
+
+
+def _scene_box(result: SimResult) -> tuple[np.ndarray, np.ndarray]:
+    """Lower-left and upper-right corners (m) of what the maps show: the robots, the path
+    and the obstacles as the scenario gives them (moving circles where they start),
+    :data:`SCENE_MARGIN_M` around. A moving circle's later positions are drawn only
+    where they fall inside."""
+    pts = [result.positions.reshape(-1, 2), result.path.points]
+    lo, hi = obstacles_of(result.scenario).at(0.0).bounding_box()
+    if np.all(np.isfinite(lo)):
+        pts.append(np.vstack([lo, hi]))
+    allp = np.vstack(pts)
+    return allp.min(axis=0) - SCENE_MARGIN_M, allp.max(axis=0) + SCENE_MARGIN_M
+
+
+def _fit_scene(ax: plt.Axes, result: SimResult) -> None:
+    """Axis limits of :func:`_scene_box` (equal axes: the box takes the limits' shape;
+    the figure was sized for it by :func:`_map_figsize`)."""
+    lo, hi = _scene_box(result)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+
+
 def _map_figsize(
     result: SimResult, width: float = 7.0, min_height: float = 3.0
 ) -> tuple[float, float]:
     """A figure size that fits the scene's aspect ratio (equal axes, little white space)."""
-    pts = [result.positions.reshape(-1, 2), result.path.points]
-    obs = obstacles_of(result.scenario)
-    for t in (0.0, float(result.t[-1]) if len(result.t) else 0.0):
-        lo, hi = obs.at(t).bounding_box()
-        if np.all(np.isfinite(lo)):
-            pts.append(np.vstack([lo, hi]))
-    allp = np.vstack(pts)
-    span = np.ptp(allp, axis=0) + 4.0
+    lo, hi = _scene_box(result)
+    span = hi - lo
     height = float(np.clip(width * span[1] / span[0], min_height, 1.1 * width)) + 0.9
     return width, height
 
@@ -196,6 +220,7 @@ def plot_path(result: SimResult, path: Path) -> Path:
     pts = result.path.points
     ax.plot(pts[:, 0], pts[:, 1], "k-", lw=1.4, label=f"APF path ({result.path.length:.1f} m)")
     _endpoints(ax, result)
+    _fit_scene(ax, result)
     ax.set_title(f"{result.scenario.name}: obstacle-avoidance path (Fig. 7)")
     ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
@@ -212,12 +237,12 @@ def snapshot_colours(count: int) -> np.ndarray:
     return plt.get_cmap("viridis")(np.linspace(0.0, 0.8, count))
 
 
-def plot_trajectories(result: SimResult, path: Path, snapshots: int = 9) -> Path:
-    """Fig. 8a: every robot's trajectory with formation snapshots, each in its own
-    colour and labelled with its time; every moving circle is drawn where it is at each
-    snapshot's time, outlined in that snapshot's colour and labelled with the same time
-    (its track dotted, the arrow at its end)."""
-    fig, ax = plt.subplots(figsize=_map_figsize(result))
+def draw_trajectories(ax: plt.Axes, result: SimResult, snapshots: int = 9) -> None:
+    """Fig. 8a on ``ax``: every robot's trajectory with formation snapshots
+    (:func:`snapshot_samples`), each outlined in its own colour
+    (:func:`snapshot_colours`) and labelled with its time; every moving circle is drawn
+    where it is at each snapshot's time, outlined in that snapshot's colour and labelled
+    with the same time (its track dotted, the arrow at its end); collisions marked."""
     _obstacles(ax, result, moving="track")
     nl = result.scenario.n_leaders
     pos = result.positions
@@ -250,6 +275,13 @@ def plot_trajectories(result: SimResult, path: Path, snapshots: int = 9) -> Path
         ax.add_patch(Circle((np.nan, np.nan), 1.0, fc=OBSTACLE_COLOUR, alpha=0.3,
                             ec=snapshot_colours(1)[0], label="moving obstacle at a snapshot's time"))  # fmt: skip
     _mark_collisions_on_map(ax, result)
+    _fit_scene(ax, result)
+
+
+def plot_trajectories(result: SimResult, path: Path, snapshots: int = 9) -> Path:
+    """Fig. 8a (:func:`draw_trajectories`)."""
+    fig, ax = plt.subplots(figsize=_map_figsize(result))
+    draw_trajectories(ax, result, snapshots)
     ax.set_title(f"{result.scenario.name} / {result.controller}: trajectories (Fig. 8a)")
     ax.legend(loc="best", fontsize=8, framealpha=0.85)
     return _save(fig, path)
@@ -388,6 +420,7 @@ def plot_comparison(results: Sequence[SimResult], path: Path) -> Path:
             ax.add_patch(Polygon(_hull_order(result.positions[k]), fill=False, ec="0.3", lw=0.6))
         _endpoints(ax, result)
         _mark_collisions_on_map(ax, result)
+        _fit_scene(ax, result)
         ax.set_title(f"{result.controller}")
         if collisions(result)[0].size:
             ax.legend(fontsize=7, loc="upper left")

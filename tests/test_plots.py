@@ -77,3 +77,58 @@ def test_figures_draw_polygons_and_moving_circles(tmp_path):
     assert d[-1] == pytest.approx(min(circle, np.hypot(px, py)), abs=1e-9)
     box = (30 + 2 * sc.apf.influence) * (0 + 2 * sc.apf.influence)
     assert obstacle_density(sc) == pytest.approx((18.0 + np.pi) / box)
+
+
+def test_trajectories_show_each_moving_circle_at_each_snapshot_time(tmp_path):
+    """Fig. 8a draws a moving circle where it is at every formation snapshot's time,
+    outlined in that snapshot's colour and labelled with the same time stamp; the GIF
+    shows it moving."""
+    from matplotlib.patches import Circle, Polygon
+    from PIL import Image
+
+    from formation_opt.plots import (
+        draw_trajectories,
+        snapshot_colours,
+        snapshot_samples,
+        write_animation,
+    )
+    from tests.conftest import make_scenario
+
+    centre, velocity, radius = np.array([20.0, -9.0]), np.array([0.0, 0.15]), 1.0
+    sc = make_scenario(
+        mission={"start": [0.0, 0.0], "goal": [30.0, 0.0]},
+        obstacles=[{"center": centre.tolist(), "radius": radius, "velocity": velocity.tolist()}],
+        control={"t_max": 60.0},
+    )  # fmt: skip
+    result = run_scenario(sc, "heuristic", plots=False).result
+    fig, ax = plt.subplots()
+    draw_trajectories(ax, result)
+    samples = snapshot_samples(result)
+    colours = snapshot_colours(len(samples))
+    assert len(set(samples.tolist())) == len(samples) > 2
+    outlines = [p for p in ax.patches if isinstance(p, Circle) and not p.get_fill()]
+    hulls = [p for p in ax.patches if isinstance(p, Polygon) and not p.get_fill()]
+    for k, colour in zip(samples, colours, strict=True):
+        t = result.t[k]
+        where = centre + t * velocity
+        at = [p for p in outlines if np.allclose(p.center, where) and p.radius == radius]
+        assert len(at) == 1, f"no outline of the circle at t = {t:.1f} s"
+        np.testing.assert_allclose(at[0].get_edgecolor(), colour)
+        hull = [p for p in hulls if np.allclose(p.get_edgecolor(), colour)]
+        assert len(hull) == 1  # the formation snapshot of the same time, same colour
+        np.testing.assert_allclose(np.sort(hull[0].get_xy()[:-1], axis=0),
+                                   np.sort(result.positions[k], axis=0))  # fmt: skip
+        stamps = [a for a in ax.texts if a.get_text() == f"{t:.0f} s"]
+        assert len(stamps) == 2  # the formation's label and the circle's
+        assert min(np.hypot(*(np.asarray(a.xy) - where)) for a in stamps) <= radius + 1.0
+    plt.close(fig)
+    # the GIF: the red of the moving circle moves up the frames as the circle does
+    gif = write_animation(result, tmp_path / "a.gif", frames=6)
+    rows = []
+    with Image.open(gif) as im:
+        for f in range(im.n_frames):
+            im.seek(f)
+            rgb = np.asarray(im.convert("RGB"), dtype=int)
+            red = (rgb[..., 0] > 180) & (rgb[..., 1] < 120) & (rgb[..., 2] < 120)
+            rows.append(np.nonzero(red)[0].mean())  # the circle stays in view
+    assert np.all(np.diff(rows) < 0)  # image rows grow downwards
