@@ -240,6 +240,33 @@ def test_circle_coming_at_the_formation_makes_it_back_off():
     assert target_margin >= 0.0 and robot_gap > 0.0
 
 
+PINCER = fo.Obstacles(circles=[((13.8, -20.9), 4.9), ((13.3, 19.8), 4.9)],
+                      circle_velocities=[(-0.35, 0.73), (0.17, -0.62)])  # fmt: skip
+"""Two circles of 4.9 m closing on the straight path from both sides just ahead of the
+start, at 0.81 and 0.64 m/s: the pair of ``study --random 40 --seed 8 --field moving``'s
+random-8-0009 in the frame of its path. The formation is between them when they
+arrive."""
+
+
+def test_two_circles_closing_from_both_sides_are_given_way_to():
+    """Every call keeps every target the required clearance from both circles, no robot
+    touches either at any plant step, the formation steps off the path to let them
+    pass (farther than ``tube``) and then reaches the goal."""
+    ctl = fo.MpcController(PAPER, PINCER, start=(0, 0), goal=(70, 0), block_time=5.0)
+    shifts = []
+
+    def observe(t):
+        shifts.append(float(np.hypot(*ctl.shift)))
+        return PINCER.at(t)
+
+    arrival, target_margin, robot_gap, _ = _fly(ctl, PINCER, observe=observe, t_max=250.0)
+    stats = ctl.stats()
+    assert target_margin >= 0.0 and robot_gap >= ctl.settings.margin
+    assert stats["give_way_steps"] > 0 and stats["no_escape_steps"] == 0
+    assert max(shifts) > ctl.settings.tube
+    assert arrival < 250.0 and not ctl.status.blocked
+
+
 def test_static_blockage_still_blocks_with_a_moving_circle_about():
     """A circle the formation cannot pass is put on the path, and a moving circle runs
     alongside: the formation stops, the probe without the moving circle cannot go on

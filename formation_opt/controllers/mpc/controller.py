@@ -35,8 +35,9 @@ elapsed time):
    if on);
 5. the first solve has hard predictions (the slack of the predicted steps pinned to
    zero); if it fails, the predicted steps' clearance is made soft, then progress is
-   dropped, then only step 0's obstacle rows are kept; if that fails too the last safe targets are held (``qp_failures`` counts failed
-   solves, ``held_steps`` the steps held).
+   dropped, then only step 0's obstacle rows are kept; if that fails too the last safe
+   targets are held (``qp_failures`` counts failed solves, ``held_steps`` the steps
+   held; with moving circles about, see below for the attempts).
 
 Safety of the recorded robots: ``clearance(p_i) ≥ C_i − ‖p_i − x_i‖``, so every robot
 keeps ``margin`` while its lag stays within ``lag_allowance``; ``stats()`` reports the
@@ -63,14 +64,29 @@ horizon's length of path, during ``stop_time`` = 2 · reach / speed):
   wait there. From a safe stop the formation only goes on to safe stops (first tested
   with the current shape moved along the path, with no QP if that fails), so it stops
   *before* the band a crossing circle will sweep rather than in it; from a command that
-  is not one (a circle heading for it) it goes on only along a horizon whose moving
-  rows (hard, the static ones soft) say it stays clear;
-- **wait, give way, back off**: then the formation waits (the horizon previewed
-  standing at the current path point, the moving circles' rows hard: shape, rotation
-  and shift make room within the rate limits), then backs off (the centre going back
-  along the path at ``speed``, moving rows hard), then waits with soft predictions,
-  then with step 0's rows only; it goes on once the circle has passed (the band is no
-  longer in its future sweep);
+  is not one it goes on along a horizon whose moving rows (hard, the static ones soft)
+  say it stays clear, as long as running on along the path at ``speed`` stays clear
+  for ``stop_time``;
+- **give way**: otherwise a circle may trap the formation on its path (two circles
+  closing from both sides sweep the path ahead and behind). The give-way grid
+  (:mod:`~formation_opt.controllers.mpc.give_way`: where the centre of the rigid
+  formation can be over ``stop_time``, on and off the path, moving at up to
+  ``GIVE_WAY_PACE · shift_rate_max`` per axis, and stay clear of every moving circle)
+  then checks every attempt: the centres of its horizon must lie where some way on
+  stays clear, so the formation never goes on, waits or backs off into a place it
+  could not leave in time. It goes on first (or backs off first, when running back
+  along the path stays clear and running on does not), then waits (the horizon
+  previewed standing at the current path point, the moving circles' rows hard: shape,
+  rotation and shift make room within the rate limits), then backs off (the centre
+  going back along the path at ``speed``, moving rows hard), then steps off the path
+  along the grid's *give-way plan* (the way that stays clear and keeps nearest the
+  current path point; the horizon previewed along it, shifts within a cell of it;
+  ``give_way_steps`` in ``stats()``). Where no way stays clear (``no_escape_steps``)
+  the give-way plan comes first (the way that meets a circle latest) and nothing is
+  checked. Last, unchecked: it waits with soft predictions, then with step 0's rows
+  only. Back from giving way, the shift bound is the applied shift where that exceeds
+  ``tube``, so the formation returns to its path within the rate limits; it goes on
+  once the circle has passed;
 - the lag governor throttles the progress only, not step 0's rate windows, and never
   holds the targets without a solve (they must be free to give way); its φ uses the
   clearance to the static obstacles;
@@ -598,61 +614,59 @@ class MpcController(Controller):
     def _moving_attempts(
         self, t: float, new: float, t_cmd: float, span: float
     ) -> tuple[list[Attempt], bool, GiveWay | None]:
-        """The attempts of a step with a moving circle about (module docstring) and
-        whether an advancing solution must be a safe stop.
+        """The attempts of a step with a moving circle about (module docstring), whether
+        an advancing solution must be a safe stop, and the give-way grid if one was
+        needed.
 
         A command is a *safe stop* when its targets keep ``need`` from every moving
         circle for ``stop_time`` from the time it applies (the formation could wait
         there). Where the current command is one, the formation only goes on to safe
         stops (tried first with the current shape moved along the path: no QP when
-        that fails); where it is not, it goes on only along a horizon the moving
-        circles' rows (hard) say is clear, except when running on along the path at
-        ``speed`` would meet a moving circle within ``stop_time`` and running back would
-        not (:meth:`_clear_run`): then it backs off first. Then it waits (the horizon previewed
-        standing at the current point, moving rows hard), then backs off (the centre
-        going back along the path at ``speed``, moving rows hard), then waits with soft
-        predictions, then with step 0's rows only."""
+        that fails). Where it is not, but running on along the path at ``speed`` stays
+        clear for ``stop_time`` (:meth:`_clear_run`), it goes on along a horizon the
+        moving circles' rows (hard) say is clear. Otherwise the give-way grid
+        (:meth:`_give_way_grid`) decides: every attempt's horizon must stay where some
+        way on stays clear (``checked``); going on first, or backing off first when
+        running back stays clear; then waiting, backing off, and giving way along the
+        grid's plan. Where no way stays clear, giving way comes first and nothing is
+        checked. Last (never checked): waiting with soft predictions, then with step 0's
+        rows only."""
         sg = self.sigma
         back = max(sg - self.speed * span, 0.0)
-        if self._safe_stop(self.targets_all, t):
-            wait = [Attempt(sg, 0, False, True, True)]
+
+        def waits(check: bool) -> list[Attempt]:
+            out = [Attempt(sg, 0, False, True, True, checked=check)]
             if back < sg:
-                wait.append(Attempt(back, -1, False, True, True))
-            wait += [Attempt(sg, 0, False, True, False), Attempt(sg, 0, True, True, False)]
+                out.append(Attempt(back, -1, False, True, True, checked=check))
+            return out
+
+        last = [Attempt(sg, 0, False, True, False), Attempt(sg, 0, True, True, False)]
+        if self._safe_stop(self.targets_all, t):
             if new == sg:
-                return wait, False, None
+                return [*waits(False), *last], False, None
             step, _, _ = path_preview(self.arc, self.path_points, np.array([new, sg]),
                                       self.tan_d, self.theta)  # fmt: skip
             if not self._safe_stop(self.targets_all + (step[0] - step[1]), t_cmd):
                 self.counters.advance_refused += 1
-                return wait, True, None
+                return [*waits(False), *last], True, None
             on = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, False)]
-            return [*on, *wait], True, None
-        if new > sg and self._clear_run(1, t):  # running on stays clear
-            wait = [Attempt(sg, 0, False, True, True)]
-            if back < sg:
-                wait.append(Attempt(back, -1, False, True, True))
-            wait += [Attempt(sg, 0, False, True, False), Attempt(sg, 0, True, True, False)]
+            return [*on, *waits(False), *last], True, None
+        if new > sg and self._clear_run(1, t):
             on = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, True)]
-            return [*on, *wait], False, None
+            return [*on, *waits(False), *last], False, None
         grid = self._give_way_grid(t_cmd - span)
         check = grid.viable(self.centre, grid.time)
-        aside = [Attempt(sg, 0, False, True, True, give_way=True, checked=check)]
-        wait = [Attempt(sg, 0, False, True, True, checked=check)]
-        if back < sg:
-            wait.append(Attempt(back, -1, False, True, True, checked=check))
-        if check:
-            wait += aside
-        else:  # no way stays clear: the one that runs into a circle latest, first
+        aside = Attempt(sg, 0, False, True, True, give_way=True, checked=check)
+        if not check:  # no way stays clear: the one that runs into a circle latest, first
             self.counters.no_escape_steps += 1
-            wait = aside + wait
-        wait += [Attempt(sg, 0, False, True, False), Attempt(sg, 0, True, True, False)]
+            return [aside, *waits(False), *last], False, grid
+        wait = [*waits(True), aside, *last]
         if new == sg:
             return wait, False, grid
-        on = [Attempt(new, 1, False, False, False, checked=check),
-              Attempt(new, 1, False, True, True, checked=check)]  # fmt: skip
-        if check and not self._clear_run(1, t) and back < sg and self._clear_run(-1, t):
+        if back < sg and self._clear_run(-1, t):
             return [wait[1], wait[0], *wait[2:]], False, grid  # back off first
+        on = [Attempt(new, 1, False, False, False, checked=True),
+              Attempt(new, 1, False, True, True, checked=True)]  # fmt: skip
         return [*on, *wait], False, grid
 
     def _give_way_grid(self, t_cmd: float) -> GiveWay:
