@@ -37,7 +37,8 @@ elapsed time):
    zero); if it fails, the predicted steps' clearance is made soft, then progress is
    dropped, then only step 0's obstacle rows are kept; if that fails too the last safe
    targets are held (``qp_failures`` counts failed solves, ``held_steps`` the steps
-   held; with moving circles about, see below for the attempts).
+   held; with moving circles about, see below for the attempts, and
+   ``held_unsafe_steps`` counts the held steps a moving circle comes too near).
 
 Safety of the recorded robots: ``clearance(p_i) ≥ C_i − ‖p_i − x_i‖``, so every robot
 keeps ``margin`` while its lag stays within ``lag_allowance``; ``stats()`` reports the
@@ -213,6 +214,8 @@ class MpcCounters:
     """Accepted solves along a give-way plan."""
     no_escape_steps: int = 0
     """Solves where no way on stayed clear of the moving circles for ``stop_time``."""
+    unsafe_holds: int = 0
+    """Held steps whose targets a moving circle comes nearer than ``need`` to."""
     throttled_steps: int = 0
     """Calls at which the lag governor slowed the targets."""
     max_deviation: float = 0.0
@@ -597,6 +600,10 @@ class MpcController(Controller):
         if accepted is None:
             self.counters.held_steps += 1
             self.prev = None
+            if self.scene.has_moving:
+                mov = self.scene.moving_clearance(self.targets_all, t_cmd, self.hold)
+                if mov.min(initial=math.inf) < self.cfg.need - CLEARANCE_TOLERANCE:
+                    self.counters.unsafe_holds += 1
         else:
             self._t_goal = t_cmd
             self._advance(_fraction(elapsed, span), t)
@@ -963,7 +970,8 @@ class MpcController(Controller):
         including the cheap steps between solves when ``affine.control_period`` is longer
         than ``control.dt``), ``qp_failures`` and diagnostics (with moving circles also
         ``moving_wait_steps``: solves that wanted to advance and did not, with a moving
-        circle about)."""
+        circle about; ``give_way_steps``, ``no_escape_steps`` and ``held_unsafe_steps``:
+        see the module docstring)."""
         ms = np.asarray(self.counters.step_ms) if self.counters.step_ms else np.zeros(1)
         qs = np.asarray(self.counters.solve_ms) if self.counters.solve_ms else np.zeros(1)
         it = np.asarray(self.counters.iters) if self.counters.iters else np.zeros(1)
@@ -1001,4 +1009,5 @@ class MpcController(Controller):
             out["moving_wait_steps"] = int(self.counters.moving_waits)
             out["give_way_steps"] = int(self.counters.give_way_steps)
             out["no_escape_steps"] = int(self.counters.no_escape_steps)
+            out["held_unsafe_steps"] = int(self.counters.unsafe_holds)
         return out
