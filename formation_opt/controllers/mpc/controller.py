@@ -35,8 +35,10 @@ elapsed time):
    if on);
 5. the first solve has hard predictions (the slack of the predicted steps pinned to
    zero); if it fails, the predicted steps' clearance is made soft, then progress is
-   dropped, then only step 0's obstacle rows are kept; if that fails too the last safe targets are held (``qp_failures`` counts failed
-   solves, ``held_steps`` the steps held).
+   dropped, then only step 0's obstacle rows are kept; if that fails too the last safe
+   targets are held (``qp_failures`` counts failed solves, ``held_steps`` the steps
+   held; with moving circles about, see below for the attempts, and
+   ``held_unsafe_steps`` counts the held steps a moving circle comes too near).
 
 Safety of the recorded robots: ``clearance(p_i) ≥ C_i − ‖p_i − x_i‖``, so every robot
 keeps ``margin`` while its lag stays within ``lag_allowance``; ``stats()`` reports the
@@ -63,14 +65,29 @@ horizon's length of path, during ``stop_time`` = 2 · reach / speed):
   wait there. From a safe stop the formation only goes on to safe stops (first tested
   with the current shape moved along the path, with no QP if that fails), so it stops
   *before* the band a crossing circle will sweep rather than in it; from a command that
-  is not one (a circle heading for it) it goes on only along a horizon whose moving
-  rows (hard, the static ones soft) say it stays clear;
-- **wait, give way, back off**: then the formation waits (the horizon previewed
-  standing at the current path point, the moving circles' rows hard: shape, rotation
-  and shift make room within the rate limits), then backs off (the centre going back
-  along the path at ``speed``, moving rows hard), then waits with soft predictions,
-  then with step 0's rows only; it goes on once the circle has passed (the band is no
-  longer in its future sweep);
+  is not one it goes on along a horizon whose moving rows (hard, the static ones soft)
+  say it stays clear, as long as running on along the path at ``speed`` stays clear
+  for ``stop_time``;
+- **give way**: otherwise a circle may trap the formation on its path (two circles
+  closing from both sides sweep the path ahead and behind). The give-way grid
+  (:mod:`~formation_opt.controllers.mpc.give_way`: where the centre of the rigid
+  formation can be over ``stop_time``, on and off the path, moving at up to
+  ``GIVE_WAY_PACE · shift_rate_max`` per axis, and stay clear of every moving circle)
+  then checks every attempt: the centres of its horizon must lie where some way on
+  stays clear, so the formation never goes on, waits or backs off into a place it
+  could not leave in time. It goes on first (or backs off first, when running back
+  along the path stays clear and running on does not), then waits (the horizon
+  previewed standing at the current path point, the moving circles' rows hard: shape,
+  rotation and shift make room within the rate limits), then backs off (the centre
+  going back along the path at ``speed``, moving rows hard), then steps off the path
+  along the grid's *give-way plan* (the way that stays clear and keeps nearest the
+  current path point; the horizon previewed along it, shifts within a cell of it;
+  ``give_way_steps`` in ``stats()``). Where no way stays clear (``no_escape_steps``)
+  the give-way plan comes first (the way that meets a circle latest) and nothing is
+  checked. Last, unchecked: it waits with soft predictions, then with step 0's rows
+  only. Back from giving way, the shift bound is the applied shift where that exceeds
+  ``tube``, so the formation returns to its path within the rate limits; it goes on
+  once the circle has passed;
 - the lag governor throttles the progress only, not step 0's rate windows, and never
   holds the targets without a solve (they must be free to give way); its φ uses the
   clearance to the static obstacles;
@@ -94,6 +111,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -102,6 +120,15 @@ from formation_opt.apf import ApfPath
 from formation_opt.controllers.base import Command, Controller, ControllerStatus
 from formation_opt.controllers.mpc.backends import QpResult, make_backend
 from formation_opt.controllers.mpc.geometry import reach, scale_profile, window_min
+from formation_opt.controllers.mpc.give_way import (
+    GiveWay,
+    cost_to_go,
+    free_cells,
+    give_way,
+    least_cost_way,
+    near_points,
+    viable_cells,
+)
 from formation_opt.controllers.mpc.model import (
     affine_points,
     clearance_rows,
@@ -153,6 +180,10 @@ def _compile_kernels() -> None:
         shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
         shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
     affine_points(0.0, 0.0, z2, 0.0, 1.0, 1.0)
+    free = free_cells(np.zeros(2), 1.0, 1, z2, np.zeros(2), o2, one, o2, 1.0, np.zeros(2))
+    least_cost_way(cost_to_go(free, np.zeros((3, 3))), 1, 1, 0)
+    near_points(np.zeros(2), 1.0, 1, z2, 1.0)
+    viable_cells(free)
 
 
 @dataclass
@@ -179,6 +210,12 @@ class MpcCounters:
     """Solves that wanted to advance and did not, with a moving circle about."""
     interp_holds: int = 0
     """Interpolated commands that failed their exact check (held instead)."""
+    give_way_steps: int = 0
+    """Accepted solves along a give-way plan."""
+    no_escape_steps: int = 0
+    """Solves where no way on stayed clear of the moving circles for ``stop_time``."""
+    unsafe_holds: int = 0
+    """Held steps whose targets a moving circle comes nearer than ``need`` to."""
     throttled_steps: int = 0
     """Calls at which the lag governor slowed the targets."""
     max_deviation: float = 0.0
@@ -209,6 +246,25 @@ class AcceptedCommand:
 
 #: Two call times closer than this are the same instant (s).
 TIME_EPS = 1e-9
+#: Speed of the give-way plan per axis, as a share of ``shift_rate_max`` (the QP follows
+#: it with the rest).
+GIVE_WAY_PACE = 0.8
+
+
+class Attempt(NamedTuple):
+    """One QP attempt of a step: the centre at arc length ``sigma`` (m), the preview's
+    ``pace`` along the path (1 forward, 0 standing, −1 back), only step 0's rows
+    (``short``), soft predictions, the moving circles' rows hard, previewed along the
+    give-way plan instead of the path (``give_way``), and whether its horizon must stay
+    where the formation can still give way (``checked``)."""
+
+    sigma: float
+    pace: int
+    short: bool
+    soft: bool
+    hard_moving: bool
+    give_way: bool = False
+    checked: bool = False
 
 
 def _fraction(elapsed: float, remaining: float) -> float:
@@ -508,25 +564,30 @@ class MpcController(Controller):
         st = None if moving_near else self._state(new, p_cm, windows, span, t_cmd)
         # (centre at, preview pace, only step 0's rows, soft predictions, moving hard)
         watch = moving_near or st.hard_moving
-        gate = False
+        gate, grid = False, None
         if watch:  # a moving circle may come: go on to safe stops only, or wait
-            attempts, gate = self._moving_attempts(t, new, t_cmd, span)
+            attempts, gate, grid = self._moving_attempts(t, new, t_cmd, span)
         else:
-            attempts = [(new, 1, False, False, False), (new, 1, False, True, False)]
+            attempts = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, False)]
             if new != self.sigma:
-                attempts.append((self.sigma, 1, False, True, False))
-            attempts.append((self.sigma, 1, True, True, False))
+                attempts.append(Attempt(self.sigma, 1, False, True, False))
+            attempts.append(Attempt(self.sigma, 1, True, True, False))
         accepted = None
-        for j, (sigma, pace, short, soft, hard_moving) in enumerate(attempts):
-            if st is None or j > 0 or pace != 1 or sigma != new:
-                st = self._state(sigma, p_cm, windows, span, t_cmd, pace=pace)
-            st.short, st.soft, st.hard_moving = short, soft, hard_moving
+        for j, at in enumerate(attempts):
+            sigma, short = at.sigma, at.short
+            if st is None or j > 0 or at.pace != 1 or sigma != new:
+                st = self._state(sigma, p_cm, windows, span, t_cmd, pace=at.pace,
+                                 plan=grid if at.give_way else None)  # fmt: skip
+            st.short, st.soft, st.hard_moving = short, at.soft, at.hard_moving
             data = self.layout.build(st)
             res = self.backend.solve(data)
             self.counters.iters.append(res.iterations)
             self.counters.rescues += res.rescued
-            accepted = self._accept(res, data, st, span, t_cmd, gate and sigma > self.sigma)
+            accepted = self._accept(res, data, st, span, t_cmd, gate and sigma > self.sigma,
+                                    grid if at.checked else None)  # fmt: skip
             if accepted is not None:
+                if at.give_way:
+                    self.counters.give_way_steps += 1
                 break
             self.counters.qp_failures += 1
             if sigma > self.sigma:
@@ -539,6 +600,10 @@ class MpcController(Controller):
         if accepted is None:
             self.counters.held_steps += 1
             self.prev = None
+            if self.scene.has_moving:
+                mov = self.scene.moving_clearance(self.targets_all, t_cmd, self.hold)
+                if mov.min(initial=math.inf) < self.cfg.need - CLEARANCE_TOLERANCE:
+                    self.counters.unsafe_holds += 1
         else:
             self._t_goal = t_cmd
             self._advance(_fraction(elapsed, span), t)
@@ -555,39 +620,95 @@ class MpcController(Controller):
 
     def _moving_attempts(
         self, t: float, new: float, t_cmd: float, span: float
-    ) -> tuple[list[tuple[float, int, bool, bool, bool]], bool]:
-        """The attempts of a step with a moving circle about (module docstring) and
-        whether an advancing solution must be a safe stop.
+    ) -> tuple[list[Attempt], bool, GiveWay | None]:
+        """The attempts of a step with a moving circle about (module docstring), whether
+        an advancing solution must be a safe stop, and the give-way grid if one was
+        needed.
 
         A command is a *safe stop* when its targets keep ``need`` from every moving
         circle for ``stop_time`` from the time it applies (the formation could wait
         there). Where the current command is one, the formation only goes on to safe
         stops (tried first with the current shape moved along the path: no QP when
-        that fails); where it is not, it goes on only along a horizon the moving
-        circles' rows (hard) say is clear, except when running on along the path at
-        ``speed`` would meet a moving circle within ``stop_time`` and running back would
-        not (:meth:`_clear_run`): then it backs off first. Then it waits (the horizon previewed
-        standing at the current point, moving rows hard), then backs off (the centre
-        going back along the path at ``speed``, moving rows hard), then waits with soft
-        predictions, then with step 0's rows only."""
-        back = max(self.sigma - self.speed * span, 0.0)
-        wait = [(self.sigma, 0, False, True, True)]
-        if back < self.sigma:
-            wait.append((back, -1, False, True, True))
-        wait += [(self.sigma, 0, False, True, False), (self.sigma, 0, True, True, False)]
-        if new == self.sigma:
-            return wait, False
-        if not self._safe_stop(self.targets_all, t):
-            on = [(new, 1, False, False, False), (new, 1, False, True, True)]
-            if not self._clear_run(1, t) and back < self.sigma and self._clear_run(-1, t):
-                return [wait[1], wait[0], *wait[2:]], False  # back off first
-            return [*on, *wait], False
-        step, _, _ = path_preview(self.arc, self.path_points, np.array([new, self.sigma]),
-                                  self.tan_d, self.theta)  # fmt: skip
-        if not self._safe_stop(self.targets_all + (step[0] - step[1]), t_cmd):
-            self.counters.advance_refused += 1
-            return wait, True
-        return [(new, 1, False, False, False), (new, 1, False, True, False), *wait], True
+        that fails). Where it is not, but running on along the path at ``speed`` stays
+        clear for ``stop_time`` (:meth:`_clear_run`), it goes on along a horizon the
+        moving circles' rows (hard) say is clear. Otherwise the give-way grid
+        (:meth:`_give_way_grid`) decides: every attempt's horizon must stay where some
+        way on stays clear (``checked``); going on first, or backing off first when
+        running back stays clear; then waiting, backing off, and giving way along the
+        grid's plan. Where no way stays clear, giving way comes first and nothing is
+        checked. Last (never checked): waiting with soft predictions, then with step 0's
+        rows only."""
+        sg = self.sigma
+        back = max(sg - self.speed * span, 0.0)
+
+        def waits(check: bool) -> list[Attempt]:
+            out = [Attempt(sg, 0, False, True, True, checked=check)]
+            if back < sg:
+                out.append(Attempt(back, -1, False, True, True, checked=check))
+            return out
+
+        last = [Attempt(sg, 0, False, True, False), Attempt(sg, 0, True, True, False)]
+        if self._safe_stop(self.targets_all, t):
+            if new == sg:
+                return [*waits(False), *last], False, None
+            step, _, _ = path_preview(self.arc, self.path_points, np.array([new, sg]),
+                                      self.tan_d, self.theta)  # fmt: skip
+            if not self._safe_stop(self.targets_all + (step[0] - step[1]), t_cmd):
+                self.counters.advance_refused += 1
+                return [*waits(False), *last], True, None
+            on = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, False)]
+            return [*on, *waits(False), *last], True, None
+        if new > sg and self._clear_run(1, t):
+            on = [Attempt(new, 1, False, False, False), Attempt(new, 1, False, True, True)]
+            return [*on, *waits(False), *last], False, None
+        grid = self._give_way_grid(t_cmd - span)
+        check = grid.viable(self.centre, grid.time)
+        aside = Attempt(sg, 0, False, True, True, give_way=True, checked=check)
+        if not check:  # no way stays clear: the one that runs into a circle latest, first
+            self.counters.no_escape_steps += 1
+            return [aside, *waits(False), *last], False, grid
+        wait = [*waits(True), aside, *last]
+        if new == sg:
+            return wait, False, grid
+        if back < sg and self._clear_run(-1, t):
+            return [wait[1], wait[0], *wait[2:]], False, grid  # back off first
+        on = [Attempt(new, 1, False, False, False, checked=True),
+              Attempt(new, 1, False, True, True, checked=True)]  # fmt: skip
+        return [*on, *wait], False, grid
+
+    def _give_way_grid(self, t_cmd: float) -> GiveWay:
+        """Where the formation, rigid in its current shape, can be over ``stop_time``
+        from ``t_cmd`` (s) and stay clear of the moving circles
+        (:mod:`~formation_opt.controllers.mpc.give_way`): a grid of ``reach`` (m) about
+        the current centre, steps of ``horizon_dt``, cells of what the centre covers in
+        a step at ``GIVE_WAY_PACE · shift_rate_max``; home is the current path point.
+        ``t_cmd`` is the time the current command applies at: its centre is step 0."""
+        cfg, sc = self.cfg, self.scene
+        cell = GIVE_WAY_PACE * cfg.shift_rate * cfg.horizon_dt
+        half = math.ceil(self.reach / cell)
+        steps = math.ceil(self.stop_time / cfg.horizon_dt) + 1
+        centres, radii = sc.moving_at(t_cmd, self.hold)
+        velocities = sc.moving_velocities
+        # only the circles that can come within the grid (plus the formation) in time
+        span_t = (steps - 1) * cfg.horizon_dt
+        rel = self.centre[None] - centres
+        along = np.clip((rel * velocities).sum(axis=1) / np.maximum(
+            (velocities**2).sum(axis=1), 1e-12), 0.0, span_t)  # fmt: skip
+        closest = np.hypot(*(rel - velocities * along[:, None]).T) - radii
+        shape = self.targets_all - self.centre
+        keep = closest <= math.sqrt(2.0) * half * cell + float(
+            np.hypot(*shape.T).max(initial=0.0)) + cfg.need  # fmt: skip
+        small = affine_points(0.0, 0.0, self.offsets, self.theta, cfg.s_min, cfg.s_min)
+        # the path within the grid's reach, every cell
+        reach_m = math.sqrt(2.0) * half * cell
+        near = np.arange(max(self.sigma - reach_m, 0.0), min(self.sigma + reach_m, self.length)
+                         + cell, cell)  # fmt: skip
+        return give_way(
+            self.centre, t_cmd, self.point(np.array([self.sigma]))[0], shape, small,
+            (centres[keep], radii[keep], velocities[keep]),
+            (sc.static_centres, sc.static_radii, sc.poly_vertices, sc.poly_start),
+            self.point(near), cfg.tube, cfg.need, cell, half, cfg.horizon_dt, steps,
+        )  # fmt: skip
 
     def _clear_run(self, direction: int, t: float) -> bool:
         """Whether the current shape, run along the path at ``speed`` forwards
@@ -632,6 +753,7 @@ class MpcController(Controller):
         t_cmd: float | None = None,
         pace: int = 1,
         with_moving: bool = True,
+        plan: GiveWay | None = None,
     ) -> StepState:
         """Preview, references, linearisation point and obstacles of the step with the
         centre at arc length ``sigma`` (m); ``windows`` scales step 0's rate windows
@@ -639,8 +761,12 @@ class MpcController(Controller):
         covers (s; default control_period), ``t_cmd`` the time step 0 applies at (s;
         default: the obstacles' time), ``pace`` the preview's speed along the path in
         units of ``speed`` (1: forward, 0: standing at ``sigma``, −1: going back),
-        ``with_moving = False`` leaves the moving circles out. The state's
-        ``hard_moving`` says whether a moving circle is among its obstacles."""
+        ``with_moving = False`` leaves the moving circles out, ``plan`` previews the
+        horizon along a give-way plan instead (standing at ``sigma`` for the tangents
+        and references; shifts within ``tube`` of the plan). The state's
+        ``hard_moving`` says whether a moving circle is among its obstacles; its shift
+        bound is ``tube``, or the applied shift's where that is larger (the formation
+        comes back from giving way within the rate limits)."""
         span = self.cfg.period if span is None else span
         t_cmd = self.scene.time if t_cmd is None else t_cmd
         h = self.cfg.horizon
@@ -648,30 +774,46 @@ class MpcController(Controller):
         # points, tangents and heading references (the path's tangent, unwrapped): the
         # compiled equivalent of point() / tangent() / _wrap_near
         preview, tang, ref = path_preview(self.arc, self.path_points, sig, self.tan_d, self.theta)
+        home = preview[0].copy()
+        shift = self.shift
+        if plan is not None:
+            # the plan from where the applied command is (step 0 of the grid); it moves
+            # the preview as progress moves it along the path, the applied command on it
+            preview = plan.plan(t_cmd + self._ahead_steps)
+            shift = np.zeros(2)
         # applied command in the frame of step 0
         t0x, t0y = tang[0, 0], tang[0, 1]
         ns = self.layout.n_scale
         applied = np.empty(self.layout.nvk)
         applied[0] = self.theta
         applied[1 : 1 + ns] = self.scales
-        applied[-2] = self.shift[0] * t0x + self.shift[1] * t0y
-        applied[-1] = -self.shift[0] * t0y + self.shift[1] * t0x
+        applied[-2] = shift[0] * t0x + shift[1] * t0y
+        applied[-1] = -shift[0] * t0y + shift[1] * t0x
         # the previous plan, one control step later (linear interpolation in time)
         prev = self.prev if self.prev is not None and h > 1 else self._no_plan
         if prev is self._no_plan and h > 1:
             prev = np.tile(applied, (h, 1))
+        tube = self.cfg.tube
+        bound = np.maximum(np.abs(applied[-2:]), tube)
+        if plan is not None:  # close to the plan
+            bound = np.maximum(np.abs(applied[-2:]), plan.cell)
         lin = shifted_plan(prev, applied, min(span / self.cfg.horizon_dt, 1.0),
-                           self.cfg.s_min, self.cfg.s_max, self.cfg.tube)  # fmt: skip
+                           self.cfg.s_min, self.cfg.s_max, float(bound.max()))  # fmt: skip
+        if plan is not None:  # along the plan: linearised on it
+            lin[1:, -2:] = 0.0
+        np.clip(lin[:, -2:], -bound, bound, out=lin[:, -2:])
         sc = self.scene
         t_end = t_cmd + (h - 1) * self.cfg.horizon_dt
-        cand = sc.candidates(preview, self.reach, t_cmd, t_end, self.hold, with_moving)
+        far = self.reach + math.sqrt(2.0) * (float(bound.max()) - tube)
+        cand = sc.candidates(preview, far, t_cmd, t_end, self.hold, with_moving)
         sref = np.column_stack([np.interp(sig, self.arc, col) for col in self.scale_ref_profile.T])
         return StepState(
             lin=lin, preview=preview, tangents=tang, theta_ref=ref, applied=applied,
             centres=cand.centres, radii=cand.radii, throttle=windows, scale_ref=sref,
             velocities=cand.velocities, ahead=self._ahead_steps,
             poly_vertices=sc.poly_vertices, poly_start=sc.poly_start,
-            poly_ids=cand.poly_ids, hard_moving=cand.n_moving > 0,
+            poly_ids=cand.poly_ids, hard_moving=cand.n_moving > 0, shift_bound=bound,
+            home=home,
         )  # fmt: skip
 
     def _accept(
@@ -682,16 +824,26 @@ class MpcController(Controller):
         span: float,
         t_cmd: float,
         safe_stop: bool = False,
+        grid: GiveWay | None = None,
     ) -> np.ndarray | None:
-        """The solution ``(H, nvk)`` if it passes every check (:meth:`_checked`, and
-        with ``safe_stop`` its step 0 must be a safe stop, :meth:`_safe_stop`); its step
-        0 becomes ``self._goal``. Else None."""
+        """The solution ``(H, nvk)`` if it passes every check (:meth:`_checked`; with
+        ``safe_stop`` its step 0 must be a safe stop, :meth:`_safe_stop`; with ``grid``
+        the centres of its horizon must lie where the formation can still give way,
+        :meth:`GiveWay.viable_at`); its step 0 becomes ``self._goal``. Else None."""
         checked = self._checked(res, data, st, span, t_cmd)
         if checked is None:
             return None
         if safe_stop and not self._safe_stop(checked[1].targets, t_cmd):
             self.counters.last_status = "no safe stop from a moving circle"
             return None
+        if grid is not None:
+            z = checked[0]
+            tx, ty = st.tangents[:, 0], st.tangents[:, 1]
+            al, be = z[:, -2], z[:, -1]
+            centres = st.preview + np.column_stack([al * tx - be * ty, al * ty + be * tx])
+            if not grid.viable_at(centres, t_cmd + self._ahead_steps):
+                self.counters.last_status = "no way to give way to a moving circle from there"
+                return None
         z, self._goal = checked
         return z
 
@@ -722,11 +874,12 @@ class MpcController(Controller):
         theta = min(max(float(z[0, 0]), self.theta - w_th), self.theta + w_th)
         scales = np.clip(z[0, 1 : 1 + ns], self.scales - w_s, self.scales + w_s)
         scales = np.clip(scales, cfg.s_min, cfg.s_max)
-        al = min(max(float(z[0, -2]), -cfg.tube), cfg.tube)
-        be = min(max(float(z[0, -1]), -cfg.tube), cfg.tube)
+        bound = st.shift_bound if st.shift_bound is not None else np.full(2, cfg.tube)
+        al = min(max(float(z[0, -2]), -bound[0]), bound[0])
+        be = min(max(float(z[0, -1]), -bound[1]), bound[1])
         tx, ty = float(st.tangents[0, 0]), float(st.tangents[0, 1])
-        shift = np.array([al * tx - be * ty, al * ty + be * tx])
-        centre = st.preview[0] + shift
+        centre = st.preview[0] + np.array([al * tx - be * ty, al * ty + be * tx])
+        shift = centre - (st.preview[0] if st.home is None else st.home)
         checked = self._verified(centre, theta, scales, t_cmd, static_only)
         if checked is None:
             return None
@@ -817,7 +970,8 @@ class MpcController(Controller):
         including the cheap steps between solves when ``affine.control_period`` is longer
         than ``control.dt``), ``qp_failures`` and diagnostics (with moving circles also
         ``moving_wait_steps``: solves that wanted to advance and did not, with a moving
-        circle about)."""
+        circle about; ``give_way_steps``, ``no_escape_steps`` and ``held_unsafe_steps``:
+        see the module docstring)."""
         ms = np.asarray(self.counters.step_ms) if self.counters.step_ms else np.zeros(1)
         qs = np.asarray(self.counters.solve_ms) if self.counters.solve_ms else np.zeros(1)
         it = np.asarray(self.counters.iters) if self.counters.iters else np.zeros(1)
@@ -853,4 +1007,7 @@ class MpcController(Controller):
         }
         if self._saw_moving:
             out["moving_wait_steps"] = int(self.counters.moving_waits)
+            out["give_way_steps"] = int(self.counters.give_way_steps)
+            out["no_escape_steps"] = int(self.counters.no_escape_steps)
+            out["held_unsafe_steps"] = int(self.counters.unsafe_holds)
         return out
