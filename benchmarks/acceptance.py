@@ -175,8 +175,9 @@ def main() -> int:
     gaps = [r["min_robot_gap_m"] for r in results if "error" not in r]
     clears = [r["min_clearance_m"] for r in results if "error" not in r]
     print(f"{len(results)} runs: goal {goal}, blocked {blocked}, other {len(results) - goal - blocked}; "
-          f"failed checks {failed}; min robot gap {min(gaps, default=np.inf):.3f} m, "
-          f"min clearance {min(clears, default=np.inf):.3f} m")  # fmt: skip
+          f"failed checks {failed} (obstacle contact in {sum(c < 0 for c in clears)} runs, "
+          f"robot contact in {sum(g < 0 for g in gaps)}); min robot gap "
+          f"{min(gaps, default=np.inf):.3f} m, min clearance {min(clears, default=np.inf):.3f} m")  # fmt: skip
     return 1 if failed else 0
 
 
