@@ -154,7 +154,10 @@ def main() -> int:
             path = Path(tmp.name) / f"{sc.name}.toml"
             path.write_text(sc.to_toml())
             names.append(str(path))
-    results = [check_run(Path(d)) for d in args.dirs]
+    results = []
+    for d in args.dirs:
+        results.append(check_run(Path(d)))
+        print(_line(results[-1])[0], flush=True)
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         futures = [
             pool.submit(
@@ -166,9 +169,7 @@ def main() -> int:
             results.append(fut.result())
             print(_line(results[-1])[0], flush=True)
     failed = goal = blocked = 0
-    for r in sorted(results, key=lambda r: r["scenario"]):
-        if r in results[: len(args.dirs)]:
-            print(_line(r)[0])
+    for r in results:
         failed += bool(_line(r)[1])
         goal += bool(r.get("reached_goal"))
         blocked += bool(r.get("blocked")) and not r.get("reached_goal")

@@ -693,13 +693,19 @@ class GeneratedQp:
                 return None
             if self.coupled:
                 robots = np.flatnonzero(label == 0)
-                f, a, upper, lower, sense = _dense_problem(
-                    robots, label, self.work, self.pwork, self.pair_i, self.pair_j, pn, pb,
-                    on, ob, speed_coef, speed_upper, pinned, pin_value, a_nom, self.poly_x,
-                    self.poly_y, self.a_bound, self.backoff, self.warm,
-                )  # fmt: skip
-                xs, _f, flag, info = daqp.solve(np.identity(f.size), f, a, upper, lower, sense)
-                self.iterations += int(info.get("iterations", 0))
+                for hot in (True, False):  # a failed hot start is tried once more from cold
+                    if not hot:
+                        for flags in self.warm:
+                            flags[...] = False
+                    f, a, upper, lower, sense = _dense_problem(
+                        robots, label, self.work, self.pwork, self.pair_i, self.pair_j, pn,
+                        pb, on, ob, speed_coef, speed_upper, pinned, pin_value, a_nom,
+                        self.poly_x, self.poly_y, self.a_bound, self.backoff, self.warm,
+                    )  # fmt: skip
+                    xs, _f, flag, info = daqp.solve(np.identity(f.size), f, a, upper, lower, sense)
+                    self.iterations += int(info.get("iterations", 0))
+                    if flag == 1 or not any(flags.any() for flags in self.warm):
+                        break
                 if flag != 1:
                     for flags in self.warm:
                         flags[...] = False
@@ -810,8 +816,9 @@ def _dense_problem(
     variables are their accelerations in that order): the working-set pair rows, each
     robot's finite obstacle rows, its polygon faces in ``pwork``, its finite speed row
     and, when pinned, two equality rows; the cost is ``½‖x‖² + fᵀx``, ``f = −a_nom``.
-    The rows flagged in ``warm`` (:class:`Warm`) get sense 1: DAQP starts from them as its
-    active set."""
+    The rows flagged in ``warm`` (the tuple of boolean arrays ``(pair, face, obstacle,
+    speed)`` of :attr:`GeneratedQp.warm`) get sense 1: DAQP starts from them as its active
+    set."""
     pair_warm, face_warm, obs_warm, speed_warm = warm
     c = robots.shape[0]
     n = label.shape[0]

@@ -100,8 +100,8 @@ def progress_metrics(result: SimResult) -> dict[str, Any]:
 
     Keys: ``path_progress`` (arc length of the path up to the command's final path
     index / the path's length, 0–1), ``path_progress_m`` (that arc length, m),
-    ``time_since_path_advance_s`` (t_end − the last time the path index increased; t_end
-    if it never did), ``leaders_limited_fraction`` (samples at which a limit changed
+    ``time_since_path_advance_s`` (t_end − the last time the path index increased;
+    t_end − the first sample's time if it never did), ``leaders_limited_fraction`` (samples at which a limit changed
     some leader's acceleration in the step that led to them), ``theta_reversals``
     (:func:`theta_reversals` with :data:`THETA_REVERSAL_DEG`), and over the final window
     (``final_window_s``: its length, from the first sample at t ≥ t_end −

@@ -94,9 +94,9 @@ order (``∇Q_i = c_i v̂_i − s_i n``; when ``c_i <= 0`` the bound gains
 counted where it raises ``c_i``; and ``−Δt nᵀa_i <= w_i α(H) − c_i + c_i⁺ s_i/(2κΔt)``
 for a step after which it does not (``Q_i⁺ = 0``). ``Q_i⁺`` is the larger of the two
 cases' values, so the step must satisfy both rows. The shares are
-``w_i = (c_i⁺ + ε)/(c_i⁺ + c_j⁺ + 2ε)`` (``ε = 0.05 m/s``; ``j``'s share, from the same
+``w_i = (c_i⁺ + ε)/(c_i⁺ + c_j⁺ + 2ε)`` (``ε`` = :data:`formation_opt.cbf.SHARE_SPEED`; ``j``'s share, from the same
 data, is ``1 − w_i``) and ``α(H) = min(k, λ/Δt) H`` for ``H >= 0``, ``(λ/Δt) H``
-below (``k = 5 /s``; below the boundary the fastest recovery one step allows). Braking along its own velocity at any ``κ'`` in ``[κ, a_b]``
+below (``k`` = :data:`formation_opt.cbf.PAIR_GAIN`; below the boundary the fastest recovery one step allows). Braking along its own velocity at any ``κ'`` in ``[κ, a_b]``
 satisfies all of a robot's pair rows at once (to first order, when ``α(H) >= 0`` and
 the normal does not turn against it): the left side is
 ``−c_i (κ'/κ + Δt κ'/s_i) <= −c_i``. So a robot squeezed between others, or behind one
@@ -286,14 +286,15 @@ class SafetyFilter:
         )  # fmt: skip
         self._cap = STEP_FRACTION / self.dt
         # subtracted from the centralised QP's barrier bounds (m/s²): twice OSQP's residual
-        # tolerance eps (1 + ‖Ax‖), so that its solutions satisfy the exact rows
+        # tolerance eps (1 + ‖Ax‖), so that its solutions satisfy the exact rows; DAQP
+        # solves the same tightened problem, so that both solvers solve one problem
         self._backoff = 2.0 * OSQP_EPS * (1.0 + 2.0 * self.a_max)
         self.reset()
 
     # ------------------------------------------------------------------ bookkeeping
     def reset(self) -> None:
         """Forget the statistics and the centralised solver (and its warm start)."""
-        self._qp: cbf.CentralQp | None = None
+        self._qp: cbf.CentralQp | cbf.GeneratedQp | None = None
         self._times: list[float] = []
         self._calls = 0
         self._robot_steps = 0

@@ -188,7 +188,7 @@ def _sweep_section(sweep: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> s
     )  # fmt: skip
 
 
-def _stalls_section(tables: Mapping[str, Any], arms: Sequence[str]) -> str:
+def _stalls_section(tables: Mapping[str, Any]) -> str:
     rates = tables.get("stall_rates") or []
     if not rates:
         return ""
@@ -271,7 +271,7 @@ def summary_markdown(
                     + [_pct(stall_rate.get(a)) for a in ctrls])  # fmt: skip
     body += _stat_rows(per_arm, MD_METRICS)
     out.append("\n## Per arm\n\n" + _md_table(["", *ctrls], body))
-    out.append(_stalls_section(tables, ctrls))
+    out.append(_stalls_section(tables))
     out.append(_ablation_section(tables["ablation"]))
     if comps:
         out.append(

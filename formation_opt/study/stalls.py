@@ -62,7 +62,7 @@ CAUSES: tuple[tuple[str, str], ...] = (
     (SLOW, f"the path index advances, θ reverses < {_R} times a minute, the filter changed "
      f"commands in < {_F} of the steps (or there is no filter): the formation moves along "
      "its path, too slowly to finish in time"),
-    (NOT_MEASURED, "the row has none of these metrics (written before they existed)"),
+    (NOT_MEASURED, "the row lacks one of these metrics (written before they existed)"),
 )  # fmt: skip
 """Causes in the order they are tried, each with its rule (markdown)."""
 
@@ -116,7 +116,9 @@ def stall_cause(row: Mapping[str, Any]) -> str:
     if advance <= 0.0:
         return HELD_FILTER if filtered else HELD
     if reversals >= REVERSALS_PER_MIN:
-        limited = _value(row, "final_leaders_limited_fraction") or 0.0
+        limited = _value(row, "final_leaders_limited_fraction")
+        if limited is None:
+            return NOT_MEASURED
         if limited < LEADERS_LIMITED_FRACTION:
             return OSCILLATION
         return OSCILLATION_LIMITED_FILTER if filtered else OSCILLATION_LIMITED
