@@ -176,7 +176,7 @@ def study(
     _warn_costs(scs, list(dict.fromkeys(a.controller for a in arms)))
     client = None
     if scheduler is not None:  # reach the cluster before anything is written
-        from formation_opt.study.engines import connect_dask
+        from formation_opt.study.engines import close_dask, connect_dask
 
         if "FORMATION_OPT_LOG" not in os.environ:  # its failures are ours to report, once
             _quiet_distributed()
@@ -191,7 +191,7 @@ def study(
             )  # fmt: skip
     finally:
         if client is not None:
-            client.close()
+            close_dask(client)
     typer.echo(summary.to_text())
     typer.echo(f"study in {out_dir}")
     raise typer.Exit(0)

@@ -4,6 +4,7 @@ are never written as results, and ``--resume`` finishes them."""
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import socket
 import subprocess
@@ -93,7 +94,12 @@ def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path):
 
 
 def _assert_incomplete(proc: subprocess.Popen, runs: Path, total: int) -> int:
-    stdout, stderr = proc.communicate(timeout=60)
+    try:
+        stdout, stderr = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise AssertionError("the study did not end within 60 s") from None
     assert proc.returncode == 1, stdout + stderr
     assert "--resume" in stderr and "lost to the Dask cluster" in stderr
     assert "Traceback" not in stderr
@@ -115,6 +121,39 @@ def test_workers_lost_mid_study_end_it_and_resume_finishes(tmp_path):
         t0 = time.monotonic()
         _assert_incomplete(proc, out / "runs.csv", 4)
         assert time.monotonic() - t0 < 60
+        cluster.scale(1)
+        done = cli("study", "--controllers", "heuristic", "--no-progress", "--resume", *args)
+    assert done.returncode == 0, done.stderr
+    rows = _rows(out / "runs.csv")
+    assert sorted(r["scenario"] for r in rows) == [f"slow{k}" for k in range(4)]
+    assert all(r["error"] == "" for r in rows)
+
+
+def test_workers_lost_while_a_row_is_fetched_end_it_and_resume_finishes(tmp_path):
+    """Every worker leaves while the study fetches a finished row (its data goes with
+    the worker, and Dask would recompute it on a worker that is left)."""
+    files = _scenarios(tmp_path)
+    out = tmp_path / "study"
+    with _cluster(1) as cluster:
+        scheduler = cluster.scheduler
+        gather = scheduler.handlers["gather"]
+        raced = []
+
+        async def gather_after_losing_workers(*args, **kwargs):
+            scheduler.handlers["gather"] = gather  # once
+            raced.append(time.monotonic())
+            cluster.scale(0)
+            while scheduler.workers:
+                await asyncio.sleep(0.05)
+            return await gather(*args, **kwargs)
+
+        scheduler.handlers["gather"] = gather_after_losing_workers
+        args = [*files, "--scheduler", cluster.scheduler_address, "--worker-timeout", "2",
+                "--out", str(out)]  # fmt: skip
+        proc = _study(*args)
+        _assert_incomplete(proc, out / "runs.csv", 4)
+        assert raced, "the study fetched no row through the scheduler"
+        assert time.monotonic() - raced[0] < 60
         cluster.scale(1)
         done = cli("study", "--controllers", "heuristic", "--no-progress", "--resume", *args)
     assert done.returncode == 0, done.stderr

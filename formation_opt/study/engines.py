@@ -4,6 +4,8 @@ finished row to a callback in completion order; neither raises for a failed task
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import contextlib
 import logging
 import multiprocessing
@@ -165,6 +167,11 @@ CONNECT_TIMEOUT_S = 2.0
 WORKER_TIMEOUT_S = 30.0
 #: Seconds between two health checks of the cluster while waiting for results.
 POLL_S = 0.2
+#: Seconds one call to the cluster (a health check, fetching one row) may block the
+#: study loop; a call that takes longer is retried after the next health check.
+CALL_TIMEOUT_S = 5.0
+#: Seconds to close the client at the end of a study before it is left to the exit.
+CLOSE_TIMEOUT_S = 5.0
 
 
 def connect_dask(scheduler: Any, worker_timeout: float = WORKER_TIMEOUT_S) -> Any:
@@ -206,7 +213,7 @@ def connect_dask(scheduler: Any, worker_timeout: float = WORKER_TIMEOUT_S) -> An
     except (TimeoutError, OSError):
         where = getattr(client.scheduler, "address", scheduler)
         if own:
-            client.close()
+            close_dask(client)
         raise ScenarioError(
             "--scheduler", f"no Dask worker connected to the scheduler at {where} within "
             f"{worker_timeout:g} s; start workers (`dask worker {where}`) or raise "
@@ -216,13 +223,22 @@ def connect_dask(scheduler: Any, worker_timeout: float = WORKER_TIMEOUT_S) -> An
 
 
 def _n_workers(client: Any) -> int | None:
-    """Workers the scheduler knows now, or None when the scheduler is out of reach."""
+    """Workers the scheduler knows now, or None when the scheduler is out of reach
+    (the connection broke, or no answer within :data:`CALL_TIMEOUT_S`)."""
     if client.status != "running":
         return None
     try:
-        return len(client.scheduler_info(n_workers=-1).get("workers", {}))
-    except Exception:  # the connection broke while asking
+        info = client.sync(client.scheduler.identity, n_workers=-1, callback_timeout=CALL_TIMEOUT_S)
+    except Exception:  # the connection broke, or the scheduler did not answer
         return None
+    return len(info.get("workers", {}))
+
+
+def close_dask(client: Any) -> None:
+    """Close ``client`` within :data:`CLOSE_TIMEOUT_S`; a cluster that does not answer
+    (scheduler lost) is left to the process exit, and closing never raises."""
+    with contextlib.suppress(Exception):
+        client.close(timeout=CLOSE_TIMEOUT_S)
 
 
 def run_dask(
@@ -239,18 +255,26 @@ def run_dask(
     client
         A connected ``distributed.Client``.
     worker_timeout
-        Seconds the cluster may go without any worker (all died or left) before the
-        remaining tasks are given up.
+        Seconds the cluster may go without any worker (all died or left) or without a
+        reachable scheduler before the remaining tasks are given up.
 
     Returns
     -------
     list of (Task, str)
         The tasks lost to the cluster, each with why: cancelled (the scheduler was lost),
-        a worker that died running it (``KilledWorker``), or no worker left. Their rows
-        are not results, so ``on_row`` never sees them.
+        a worker that died running it (``KilledWorker``), its row could not be fetched,
+        or no worker or no scheduler left. Their rows are not results, so ``on_row``
+        never sees them.
 
     Notes
     -----
+    The loop never waits on the cluster for more than :data:`CALL_TIMEOUT_S` at a time:
+    finished rows are fetched in the background (:func:`_fetch`), and the cluster's
+    health is checked whenever no row arrives. A row whose data was lost with its
+    worker is recomputed by Dask on a worker that is left, and its fetch waits for it;
+    with no worker left, the study ends ``worker_timeout`` (plus at most
+    :data:`CALL_TIMEOUT_S`) after the last sign of a worker.
+
     Workers started by a Dask nanny get ``OMP_NUM_THREADS=1`` etc. by default
     (``distributed.nanny.pre-spawn-environ``); set ``NUMBA_NUM_THREADS=1`` in the
     worker's environment too.
@@ -264,46 +288,104 @@ def run_dask(
     )  # fmt: skip
     by_key = {f.key: t for f, t in zip(futures, tasks, strict=True)}
     pending = dict(zip((f.key for f in futures), futures, strict=True))
+    fetching: dict[Any, concurrent.futures.Future] = {}
     lost: list[tuple[Task, str]] = []
     ac = as_completed(futures, loop=client.loop)
+
+    def settle(fut: Any, fetch: concurrent.futures.Future | None) -> bool:
+        """Act on :func:`_outcome`; True when a row was delivered."""
+        kind, value = _outcome(fut, fetch)
+        if kind == "fetch":
+            fetching[fut.key] = _fetch(client, fut)
+            return False
+        if kind == "wait":
+            ac.add(fut)
+            return False
+        task = by_key[fut.key]
+        pending.pop(fut.key)
+        fut.release()
+        if kind == "lost":
+            lost.append((task, value))
+            return False
+        on_row(value if kind == "row" else error_row(task, value))
+        return True
+
     last_worker = time.monotonic()
     try:
         while pending:
-            batch = ac.next_batch(block=False)
-            if not batch:
-                n = _n_workers(client)
-                if n:
-                    last_worker = time.monotonic()
-                elif time.monotonic() - last_worker > worker_timeout:
-                    why = ("the scheduler is out of reach" if n is None else
-                           "no Dask worker left")  # fmt: skip
-                    lost += [(by_key[k], f"{why} for {worker_timeout:g} s") for k in pending]
-                    client.cancel(list(pending.values()))
-                    break
-                time.sleep(POLL_S)
+            progress = False
+            for fut in ac.next_batch(block=False):
+                progress |= settle(fut, None)
+            for key, fetch in list(fetching.items()):
+                if fetch.done():
+                    del fetching[key]
+                    progress |= settle(pending[key], fetch)
+            if progress:  # a worker delivered just now
+                last_worker = time.monotonic()
                 continue
-            for fut in batch:
-                task = by_key[fut.key]
-                pending.pop(fut.key, None)
-                row = None
-                if fut.status == "finished":
-                    try:
-                        row = fut.result()
-                    except Exception as exc:  # e.g. the scheduler went away meanwhile
-                        lost.append((task, f"{type(exc).__name__}: {exc}"))
-                elif fut.status == "error":
-                    exc = fut.exception()
-                    if type(exc).__name__ == "KilledWorker":
-                        lost.append((task, f"KilledWorker: {exc}"))
-                    else:
-                        row = error_row(task, f"{type(exc).__name__}: {exc}")
-                else:  # cancelled (the scheduler was lost) or its data lost
-                    lost.append((task, f"{fut.status}: the cluster dropped it"))
+            n = _n_workers(client)
+            if n:
+                last_worker = time.monotonic()
+            elif time.monotonic() - last_worker > worker_timeout:
+                why = "the scheduler is out of reach" if n is None else "no Dask worker left"
+                lost += [(by_key[k], f"{why} for {worker_timeout:g} s") for k in pending]
+                break
+            time.sleep(POLL_S)
+    finally:  # given up or interrupted: the cluster may drop the rest (never blocks)
+        for fut in pending.values():
+            with contextlib.suppress(Exception):
                 fut.release()
-                if row is not None:
-                    on_row(row)
-    except BaseException:
-        with contextlib.suppress(Exception):
-            client.cancel(list(pending.values()))
-        raise
     return lost
+
+
+def _fetch(client: Any, fut: Any) -> concurrent.futures.Future:
+    """Start fetching the row of the finished Dask future ``fut`` on the client's event
+    loop, and return at once.
+
+    The returned future holds ``[row]``, or ``[]`` when ``fut`` erred or was cancelled
+    meanwhile. When the row's data is lost with its worker, the fetch waits for Dask to
+    recompute it on a worker that is left. A fetch is never cancelled: cancelling Dask's
+    gather midway leaves its internal waits behind, which report errors later.
+    """
+    coro = client.gather([fut], errors="skip", asynchronous=True)
+    return asyncio.run_coroutine_threadsafe(coro, client.loop.asyncio_loop)
+
+
+def _outcome(fut: Any, fetch: concurrent.futures.Future | None) -> tuple[str, Any]:
+    """What a Dask future handed over by ``as_completed`` (``fetch`` None), or the
+    finished ``fetch`` of its row, means for its task.
+
+    Returns
+    -------
+    tuple of (str, object)
+        ``("row", row)``; ``("error", message)``: the task raised, an error row;
+        ``("lost", why)``: the cluster dropped the task, or its row could not be
+        fetched; ``("fetch", None)``: finished, fetch its row; ``("wait", None)``: its
+        data was lost with a worker and Dask recomputes it, or it could not be read
+        within :data:`CALL_TIMEOUT_S`: wait for it again.
+    """
+    if fetch is not None:
+        try:
+            got = fetch.result()
+        except Exception as exc:  # e.g. the scheduler went away meanwhile
+            if fut.status in ("pending", "lost"):
+                return "wait", None
+            return "lost", f"{type(exc).__name__}: {one_line(str(exc), 200)}"
+        if got:
+            return "row", got[0]
+    status = fut.status  # not fetched: it erred, was cancelled or lost meanwhile
+    if status == "finished":
+        return "fetch", None
+    if status == "error":
+        try:
+            exc = fut.exception(timeout=CALL_TIMEOUT_S)  # held by the client
+        except TimeoutError:
+            return "wait", None
+        if exc is None:  # retried meanwhile: no longer an error
+            return "wait", None
+        if type(exc).__name__ == "KilledWorker":
+            return "lost", f"KilledWorker: {exc}"
+        return "error", f"{type(exc).__name__}: {exc}"
+    if status in ("pending", "lost"):
+        return "wait", None
+    return "lost", f"{status}: the cluster dropped it"  # cancelled: the scheduler was lost

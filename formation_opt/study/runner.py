@@ -18,6 +18,7 @@ from formation_opt.study.arms import Arm, resolve_arms
 from formation_opt.study.design import design_study
 from formation_opt.study.engines import (
     WORKER_TIMEOUT_S,
+    close_dask,
     connect_dask,
     default_workers,
     run_dask,
@@ -239,7 +240,7 @@ def run_study(
                           progress, retry_errors, figures, worker_timeout, t0)  # fmt: skip
     finally:
         if client is not None and client is not scheduler:
-            client.close()
+            close_dask(client)
 
 
 def _run_study(
