@@ -105,16 +105,16 @@ def follower_order(l_ff: np.ndarray) -> list[int] | None:
     largest count as no edge (a neighbour a barycentric weight gives ~1e-16)."""
     n = len(l_ff)
     edge = np.abs(l_ff) > MATCH_TOL * max(1.0, float(np.abs(l_ff).max(initial=0.0)))
-    listens = [set(np.flatnonzero(edge[i])) - {i} for i in range(n)]
+    np.fill_diagonal(edge, False)
+    waiting = edge.sum(axis=1)  # followers each one listens to and that are not placed
+    listeners = [np.flatnonzero(edge[:, j]) for j in range(n)]
     order: list[int] = []
-    placed: set[int] = set()
-    ready = [i for i in range(n) if not listens[i]]
-    while ready:
+    ready = np.flatnonzero(waiting == 0).tolist()
+    while ready:  # the last one ready is placed next; those it frees queue in index order
         i = ready.pop()
         order.append(i)
-        placed.add(i)
-        ready += [j for j in range(n) if j not in placed and j not in ready
-                  and listens[j] <= placed]  # fmt: skip
+        waiting[listeners[i]] -= 1
+        ready += [int(j) for j in listeners[i] if waiting[j] == 0]
     return order if len(order) == n else None
 
 

@@ -135,7 +135,8 @@ class FrequencyResponse:
         n = self.a.shape[0]
         self._blocks = triangular_blocks(self.a) if n else None
         if self._blocks is not None:
-            self._steps = [_block_rows(sp.csr_matrix(self.a), idx) for idx in self._blocks]
+            rows = sp.csr_matrix(self.a)
+            self._steps = [_block_rows(rows, idx) for idx in self._blocks]
 
     def __call__(self, omega: np.ndarray) -> np.ndarray:
         """``(len(omega), n_out, n_in)`` complex response at ``omega`` (rad/s)."""
