@@ -27,6 +27,7 @@ from analysis.regions import (
     gain_region,
 )
 from analysis.stability import StabilityAnalysis, analyse_scenario
+from formation_opt.blas import one_blas_thread
 from formation_opt.dynamics import exact_law_dt_limit, leader_dt_limit
 from formation_opt.outputs import atomic_write_text, json_clean, write_json
 from formation_opt.scenario import Scenario
@@ -431,11 +432,13 @@ def _comparison_reading(comps: list[RunComparison]) -> list[str]:
     return out
 
 
+@one_blas_thread()
 def write_stability_report(
     scenario: Scenario, out_dir: Path, runs: dict[str, SimResult] | None = None
 ) -> dict:
     """Analyse ``scenario`` and write ``stability.json``, ``stability.md`` and the PNG
-    figures into ``out_dir`` (created if needed).
+    figures into ``out_dir`` (created if needed), on one BLAS thread
+    (:func:`~formation_opt.blas.one_blas_thread`).
 
     Parameters
     ----------

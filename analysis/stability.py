@@ -50,6 +50,7 @@ from analysis.sensing import (
     noise_gain,
     stable_at_delay,
 )
+from formation_opt.blas import one_blas_thread
 from formation_opt.dynamics import FollowerLaw
 from formation_opt.formation import FormationGraph
 from formation_opt.scenario import Scenario
@@ -552,10 +553,12 @@ def choose_d(
     return choice.d, source, choice
 
 
+@one_blas_thread()
 def analyse_scenario(
     scenario: Scenario, scan_dt: bool = True, sensing: bool = True
 ) -> StabilityAnalysis:
-    """Build and analyse every loop of ``scenario`` (see the module docstring).
+    """Build and analyse every loop of ``scenario`` (see the module docstring), on one
+    BLAS thread (:func:`~formation_opt.blas.one_blas_thread`).
 
     Never raises for a scenario that loads: negative or zero gains give loops reported
     unstable; a missing stabilising D is reported, not raised.
