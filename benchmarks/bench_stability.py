@@ -16,8 +16,8 @@ free field, the default gains and dt = 0.02 s), then
 
 Each after one warm-up (imports, numba's cache) in the same process. Wall-clock seconds,
 and in brackets the CPU seconds the process used (the figure that other sessions on a
-shared machine disturb least). The BLAS thread count matters on a loaded machine:
-compare with ``OPENBLAS_NUM_THREADS=1``.
+shared machine disturb least). The analysis and the report run on one BLAS thread
+whatever ``OPENBLAS_NUM_THREADS`` says (:func:`formation_opt.blas.one_blas_thread`).
 """
 
 from __future__ import annotations
