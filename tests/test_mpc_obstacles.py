@@ -251,7 +251,8 @@ arrive."""
 def test_two_circles_closing_from_both_sides_are_given_way_to():
     """Every call keeps every target the required clearance from both circles, no robot
     touches either at any plant step, the formation steps off the path to let them
-    pass (farther than ``tube``) and then reaches the goal."""
+    pass (farther than ``tube``) within the shift-rate limit (:func:`_standing_rates`)
+    and then reaches the goal."""
     ctl = fo.MpcController(PAPER, PINCER, start=(0, 0), goal=(70, 0), block_time=5.0)
     shifts = []
 
@@ -259,12 +260,41 @@ def test_two_circles_closing_from_both_sides_are_given_way_to():
         shifts.append(float(np.hypot(*ctl.shift)))
         return PINCER.at(t)
 
+    record = _record_commands(ctl)
     arrival, target_margin, robot_gap, _ = _fly(ctl, PINCER, observe=observe, t_max=250.0)
     stats = ctl.stats()
     assert target_margin >= 0.0 and robot_gap >= ctl.settings.margin
     assert stats["give_way_steps"] > 0 and stats["no_escape_steps"] == 0
     assert max(shifts) > ctl.settings.tube
+    assert _standing_rates(ctl, record).max() <= ctl.settings.shift_rate_max * (1 + 1e-9)
     assert arrival < 250.0 and not ctl.status.blocked
+
+
+def _record_commands(ctl) -> list:
+    """Wrap ``ctl.step`` to record ``(t, arc length, centroid)`` of every command."""
+    out, step = [], ctl.step
+
+    def recording_step(t, p, v):
+        cmd = step(t, p, v)
+        out.append((t, ctl.sigma, *cmd.centroid))
+        return cmd
+
+    ctl.step = recording_step
+    return out
+
+
+def _standing_rates(ctl, record: list) -> np.ndarray:
+    """``(M, 2)`` rate of change (m/s) of the centroid between consecutive commands at
+    the same arc length (the formation waiting or giving way: only the shift moves it),
+    per axis of the path frame there (the axes the shift-rate limit ``shift_rate_max``
+    holds in)."""
+    r = np.array(record)
+    same = np.flatnonzero(np.diff(r[:, 1]) == 0.0)
+    tan = ctl.tangent(r[same, 1])
+    d = (r[same + 1, 2:4] - r[same, 2:4]) / np.diff(r[:, 0])[same, None]
+    along = d[:, 0] * tan[:, 0] + d[:, 1] * tan[:, 1]
+    across = -d[:, 0] * tan[:, 1] + d[:, 1] * tan[:, 0]
+    return np.abs(np.column_stack([along, across]))
 
 
 def test_static_blockage_still_blocks_with_a_moving_circle_about():

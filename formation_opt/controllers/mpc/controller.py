@@ -181,7 +181,7 @@ def _compile_kernels() -> None:
         shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
     affine_points(0.0, 0.0, z2, 0.0, 1.0, 1.0)
     free = free_cells(np.zeros(2), 1.0, 1, z2, np.zeros(2), o2, one, o2, 1.0, np.zeros(2))
-    least_cost_way(cost_to_go(free, np.zeros((3, 3))), 1, 1, 0)
+    least_cost_way(cost_to_go(free, np.zeros((3, 3))), 1, 1)
     near_points(np.zeros(2), 1.0, 1, z2, 1.0)
     viable_cells(free)
 
@@ -776,11 +776,15 @@ class MpcController(Controller):
         preview, tang, ref = path_preview(self.arc, self.path_points, sig, self.tan_d, self.theta)
         home = preview[0].copy()
         shift = self.shift
+        shift_prev = None
         if plan is not None:
-            # the plan from where the applied command is (step 0 of the grid); it moves
-            # the preview as progress moves it along the path, the applied command on it
+            # the plan from where the applied command is (the grid's origin): the preview
+            # follows it, and the applied shift is the applied centre's offset from the
+            # plan's point at t_cmd, so step 0's rate windows stay about the applied
+            # centre; the shift-change cost is about the plan (moving with it is free)
             preview = plan.plan(t_cmd + self._ahead_steps)
-            shift = np.zeros(2)
+            shift = self.centre - preview[0]
+            shift_prev = np.zeros(2)
         # applied command in the frame of step 0
         t0x, t0y = tang[0, 0], tang[0, 1]
         ns = self.layout.n_scale
@@ -813,7 +817,7 @@ class MpcController(Controller):
             velocities=cand.velocities, ahead=self._ahead_steps,
             poly_vertices=sc.poly_vertices, poly_start=sc.poly_start,
             poly_ids=cand.poly_ids, hard_moving=cand.n_moving > 0, shift_bound=bound,
-            home=home,
+            home=home, shift_prev=shift_prev,
         )  # fmt: skip
 
     def _accept(

@@ -7,9 +7,9 @@ current centre, at the times ``τ_k = k · dt`` (k = 0 … K−1) after the comm
 Cell (a, b) at step k is *free* when every target keeps
 
 - ``need`` from every moving circle where it is at ``τ_k``, plus a pad for k ≥ 1: the
-  circle moving for half a step (``|v| dt / 2``; the *check* grid), and also the centre
-  anywhere in its cell and moving between samples (``√2 · cell`` more; the *plan*
-  grid);
+  fastest circle moving for half a step (``max |v| · dt / 2``, the same for every
+  circle; the *check* grid), and also the centre anywhere in its cell and moving
+  between samples (``√2 · cell`` more; the *plan* grid);
 - ``need`` from every static obstacle, with the formation's current shape or shrunk
   to ``s_min`` about its centre (the formation can always shrink), unless the cell lies
   within ``tube`` of the path: there the static obstacles are the QP's business (the
@@ -31,6 +31,12 @@ iff ``J_k < B`` on the check grid; of two ways that both run into a circle the o
 does so later costs less. The give-way plan is the way of least cost from the current
 cell, the neighbour of least ``J_{k+1}`` at every step, on the plan grid where the cell
 is viable there (the plan keeps the larger pad), else on the check grid.
+
+The check of a centre at a time (:meth:`GiveWay.viable`) is approximate: the time is
+rounded down to a step (the circles are taken where they were up to ``dt`` earlier,
+while the check grid's pad covers ``dt / 2`` of their motion, and none at step 0) and
+the centre to the nearest cell (up to ``√2 · cell / 2`` away, with no pad for it). A
+centre off the grid is not viable.
 """
 
 from __future__ import annotations
@@ -186,21 +192,21 @@ def viable_cells(free: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def least_cost_way(cost: np.ndarray, a: int, b: int, k0: int) -> np.ndarray:
-    """``(K − k0, 2)`` int64 cells of the way of least cost from cell (a, b) at step
-    ``k0``: at every step the neighbour of least cost at the next, staying put on a tie
-    (module docstring)."""
+def least_cost_way(cost: np.ndarray, a: int, b: int) -> np.ndarray:
+    """``(K, 2)`` int64 cells of the way of least cost from cell (a, b) at step 0: at
+    every step the neighbour of least cost at the next, staying put on a tie (module
+    docstring)."""
     k_n, n = cost.shape[0], cost.shape[1]
-    way = np.empty((k_n - k0, 2), dtype=np.int64)
+    way = np.empty((k_n, 2), dtype=np.int64)
     way[0, 0], way[0, 1] = a, b
-    for k in range(k0 + 1, k_n):
+    for k in range(1, k_n):
         best, ba, bb = cost[k, a, b], a, b
         for a2 in range(max(a - 1, 0), min(a + 2, n)):
             for b2 in range(max(b - 1, 0), min(b + 2, n)):
                 if cost[k, a2, b2] < best:
                     best, ba, bb = cost[k, a2, b2], a2, b2
         a, b = ba, bb
-        way[k - k0, 0], way[k - k0, 1] = a, b
+        way[k, 0], way[k, 1] = a, b
     return way
 
 
@@ -236,24 +242,28 @@ class GiveWay:
     home2: np.ndarray
     viable_cells: np.ndarray
 
-    def _index(self, point: np.ndarray, t: float) -> tuple[int, int, int]:
-        """Step (rounded down; at most the last) and cell (the nearest; at most the
-        edge) of ``point (2,)`` (m) at time ``t`` (s)."""
+    def _index(self, point: np.ndarray, t: float) -> tuple[int, int, int] | None:
+        """Step (rounded down; at most the last) and cell (the nearest) of ``point
+        (2,)`` (m) at time ``t`` (s); None if the nearest cell is off the grid."""
         k_n, n = self.free.shape[0], self.free.shape[1]
         k = min(max(int((t - self.time) / self.dt + 1e-9), 0), k_n - 1)
         a = round((point[0] - self.origin[0]) / self.cell) + self.half
         b = round((point[1] - self.origin[1]) / self.cell) + self.half
-        return k, min(max(a, 0), n - 1), min(max(b, 0), n - 1)
+        if not (0 <= a < n and 0 <= b < n):
+            return None
+        return k, a, b
 
     def viable(self, point: np.ndarray, t: float) -> bool:
         """Whether some way on from ``point (2,)`` (m) at time ``t`` (s) stays free to
-        the window's end (on the check grid)."""
-        return bool(self.viable_cells[self._index(point, t)])
+        the window's end (on the check grid; approximate, module docstring); False off
+        the grid."""
+        index = self._index(point, t)
+        return index is not None and bool(self.viable_cells[index])
 
     def viable_at(self, centres: np.ndarray, times: np.ndarray) -> bool:
         """Whether every centre ``(H, 2)`` (m) is in a viable cell at its time ``(H,)``
-        (s); a centre off the grid counts as in its nearest edge cell, a time past the
-        window as in its last step."""
+        (s; :meth:`viable`): a centre off the grid is not, a time past the window counts
+        as its last step."""
         return all(self.viable(p, float(t)) for p, t in zip(centres, times, strict=True))
 
     def plan(self, times: np.ndarray) -> np.ndarray:
@@ -264,7 +274,7 @@ class GiveWay:
         cost = cost_to_go(self.free_plan, self.home2)
         if cost[0, h, h] >= BLOCKED:
             cost = cost_to_go(self.free, self.home2)
-        way = self.origin + self.cell * (least_cost_way(cost, h, h, 0) - h)
+        way = self.origin + self.cell * (least_cost_way(cost, h, h) - h)
         grid = self.time + self.dt * np.arange(len(way))
         return np.column_stack(
             [np.interp(times, grid, way[:, 0]), np.interp(times, grid, way[:, 1])]

@@ -50,7 +50,7 @@ sparsity pattern never changes, so one OSQP object serves the whole run.
 Cost (weights are ``affine.w_*``): Σ_k w_heading (θ_k − θ_ref,k)² + w_scale Σ (s − s_ref,k)²
 + w_shift (α² + β²) + w_dtheta (θ_k − θ_{k−1})² + w_dscale Σ (s_k − s_{k−1})²
 + w_dshift ((α_k − α_{k−1})² + (β_k − β_{k−1})²), with θ_{−1}, s_{−1}, α_{−1}, β_{−1}
-the applied command. s_ref,k is ``StepState.scale_ref`` (1 unless given). The Hessian P is constant for a run;
+the applied command (α_{−1}, β_{−1}: ``StepState.shift_prev`` if given). s_ref,k is ``StepState.scale_ref`` (1 unless given). The Hessian P is constant for a run;
 only q, A's values, l and u change.
 """
 
@@ -185,6 +185,10 @@ class StepState:
     home: np.ndarray | None = None
     """``(2,)`` the path point the controller measures its shift from (m); None: the
     preview's step 0 (the QP itself does not use it)."""
+    shift_prev: np.ndarray | None = None
+    """``(2,)`` α_{−1}, β_{−1} of the cost's shift-change term (m, frame of step 0);
+    None: the applied command's (``applied[-2:]``, about which step 0's rate window
+    lies in any case)."""
     hard_moving: bool = False
     """The predicted steps' rows against moving circles stay hard (no slack) even when
     ``soft``: the formation only goes on along the path if no moving circle is predicted
@@ -392,8 +396,9 @@ class QpLayout:
         y[self.y_first["theta"]] = st.applied[0]
         for j in range(self.n_scale):
             y[self.y_first[f"s{j}"]] = st.applied[1 + j]
-        y[self.y_first["alpha"]] = st.applied[-2]
-        y[self.y_first["beta"]] = st.applied[-1]
+        prev_shift = st.applied[-2:] if st.shift_prev is None else st.shift_prev
+        y[self.y_first["alpha"]] = prev_shift[0]
+        y[self.y_first["beta"]] = prev_shift[1]
         q = self.p_dense @ zf - self.m_lin @ y
         q[self.i_soft] += self.q_soft
         # bounds (absolute), then offsets
