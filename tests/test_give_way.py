@@ -86,3 +86,20 @@ def test_plan_stays_free_moves_a_cell_per_step_and_steps_aside_for_a_circle():
     cells = np.rint(plan / cell).astype(int) + g.half
     assert all(g.free_plan[k, a, b] for k, (a, b) in enumerate(cells))
     assert np.abs(plan[:, 1]).max() > 2.0 + 1.3  # aside: farther than the circle's radius + need
+
+
+def test_a_centre_off_the_grid_is_not_viable():
+    """Free space: every cell is viable, a centre half a cell beyond the grid's edge is
+    not (it used to count as the edge cell)."""
+    shape = np.array([[0.0, 0.0], [-3.0, 2.0], [-3.0, -2.0]])
+    far = (np.array([[500.0, 0.0]]), np.array([1.0]), np.array([[0.0, 0.0]]))
+    no_static = (np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(1, dtype=np.int64))
+    path = np.column_stack([np.arange(-5.0, 5.0, 0.4), np.zeros(25)])
+    cell, half = 0.4, 10
+    g = give_way(np.zeros(2), 0.0, np.zeros(2), shape, 0.6 * shape, far, no_static,
+                 path, 1.0, 1.3, cell, half, 0.5, 5)  # fmt: skip
+    assert g.viable_cells.all()
+    edge = half * cell
+    assert g.viable(np.array([edge, 0.0]), 0.0)
+    assert not g.viable(np.array([edge + 0.6 * cell, 0.0]), 0.0)
+    assert not g.viable_at(np.array([[0.0, 0.0], [0.0, -edge - 0.6 * cell]]), np.array([0.0, 0.5]))

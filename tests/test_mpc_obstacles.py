@@ -270,6 +270,47 @@ def test_two_circles_closing_from_both_sides_are_given_way_to():
     assert arrival < 250.0 and not ctl.status.blocked
 
 
+def test_give_way_grid_is_coarsened_to_its_cell_cap():
+    """With ``horizon_dt = 0.1`` s the give-way grid at steps of ``horizon_dt`` would
+    hold far more than ``GIVE_WAY_MAX_CELLS`` cells: its time step becomes a multiple of
+    ``horizon_dt`` that keeps it within the cap; at the default 0.5 s it is unchanged."""
+    from formation_opt.controllers.mpc.controller import GIVE_WAY_MAX_CELLS, GIVE_WAY_PACE
+
+    def size(**kw):
+        ctl = fo.MpcController(PAPER, PINCER, start=(0, 0), goal=(70, 0), **kw)
+        p = np.asarray(ctl.start) + PAPER.nominal - PAPER.nominal[:3].mean(axis=0)
+        ctl.step(0.0, p, np.zeros_like(p))
+        return ctl, ctl._give_way_size()
+
+    ctl, (dt, cell, half, steps) = size()
+    assert dt == ctl.settings.horizon_dt and (2 * half + 1) ** 2 * steps <= GIVE_WAY_MAX_CELLS
+    ctl, (dt, cell, half, steps) = size(horizon_dt=0.1)
+    fine_half = math.ceil(ctl.reach / (cell * 0.1 / dt))
+    fine_steps = math.ceil(ctl.stop_time / 0.1) + 1
+    assert (2 * fine_half + 1) ** 2 * fine_steps > GIVE_WAY_MAX_CELLS
+    m = dt / 0.1
+    assert m > 1 and abs(m - round(m)) < 1e-9
+    assert (2 * half + 1) ** 2 * steps <= GIVE_WAY_MAX_CELLS
+    assert cell == pytest.approx(GIVE_WAY_PACE * ctl.settings.shift_rate_max * dt)
+
+
+def test_random_moving_field_gives_way_within_the_shift_rate():
+    """random-8-0009 of the moving field (the pincer's source) in the simulator, called
+    every simulator step: the formation gives way, reaches the goal without collision,
+    and the centroid moves within ``shift_rate_max`` per path axis while it stands."""
+    from formation_opt.metrics import compute_metrics
+    from formation_opt.random_field import FieldParams, random_scenarios
+    from formation_opt.simulator import simulate
+
+    sc = random_scenarios(10, 8, FieldParams(field="moving"))[9]
+    ctl = fo.make_controller(sc, "mpc")
+    record = _record_commands(ctl)
+    metrics = compute_metrics(simulate(sc, ctl))
+    assert metrics["success"]
+    assert ctl.stats()["give_way_steps"] > 0
+    assert _standing_rates(ctl, record).max() <= ctl.settings.shift_rate_max * (1 + 1e-9)
+
+
 def _record_commands(ctl) -> list:
     """Wrap ``ctl.step`` to record ``(t, arc length, centroid)`` of every command."""
     out, step = [], ctl.step
@@ -284,14 +325,20 @@ def _record_commands(ctl) -> list:
 
 
 def _standing_rates(ctl, record: list) -> np.ndarray:
-    """``(M, 2)`` rate of change (m/s) of the centroid between consecutive commands at
-    the same arc length (the formation waiting or giving way: only the shift moves it),
-    per axis of the path frame there (the axes the shift-rate limit ``shift_rate_max``
-    holds in)."""
+    """``(M, 2)`` rate of change (m/s) of the centroid between consecutive commands while
+    the formation stands at one arc length (waiting or giving way: only the shift moves
+    it), per axis of the path frame there (the axes the shift-rate limit
+    ``shift_rate_max`` holds in). A move counts when the arc length is the same at the
+    last m + 1 commands, m = ⌈control_period / call interval⌉: the commands between
+    solves move towards the last solution from the one before."""
     r = np.array(record)
-    same = np.flatnonzero(np.diff(r[:, 1]) == 0.0)
+    dt = np.diff(r[:, 0])
+    m = math.ceil(ctl.settings.control_period / dt.min() - 1e-9)
+    flat = np.diff(r[:, 1]) == 0.0
+    runs = np.convolve(flat, np.ones(m, dtype=int), mode="full")[: len(flat)]
+    same = np.flatnonzero(runs == m)  # moves i → i + 1 with m flat moves ending there
     tan = ctl.tangent(r[same, 1])
-    d = (r[same + 1, 2:4] - r[same, 2:4]) / np.diff(r[:, 0])[same, None]
+    d = (r[same + 1, 2:4] - r[same, 2:4]) / dt[same, None]
     along = d[:, 0] * tan[:, 0] + d[:, 1] * tan[:, 1]
     across = -d[:, 0] * tan[:, 1] + d[:, 1] * tan[:, 0]
     return np.abs(np.column_stack([along, across]))

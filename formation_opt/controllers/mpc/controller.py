@@ -38,7 +38,8 @@ elapsed time):
    dropped, then only step 0's obstacle rows are kept; if that fails too the last safe
    targets are held (``qp_failures`` counts failed solves, ``held_steps`` the steps
    held; with moving circles about, see below for the attempts, and
-   ``held_unsafe_steps`` counts the held steps a moving circle comes too near).
+   ``held_unsafe_steps`` counts the held steps a moving circle, inflated by
+   ``|v| · max(control_period, call interval)``, comes too near).
 
 Safety of the recorded robots: ``clearance(p_i) ≥ C_i − ‖p_i − x_i‖``, so every robot
 keeps ``margin`` while its lag stays within ``lag_allowance``; ``stats()`` reports the
@@ -127,6 +128,7 @@ from formation_opt.controllers.mpc.give_way import (
     give_way,
     least_cost_way,
     near_points,
+    plan_pad,
     viable_cells,
 )
 from formation_opt.controllers.mpc.model import (
@@ -214,8 +216,9 @@ class MpcCounters:
     """Accepted solves along a give-way plan."""
     no_escape_steps: int = 0
     """Solves where no way on stayed clear of the moving circles for ``stop_time``."""
-    unsafe_holds: int = 0
-    """Held steps whose targets a moving circle comes nearer than ``need`` to."""
+    held_unsafe_steps: int = 0
+    """Held steps whose targets a moving circle comes nearer than ``need`` to (the
+    circle inflated by ``|v| · hold``, what it moves while the command stays applied)."""
     throttled_steps: int = 0
     """Calls at which the lag governor slowed the targets."""
     max_deviation: float = 0.0
@@ -249,6 +252,9 @@ TIME_EPS = 1e-9
 #: Speed of the give-way plan per axis, as a share of ``shift_rate_max`` (the QP follows
 #: it with the rest).
 GIVE_WAY_PACE = 0.8
+#: Most cells (cells a side squared times time steps) of the give-way grid; a finer grid
+#: is coarsened in time (and so in space).
+GIVE_WAY_MAX_CELLS = 2_000_000
 
 
 class Attempt(NamedTuple):
@@ -562,7 +568,6 @@ class MpcController(Controller):
         # with a moving circle near, φ throttles the progress only (module docstring)
         windows = (1.0 if moving_near else phi) * span / self.cfg.period
         st = None if moving_near else self._state(new, p_cm, windows, span, t_cmd)
-        # (centre at, preview pace, only step 0's rows, soft predictions, moving hard)
         watch = moving_near or st.hard_moving
         gate, grid = False, None
         if watch:  # a moving circle may come: go on to safe stops only, or wait
@@ -603,7 +608,7 @@ class MpcController(Controller):
             if self.scene.has_moving:
                 mov = self.scene.moving_clearance(self.targets_all, t_cmd, self.hold)
                 if mov.min(initial=math.inf) < self.cfg.need - CLEARANCE_TOLERANCE:
-                    self.counters.unsafe_holds += 1
+                    self.counters.held_unsafe_steps += 1
         else:
             self._t_goal = t_cmd
             self._advance(_fraction(elapsed, span), t)
@@ -676,39 +681,55 @@ class MpcController(Controller):
               Attempt(new, 1, False, True, True, checked=True)]  # fmt: skip
         return [*on, *wait], False, grid
 
-    def _give_way_grid(self, t_cmd: float) -> GiveWay:
+    def _give_way_grid(self, t0: float) -> GiveWay:
         """Where the formation, rigid in its current shape, can be over ``stop_time``
-        from ``t_cmd`` (s) and stay clear of the moving circles
+        from ``t0`` (s) and stay clear of the moving circles
         (:mod:`~formation_opt.controllers.mpc.give_way`): a grid of ``reach`` (m) about
-        the current centre, steps of ``horizon_dt``, cells of what the centre covers in
-        a step at ``GIVE_WAY_PACE · shift_rate_max``; home is the current path point.
-        ``t_cmd`` is the time the current command applies at: its centre is step 0."""
+        the current centre, steps of ``horizon_dt`` (an integer multiple of it where the
+        grid would have more than ``GIVE_WAY_MAX_CELLS`` cells), cells of what the
+        centre covers in a step at ``GIVE_WAY_PACE · shift_rate_max``; home is the
+        current path point. ``t0`` is the time the current command applies at: its
+        centre is step 0."""
         cfg, sc = self.cfg, self.scene
-        cell = GIVE_WAY_PACE * cfg.shift_rate * cfg.horizon_dt
-        half = math.ceil(self.reach / cell)
-        steps = math.ceil(self.stop_time / cfg.horizon_dt) + 1
-        centres, radii = sc.moving_at(t_cmd, self.hold)
+        dt, cell, half, steps = self._give_way_size()
+        centres, radii = sc.moving_at(t0, self.hold)
         velocities = sc.moving_velocities
-        # only the circles that can come within the grid (plus the formation) in time
-        span_t = (steps - 1) * cfg.horizon_dt
+        # only the circles that can come within the grid (plus the formation and the
+        # grids' largest pad) in time
+        span_t = (steps - 1) * dt
         rel = self.centre[None] - centres
         along = np.clip((rel * velocities).sum(axis=1) / np.maximum(
             (velocities**2).sum(axis=1), 1e-12), 0.0, span_t)  # fmt: skip
         closest = np.hypot(*(rel - velocities * along[:, None]).T) - radii
         shape = self.targets_all - self.centre
+        pad = plan_pad(velocities, dt, cell)
         keep = closest <= math.sqrt(2.0) * half * cell + float(
-            np.hypot(*shape.T).max(initial=0.0)) + cfg.need  # fmt: skip
+            np.hypot(*shape.T).max(initial=0.0)) + cfg.need + pad  # fmt: skip
         small = affine_points(0.0, 0.0, self.offsets, self.theta, cfg.s_min, cfg.s_min)
         # the path within the grid's reach, every cell
         reach_m = math.sqrt(2.0) * half * cell
         near = np.arange(max(self.sigma - reach_m, 0.0), min(self.sigma + reach_m, self.length)
                          + cell, cell)  # fmt: skip
         return give_way(
-            self.centre, t_cmd, self.point(np.array([self.sigma]))[0], shape, small,
+            self.centre, t0, self.point(np.array([self.sigma]))[0], shape, small,
             (centres[keep], radii[keep], velocities[keep]),
             (sc.static_centres, sc.static_radii, sc.poly_vertices, sc.poly_start),
-            self.point(near), cfg.tube, cfg.need, cell, half, cfg.horizon_dt, steps,
+            self.point(near), cfg.tube, cfg.need, cell, half, dt, steps,
         )  # fmt: skip
+
+    def _give_way_size(self) -> tuple[float, float, int, int]:
+        """Time step (s), cell (m), half width (cells) and number of steps of the
+        give-way grid: steps of ``m · horizon_dt`` with the smallest integer m ≥ 1 that
+        keeps ``(2·half + 1)² · steps`` within ``GIVE_WAY_MAX_CELLS``."""
+        m = 1
+        while True:
+            dt = m * self.cfg.horizon_dt
+            cell = GIVE_WAY_PACE * self.cfg.shift_rate * dt
+            half = math.ceil(self.reach / cell)
+            steps = math.ceil(self.stop_time / dt) + 1
+            if (2 * half + 1) ** 2 * steps <= GIVE_WAY_MAX_CELLS or steps <= 2:
+                return dt, cell, half, steps
+            m += 1
 
     def _clear_run(self, direction: int, t: float) -> bool:
         """Whether the current shape, run along the path at ``speed`` forwards
@@ -763,7 +784,9 @@ class MpcController(Controller):
         units of ``speed`` (1: forward, 0: standing at ``sigma``, −1: going back),
         ``with_moving = False`` leaves the moving circles out, ``plan`` previews the
         horizon along a give-way plan instead (standing at ``sigma`` for the tangents
-        and references; shifts within ``tube`` of the plan). The state's
+        and references; the applied shift measured from the plan's point at ``t_cmd``,
+        so step 0's rate windows lie about the applied centre; shifts within the grid's
+        ``cell`` of the plan, or the applied shift's where that is larger). The state's
         ``hard_moving`` says whether a moving circle is among its obstacles; its shift
         bound is ``tube``, or the applied shift's where that is larger (the formation
         comes back from giving way within the rate limits)."""
@@ -1013,5 +1036,5 @@ class MpcController(Controller):
             out["moving_wait_steps"] = int(self.counters.moving_waits)
             out["give_way_steps"] = int(self.counters.give_way_steps)
             out["no_escape_steps"] = int(self.counters.no_escape_steps)
-            out["held_unsafe_steps"] = int(self.counters.unsafe_holds)
+            out["held_unsafe_steps"] = int(self.counters.held_unsafe_steps)
         return out

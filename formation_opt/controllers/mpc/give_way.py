@@ -281,6 +281,14 @@ class GiveWay:
         )
 
 
+def plan_pad(velocities: np.ndarray, dt: float, cell: float) -> float:
+    """The plan grid's pad (m) at steps k ≥ 1 (module docstring) for circles moving at
+    ``velocities (M, 2)`` (m/s), time step ``dt`` (s) and cells of ``cell`` (m):
+    ``max |v| · dt / 2 + √2 · cell``."""
+    speed = float(np.hypot(velocities[:, 0], velocities[:, 1]).max(initial=0.0))
+    return 0.5 * dt * speed + math.sqrt(2.0) * cell
+
+
 def give_way(
     origin: np.ndarray,
     time: float,
@@ -328,7 +336,7 @@ def give_way(
     speed = float(np.hypot(velocities[:, 0], velocities[:, 1]).max(initial=0.0))
     pad = np.full(steps, 0.5 * dt * speed)
     pad[0] = 0.0
-    wide = pad + math.sqrt(2.0) * cell
+    wide = np.full(steps, plan_pad(velocities, dt, cell))
     wide[0] = 0.0
     free = free_cells(origin, cell, half, shape, taus, centres, radii, velocities, need, pad)
     free_plan = free_cells(origin, cell, half, shape, taus, centres, radii, velocities, need,
