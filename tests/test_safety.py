@@ -203,25 +203,21 @@ def test_robot_inside_an_obstacle_brakes():
 
 def test_centralised_solvers_agree_and_runs_are_deterministic():
     p, v, g = four_crossing()
-    outs = {}
-    for solver in ("osqp", "daqp"):
+
+    def final_positions(solver):
         flt = make("centralized", solver=solver)
         pp, vv = p.copy(), v.copy()
         for _ in range(150):
             a = flt.filter(pp, vv, nominal(pp, vv, g))
             vv = vv + DT * a
             pp = pp + DT * vv
-        outs[solver] = pp
         assert flt.stats()["qp_solves"] > 0
+        return pp
+
+    outs = {solver: final_positions(solver) for solver in ("osqp", "daqp")}
     np.testing.assert_allclose(outs["osqp"], outs["daqp"], atol=0.05)
-    for solver in ("osqp", "daqp"):  # a second run repeats the first bit for bit
-        again = make("centralized", solver=solver)
-        pp, vv = p.copy(), v.copy()
-        for _ in range(150):
-            a = again.filter(pp, vv, nominal(pp, vv, g))
-            vv = vv + DT * a
-            pp = pp + DT * vv
-        np.testing.assert_array_equal(pp, outs[solver])
+    for solver, pp in outs.items():  # a second run repeats the first bit for bit
+        np.testing.assert_array_equal(final_positions(solver), pp)
 
 
 def test_filter_robot_is_the_decentralised_row():
