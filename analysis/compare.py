@@ -25,7 +25,7 @@ import control
 import numpy as np
 
 from analysis.models import error_loop_matrices, follower_law
-from formation_opt.simulator import SimResult
+from formation_opt.sim.simulator import SimResult
 
 log = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """State-space models of the closed loops, built from a scenario (not hand-typed).
 
 All models are for one coordinate (x and y are identical and decoupled). Notation of
-:mod:`formation_opt.dynamics`: the follower law is
+:mod:`formation_opt.control.dynamics`: the follower law is
 ``a_f = F_l a_l + F_f a_f⁻ − M (k_p e + k_v ė)``, ``e = L_ff δp``, with the target map
 ``G = −L_ff⁻¹ L_fl`` and the formation (tracking) error ``δp = p_f − G p_l`` (m).
 
@@ -24,7 +24,7 @@ For ``exact`` and ``delayed`` ``K = I`` and the ``a_l`` term vanishes; for
 ``no_feedforward`` ``K = D L_ff`` and the ``a_l`` term is ``−G a_l``. ``delayed`` is
 inherently discrete-time: its continuous model is the limit dt → 0 of its slow modes.
 
-*Discrete*, at step h, exactly as :func:`~formation_opt.dynamics.plant_step`: with
+*Discrete*, at step h, exactly as :func:`~formation_opt.control.dynamics.plant_step`: with
 ``δv[k] = v_f[k] − G v_l[k−1]`` (the simulator's velocity array holds last step's
 leader velocity), ``a_l[k] = (v_l[k] − v_l[k−1]) / h`` and ``ι = 1`` for the exact
 law's velocity-jump feedforward (else 0),
@@ -85,8 +85,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from formation_opt.dynamics import FollowerLaw, make_follower_law
-from formation_opt.formation import FormationGraph
+from formation_opt.control.dynamics import FollowerLaw, make_follower_law
+from formation_opt.core.formation import FormationGraph
 
 if TYPE_CHECKING:  # python-control is imported where a system is built (import cost)
     import control
@@ -130,7 +130,7 @@ def follower_law(
     gains: tuple[float, float] | None = None,
     dt: float | None = None,
 ) -> FollowerLaw:
-    """The simulator's :class:`~formation_opt.dynamics.FollowerLaw` for ``law`` (with
+    """The simulator's :class:`~formation_opt.control.dynamics.FollowerLaw` for ``law`` (with
     ``gains`` and ``dt`` the D the simulator would construct for them).
 
     ``law`` may also be ``"no_feedforward_without_D"`` (D = I).
@@ -440,7 +440,7 @@ def leader_loop(n_leaders: int, kj: float, dt: float | None = None) -> control.S
 def plant_step_matrices(
     graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, kj: float, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One-step map of :func:`~formation_opt.dynamics.plant_step`, one coordinate.
+    """One-step map of :func:`~formation_opt.control.dynamics.plant_step`, one coordinate.
 
     State ``z = [p (N), v (N), a (N)]`` as the simulator stores them (leader rows of
     ``v``: last step's leader velocity; of ``a``: last measured leader acceleration),

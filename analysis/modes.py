@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.models import delay_step_matrices, loop_a
-from formation_opt.dynamics import FollowerLaw
-from formation_opt.formation import FormationGraph
+from formation_opt.control.dynamics import FollowerLaw
+from formation_opt.core.formation import FormationGraph
 
 #: Two matrices agree when every entry differs by at most this, relative to the larger.
 MATCH_TOL = 1e-12

@@ -2,10 +2,10 @@
 for every one that is unstable (or undamped, or unstable at ``sensing.delay``).
 
 Checked, in discrete time at ``control.dt`` and with exactly the law the simulator builds
-(:func:`formation_opt.dynamics.make_follower_law`, the dt-aware D included): the leader
+(:func:`formation_opt.control.dynamics.make_follower_law`, the dt-aware D included): the leader
 loop (its closed-form step limit), the follower loop of ``control.follower_law`` from its
 modal blocks (:mod:`analysis.modes`), and — when ``sensing.delay`` > 0 — the same loop
-with neighbour states that old (:mod:`analysis.sensing`). Costs a few milliseconds for
+with neighbour states that old (:mod:`analysis.imperfect_sensing`). Costs a few milliseconds for
 the paper scenario; imports nothing heavy (no python-control).
 """
 
@@ -13,17 +13,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from analysis.imperfect_sensing import cap_steps, delay_margin, stable_at_delay
 from analysis.modes import loop_modes, spectral_measure_of_blocks
-from analysis.sensing import cap_steps, delay_margin, stable_at_delay
-from formation_opt.dynamics import make_follower_law, step_warnings
-from formation_opt.errors import FormationOptError
-from formation_opt.formation import FormationGraph
-from formation_opt.scenario import Scenario
-from formation_opt.stabilize import STABILITY_TOL, d_for_step, gain_scaled_d, stabilising_d
+from formation_opt.control.dynamics import make_follower_law, step_warnings
+from formation_opt.control.stabilize import STABILITY_TOL, d_for_step, gain_scaled_d, stabilising_d
+from formation_opt.core.errors import FormationOptError
+from formation_opt.core.formation import FormationGraph
+from formation_opt.scenario.schema import Scenario
 
 #: The delayed loop is checked before a run only up to this many states (a larger one is
 #: reported as not checked; `formation-opt stability` checks up to
-#: :data:`analysis.sensing.MAX_DELAY_STATES`).
+#: :data:`analysis.imperfect_sensing.MAX_DELAY_STATES`).
 MAX_STATES = 600
 
 

@@ -16,8 +16,8 @@ import numpy as np
 from analysis.models import check_dt, error_loop_matrices, leader_loop_matrices
 from analysis.modes import loop_modes
 from analysis.stability import STABILITY_TOL, follower_spec
-from formation_opt.dynamics import FollowerLaw
-from formation_opt.formation import FormationGraph
+from formation_opt.control.dynamics import FollowerLaw
+from formation_opt.core.formation import FormationGraph
 
 
 @dataclass(frozen=True)

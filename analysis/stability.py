@@ -16,7 +16,7 @@ the model the discretisation approximates). The top-level verdict is false if an
 them is unstable.
 
 Each discrete follower loop also gets its delay margin and noise gain
-(:mod:`analysis.sensing`) and its verdict at the scenario's ``sensing.delay``: a loop
+(:mod:`analysis.imperfect_sensing`) and its verdict at the scenario's ``sensing.delay``: a loop
 stable without delay but unstable at that delay is reported unstable. Poles come from
 the modal blocks of :mod:`analysis.modes` (one small block per eigenvalue of a
 follower-sized matrix), responses from sparse matrices (:mod:`analysis.responses`).
@@ -33,6 +33,13 @@ from dataclasses import dataclass, field, replace
 import control
 import numpy as np
 
+from analysis.imperfect_sensing import (
+    DelayMargin,
+    NoiseGain,
+    delay_margin,
+    noise_gain,
+    stable_at_delay,
+)
 from analysis.models import (
     LoopMatrices,
     check_dt,
@@ -43,18 +50,8 @@ from analysis.models import (
 from analysis.modes import loop_modes, modal_poles, spectral_measure_of_blocks
 from analysis.responses import FrequencyResponse, dc_gain
 from analysis.responses import step_response as _step_response
-from analysis.sensing import (
-    DelayMargin,
-    NoiseGain,
-    delay_margin,
-    noise_gain,
-    stable_at_delay,
-)
-from formation_opt.blas import one_blas_thread
-from formation_opt.dynamics import FollowerLaw
-from formation_opt.formation import FormationGraph
-from formation_opt.scenario import Scenario
-from formation_opt.stabilize import (
+from formation_opt.control.dynamics import FollowerLaw
+from formation_opt.control.stabilize import (
     STABILITY_TOL,
     DiagonalStabilisation,
     StepChoiceOfD,
@@ -63,6 +60,9 @@ from formation_opt.stabilize import (
     gain_scaled_d,
     min_d_scale,
 )
+from formation_opt.core.blas import one_blas_thread
+from formation_opt.core.formation import FormationGraph
+from formation_opt.scenario.schema import Scenario
 
 log = logging.getLogger(__name__)
 
@@ -537,7 +537,7 @@ def choose_d(
 ) -> tuple[np.ndarray | None, str, StepChoiceOfD | None]:
     """The D the simulator uses (``control.d_gains``, else the constructed D scaled for
     the gains and chosen for ``control.dt``: what
-    :func:`~formation_opt.dynamics.make_follower_law` builds), where it came from, and
+    :func:`~formation_opt.control.dynamics.make_follower_law` builds), where it came from, and
     the step choice (None for a given D)."""
     if cs.d_gains is not None:
         return np.asarray(cs.d_gains, float), "control.d_gains", None
@@ -558,7 +558,7 @@ def analyse_scenario(
     scenario: Scenario, scan_dt: bool = True, sensing: bool = True
 ) -> StabilityAnalysis:
     """Build and analyse every loop of ``scenario`` (see the module docstring), on one
-    BLAS thread (:func:`~formation_opt.blas.one_blas_thread`).
+    BLAS thread (:func:`~formation_opt.core.blas.one_blas_thread`).
 
     Never raises for a scenario that loads: negative or zero gains give loops reported
     unstable; a missing stabilising D is reported, not raised.

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_opt.obstacles import Obstacles
-from formation_opt.random_field import FieldParams, random_scenarios
-from formation_opt.scenario import load_scenario
+from formation_opt.geometry.obstacles import Obstacles
+from formation_opt.scenario.random_field import FieldParams, random_scenarios
+from formation_opt.scenario.schema import load_scenario
 
 
 def check_run(out: Path) -> dict:

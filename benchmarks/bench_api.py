@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 import formation_opt as fo
-from formation_opt.build import formation_of, make_controller
-from formation_opt.scenario import load_scenario
+from formation_opt.scenario.build import formation_of, make_controller
+from formation_opt.scenario.schema import load_scenario
 
 
 def _percentiles(ms: list[float]) -> str:
@@ -83,8 +83,8 @@ def row_model_times(repeat: int = 300) -> dict[str, float]:
     """Median wall time (ms) of the 210 clearance rows of one step, by evaluator."""
     import casadi as ca
 
-    from formation_opt.controllers.mpc.casadi_model import casadi_row_function
-    from formation_opt.controllers.mpc.model import clearance_rows
+    from formation_opt.control.mpc.casadi_model import casadi_row_function
+    from formation_opt.control.mpc.model import clearance_rows
 
     rng = np.random.default_rng(1)
     h, n, slots = 10, 7, 3

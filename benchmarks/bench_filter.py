@@ -6,7 +6,7 @@ Closed loop per case (:func:`crossing`): ``N`` robots (radius 0.5 m, ``v_max = 2
 ``a_max = 3 m/s²``, ``Δt = 0.02 s``) in two platoons (grids at 2.5 m, jittered) 20 m
 apart at full speed towards each other, each robot's goal its mirror image beyond the
 other platoon; the nominal command drives each robot at full speed to its goal. The
-plant is :func:`~formation_opt.robots.limit_acceleration` and the semi-implicit Euler
+plant is :func:`~formation_opt.safety.robots.limit_acceleration` and the semi-implicit Euler
 step. One warm-up run triggers numba's compilation (cached on disk afterwards).
 
 Rows:
@@ -15,12 +15,12 @@ Rows:
   rows, QP, give-back), over every call and over the calls that solved the joint QP (the
   others return the nominal command after the row check);
 - ``qp only, persistent osqp`` / ``qp only, generated daqp``: the QP step inside those
-  calls (:meth:`CentralQp.solve <formation_opt.cbf.CentralQp.solve>`: update of the
+  calls (:meth:`CentralQp.solve <formation_opt.safety.barriers.CentralQp.solve>`: update of the
   fixed-sparsity OSQP problem and warm-started solve; :meth:`GeneratedQp.solve
-  <formation_opt.cbf.GeneratedQp.solve>`: constraint generation with DAQP), each followed
+  <formation_opt.safety.barriers.GeneratedQp.solve>`: constraint generation with DAQP), each followed
   by ``qpsolvers.solve_qp`` with the ``osqp`` and with the ``daqp`` backend on the same
   QPs — the whole joint QP of each captured call (every finite pair row, every polygon
-  face; :func:`~formation_opt.cbf.joint_problem`), one fresh solve per call, matrices
+  face; :func:`~formation_opt.safety.barriers.joint_problem`), one fresh solve per call, matrices
   built beforehand and not timed, OSQP with the filter's OSQP settings and tolerance —
   and the ratio of the medians;
 - ``decentralized``: a whole ``filter`` call divided by ``N`` (the compiled per-robot
@@ -43,9 +43,9 @@ import time
 
 import numpy as np
 
-from formation_opt import cbf
-from formation_opt.robots import limit_acceleration
-from formation_opt.safety import OSQP_EPS, SafetyFilter
+from formation_opt.safety import barriers as cbf
+from formation_opt.safety.filter import OSQP_EPS, SafetyFilter
+from formation_opt.safety.robots import limit_acceleration
 
 R, V_MAX, A_MAX, DT = 0.5, 2.0, 3.0, 0.02
 
@@ -145,7 +145,7 @@ BACKENDS = {
 
 def qpsolvers_times(flt: SafetyFilter, problems, backend: str, limit: int = 1000):
     """CPU time of ``qpsolvers.solve_qp(..., solver=backend)`` on the whole joint QP of
-    each captured call (:func:`~formation_opt.cbf.joint_problem`: every finite pair row,
+    each captured call (:func:`~formation_opt.safety.barriers.joint_problem`: every finite pair row,
     every face), one fresh solve per call; the matrices are built beforehand and not
     timed (sparse CSC for OSQP, dense for DAQP)."""
     import qpsolvers

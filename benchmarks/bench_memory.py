@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_opt.formations import grid_formation, paper_formation
-from formation_opt.scenario import load_scenario, scenario_from_dict
+from formation_opt.core.catalogue import grid_formation, paper_formation
+from formation_opt.scenario.schema import load_scenario, scenario_from_dict
 
 
 def obstacle_field(n: int = 10_000, seed: int = 0) -> dict:

@@ -42,13 +42,13 @@ import casadi as ca
 import numpy as np
 
 import formation_opt as fo
-from formation_opt.build import make_controller, obstacles_of
-from formation_opt.controllers.mpc import MpcController
-from formation_opt.controllers.mpc.casadi_model import casadi_target
-from formation_opt.formations import grid_formation
-from formation_opt.random_field import random_scenario
-from formation_opt.scenario import load_scenario
-from formation_opt.simulator import simulate
+from formation_opt.control.mpc import MpcController
+from formation_opt.control.mpc.casadi_model import casadi_target
+from formation_opt.core.catalogue import grid_formation
+from formation_opt.scenario.build import make_controller, obstacles_of
+from formation_opt.scenario.random_field import random_scenario
+from formation_opt.scenario.schema import load_scenario
+from formation_opt.sim.simulator import simulate
 
 log = logging.getLogger(__name__)
 

@@ -3,12 +3,12 @@ timed test).
 
     python benchmarks/bench_stability.py [--sizes 7 50 200] [--cli]
 
-For each N: a scenario with :func:`formation_opt.formations.grid_formation` (N robots,
+For each N: a scenario with :func:`formation_opt.core.catalogue.grid_formation` (N robots,
 free field, the default gains and dt = 0.02 s), then
 
 - ``analyse`` — :func:`analysis.stability.analyse_scenario` (every loop: poles, dt scan,
   settling, H∞ gain, delay margin, noise gain);
-- ``report`` — :func:`analysis.report.write_stability_report` (the above plus the gain
+- ``report`` — :func:`analysis.stability_report.write_stability_report` (the above plus the gain
   regions, the dt sweep, the figures and the files), i.e. what ``formation-opt
   stability`` does after loading;
 - with ``--cli``, ``cli`` — the console script ``formation-opt stability FILE`` end to
@@ -17,7 +17,7 @@ free field, the default gains and dt = 0.02 s), then
 Each after one warm-up (imports, numba's cache) in the same process. Wall-clock seconds,
 and in brackets the CPU seconds the process used (the figure that other sessions on a
 shared machine disturb least). The analysis and the report run on one BLAS thread
-whatever ``OPENBLAS_NUM_THREADS`` says (:func:`formation_opt.blas.one_blas_thread`).
+whatever ``OPENBLAS_NUM_THREADS`` says (:func:`formation_opt.core.blas.one_blas_thread`).
 """
 
 from __future__ import annotations
@@ -33,10 +33,10 @@ from pathlib import Path
 
 import tomli_w
 
-from analysis.report import write_stability_report
 from analysis.stability import analyse_scenario
-from formation_opt.formations import grid_formation
-from formation_opt.scenario import scenario_from_dict
+from analysis.stability_report import write_stability_report
+from formation_opt.core.catalogue import grid_formation
+from formation_opt.scenario.schema import scenario_from_dict
 
 
 def grid_scenario_data(n: int) -> dict:

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from formation_opt.random_field import random_scenarios
+from formation_opt.scenario.random_field import random_scenarios
 from formation_opt.study import run_study
 from formation_opt.study.engines import default_workers
 
@@ -26,7 +26,7 @@ def available(names: list[str]) -> list[str]:
     ok = []
     for name in names:
         try:
-            importlib.import_module(f"formation_opt.controllers.{name}")
+            importlib.import_module(f"formation_opt.control.{name}")
         except Exception as exc:
             print(f"note: controller {name!r} unavailable ({type(exc).__name__}: {exc}); skipped")
         else:

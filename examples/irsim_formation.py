@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import argparse
 
-from formation_opt.irsim_adapter import IrsimResult, run_in_irsim
-from formation_opt.scenario import Scenario, load_scenario
+from formation_opt.integrations.irsim import IrsimResult, run_in_irsim
+from formation_opt.scenario.schema import Scenario, load_scenario
 
 #: The short missions: overrides of the built-in scenarios.
 SHORT = {

@@ -11,37 +11,37 @@ Two layers:
   objects from them (:func:`make_controller`), simulates, writes outputs and runs
   studies, through the same calls a user makes from a robot loop.
 
-Data flows one way: scenario file → :class:`~formation_opt.scenario.Scenario` → core
-objects → :func:`~formation_opt.simulator.simulate` → metrics, outputs, figures.
+Data flows one way: scenario file → :class:`~formation_opt.scenario.schema.Scenario` → core
+objects → :func:`~formation_opt.sim.simulator.simulate` → metrics, outputs, figures.
 """
 
 from __future__ import annotations
 
-from formation_opt.numba_cache import ensure_writable_cache
+from formation_opt.core.numba_cache import ensure_writable_cache
 
 ensure_writable_cache()  # before any module defines a cached numba kernel
 
 from typing import TYPE_CHECKING, Any  # noqa: E402
 
-from formation_opt.controllers import Command, HeuristicController  # noqa: E402
-from formation_opt.dynamics import FollowerLaw  # noqa: E402
-from formation_opt.formation import Formation  # noqa: E402
-from formation_opt.obstacles import Obstacles  # noqa: E402
-from formation_opt.robots import unicycle_command  # noqa: E402
-from formation_opt.scenario import Scenario, load_scenario  # noqa: E402
-from formation_opt.settings import HeuristicSettings, MpcSettings, PlannerSettings  # noqa: E402
+from formation_opt.control import Command, HeuristicController  # noqa: E402
+from formation_opt.control.dynamics import FollowerLaw  # noqa: E402
+from formation_opt.core.formation import Formation  # noqa: E402
+from formation_opt.core.settings import HeuristicSettings, MpcSettings, PlannerSettings  # noqa: E402
+from formation_opt.geometry.obstacles import Obstacles  # noqa: E402
+from formation_opt.safety.robots import unicycle_command  # noqa: E402
+from formation_opt.scenario.schema import Scenario, load_scenario  # noqa: E402
 
 if TYPE_CHECKING:
-    from formation_opt.controllers.mpc import MpcController
-    from formation_opt.safety import SafetyFilter
+    from formation_opt.control.mpc import MpcController
+    from formation_opt.safety.filter import SafetyFilter
 
 __version__ = "0.2.0"
 
 #: Imported on first use: the optimised controller loads CasADi and the QP solvers.
 _LAZY = {
-    "MpcController": ("formation_opt.controllers.mpc", "MpcController"),
-    "make_controller": ("formation_opt.build", "make_controller"),
-    "SafetyFilter": ("formation_opt.safety", "SafetyFilter"),
+    "MpcController": ("formation_opt.control.mpc", "MpcController"),
+    "make_controller": ("formation_opt.scenario.build", "make_controller"),
+    "SafetyFilter": ("formation_opt.safety.filter", "SafetyFilter"),
 }
 
 

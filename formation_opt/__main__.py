@@ -1,5 +1,5 @@
 """``python -m formation_opt`` = the ``formation-opt`` command."""
 
-from formation_opt.cli import main
+from formation_opt.cli.main import main
 
 main()

@@ -12,8 +12,8 @@ import pytest
 
 matplotlib.use("Agg")
 
-from formation_opt.formations import paper_formation
-from formation_opt.scenario import Scenario, scenario_from_dict
+from formation_opt.core.catalogue import paper_formation
+from formation_opt.scenario.schema import Scenario, scenario_from_dict
 
 BIN = Path(sys.executable).parent
 

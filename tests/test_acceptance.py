@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from formation_opt.scenario import builtin_names
+from formation_opt.scenario.schema import builtin_names
 from tests.conftest import cli
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))

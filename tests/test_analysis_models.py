@@ -14,9 +14,9 @@ from analysis.models import (
     leader_loop,
     plant_step_matrices,
 )
-from formation_opt.dynamics import plant_step
-from formation_opt.formation import FormationGraph
-from formation_opt.formations import grid_formation, paper_formation
+from formation_opt.control.dynamics import plant_step
+from formation_opt.core.catalogue import grid_formation, paper_formation
+from formation_opt.core.formation import FormationGraph
 
 LAWS = ["exact", "delayed", "no_feedforward", "no_feedforward_without_D"]
 NEG_EDGES = [[3, 4], [3, 5], [3, 6], [4, 0], [4, 2], [4, 5],

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from analysis.compare import compare_runs
-from analysis.report import distinct_poles, write_stability_report
-from formation_opt.build import make_controller
-from formation_opt.formation import FormationGraph
-from formation_opt.scenario import load_scenario
-from formation_opt.simulator import initial_positions, simulate
+from analysis.stability_report import distinct_poles, write_stability_report
+from formation_opt.core.formation import FormationGraph
+from formation_opt.scenario.build import make_controller
+from formation_opt.scenario.schema import load_scenario
+from formation_opt.sim.simulator import initial_positions, simulate
 
 LOOP_KEYS = {"name", "law", "time", "dt", "poles", "stable", "damping", "settling_time_s"}
 

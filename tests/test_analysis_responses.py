@@ -14,9 +14,9 @@ import scipy.sparse as sp
 import analysis.responses as responses
 from analysis.models import error_loop_matrices, follower_law
 from analysis.responses import FrequencyResponse, triangular_blocks
-from formation_opt.formation import FormationGraph
-from formation_opt.formations import grid_formation
-from formation_opt.scenario import scenario_from_dict
+from formation_opt.core.catalogue import grid_formation
+from formation_opt.core.formation import FormationGraph
+from formation_opt.scenario.schema import scenario_from_dict
 
 
 def _dense_response(sys: control.StateSpace, omega: np.ndarray) -> np.ndarray:

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from analysis.stability import analyse_scenario
-from formation_opt.dynamics import exact_law_dt_limit
-from formation_opt.formations import grid_formation
-from formation_opt.scenario import scenario_from_dict
+from formation_opt.control.dynamics import exact_law_dt_limit
+from formation_opt.core.catalogue import grid_formation
+from formation_opt.scenario.schema import scenario_from_dict
 from tests.test_analysis_sensing import simulate_delayed
 
 

@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from analysis.imperfect_sensing import delay_margin, delayed_radius, noise_gain
 from analysis.models import delay_loop_matrices, error_loop_matrices, follower_law
 from analysis.modes import delay_modes, loop_modes, modal_poles
-from analysis.sensing import delay_margin, delayed_radius, noise_gain
-from formation_opt.formation import FormationGraph
-from formation_opt.formations import grid_formation, paper_formation
+from formation_opt.core.catalogue import grid_formation, paper_formation
+from formation_opt.core.formation import FormationGraph
 
 KP, KV, DT = 0.5, 3.0, 0.02
 #: Paper nominal, a graph with follower cycles: finite delay margins.

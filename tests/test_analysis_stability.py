@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from analysis.stability import analyse_scenario
-from formation_opt.build import make_controller
-from formation_opt.formations import paper_formation
-from formation_opt.scenario import load_scenario, scenario_from_dict
-from formation_opt.simulator import simulate
+from formation_opt.core.catalogue import paper_formation
+from formation_opt.scenario.build import make_controller
+from formation_opt.scenario.schema import load_scenario, scenario_from_dict
+from formation_opt.sim.simulator import simulate
 
 #: Paper nominal, a graph whose barycentric L_ff has an eigenvalue −0.267 and whose
 #: Jacobi matrix −Λ⁻¹(L_ff − Λ) has spectral radius 1.53.
@@ -144,14 +144,14 @@ def dt_scenario(**control):
 
 
 def test_dt_aware_d_is_stable_in_simulation_where_the_constructed_d_is_not():
-    from formation_opt.dynamics import make_follower_law
-    from formation_opt.formation import FormationGraph
-    from formation_opt.stabilize import (
+    from formation_opt.control.dynamics import make_follower_law
+    from formation_opt.control.stabilize import (
         discrete_loop_radius,
         gain_scaled_d,
         loop_stable_for_mu,
         stabilising_d,
     )
+    from formation_opt.core.formation import FormationGraph
 
     sc = dt_scenario()
     kp, kv, dt = sc.control.kp, sc.control.kv, sc.control.dt

@@ -7,9 +7,9 @@ import time
 import numpy as np
 import pytest
 
-from formation_opt.apf import apf_force, plan_path
-from formation_opt.obstacles import Obstacles
-from formation_opt.scenario import ApfSettings
+from formation_opt.geometry.obstacles import Obstacles
+from formation_opt.planning.apf import apf_force, plan_path
+from formation_opt.scenario.schema import ApfSettings
 
 NONE = Obstacles()
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import formation_opt as fo
-from formation_opt.build import controller_settings, formation_of, obstacles_of
-from formation_opt.dynamics import make_follower_law, plant_step
-from formation_opt.scenario import load_scenario
+from formation_opt.control.dynamics import make_follower_law, plant_step
+from formation_opt.scenario.build import controller_settings, formation_of, obstacles_of
+from formation_opt.scenario.schema import load_scenario
 
 
 def _own_loop(controller: str, intervals, t_max: float = 250.0) -> float:
@@ -244,7 +244,7 @@ def test_settings_defaults_equal_the_scenario_defaults():
     (one meaning per key name, file and keywords alike)."""
     sc = load_scenario("paper").with_overrides([])
     bare = {"formation": sc.formation.model_dump(), "mission": sc.mission.model_dump()}
-    from formation_opt.scenario import scenario_from_dict
+    from formation_opt.scenario.schema import scenario_from_dict
 
     default = scenario_from_dict(bare)
     for name, cls in (("heuristic", fo.HeuristicSettings), ("mpc", fo.MpcSettings)):
@@ -263,10 +263,8 @@ def test_core_modules_do_not_read_scenario_files():
     from pathlib import Path
 
     root = Path(fo.__file__).parent
-    core = ["affine.py", "formation.py", "obstacles.py", "settings.py", "planning.py",
-            "apf.py", "grid_planner.py", "dynamics.py", "stabilize.py",
-            "controllers/base.py", "controllers/heuristic.py"]  # fmt: skip
-    core += [str(p.relative_to(root)) for p in (root / "controllers" / "mpc").glob("*.py")]
+    core = [str(p.relative_to(root)) for pkg in ("core", "geometry", "planning", "control")
+            for p in (root / pkg).rglob("*.py")]  # fmt: skip
     for name in core:
         tree = ast.parse((root / name).read_text())
         for node in ast.walk(tree):
@@ -277,4 +275,4 @@ def test_core_modules_do_not_read_scenario_files():
                     else [a.name for a in node.names]
                 )
                 for m in mods:
-                    assert m not in ("formation_opt.scenario", "pydantic"), (name, m)
+                    assert m not in ("formation_opt.scenario.schema", "pydantic"), (name, m)

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_opt.errors import ScenarioError
-from formation_opt.runner import run_scenario
-from formation_opt.scenario import AffineSettings, Scenario, load_scenario
+from formation_opt.core.errors import ScenarioError
+from formation_opt.runs.runner import run_scenario
+from formation_opt.scenario.schema import AffineSettings, Scenario, load_scenario
 from formation_opt.study import run_study
 from formation_opt.study.arms import (
     BUILTIN_ARMS,

@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from formation_opt import cli as cli_module
-from formation_opt.scenario import load_scenario
+from formation_opt.cli import main as cli_module
+from formation_opt.scenario.schema import load_scenario
 from formation_opt.study.store import COLUMNS, RunLog, read_runs
 from tests.conftest import cli
 
@@ -44,7 +44,7 @@ def test_bad_run_input_is_exit_2(tmp_path, sets, words):
 
 
 def test_collinear_is_said_only_of_collinear_leaders():
-    from formation_opt.errors import ScenarioError
+    from formation_opt.core.errors import ScenarioError
 
     tiny = (PAPER * 1e-9).tolist()
     with pytest.raises(ScenarioError) as err:
@@ -147,7 +147,7 @@ def test_resume_with_a_damaged_runs_csv_is_exit_2_or_a_rerun(tmp_path, base_stud
 
 def test_disk_full_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
     """A write that the kernel refuses with ENOSPC (/dev/full) ends as exit 2."""
-    import formation_opt.outputs as outputs
+    import formation_opt.runs.outputs as outputs
 
     real = outputs.write_params_csv
 

@@ -7,7 +7,7 @@ import pytest
 import scipy.linalg  # noqa: F401  (loads scipy's own BLAS)
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from formation_opt.blas import one_blas_thread
+from formation_opt.core.blas import one_blas_thread
 
 
 def _blas_threads() -> list[int]:

@@ -41,7 +41,7 @@ def test_stability_beyond_leader_dt_limit_exits_1(tmp_path):
 
 
 def test_stability_with_a_delay_beyond_the_margin_exits_1(tmp_path):
-    from formation_opt.formations import paper_formation
+    from formation_opt.core.catalogue import paper_formation
     from tests.test_analysis_stability import NEG_EDGES
 
     spec = paper_formation()

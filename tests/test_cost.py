@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from formation_opt.scenario import load_scenario
+from formation_opt.scenario.schema import load_scenario
 from tests.conftest import cli
 
 
 def test_a_long_horizon_is_warned_with_an_estimate():
-    from formation_opt.cost import cost_warnings, mpc_cost
+    from formation_opt.runs.cost_estimate import cost_warnings, mpc_cost
 
     sc = load_scenario("paper", ["affine.horizon=200"])
     cost = mpc_cost(sc)
@@ -19,7 +19,7 @@ def test_a_long_horizon_is_warned_with_an_estimate():
 
 
 def test_the_defaults_run_without_a_cost_warning():
-    from formation_opt.cost import cost_warnings, mpc_cost
+    from formation_opt.runs.cost_estimate import cost_warnings, mpc_cost
 
     for name in ("paper", "corridor", "channel"):
         sc = load_scenario(name)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from formation_opt.scenario import load_scenario
+from formation_opt.scenario.schema import load_scenario
 from tests.conftest import BIN, cli
 
 distributed = pytest.importorskip("distributed")
@@ -84,7 +84,7 @@ def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path):
     assert "cannot reach a Dask scheduler" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
     assert not out.exists()  # no header-only runs.csv: the same command works later
-    from formation_opt.errors import ScenarioError
+    from formation_opt.core.errors import ScenarioError
     from formation_opt.study.engines import connect_dask
 
     t0 = time.monotonic()  # the failure itself, without the interpreter's start-up

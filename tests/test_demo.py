@@ -18,7 +18,7 @@ def test_demo_writes_every_part_and_the_index_links_resolve(tmp_path):
         assert (out / run / "fig8a_trajectories.png").stat().st_size > 0
     assert json.loads((out / "stability" / "stability.json").read_text())["stable"] is True
     assert "Update rules compared" in (out / "stability" / "stability.md").read_text()
-    from formation_opt.demo import STUDY_ARMS, VOLATILE_FILES
+    from formation_opt.cli.demo import STUDY_ARMS, VOLATILE_FILES
 
     assert (out / "study" / "runs.csv").read_text().count("\n") == 1 + 2 * len(STUDY_ARMS)
     assert "## Ablation" in (out / "study" / "summary.md").read_text()

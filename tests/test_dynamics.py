@@ -7,15 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from formation_opt.affine import affine_image
-from formation_opt.apf import ApfPath
-from formation_opt.build import formation_of, obstacles_of
-from formation_opt.controllers.base import Command, Controller
-from formation_opt.dynamics import make_follower_law
-from formation_opt.formation import FormationGraph
-from formation_opt.formations import grid_formation
-from formation_opt.settings import HeuristicSettings
-from formation_opt.simulator import simulate
+from formation_opt.control.base import Command, Controller
+from formation_opt.control.dynamics import make_follower_law
+from formation_opt.core.affine import affine_image
+from formation_opt.core.catalogue import grid_formation
+from formation_opt.core.formation import FormationGraph
+from formation_opt.core.settings import HeuristicSettings
+from formation_opt.planning.apf import ApfPath
+from formation_opt.scenario.build import formation_of, obstacles_of
+from formation_opt.sim.simulator import simulate
 from tests.conftest import make_scenario
 
 
@@ -75,7 +75,7 @@ def test_no_feedforward_law_tracks_with_bounded_error_only():
 
 def test_exact_law_discrete_error_dynamics_do_not_depend_on_leaders():
     """One plant step maps (δp, δv) linearly, and leader motion does not enter it."""
-    from formation_opt.dynamics import plant_step
+    from formation_opt.control.dynamics import plant_step
 
     spec = grid_formation(9)
     g = FormationGraph.build(spec.nominal, spec.leaders, spec.edges)

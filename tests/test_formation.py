@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_opt.errors import FormationGraphError
-from formation_opt.formation import FormationGraph
-from formation_opt.formations import grid_formation, paper_formation
+from formation_opt.core.catalogue import grid_formation, paper_formation
+from formation_opt.core.errors import FormationGraphError
+from formation_opt.core.formation import FormationGraph
 
 GRAPHS = {
     "paper": paper_formation(),

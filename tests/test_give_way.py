@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_opt.controllers.mpc.give_way import (
+from formation_opt.control.mpc.give_way import (
     BLOCKED,
     cost_to_go,
     free_cells,

@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from formation_opt.dynamics import exact_law_dt_limit, make_follower_law
-from formation_opt.formation import Formation
-from formation_opt.formations import grid_formation
+from formation_opt.control.dynamics import exact_law_dt_limit, make_follower_law
+from formation_opt.core.catalogue import grid_formation
+from formation_opt.core.formation import Formation
 from tests.conftest import cli, make_scenario
 
 
@@ -41,7 +41,7 @@ def test_formation_error_beyond_the_limit_is_divergence(tmp_path):
 
 
 def _monitor(hold: float = 2.0):
-    from formation_opt.goal import GoalMonitor
+    from formation_opt.sim.goal import GoalMonitor
 
     sc = make_scenario(mission={"settle_hold": hold})
     graph = Formation.from_settings(sc.formation)
@@ -98,7 +98,7 @@ def _cyclic_graph() -> Formation:
 
 def test_follower_loop_radius_matches_the_full_step_matrix():
     """The per-mode reduction against the plainly built 3 N_f matrix."""
-    from formation_opt.loops import follower_loop_radius
+    from formation_opt.sim.loops import follower_loop_radius
 
     graph = _cyclic_graph()
     lff = graph.l_ff
@@ -120,7 +120,7 @@ def test_follower_loop_radius_matches_the_full_step_matrix():
 
 
 def test_loop_verdicts_at_the_closed_form_limits():
-    from formation_opt.loops import follower_loop, leader_loop
+    from formation_opt.sim.loops import follower_loop, leader_loop
 
     spec = grid_formation(12)
     graph = Formation(spec.nominal, spec.leaders, spec.edges)

@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 
-from formation_opt.affine import formation_offsets
-from formation_opt.apf import plan_path
-from formation_opt.build import make_controller
-from formation_opt.grid_planner import plan_grid_path, resample
-from formation_opt.obstacles import Obstacles
-from formation_opt.planning import plan_inflation
-from formation_opt.scenario import load_scenario
+from formation_opt.core.affine import formation_offsets
+from formation_opt.geometry.obstacles import Obstacles
+from formation_opt.planning.apf import plan_path
+from formation_opt.planning.formation_path import plan_inflation
+from formation_opt.planning.grid import plan_grid_path, resample
+from formation_opt.scenario.build import make_controller
+from formation_opt.scenario.schema import load_scenario
 
 
 def _inflation(sc):

@@ -13,13 +13,13 @@ import pytest
 
 pytest.importorskip("irsim")
 
-from formation_opt.build import formation_of, make_controller, obstacles_of
-from formation_opt.irsim_adapter import (
+from formation_opt.integrations.irsim import (
     make_env,
     run_in_irsim,
     world_description,
 )
-from formation_opt.simulator import initial_positions, simulate
+from formation_opt.scenario.build import formation_of, make_controller, obstacles_of
+from formation_opt.sim.simulator import initial_positions, simulate
 
 from .conftest import make_scenario
 

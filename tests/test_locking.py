@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from formation_opt.errors import ScenarioError
+from formation_opt.core.errors import ScenarioError
 from tests.conftest import BIN, cli
 
 LOCK_NAME = ".formation-opt.lock"
@@ -47,8 +47,8 @@ def test_two_runs_into_one_folder_exactly_one_succeeds(tmp_path):
 
 
 def test_a_held_lock_refuses_and_a_stale_one_is_taken_over(tmp_path, caplog):
-    from formation_opt.locking import FolderLock
-    from formation_opt.outputs import output_folder
+    from formation_opt.runs.locking import FolderLock
+    from formation_opt.runs.outputs import output_folder
 
     with FolderLock(tmp_path):
         assert (tmp_path / LOCK_NAME).read_text().strip() == str(os.getpid())
@@ -59,7 +59,7 @@ def test_a_held_lock_refuses_and_a_stale_one_is_taken_over(tmp_path, caplog):
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     (tmp_path / LOCK_NAME).write_text(f"{dead.pid}\n")  # left by a killed process
-    caplog.set_level("INFO", logger="formation_opt.locking")
+    caplog.set_level("INFO", logger="formation_opt.runs.locking")
     with output_folder(tmp_path, "x", force=True) as out:
         assert (out / LOCK_NAME).read_text().strip() == str(os.getpid())
     assert f"stale lock of process {dead.pid}" in caplog.text

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
-from formation_opt.build import make_controller
-from formation_opt.formations import grid_formation
-from formation_opt.metrics import compute_metrics
-from formation_opt.simulator import simulate
+from formation_opt.core.catalogue import grid_formation
+from formation_opt.scenario.build import make_controller
+from formation_opt.sim.metrics import compute_metrics
+from formation_opt.sim.simulator import simulate
 from tests.conftest import make_scenario
 
 MB = 2**20
@@ -60,7 +60,7 @@ def test_a_huge_t_max_allocates_only_what_is_logged():
 
 
 def test_sample_log_grows_and_keeps_every_sample():
-    from formation_opt.sample_log import SampleLog
+    from formation_opt.sim.sample_log import SampleLog
 
     class Cmd:
         theta, s_par, s_perp, path_index, centroid = 0.1, 0.9, 0.8, 3, (1.0, 2.0)

@@ -14,17 +14,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from formation_opt.affine import affine_image
-from formation_opt.build import formation_of, make_controller
-from formation_opt.controllers.mpc.backends import DaqpBackend, OsqpBackend
-from formation_opt.controllers.mpc.casadi_model import (
+from formation_opt.control.mpc.backends import DaqpBackend, OsqpBackend
+from formation_opt.control.mpc.casadi_model import (
     casadi_halfplane_row_function,
     casadi_row_function,
 )
-from formation_opt.controllers.mpc.model import clearance_rows
-from formation_opt.obstacles import Obstacles
-from formation_opt.scenario import load_scenario, scenario_from_dict
-from formation_opt.simulator import initial_positions, simulate
+from formation_opt.control.mpc.model import clearance_rows
+from formation_opt.core.affine import affine_image
+from formation_opt.geometry.obstacles import Obstacles
+from formation_opt.scenario.build import formation_of, make_controller
+from formation_opt.scenario.schema import load_scenario, scenario_from_dict
+from formation_opt.sim.simulator import initial_positions, simulate
 from tests.conftest import cli
 
 CLI = Path(sys.executable).with_name("formation-opt")
@@ -288,7 +288,7 @@ def test_blocked_layout_exit_status(tmp_path):
 def test_compiled_kernels_match_numpy_reference():
     """The loop's compiled preview / candidate / violation / clearance kernels give the
     values of the numpy reference code they replace."""
-    from formation_opt.controllers.mpc.model import (
+    from formation_opt.control.mpc.model import (
         affine_points,
         near_obstacles,
         path_preview,
@@ -324,7 +324,7 @@ def test_compiled_kernels_match_numpy_reference():
 def test_osqp_rescue_by_daqp():
     """An OSQP iteration limit too low to converge: the DAQP rescue returns the exact
     solution (flagged ``rescued``), and without the rescue the solve is a failure."""
-    from formation_opt.controllers.mpc.backends import make_backend
+    from formation_opt.control.mpc.backends import make_backend
 
     sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0)])
     c, _ = _controller(sc)

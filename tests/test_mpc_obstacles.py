@@ -14,9 +14,9 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import formation_opt as fo
-from formation_opt.affine import affine_image
-from formation_opt.controllers.mpc.model import clearance_rows
-from formation_opt.controllers.mpc.obstacle_state import ObstacleState
+from formation_opt.control.mpc.model import clearance_rows
+from formation_opt.control.mpc.obstacle_state import ObstacleState
+from formation_opt.core.affine import affine_image
 
 PAPER = fo.Formation.paper()
 
@@ -274,7 +274,7 @@ def test_give_way_grid_is_coarsened_to_its_cell_cap():
     """With ``horizon_dt = 0.1`` s the give-way grid at steps of ``horizon_dt`` would
     hold far more than ``GIVE_WAY_MAX_CELLS`` cells: its time step becomes a multiple of
     ``horizon_dt`` that keeps it within the cap; at the default 0.5 s it is unchanged."""
-    from formation_opt.controllers.mpc.controller import GIVE_WAY_MAX_CELLS, GIVE_WAY_PACE
+    from formation_opt.control.mpc.controller import GIVE_WAY_MAX_CELLS, GIVE_WAY_PACE
 
     def size(**kw):
         ctl = fo.MpcController(PAPER, PINCER, start=(0, 0), goal=(70, 0), **kw)
@@ -298,9 +298,9 @@ def test_random_moving_field_gives_way_within_the_shift_rate():
     """random-8-0009 of the moving field (the pincer's source) in the simulator, called
     every simulator step: the formation gives way, reaches the goal without collision,
     and the centroid moves within ``shift_rate_max`` per path axis while it stands."""
-    from formation_opt.metrics import compute_metrics
-    from formation_opt.random_field import FieldParams, random_scenarios
-    from formation_opt.simulator import simulate
+    from formation_opt.scenario.random_field import FieldParams, random_scenarios
+    from formation_opt.sim.metrics import compute_metrics
+    from formation_opt.sim.simulator import simulate
 
     sc = random_scenarios(10, 8, FieldParams(field="moving"))[9]
     ctl = fo.make_controller(sc, "mpc")

@@ -18,7 +18,7 @@ import formation_opt
 
 SNIPPET = (
     "import numpy as np\n"
-    "from formation_opt.dynamics import formation_error\n"
+    "from formation_opt.control.dynamics import formation_error\n"
     "p = np.zeros((4, 2)); p[3] = 1.0\n"
     "print('err', formation_error(p, 3, np.zeros((1, 3))))\n"
 )
@@ -28,7 +28,7 @@ def _read_only_copy(tmp_path: Path) -> tuple[Path, dict]:
     src = Path(formation_opt.__file__).parent
     root = tmp_path / "site"
     shutil.copytree(src, root / "formation_opt", ignore=shutil.ignore_patterns("__pycache__"))
-    for folder in ("", "controllers", "controllers/mpc", "study"):
+    for folder in ("", "control", "control/mpc", "core", "geometry", "safety", "sim", "study"):
         (root / "formation_opt" / folder / "__pycache__").write_text("not a folder")
     home = tmp_path / "home"
     home.mkdir()

@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
 
-from formation_opt import obstacles as obs_mod
-from formation_opt.obstacles import (
+from formation_opt.geometry import obstacles as obs_mod
+from formation_opt.geometry.obstacles import (
     Obstacles,
     circle_nearest,
     circle_signed_distance,

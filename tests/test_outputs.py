@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from PIL import Image
 
-from formation_opt.errors import ScenarioError
-from formation_opt.outputs import atomic_open, prepare_out_dir
+from formation_opt.core.errors import ScenarioError
+from formation_opt.runs.outputs import atomic_open, prepare_out_dir
 from tests.conftest import cli
 
 

@@ -11,12 +11,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from formation_opt.build import formation_of, make_controller, obstacles_of
-from formation_opt.dynamics import make_follower_law
-from formation_opt.metrics import compute_metrics
-from formation_opt.plant import Plant, RobotModel
-from formation_opt.scenario import load_scenario, scenario_from_dict
-from formation_opt.simulator import initial_positions, simulate
+from formation_opt.control.dynamics import make_follower_law
+from formation_opt.scenario.build import formation_of, make_controller, obstacles_of
+from formation_opt.scenario.schema import load_scenario, scenario_from_dict
+from formation_opt.sim.metrics import compute_metrics
+from formation_opt.sim.plant import Plant, RobotModel
+from formation_opt.sim.simulator import initial_positions, simulate
 
 
 def _plant(robots: RobotModel, law: str = "exact"):

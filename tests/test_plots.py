@@ -7,9 +7,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from formation_opt.plots import collisions, draw_clearance, plot_comparison, write_run_figures
-from formation_opt.runner import run_scenario
-from formation_opt.scenario import load_scenario
+from formation_opt.runs.run_figures import (
+    collisions,
+    draw_clearance,
+    plot_comparison,
+    write_run_figures,
+)
+from formation_opt.runs.runner import run_scenario
+from formation_opt.scenario.schema import load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +58,7 @@ def test_run_figures_include_the_robot_gap_and_the_comparison_draws(corridor, tm
 
 
 def test_figures_draw_polygons_and_moving_circles(tmp_path):
-    from formation_opt.plots import centroid_obstacle_distance, write_animation
+    from formation_opt.runs.run_figures import centroid_obstacle_distance, write_animation
     from formation_opt.study.scenarios import obstacle_density
     from tests.conftest import make_scenario
 
@@ -86,7 +91,7 @@ def test_trajectories_show_each_moving_circle_at_each_snapshot_time(tmp_path):
     from matplotlib.patches import Circle, Polygon
     from PIL import Image
 
-    from formation_opt.plots import (
+    from formation_opt.runs.run_figures import (
         draw_trajectories,
         snapshot_colours,
         snapshot_samples,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from analysis.preflight import loop_warnings
-from formation_opt.formation import FormationGraph
-from formation_opt.scenario import load_scenario
-from formation_opt.stabilize import gain_scaled_d, stabilising_d
+from formation_opt.control.stabilize import gain_scaled_d, stabilising_d
+from formation_opt.core.formation import FormationGraph
+from formation_opt.scenario.schema import load_scenario
 from tests.conftest import cli
 from tests.test_analysis_stability import dt_scenario, negative_scenario
 

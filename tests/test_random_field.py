@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_opt.formations import grid_formation
-from formation_opt.random_field import FieldParams, random_scenario, random_scenarios
+from formation_opt.core.catalogue import grid_formation
+from formation_opt.scenario.random_field import FieldParams, random_scenario, random_scenarios
 
 
 def test_same_seed_same_scenario_other_seed_other_scenario():

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_opt.robots import (
+from formation_opt.safety.robots import (
     limit_acceleration,
     lookahead_points,
     unicycle_command,

@@ -12,9 +12,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from formation_opt.metrics import jerk_rms, leader_independent_error, summary_line
-from formation_opt.runner import run_scenario
-from formation_opt.scenario import load_scenario
+from formation_opt.runs.runner import run_scenario
+from formation_opt.scenario.schema import load_scenario
+from formation_opt.sim.metrics import jerk_rms, leader_independent_error, summary_line
 
 
 def test_jerk_of_known_motions():
@@ -91,8 +91,8 @@ def test_summary_line_says_missing_values_in_words():
 
 
 WALL = """
-from formation_opt.runner import run_scenario
-from formation_opt.scenario import load_scenario
+from formation_opt.runs.runner import run_scenario
+from formation_opt.scenario.schema import load_scenario
 sc = load_scenario("paper")
 print(*(run_scenario(sc, "heuristic", plots=False).metrics["wall_time_s"] for _ in range(2)))
 """

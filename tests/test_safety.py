@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_opt.obstacles import Obstacles
-from formation_opt.robots import limit_acceleration
-from formation_opt.safety import SafetyFilter
+from formation_opt.geometry.obstacles import Obstacles
+from formation_opt.safety.filter import SafetyFilter
+from formation_opt.safety.robots import limit_acceleration
 
 R, A_MAX, V_MAX, DT, SEP = 0.5, 3.0, 2.0, 0.02, 0.1
 MODES = ["centralized", "decentralized"]
@@ -352,7 +352,7 @@ def joint_qp_through_qpsolvers(flt, a_nom, pn, pb, on, ob, coef, upper, pinned, 
 def test_constraint_generation_gives_the_joint_qp_solution(monkeypatch):
     """The DAQP path (working sets, robots solved on their own, warm starts) returns the
     solution of the whole joint QP, on the dense states of a 24-robot ring."""
-    from formation_opt import cbf
+    from formation_opt.safety import barriers as cbf
 
     calls = []
     solve = cbf.GeneratedQp.solve
@@ -422,7 +422,7 @@ def test_braking_along_its_velocity_satisfies_a_decentralised_pair_row(
     the planned deceleration and full braking satisfies both of its rows of a pair whose
     barrier holds (the other's velocity differs from its own along the normal only, so
     the normal does not turn)."""
-    from formation_opt import cbf
+    from formation_opt.safety import barriers as cbf
 
     flt = make("decentralized")
     n = np.array([np.cos(angle), np.sin(angle)])

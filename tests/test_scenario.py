@@ -7,8 +7,8 @@ import tomllib
 
 import pytest
 
-from formation_opt.errors import ScenarioError
-from formation_opt.scenario import (
+from formation_opt.core.errors import ScenarioError
+from formation_opt.scenario.schema import (
     apply_overrides,
     builtin_dir,
     builtin_names,

@@ -11,18 +11,18 @@ import math
 import numpy as np
 import pytest
 
+from analysis.imperfect_sensing import delay_margin, noise_gain
 from analysis.models import delay_loop_matrices
-from analysis.sensing import delay_margin, noise_gain
-from formation_opt.build import formation_of, make_controller
-from formation_opt.dynamics import make_follower_law
-from formation_opt.formation import FormationGraph
-from formation_opt.formations import paper_formation
-from formation_opt.metrics import compute_metrics
-from formation_opt.obstacles import Obstacles
-from formation_opt.plant import Plant, RobotModel
-from formation_opt.runner import run_scenario
-from formation_opt.sensing import SensingModel, Sensors
-from formation_opt.simulator import initial_positions, simulate
+from formation_opt.control.dynamics import make_follower_law
+from formation_opt.core.catalogue import paper_formation
+from formation_opt.core.formation import FormationGraph
+from formation_opt.geometry.obstacles import Obstacles
+from formation_opt.runs.runner import run_scenario
+from formation_opt.scenario.build import formation_of, make_controller
+from formation_opt.sim.metrics import compute_metrics
+from formation_opt.sim.plant import Plant, RobotModel
+from formation_opt.sim.sensing import SensingModel, Sensors
+from formation_opt.sim.simulator import initial_positions, simulate
 from tests.conftest import make_scenario
 
 DT, KJ = 0.02, 5.0

@@ -1,4 +1,4 @@
-"""Tests of the stabilising diagonal D (formation_opt.stabilize)."""
+"""Tests of the stabilising diagonal D (formation_opt.control.stabilize)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_opt.errors import FormationGraphError
-from formation_opt.formation import FormationGraph
-from formation_opt.formations import grid_formation, paper_formation
-from formation_opt.stabilize import (
+from formation_opt.control.stabilize import (
     analyse_diagonal_stabilisation,
     find_minor_ordering,
     leading_minors,
@@ -18,6 +15,9 @@ from formation_opt.stabilize import (
     min_d_scale,
     stabilising_d,
 )
+from formation_opt.core.catalogue import grid_formation, paper_formation
+from formation_opt.core.errors import FormationGraphError
+from formation_opt.core.formation import FormationGraph
 
 #: A 7-robot graph (paper nominal) whose barycentric L_ff has eigenvalue −0.267.
 NEG_EDGES = [[3, 4], [3, 5], [3, 6], [4, 0], [4, 2], [4, 5],
@@ -113,7 +113,7 @@ def test_min_d_scale_none_when_impossible():
 
 
 def test_gain_scaled_d_makes_complex_eigenvalue_loop_stable():
-    from formation_opt.stabilize import gain_scaled_d, loop_stable_for_mu
+    from formation_opt.control.stabilize import gain_scaled_d, loop_stable_for_mu
 
     # L_ff with complex eigenvalues 1 ± 2i: Re > 0, but k_v² Re|μ|² = 9·5 < k_p·4·... fails
     l_ff = np.array([[1.0, -2.0], [2.0, 1.0]])
@@ -148,8 +148,8 @@ def test_large_grids_are_not_called_singular(n_robots):
 
 
 def test_discrete_mode_radius_is_the_exact_law_at_mu_1():
-    from formation_opt.dynamics import exact_law_dt_limit
-    from formation_opt.stabilize import discrete_mode_radius
+    from formation_opt.control.dynamics import exact_law_dt_limit
+    from formation_opt.control.stabilize import discrete_mode_radius
 
     limit = exact_law_dt_limit(0.5, 3.0)
     assert discrete_mode_radius(1.0, 0.5, 3.0, 0.999 * limit) < 1.0
@@ -161,7 +161,7 @@ def test_discrete_mode_radius_is_the_exact_law_at_mu_1():
 
 
 def test_d_for_step_keeps_a_d_that_is_already_stable():
-    from formation_opt.stabilize import d_for_step, gain_scaled_d
+    from formation_opt.control.stabilize import d_for_step, gain_scaled_d
 
     lff = _lff(paper_formation().nominal, 3, NEG_EDGES)
     d = gain_scaled_d(stabilising_d(lff), lff, 0.5, 3.0)

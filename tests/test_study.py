@@ -15,15 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_opt.errors import ScenarioError
-from formation_opt.random_field import random_scenarios
-from formation_opt.runner import run_scenario
-from formation_opt.scenario import load_scenario
+from formation_opt.core.errors import ScenarioError
+from formation_opt.runs.runner import run_scenario
+from formation_opt.scenario.random_field import random_scenarios
+from formation_opt.scenario.schema import load_scenario
 from formation_opt.study import collect_scenarios, read_runs, run_study
 from formation_opt.study.store import VOLATILE_COLUMNS, identity_view
 from formation_opt.study.tasks import run_task
 
-CLI = [sys.executable, "-c", "from formation_opt.cli import main; main()"]
+CLI = [sys.executable, "-c", "from formation_opt.cli.main import main; main()"]
 
 
 def _csv_rows(path: Path) -> list[dict[str, str]]:

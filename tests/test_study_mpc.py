@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import pytest
 
-from formation_opt.random_field import random_scenarios
+from formation_opt.scenario.random_field import random_scenarios
 from formation_opt.study import read_runs, run_study
 from formation_opt.study.store import identity_view
 
 
 def _mpc_available() -> bool:
     try:
-        import formation_opt.controllers.mpc  # noqa: F401
+        import formation_opt.control.mpc  # noqa: F401
     except ImportError:
         return False
     return True

@@ -25,9 +25,9 @@ from typing import Any
 
 import tomli_w
 
-from formation_opt.controllers import CONTROLLERS
-from formation_opt.errors import ScenarioError
-from formation_opt.scenario import Scenario
+from formation_opt.control import CONTROLLERS
+from formation_opt.core.errors import ScenarioError
+from formation_opt.scenario.schema import Scenario
 
 CONTROLLER_NAMES = CONTROLLERS
 

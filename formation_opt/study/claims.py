@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from formation_opt.outputs import atomic_write_text
+from formation_opt.runs.outputs import atomic_write_text
 
 Metrics = Mapping[str, Any]
 
@@ -109,7 +109,7 @@ does not depend on the leaders)."""
 
 def available_variants() -> list[Variant]:
     """The :data:`VARIANTS` whose required table the scenario schema has."""
-    from formation_opt.scenario import Scenario
+    from formation_opt.scenario.schema import Scenario
 
     return [v for v in VARIANTS if v.requires is None or v.requires in Scenario.model_fields]
 

@@ -13,8 +13,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from formation_opt.errors import ScenarioError
-from formation_opt.scenario import Scenario, parse_override
+from formation_opt.core.errors import ScenarioError
+from formation_opt.scenario.schema import Scenario, parse_override
 from formation_opt.study.arms import Arm, format_override
 from formation_opt.study.tasks import Task, point_label
 

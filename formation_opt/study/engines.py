@@ -191,7 +191,7 @@ def connect_dask(scheduler: Any, worker_timeout: float = WORKER_TIMEOUT_S) -> An
         (``--scheduler``) Dask is not installed, the scheduler cannot be reached within
         :data:`CONNECT_TIMEOUT_S`, or no worker connects within ``worker_timeout``.
     """
-    from formation_opt.errors import ScenarioError
+    from formation_opt.core.errors import ScenarioError
 
     try:
         from distributed import Client

@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from formation_opt.outputs import atomic_write_text, write_json
+from formation_opt.runs.outputs import atomic_write_text, write_json
 from formation_opt.study.stalls import CAUSES, QUANTITIES, STALLED_RUN_COLUMNS, rules_markdown
 from formation_opt.study.store import _line, encode
 from formation_opt.study.summary import (
@@ -232,7 +232,7 @@ def summary_markdown(
     ``tables`` holds ``per_arm``, ``comparisons``, ``ablation``, ``sweep``,
     ``by_density`` and ``arms``, and optionally ``stall_rates``, ``stall_causes`` and
     ``stalled_runs`` (:mod:`formation_opt.study.stalls`; see
-    :func:`~formation_opt.study.runner.finish_study`).
+    :func:`~formation_opt.study.run_study.finish_study`).
     """
     per_arm = tables["per_arm"]
     comps = tables["comparisons"]

@@ -6,9 +6,9 @@ import math
 from collections import Counter
 from collections.abc import Sequence
 
-from formation_opt.errors import ScenarioError
-from formation_opt.random_field import FieldParams, random_scenarios
-from formation_opt.scenario import Scenario, load_scenario
+from formation_opt.core.errors import ScenarioError
+from formation_opt.scenario.random_field import FieldParams, random_scenarios
+from formation_opt.scenario.schema import Scenario, load_scenario
 
 
 def collect_scenarios(
@@ -23,7 +23,7 @@ def collect_scenarios(
     Parameters
     ----------
     random
-        Number of random scenarios (:func:`formation_opt.random_field.random_scenarios`;
+        Number of random scenarios (:func:`formation_opt.scenario.random_field.random_scenarios`;
         scenario k is seeded by child k of ``numpy.random.SeedSequence(seed)``).
     seed
         Seed of the random set.
@@ -32,7 +32,7 @@ def collect_scenarios(
     overrides
         ``KEY=VALUE`` overrides applied to every scenario.
     field
-        Kind of random field (:data:`formation_opt.random_field.FIELDS`).
+        Kind of random field (:data:`formation_opt.scenario.random_field.FIELDS`).
 
     Returns
     -------

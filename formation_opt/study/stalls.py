@@ -3,7 +3,7 @@
 A run *stalls* when it ends at ``control.t_max`` without having failed otherwise: it
 completed (no error), did not reach the goal, was not blocked and did not diverge. Its
 cause is the first rule of :data:`CAUSES` that holds, on the quantities the run measured
-(:func:`formation_opt.metrics.progress_metrics`: how far the path index got, and over
+(:func:`formation_opt.sim.metrics.progress_metrics`: how far the path index got, and over
 the run's final window the path index's advance, θ's reversals, how often a limit
 changed a leader's acceleration and how often the safety filter changed a command).
 The rules and their thresholds are written into the study summary with the counts.
@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from formation_opt.metrics import FINAL_WINDOW_S, THETA_REVERSAL_DEG
+from formation_opt.sim.metrics import FINAL_WINDOW_S, THETA_REVERSAL_DEG
 from formation_opt.study.summary import arm_of, describe, wilson_interval
 
 #: Held by the filter: it changed some robot's command in at least this fraction of the

@@ -68,7 +68,7 @@ PAIRED_METRICS: dict[str, tuple[str, bool]] = {
 
 LEADER_INDEPENDENT_METRICS = frozenset({"mean_formation_error", "max_formation_error"})
 """Metrics that cannot depend on the leader controller when the formation error does not
-(:func:`formation_opt.metrics.leader_independent_error`)."""
+(:func:`formation_opt.sim.metrics.leader_independent_error`)."""
 
 ALPHA = 0.05
 BOOTSTRAP_SEED = 20250101

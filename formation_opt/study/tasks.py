@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from formation_opt.scenario import Scenario
+from formation_opt.scenario.schema import Scenario
 from formation_opt.study.scenarios import obstacle_density
 
 log = logging.getLogger(__name__)
@@ -126,7 +126,7 @@ def run_task(scenario: Scenario, controller: str, task: Task | None = None) -> d
         The task's columns (:meth:`Task.columns`), every metric (flattened), ``error``
         (empty on success, else ``"ExceptionType: message"``) and ``task_wall_s``.
     """
-    from formation_opt.runner import run_scenario  # keep worker start-up imports lazy
+    from formation_opt.runs.runner import run_scenario  # keep worker start-up imports lazy
 
     row = (task or Task(scenario, controller)).columns()
     t0 = time.perf_counter()

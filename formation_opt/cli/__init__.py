@@ -1,0 +1,1 @@
+"""The ``formation-opt`` command line."""

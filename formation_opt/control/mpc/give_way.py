@@ -1,0 +1,363 @@
+"""Giving way to moving circles: where the formation can be, over the next seconds, and
+stay clear of them.
+
+The formation is taken as rigid (its current targets, translated), its centre on a
+square grid of ``2·half + 1`` cells a side, ``cell`` metres apart, centred on the
+current centre, at the times ``τ_k = k · dt`` (k = 0 … K−1) after the command's time.
+Cell (a, b) at step k is *free* when every target keeps
+
+- ``need`` from every moving circle where it is at ``τ_k``, plus a pad for k ≥ 1: the
+  fastest circle moving for half a step (``max |v| · dt / 2``, the same for every
+  circle; the *check* grid), and also the centre anywhere in its cell and moving
+  between samples (``√2 · cell`` more; the *plan* grid);
+- ``need`` from every static obstacle, with the formation's current shape or shrunk
+  to ``s_min`` about its centre (the formation can always shrink), unless the cell lies
+  within ``tube`` of the path: there the static obstacles are the QP's business (the
+  path is planned for the formation at s_min, which turns and shrinks along it).
+
+The centre moves by at most one cell along each axis per step (at most ``cell / dt``
+m/s per axis). The cost-to-go over the window is
+
+.. math::
+
+    J_k(a, b) = \\begin{cases} d^2(a, b) + \\min_{|a'−a|, |b'−b| ≤ 1} J_{k+1}(a', b')
+    & \\text{free} \\\\ B · (K − k) & \\text{not free} \\end{cases}, \\qquad
+    J_{K−1}(a, b) = d^2(a, b) \\text{ or } B,
+
+d the distance (m) of the cell to the *home* point (the current path point: the
+formation gives way as little as it can and comes back) and B = :data:`BLOCKED`: a
+cell is *viable* at step k (some way on from it stays free to the end of the window)
+iff ``J_k < B`` on the check grid; of two ways that both run into a circle the one that
+does so later costs less. The give-way plan is the way of least cost from the current
+cell, the neighbour of least ``J_{k+1}`` at every step, on the plan grid where the cell
+is viable there (the plan keeps the larger pad), else on the check grid.
+
+The check of a centre at a time (:meth:`GiveWay.viable`) is approximate: the time is
+rounded down to a step (the circles are taken where they were up to ``dt`` earlier,
+while the check grid's pad covers ``dt / 2`` of their motion, and none at step 0) and
+the centre to the nearest cell (up to ``√2 · cell / 2`` away, with no pad for it). A
+centre off the grid is not viable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from formation_opt.geometry.obstacles import clearance_kernel
+
+#: Cost of a cell that is not free, per step left in the window (m²); far above any
+#: sum of squared distances on the grid.
+BLOCKED = 1e12
+
+_NO_CENTRES = np.zeros((0, 2))
+_NO_RADII = np.zeros(0)
+
+
+@numba.njit(cache=True)
+def free_cells(
+    origin: np.ndarray,
+    cell: float,
+    half: int,
+    shape: np.ndarray,
+    taus: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    velocities: np.ndarray,
+    need: float,
+    pad: np.ndarray,
+) -> np.ndarray:
+    """``(K, n, n)`` whether the rigid ``shape`` (``(N, 2)`` target offsets from the
+    centre, m) with its centre at cell (a, b) (at ``origin + ((a − half), (b − half)) ·
+    cell``) keeps ``need + pad[k]`` (m) from every circle ``(M, 2)``, ``(M,)`` moving
+    at ``velocities (M, 2)`` (m/s) at ``taus[k]`` (s after the time the centres refer
+    to); n = 2·half + 1. Target i comes too near circle o where the centre lies in the
+    disc of radius ``radii[o] + need + pad[k]`` about ``c_o − shape[i]``: each such disc
+    is cleared row by row."""
+    n = 2 * half + 1
+    k_n = taus.shape[0]
+    out = np.ones((k_n, n, n), dtype=np.bool_)
+    for k in range(k_n):
+        for o in range(centres.shape[0]):
+            lim = radii[o] + need + pad[k]
+            cx = centres[o, 0] + velocities[o, 0] * taus[k] - origin[0]
+            cy = centres[o, 1] + velocities[o, 1] * taus[k] - origin[1]
+            for i in range(shape.shape[0]):
+                # the disc about (cx, cy) − shape[i], in cells from the middle one
+                dx0 = (cx - shape[i, 0]) / cell
+                dy0 = (cy - shape[i, 1]) / cell
+                rc = lim / cell
+                a_lo = max(math.ceil(dx0 - rc) + half, 0)
+                a_hi = min(math.floor(dx0 + rc) + half, n - 1)
+                for a in range(a_lo, a_hi + 1):
+                    ex = a - half - dx0
+                    w2 = rc * rc - ex * ex
+                    if w2 < 0.0:
+                        continue
+                    w = math.sqrt(w2)
+                    # strictly inside: the disc's boundary keeps exactly the clearance
+                    b_lo = max(math.floor(dy0 - w) + 1 + half, 0)
+                    b_hi = min(math.ceil(dy0 + w) - 1 + half, n - 1)
+                    for b in range(b_lo, b_hi + 1):
+                        out[k, a, b] = False
+    return out
+
+
+@numba.njit(cache=True)
+def near_points(
+    origin: np.ndarray, cell: float, half: int, points: np.ndarray, radius: float
+) -> np.ndarray:
+    """``(n, n)`` whether cell (a, b) (as in :func:`free_cells`) lies within ``radius``
+    (m) of one of ``points (P, 2)`` (m)."""
+    n = 2 * half + 1
+    out = np.zeros((n, n), dtype=np.bool_)
+    rc = radius / cell
+    for j in range(points.shape[0]):
+        dx0 = (points[j, 0] - origin[0]) / cell
+        dy0 = (points[j, 1] - origin[1]) / cell
+        for a in range(
+            max(math.ceil(dx0 - rc) + half, 0), min(math.floor(dx0 + rc) + half, n - 1) + 1
+        ):
+            ex = a - half - dx0
+            w2 = rc * rc - ex * ex
+            if w2 < 0.0:
+                continue
+            w = math.sqrt(w2)
+            for b in range(
+                max(math.ceil(dy0 - w) + half, 0), min(math.floor(dy0 + w) + half, n - 1) + 1
+            ):
+                out[a, b] = True
+    return out
+
+
+@numba.njit(cache=True)
+def cost_to_go(free: np.ndarray, home2: np.ndarray) -> np.ndarray:
+    """``(K, n, n)`` cost-to-go J (module docstring) of the cells ``free (K, n, n)``
+    with squared distances ``home2 (n, n)`` (m²) to the home point (the minimum over
+    the 3 × 3 neighbours taken along one axis, then the other)."""
+    k_n, n = free.shape[0], free.shape[1]
+    out = np.empty((k_n, n, n))
+    row = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            out[k_n - 1, a, b] = home2[a, b] if free[k_n - 1, a, b] else BLOCKED
+    for k in range(k_n - 2, -1, -1):
+        nxt = out[k + 1]
+        for a in range(n):
+            for b in range(n):
+                m = nxt[a, b]
+                if b > 0 and nxt[a, b - 1] < m:
+                    m = nxt[a, b - 1]
+                if b < n - 1 and nxt[a, b + 1] < m:
+                    m = nxt[a, b + 1]
+                row[a, b] = m
+        blocked = BLOCKED * (k_n - k)
+        for a in range(n):
+            for b in range(n):
+                if not free[k, a, b]:
+                    out[k, a, b] = blocked
+                    continue
+                m = row[a, b]
+                if a > 0 and row[a - 1, b] < m:
+                    m = row[a - 1, b]
+                if a < n - 1 and row[a + 1, b] < m:
+                    m = row[a + 1, b]
+                out[k, a, b] = home2[a, b] + m
+    return out
+
+
+@numba.njit(cache=True)
+def viable_cells(free: np.ndarray) -> np.ndarray:
+    """``(K, n, n)`` whether some way on from cell (a, b) at step k stays on the cells
+    ``free (K, n, n)`` to the last step (moving at most one cell along each axis per
+    step): ``J_k < B`` without the costs."""
+    k_n, n = free.shape[0], free.shape[1]
+    out = np.empty_like(free)
+    out[k_n - 1] = free[k_n - 1]
+    row = np.empty((n, n), dtype=np.bool_)
+    for k in range(k_n - 2, -1, -1):
+        nxt = out[k + 1]
+        for a in range(n):
+            for b in range(n):
+                row[a, b] = nxt[a, b] or (b > 0 and nxt[a, b - 1]) or (b < n - 1 and nxt[a, b + 1])
+        for a in range(n):
+            for b in range(n):
+                out[k, a, b] = free[k, a, b] and (
+                    row[a, b] or (a > 0 and row[a - 1, b]) or (a < n - 1 and row[a + 1, b])
+                )
+    return out
+
+
+@numba.njit(cache=True)
+def least_cost_way(cost: np.ndarray, a: int, b: int) -> np.ndarray:
+    """``(K, 2)`` int64 cells of the way of least cost from cell (a, b) at step 0: at
+    every step the neighbour of least cost at the next, staying put on a tie (module
+    docstring)."""
+    k_n, n = cost.shape[0], cost.shape[1]
+    way = np.empty((k_n, 2), dtype=np.int64)
+    way[0, 0], way[0, 1] = a, b
+    for k in range(1, k_n):
+        best, ba, bb = cost[k, a, b], a, b
+        for a2 in range(max(a - 1, 0), min(a + 2, n)):
+            for b2 in range(max(b - 1, 0), min(b + 2, n)):
+                if cost[k, a2, b2] < best:
+                    best, ba, bb = cost[k, a2, b2], a2, b2
+        a, b = ba, bb
+        way[k, 0], way[k, 1] = a, b
+    return way
+
+
+@dataclass
+class GiveWay:
+    """The give-way grid of one step (module docstring).
+
+    Attributes
+    ----------
+    origin
+        ``(2,)`` the centre the grid is centred on (m), at ``time``.
+    time
+        The time (s) of step 0: step k is at ``time + k · dt``.
+    cell, dt
+        Grid spacing (m) and time step (s).
+    half
+        The grid has ``2·half + 1`` cells a side.
+    free, free_plan
+        ``(K, n, n)`` the free cells of the check grid and of the plan grid.
+    home2
+        ``(n, n)`` squared distance of every cell to the home point (m²).
+    viable_cells
+        ``(K, n, n)`` the viable cells of the check grid.
+    """
+
+    origin: np.ndarray
+    time: float
+    cell: float
+    dt: float
+    half: int
+    free: np.ndarray
+    free_plan: np.ndarray
+    home2: np.ndarray
+    viable_cells: np.ndarray
+
+    def _index(self, point: np.ndarray, t: float) -> tuple[int, int, int] | None:
+        """Step (rounded down; at most the last) and cell (the nearest) of ``point
+        (2,)`` (m) at time ``t`` (s); None if the nearest cell is off the grid."""
+        k_n, n = self.free.shape[0], self.free.shape[1]
+        k = min(max(int((t - self.time) / self.dt + 1e-9), 0), k_n - 1)
+        a = round((point[0] - self.origin[0]) / self.cell) + self.half
+        b = round((point[1] - self.origin[1]) / self.cell) + self.half
+        if not (0 <= a < n and 0 <= b < n):
+            return None
+        return k, a, b
+
+    def viable(self, point: np.ndarray, t: float) -> bool:
+        """Whether some way on from ``point (2,)`` (m) at time ``t`` (s) stays free to
+        the window's end (on the check grid; approximate, module docstring); False off
+        the grid."""
+        index = self._index(point, t)
+        return index is not None and bool(self.viable_cells[index])
+
+    def viable_at(self, centres: np.ndarray, times: np.ndarray) -> bool:
+        """Whether every centre ``(H, 2)`` (m) is in a viable cell at its time ``(H,)``
+        (s; :meth:`viable`): a centre off the grid is not, a time past the window counts
+        as its last step."""
+        return all(self.viable(p, float(t)) for p, t in zip(centres, times, strict=True))
+
+    def plan(self, times: np.ndarray) -> np.ndarray:
+        """``(H, 2)`` the give-way plan (m) from the origin at ``times (H,)`` (s; linear
+        in time between the grid's steps, the last held): the way of least cost on the
+        plan grid where the origin is viable there, else on the check grid."""
+        h = self.half
+        cost = cost_to_go(self.free_plan, self.home2)
+        if cost[0, h, h] >= BLOCKED:
+            cost = cost_to_go(self.free, self.home2)
+        way = self.origin + self.cell * (least_cost_way(cost, h, h) - h)
+        grid = self.time + self.dt * np.arange(len(way))
+        return np.column_stack(
+            [np.interp(times, grid, way[:, 0]), np.interp(times, grid, way[:, 1])]
+        )
+
+
+def plan_pad(velocities: np.ndarray, dt: float, cell: float) -> float:
+    """The plan grid's pad (m) at steps k ≥ 1 (module docstring) for circles moving at
+    ``velocities (M, 2)`` (m/s), time step ``dt`` (s) and cells of ``cell`` (m):
+    ``max |v| · dt / 2 + √2 · cell``."""
+    speed = float(np.hypot(velocities[:, 0], velocities[:, 1]).max(initial=0.0))
+    return 0.5 * dt * speed + math.sqrt(2.0) * cell
+
+
+def give_way(
+    origin: np.ndarray,
+    time: float,
+    home: np.ndarray,
+    shape: np.ndarray,
+    small_shape: np.ndarray,
+    moving: tuple[np.ndarray, np.ndarray, np.ndarray],
+    static: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    path: np.ndarray,
+    tube: float,
+    need: float,
+    cell: float,
+    half: int,
+    dt: float,
+    steps: int,
+) -> GiveWay:
+    """The give-way grid and plan (module docstring).
+
+    Parameters
+    ----------
+    origin, home
+        ``(2,)`` the current centre and the home point (m).
+    time
+        The command's time (s).
+    shape, small_shape
+        ``(N, 2)`` target offsets from the centre (m): the current shape, and shrunk to
+        s_min.
+    moving
+        The moving circles: ``(M, 2)`` centres at ``time`` (m), ``(M,)`` radii (m),
+        ``(M, 2)`` velocities (m/s).
+    static
+        The static obstacles: circles ``(S, 2)``, ``(S,)`` (m) and packed convex
+        polygons ``poly_vertices``, ``poly_start`` (as in
+        :class:`~formation_opt.geometry.obstacles.Obstacles`).
+    path, tube
+        ``(P, 2)`` points of the path, at most ``cell`` apart (m), and the tube (m).
+    need
+        Clearance every target keeps (m).
+    cell, half, dt, steps
+        Grid spacing (m), half width (cells), time step (s) and number of steps K.
+    """
+    origin = np.ascontiguousarray(origin, dtype=float)
+    centres, radii, velocities = (np.ascontiguousarray(x, dtype=float) for x in moving)
+    taus = dt * np.arange(steps)
+    speed = float(np.hypot(velocities[:, 0], velocities[:, 1]).max(initial=0.0))
+    pad = np.full(steps, 0.5 * dt * speed)
+    pad[0] = 0.0
+    wide = np.full(steps, plan_pad(velocities, dt, cell))
+    wide[0] = 0.0
+    free = free_cells(origin, cell, half, shape, taus, centres, radii, velocities, need, pad)
+    free_plan = free_cells(origin, cell, half, shape, taus, centres, radii, velocities, need,
+                           wide)  # fmt: skip
+    s_centres, s_radii, poly_vertices, poly_start = static
+    n = 2 * half + 1
+    still = np.zeros(1)
+    fits = near_points(origin, cell, half, np.ascontiguousarray(path, dtype=float), tube)
+    for targets in (np.ascontiguousarray(shape), np.ascontiguousarray(small_shape)):
+        ok = free_cells(origin, cell, half, targets, still, s_centres, s_radii,
+                        np.zeros_like(s_centres), need, still)[0]  # fmt: skip
+        if len(poly_start) > 1:
+            axis = cell * (np.arange(n) - half)
+            gx, gy = np.meshgrid(origin[0] + axis, origin[1] + axis, indexing="ij")
+            pts = np.column_stack([gx.ravel(), gy.ravel()])[:, None, :] + targets[None]
+            clear = clearance_kernel(pts.reshape(-1, 2), _NO_CENTRES, _NO_RADII,
+                                     poly_vertices, poly_start, 0.0)  # fmt: skip
+            ok &= (clear.reshape(n * n, -1).min(axis=1) >= need).reshape(n, n)
+        fits |= ok
+    free &= fits[None]
+    free_plan &= fits[None]
+    axis = cell * (np.arange(n) - half)
+    home2 = (origin[0] + axis - home[0])[:, None] ** 2 + (origin[1] + axis - home[1])[None] ** 2
+    return GiveWay(origin, time, cell, dt, half, free, free_plan, home2, viable_cells(free))

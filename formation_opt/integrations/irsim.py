@@ -1,0 +1,582 @@
+"""Run a scenario in IR-SIM (PyPI ``ir-sim``, import ``irsim``), an independent 2-D robot
+simulator: IR-SIM integrates the robots and checks collisions itself, formation-opt only
+sends velocity commands, through the same calls a user's robot loop makes.
+
+The world
+---------
+:func:`world_description` turns a :class:`~formation_opt.scenario.schema.Scenario` into an
+IR-SIM world (the dictionary of its YAML file): one robot per formation robot at the
+start positions formation-opt uses (:func:`~formation_opt.sim.simulator.initial_positions`,
+heading 0), a circle of ``formation.robot_radius``; ``"omni"`` kinematics for
+``robots.model = "double_integrator"``, ``"diff"`` for ``"unicycle"``; IR-SIM's own
+per-component limits set from ``[robots]`` (they contain formation-opt's norm limits, so
+they never cut a command that respects those); static circles and convex polygons as
+static obstacles, moving circles as omnidirectional obstacles driven at their constant
+velocity. The world step is ``control.dt``.
+
+The loop
+--------
+Every step at ``t = k · dt``, from the state IR-SIM reports (positions of the robots'
+centres, or of the look-ahead points of diff-drive robots; velocities and accelerations
+as finite differences of those positions):
+
+1. the leader controller (:func:`~formation_opt.scenario.build.make_controller`,
+   ``.step(t, positions, velocities)``) gives the leader targets;
+2. each leader wants the velocity ``−k_j (p − p^tar)`` (capped at ``sqrt(2 a_max d)``, the
+   speed from which it can still stop at its target ``d`` away, when ``a_max`` is
+   finite), as the acceleration ``(v_wanted − v)/dt`` limited by
+   :func:`~formation_opt.safety.robots.limit_acceleration`;
+3. each follower runs its own distributed law
+   (:meth:`~formation_opt.control.dynamics.FollowerLaw.acceleration_of`, ``kind="delayed"``)
+   from its neighbours' positions, velocities and accelerations: the leaders' of this
+   step (acceleration and the velocity it gives), the followers' last measured ones;
+4. optionally the :class:`~formation_opt.safety.filter.SafetyFilter` changes the commands;
+5. the limits (:func:`~formation_opt.safety.robots.limit_acceleration`), then the velocity
+   command ``v + a dt``: sent as ``[v_x, v_y]`` to an omnidirectional robot, or turned
+   into ``[v, ω]`` by :func:`~formation_opt.safety.robots.unicycle_command` for a diff-drive
+   robot;
+6. ``env.step``: IR-SIM moves every robot and obstacle and sets each robot's own
+   ``collision`` flag (its shapely geometry intersecting another object's).
+
+The run ends as the simulator's does (:class:`~formation_opt.sim.goal.GoalMonitor`: settled
+at the goal, diverged, or ``t_max``), when the controller is blocked, at IR-SIM's first
+collision (with ``stop_at_collision``, IR-SIM's ``unobstructed_obstacles`` mode stops
+colliding robots), when a robot leaves the ±``control.divergence_limit`` box, or at
+``t_max``. Clearances are recomputed by formation-opt on the exact circles and polygons
+after every step.
+
+IR-SIM is imported only by :func:`import_irsim` (``pip install 'formation-opt[irsim]'``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import math
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any, Literal
+
+import numpy as np
+
+from formation_opt.control.dynamics import FollowerLaw
+from formation_opt.geometry.obstacles import Obstacles, min_robot_gap_kernel
+from formation_opt.safety.filter import SafetyFilter
+from formation_opt.safety.robots import limit_acceleration, lookahead_points, unicycle_command
+from formation_opt.scenario import build
+from formation_opt.scenario.schema import Scenario
+from formation_opt.sim.goal import GoalMonitor
+from formation_opt.sim.plant import leader_accelerations
+from formation_opt.sim.simulator import initial_positions, make_plant
+
+log = logging.getLogger(__name__)
+
+#: Free space around the scenario's robots, start, goal and obstacles in the world (m).
+WORLD_MARGIN = 10.0
+
+
+@dataclass(frozen=True)
+class IrsimCollision:
+    """A robot IR-SIM flagged as colliding after a step."""
+
+    t: float
+    """Time at the end of the step (s)."""
+    robot: int
+    """Formation index of the robot (leaders first)."""
+    others: tuple[str, ...]
+    """IR-SIM names of the objects it intersects (``robot_j``, ``obstacle_k``)."""
+
+
+@dataclass
+class IrsimResult:
+    """One run in IR-SIM.
+
+    Attributes
+    ----------
+    t
+        ``(K,)`` sample times (s), one per step.
+    positions
+        ``(K, N, 2)`` robot centres (m) as IR-SIM reports them (a diff-drive robot's axle
+        centre).
+    velocities
+        ``(K, N, 2)`` velocities of the controlled points (m/s): centres, or look-ahead
+        points of diff-drive robots.
+    headings
+        ``(K, N)`` headings (rad) of diff-drive robots, None for omnidirectional ones.
+    min_clearance
+        ``(K,)`` smallest robot–obstacle edge-to-edge clearance (m), recomputed by
+        formation-opt on the exact shapes; +inf without obstacles.
+    min_robot_gap
+        ``(K,)`` smallest robot–robot edge-to-edge gap (m), recomputed by formation-opt.
+    reached_goal, blocked, diverged
+        How the run ended; ``reason`` in words.
+    arrival_time
+        Time the goal was reached (s), or None.
+    collided
+        IR-SIM flagged at least one robot as colliding at some step.
+    collision_steps
+        Steps after which IR-SIM flagged at least one robot.
+    collisions
+        The first flagged robots per step (at most 100 entries).
+    irsim_status
+        IR-SIM's world status at the end (``"Running"``, ``"Collision"``, ...).
+    max_speed
+        Largest robot speed (m/s; a diff-drive robot's linear speed).
+    max_acceleration
+        Largest measured acceleration of a controlled point (m/s²).
+    max_omega
+        Largest turn rate sent to a diff-drive robot (rad/s).
+    max_command_clip
+        Largest difference between a velocity command sent and the velocity IR-SIM
+        applied after its own limits (m/s or rad/s); 0 when IR-SIM took every command.
+    filter_stats
+        :meth:`~formation_opt.safety.filter.SafetyFilter.stats` of the filter, or None.
+    """
+
+    scenario: Scenario
+    controller: str
+    t: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    headings: np.ndarray | None
+    min_clearance: np.ndarray
+    min_robot_gap: np.ndarray
+    reached_goal: bool
+    blocked: bool
+    diverged: bool
+    reason: str
+    collided: bool
+    collision_steps: int
+    collisions: list[IrsimCollision] = field(default_factory=list)
+    irsim_status: str = ""
+    max_speed: float = 0.0
+    max_acceleration: float = 0.0
+    max_omega: float = 0.0
+    max_command_clip: float = 0.0
+    filter_stats: dict | None = None
+    steps: int = 0
+    wall_time_s: float = 0.0
+
+    @property
+    def arrival_time(self) -> float | None:
+        """Time the goal was reached (s), or None."""
+        return float(self.t[-1]) if self.reached_goal else None
+
+    @property
+    def min_clearance_all(self) -> float:
+        """Smallest robot–obstacle clearance over the run (m)."""
+        return float(self.min_clearance.min(initial=np.inf))
+
+    @property
+    def min_robot_gap_all(self) -> float:
+        """Smallest robot–robot gap over the run (m)."""
+        return float(self.min_robot_gap.min(initial=np.inf))
+
+
+def import_irsim() -> ModuleType:
+    """The ``irsim`` module, imported without side effects on this process.
+
+    Importing IR-SIM prints the matplotlib backends it tries and switches matplotlib to
+    an interactive backend when one is available; the printout goes to this module's
+    debug log and the backend in use before is restored.
+
+    Raises
+    ------
+    ImportError
+        When ``ir-sim`` is not installed, saying how to install it.
+    """
+    import matplotlib
+
+    backend = matplotlib.get_backend()
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):
+            import irsim
+    except ImportError as exc:
+        raise ImportError(
+            "IR-SIM is not installed: pip install 'formation-opt[irsim]' (PyPI ir-sim>=2.12)"
+        ) from exc
+    if out.getvalue():
+        log.debug("importing irsim printed: %s", out.getvalue().strip())
+    if matplotlib.get_backend().lower() != backend.lower():
+        matplotlib.use(backend)
+    return irsim
+
+
+def world_description(
+    scenario: Scenario, positions: np.ndarray, stop_at_collision: bool = True
+) -> dict[str, Any]:
+    """The IR-SIM world of ``scenario`` (the content of its YAML file; module docstring).
+
+    Parameters
+    ----------
+    scenario
+        A validated scenario.
+    positions
+        ``(N, 2)`` start positions of the robots' centres (m), leaders first.
+    stop_at_collision
+        IR-SIM's ``collision_mode``: ``"unobstructed_obstacles"`` (a robot that collides
+        stops; obstacles pass through each other, as the scenario's overlapping circles
+        do) when True, ``"unobstructed"`` (nothing stops, collisions are only flagged)
+        when False.
+
+    Returns
+    -------
+    dict
+        ``{"world": ..., "robot": [...], "obstacle": [...]}``; robot ``i`` is the
+        formation's robot ``i``, obstacles are the circles in file order, then the
+        polygons.
+
+    Raises
+    ------
+    ValueError
+        For a ``positions`` array of the wrong shape or with non-finite entries.
+    """
+    p = np.asarray(positions, dtype=float)
+    if p.shape != (scenario.n_robots, 2) or not np.all(np.isfinite(p)):
+        raise ValueError(
+            f"positions: expected finite ({scenario.n_robots}, 2) start positions, got shape "
+            f"{p.shape}"
+        )
+    r = scenario.robots
+    radius = float(scenario.formation.robot_radius)
+    unicycle = r.model == "unicycle"
+    if unicycle:
+        kinematics = {"name": "diff"}
+        v_hi = [float(r.v_max), float(r.omega_max)]
+        acce = [math.inf, math.inf]  # formation-opt limits the look-ahead point's
+    else:
+        kinematics = {"name": "omni"}
+        v_hi = [float(r.v_max), float(r.v_max)]
+        acce = [float(r.a_max), float(r.a_max)]
+    robots = [
+        {
+            "name": f"robot_{i}",
+            "kinematics": dict(kinematics),
+            "shape": {"name": "circle", "radius": radius},
+            "state": [float(x), float(y), 0.0],
+            "vel_max": list(v_hi),
+            "vel_min": [-v for v in v_hi],
+            "acce": list(acce),
+        }
+        for i, (x, y) in enumerate(p)
+    ]
+    obstacles = []
+    centres, radii = scenario.obstacle_arrays()
+    for k, ((cx, cy), rad, (vx, vy)) in enumerate(
+        zip(centres, radii, scenario.obstacle_velocities(), strict=True)
+    ):
+        ob: dict[str, Any] = {
+            "name": f"obstacle_{k}",
+            "shape": {"name": "circle", "radius": float(rad)},
+            "state": [float(cx), float(cy), 0.0],
+        }
+        if vx != 0.0 or vy != 0.0:
+            ob.update(
+                kinematics={"name": "omni"},
+                vel_max=[math.inf, math.inf],
+                vel_min=[-math.inf, -math.inf],
+            )
+        obstacles.append(ob)
+    m = len(radii)
+    for k, vertices in enumerate(scenario.obstacle_polygons()):
+        obstacles.append(
+            {
+                "name": f"obstacle_{m + k}",
+                "shape": {"name": "polygon", "vertices": np.asarray(vertices).tolist()},
+                "state": [0.0, 0.0, 0.0],
+            }
+        )
+    lo, hi = _extent(scenario, p)
+    world = {
+        "offset": (lo - WORLD_MARGIN).tolist(),
+        "width": float(hi[0] - lo[0] + 2 * WORLD_MARGIN),
+        "height": float(hi[1] - lo[1] + 2 * WORLD_MARGIN),
+        "step_time": float(scenario.control.dt),
+        "sample_time": float(scenario.control.dt),
+        "collision_mode": "unobstructed_obstacles" if stop_at_collision else "unobstructed",
+    }
+    return {"world": world, "robot": robots, "obstacle": obstacles}
+
+
+def _extent(scenario: Scenario, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corners ``(lo, hi)`` of the box around the robots, start, goal and obstacles."""
+    pts = np.vstack([positions, [scenario.mission.start], [scenario.mission.goal]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    olo, ohi = build.obstacles_of(scenario).bounding_box()
+    return np.minimum(lo, olo), np.maximum(hi, ohi)
+
+
+def make_env(scenario: Scenario, positions: np.ndarray, stop_at_collision: bool = True) -> Any:
+    """A headless IR-SIM environment of ``scenario`` (:func:`world_description`, written
+    to a temporary YAML file that is removed again): no figure, no window, no keyboard,
+    IR-SIM's log at ERROR level, seeded with ``scenario.seed``."""
+    import yaml
+
+    irsim = import_irsim()
+    desc = world_description(scenario, positions, stop_at_collision)
+    with tempfile.TemporaryDirectory(prefix="formation_opt_irsim_") as tmp:
+        path = Path(tmp) / f"{scenario.name}.yaml"
+        path.write_text(yaml.safe_dump(desc, sort_keys=False))
+        return irsim.make(str(path), headless=True, log_level="ERROR", seed=scenario.seed)
+
+
+def make_safety_filter(scenario: Scenario) -> SafetyFilter:
+    """The CBF filter formation-opt's own simulator uses for ``scenario`` with
+    ``safety.filter = "cbf"`` (:func:`~formation_opt.sim.simulator.make_plant`): its
+    ``[safety]`` settings, the radius grown by ``lookahead`` for diff-drive robots (the
+    filter acts on the look-ahead point), the braking capacity and the QP solver."""
+    if scenario.safety.filter != "cbf":
+        scenario = scenario.with_overrides(["safety.filter=cbf"])
+    formation = build.formation_of(scenario)
+    law = FollowerLaw(formation, scenario.control.kp, scenario.control.kv, kind="delayed")
+    plant = make_plant(
+        scenario, formation, law.matrices, build.obstacles_of(scenario), formation.nominal
+    )
+    return plant.safety
+
+
+class _Robots:
+    """The IR-SIM side of the loop: reads the robots' state, sends velocity commands
+    and collects IR-SIM's collision flags."""
+
+    def __init__(self, env: Any, scenario: Scenario) -> None:
+        self.env = env
+        self.robots = list(env.robot_list)
+        self.unicycle = scenario.robots.model == "unicycle"
+        self.lookahead = scenario.robots.lookahead
+        self.ids = [rb.id for rb in self.robots]
+        vel = scenario.obstacle_velocities()
+        self.moving = [
+            (obj.id, vel[k])
+            for k, obj in enumerate(env.obstacle_list[: len(vel)])
+            if np.any(vel[k] != 0.0)
+        ]
+        self.ids += [oid for oid, _ in self.moving]
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centres ``(N, 2)`` and headings ``(N,)`` as IR-SIM reports them."""
+        s = np.array([rb.state[:3, 0] for rb in self.robots], dtype=float)
+        return s[:, :2].copy(), s[:, 2].copy()
+
+    def controlled_points(self, centres: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        """The points the controllers steer: centres, or look-ahead points."""
+        if not self.unicycle:
+            return centres
+        return lookahead_points(np.column_stack([centres, headings]), self.lookahead)
+
+    def send(self, commands: np.ndarray) -> float:
+        """Step IR-SIM with one ``(N, 2)`` command per robot (the moving obstacles at
+        their velocity); returns the largest amount IR-SIM's own limits changed a
+        command by."""
+        actions = [c.reshape(2, 1) for c in commands]
+        actions += [v.reshape(2, 1) for _, v in self.moving]
+        self.env.step(actions, action_id=self.ids)
+        applied = np.array([rb.velocity[:2, 0] for rb in self.robots], dtype=float)
+        stopped = np.array([rb.stop_flag for rb in self.robots])
+        diff = np.abs(applied - commands).max(axis=1)
+        return float(diff[~stopped].max(initial=0.0))
+
+    def collisions(self, t: float) -> list[IrsimCollision]:
+        """The robots IR-SIM flags as colliding after the last step."""
+        return [
+            IrsimCollision(t, i, tuple(o.name for o in rb.collision_obj))
+            for i, rb in enumerate(self.robots)
+            if rb.collision
+        ]
+
+
+def run_in_irsim(
+    scenario: Scenario,
+    controller: Literal["mpc", "heuristic"] = "mpc",
+    safety: bool | None = None,
+    t_max: float | None = None,
+    stop_at_collision: bool = True,
+) -> IrsimResult:
+    """Drive the scenario's robots in IR-SIM with formation-opt's controller, follower law
+    and (optionally) safety filter (the loop: module docstring).
+
+    Parameters
+    ----------
+    scenario
+        A validated scenario; ``[robots]`` gives the model and limits, ``[control]`` the
+        gains and the step, ``[safety]`` the filter's settings.
+    controller
+        ``"mpc"`` or ``"heuristic"`` (:func:`~formation_opt.scenario.build.make_controller`).
+    safety
+        Apply the CBF safety filter (True), not (False), or as ``safety.filter`` says
+        (None).
+    t_max
+        End of the run (s); default ``control.t_max``.
+    stop_at_collision
+        End the run at the first step after which IR-SIM flags a collision (colliding
+        robots stop in IR-SIM); False lets every robot go on and counts the steps.
+
+    Returns
+    -------
+    IrsimResult
+        Never raises for a failed mission: ``reached_goal``, ``blocked``, ``diverged``,
+        ``collided`` and ``reason`` say what happened.
+
+    Raises
+    ------
+    ValueError
+        For an unknown controller or a non-positive ``t_max``.
+    ImportError
+        When IR-SIM is not installed.
+    """
+    wall0 = time.perf_counter()
+    if controller not in ("mpc", "heuristic"):
+        raise ValueError(f"controller: must be 'mpc' or 'heuristic', got {controller!r}")
+    cs = scenario.control
+    horizon = cs.t_max if t_max is None else float(t_max)
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise ValueError(f"t_max: must be a positive number of seconds, got {t_max!r}")
+    use_filter = scenario.safety.filter == "cbf" if safety is None else bool(safety)
+
+    formation = build.formation_of(scenario)
+    obstacles = build.obstacles_of(scenario)
+    ctl = build.make_controller(scenario, controller)
+    law = FollowerLaw(formation, cs.kp, cs.kv, kind="delayed")
+    sfilter = make_safety_filter(scenario) if use_filter else None
+    start = initial_positions(scenario, formation)
+    env = make_env(scenario, start, stop_at_collision)
+    try:
+        return _loop(
+            scenario, controller, env, ctl, law, sfilter, obstacles, horizon,
+            stop_at_collision, wall0,
+        )  # fmt: skip
+    finally:
+        env.end(0.0)
+
+
+def _loop(
+    scenario: Scenario,
+    name: str,
+    env: Any,
+    ctl: Any,
+    law: FollowerLaw,
+    sfilter: SafetyFilter | None,
+    obstacles: Obstacles,
+    t_max: float,
+    stop_at_collision: bool,
+    wall0: float,
+) -> IrsimResult:
+    """The loop of :func:`run_in_irsim` (module docstring) on a fresh environment."""
+    cs, r = scenario.control, scenario.robots
+    dt = cs.dt
+    formation = law.formation
+    n, nl = formation.n_robots, formation.n_leaders
+    radius = scenario.formation.robot_radius
+    n_steps = int(np.floor(t_max / dt + 1e-9))
+    robots = _Robots(env, scenario)
+    goal = GoalMonitor(scenario, formation, law.matrices, ctl.path.points[-1])
+
+    centres, headings = robots.state()
+    p = robots.controlled_points(centres, headings)
+    v = np.zeros((n, 2))
+    a = np.zeros((n, 2))
+    log_t, log_c, log_v, log_h, log_clear, log_gap = [], [], [], [], [], []
+    collisions: list[IrsimCollision] = []
+    collision_steps = 0
+    max_speed = max_acc = max_omega = max_clip = 0.0
+    reached = blocked = diverged = False
+    reason = ""
+    halted: IrsimCollision | None = None
+    k = 0
+    while True:
+        t = k * dt
+        cmd = ctl.step(t, p, v)
+        log_t.append(t)
+        log_c.append(centres)
+        log_v.append(v)
+        log_h.append(headings)
+        log_clear.append(obstacles.at(t).min_clearance(centres, radius))
+        log_gap.append(min_robot_gap_kernel(np.ascontiguousarray(centres), radius))
+        if halted is not None:
+            reason = (
+                f"IR-SIM: robot {halted.robot} collided with {', '.join(halted.others)} at "
+                f"t = {halted.t:.2f} s"
+            )
+            break
+        if cmd.blocked:
+            blocked, reason = True, cmd.reason
+            break
+        end = goal.check(k, t, p, v, float(formation.formation_error(p)), ctl.path_done)
+        if end is not None:  # the simulator's own end test: settled, diverged or out of time
+            reached = end.reached and ctl.path.reached
+            diverged = end.diverged
+            reason = end.reason
+            break
+        if k >= n_steps:
+            reason = f"goal not reached within t_max = {t_max:g} s"
+            break
+
+        # leaders, then each follower's own law from its neighbours' rows
+        al = leader_accelerations(p[:nl], v[:nl], cmd.targets, cs.kj, r.a_max, r.v_max, dt)
+        known_v, known_a = v.copy(), a.copy()
+        known_v[:nl] = v[:nl] + dt * al
+        known_a[:nl] = al
+        a_cmd = np.empty((n, 2))
+        a_cmd[:nl] = al
+        for i in range(nl, n):
+            a_cmd[i] = law.acceleration_of(i, p, known_v, known_a)
+        if sfilter is not None:
+            a_cmd = sfilter.filter(p, v, a_cmd, obstacles, t=t)
+        applied = limit_acceleration(v, a_cmd, r.a_max, r.v_max, dt)
+        wanted = v + dt * applied
+        if robots.unicycle:
+            poses = np.column_stack([centres, headings])
+            lin, omega = unicycle_command(poses, wanted, r.lookahead, r.v_max, r.omega_max)
+            commands = np.column_stack([lin, omega])
+            max_speed = max(max_speed, float(np.abs(lin).max()))
+            max_omega = max(max_omega, float(np.abs(omega).max()))
+        else:
+            commands = wanted
+            max_speed = max(max_speed, float(np.sqrt((wanted**2).sum(axis=1)).max()))
+        max_clip = max(max_clip, robots.send(commands))
+        k += 1
+
+        centres, headings = robots.state()
+        p_new = robots.controlled_points(centres, headings)
+        v_new = (p_new - p) / dt
+        a = (v_new - v) / dt
+        p, v = p_new, v_new
+        max_acc = max(max_acc, float(np.sqrt((a**2).sum(axis=1)).max()))
+        flagged = robots.collisions(k * dt)
+        if flagged:
+            collision_steps += 1
+            collisions.extend(flagged[: max(0, 100 - len(collisions))])
+            if stop_at_collision:
+                halted = flagged[0]
+
+    t_arr = np.asarray(log_t)
+    return IrsimResult(
+        scenario=scenario,
+        controller=name,
+        t=t_arr,
+        positions=np.asarray(log_c),
+        velocities=np.asarray(log_v),
+        headings=np.asarray(log_h) if robots.unicycle else None,
+        min_clearance=np.asarray(log_clear, dtype=float),
+        min_robot_gap=np.asarray(log_gap, dtype=float),
+        reached_goal=reached,
+        blocked=blocked,
+        diverged=diverged,
+        reason=reason,
+        collided=collision_steps > 0,
+        collision_steps=collision_steps,
+        collisions=collisions,
+        irsim_status=str(env.status),
+        max_speed=max_speed,
+        max_acceleration=max_acc,
+        max_omega=max_omega,
+        max_command_clip=max_clip,
+        filter_stats=sfilter.stats() if sfilter is not None else None,
+        steps=k,
+        wall_time_s=time.perf_counter() - wall0,
+    )

@@ -1,0 +1,1 @@
+"""Path planning of the leader centroid: the paper's APF, the grid planner and the formation's path."""

@@ -1,0 +1,1 @@
+"""One run end to end: runner, output files, figures, locking, warm-up and the cost estimate."""

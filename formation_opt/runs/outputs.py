@@ -1,0 +1,358 @@
+"""Run outputs (README, "Outputs of a run"), each written under a temporary name in the
+target folder and renamed when complete, so an interrupted run never leaves a
+half-written file that looks complete."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Iterator
+from datetime import datetime
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from formation_opt.core.errors import ScenarioError
+from formation_opt.runs.locking import LOCK_NAME, FolderLock
+from formation_opt.sim.simulator import SimResult
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def _temporary_beside(path: Path) -> Iterator[str]:
+    """A temporary file name beside ``path``, renamed onto ``path`` when the block ends
+    without an exception (and removed otherwise). The file gets the mode an ordinary
+    ``open`` would give it (``mkstemp`` alone would leave it private, 0600)."""
+    path = Path(path)
+    # keep the real extension last: writers such as Pillow pick the format from it
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=f".part{path.suffix}", dir=path.parent
+    )
+    os.close(fd)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_open(path: Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path``; rename it to ``path`` on success only."""
+    with _temporary_beside(path) as tmp:
+        text = "b" not in mode
+        with open(
+            tmp, mode, encoding="utf-8" if text else None, newline="" if text else None
+        ) as fh:
+            yield fh
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically."""
+    with atomic_open(path) as fh:
+        fh.write(text)
+
+
+def atomic_save(path: Path, save: Callable[[str], None]) -> None:
+    """Call ``save(tmp_path)`` (e.g. a figure's ``savefig`` with an explicit ``format``)
+    and rename the result onto ``path``."""
+    with _temporary_beside(path) as tmp:
+        save(tmp)
+
+
+def json_clean(value: Any) -> Any:
+    """Recursively replace NaN/inf by ``None`` and numpy scalars and arrays by Python
+    values (dict keys become strings), so that strict JSON can be written."""
+    if isinstance(value, dict):
+        return {str(k): json_clean(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, list | tuple):
+        return [json_clean(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Strict JSON (no NaN), indented, atomically."""
+    atomic_write_text(path, json.dumps(json_clean(data), indent=2, allow_nan=False) + "\n")
+
+
+#: Files a run may write; ``--force`` removes them first, so no stale file survives.
+RUN_FILES = (
+    "scenario.toml", "trajectory.csv", "params.csv", "path.csv", "obstacles.csv",
+    "metrics.json",
+    "fig7_path.png", "fig8a_trajectories.png", "fig8b_formation_error.png",
+    "fig8c_obstacle_distance.png", "fig8d_robot_gap.png", "fig9a_rotation.png", "fig9b_scale.png",
+    "animation.gif",
+)  # fmt: skip
+
+#: Marks a folder as a study's: ``study --resume`` continues only such a folder.
+STUDY_MARKER = ".formation-opt-study"
+
+#: Files (glob patterns) a study may write; ``study --force`` removes them first.
+STUDY_FILES = (
+    "runs.csv", "summary.csv", "summary.md", "summary.json", "comparisons.csv",
+    "distributions.png", "rates.png", "success_by_density.png", "paired_*.png",
+    "scenarios/*.toml", STUDY_MARKER,
+)  # fmt: skip
+
+
+def _default_folder(out: Path | None, stem: str) -> Path:
+    if out is not None:
+        return Path(out)
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path("runs") / f"{stem}-{stamp}"
+    k = 1
+    while out.exists():
+        out = Path("runs") / f"{stem}-{stamp}-{k}"
+        k += 1
+    return out
+
+
+def _stale_paths(out: Path, patterns: tuple[str, ...]) -> set[Path]:
+    """The files in ``out`` matching ``patterns``, and the temporary ``.part`` files an
+    interrupted writer of any of them left behind."""
+    found: set[Path] = set()
+    for pattern in patterns:
+        folder, _, name = pattern.rpartition("/")
+        found.update(out.glob(pattern))
+        found.update(out.glob(f"{folder}/.{name}.*.part*" if folder else f".{name}.*.part*"))
+    return {p for p in found if p.is_file() or p.is_symlink()}
+
+
+def remove_stale(out: Path, patterns: tuple[str, ...], parts_only: bool = False) -> None:
+    """Remove the files of ``out`` matching ``patterns`` and their ``.part`` leftovers
+    (``parts_only``: only those leftovers)."""
+    for path in _stale_paths(Path(out), patterns):
+        if not parts_only or ".part" in path.name:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+
+
+def _check_writable(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ScenarioError(
+            "--out", f"cannot create or write {out} ({exc.strerror or exc})"
+        ) from None
+
+
+def _visible(out: Path) -> list[Path]:
+    return [e for e in out.iterdir() if e.name != LOCK_NAME]
+
+
+def prepare_out_dir(
+    out: Path | None, stem: str, force: bool = False, stale: tuple[str, ...] = RUN_FILES
+) -> Path:
+    """The output folder: ``out``, or a new ``runs/<stem>-<timestamp>``; created (without
+    a lock: see :func:`output_folder`).
+
+    Parameters
+    ----------
+    out
+        The folder asked for, or None for a new one under ``runs/``.
+    stem
+        Name stem of a new folder.
+    force
+        Accept an existing non-empty ``out``; the files matching ``stale`` (and their
+        ``.part`` leftovers) are removed from it first, so that none from an earlier
+        run survives beside the new ones.
+    stale
+        File names (glob patterns) this command writes.
+
+    Raises
+    ------
+    ScenarioError
+        (field ``--out``) when ``out`` exists, is not empty and ``force`` is False, is a
+        file, or cannot be created or written.
+    """
+    out = _default_folder(out, stem)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError("--out", f"{out} exists and is not a folder")
+    if out.is_dir() and _visible(out):
+        if not force:
+            raise ScenarioError(
+                "--out", f"{out} exists and is not empty; use --force to write into it"
+            )
+        remove_stale(out, stale)
+    _check_writable(out)
+    return out
+
+
+@contextlib.contextmanager
+def output_folder(
+    out: Path | None,
+    stem: str,
+    force: bool = False,
+    stale: tuple[str, ...] = RUN_FILES,
+    marker: str | None = None,
+    resume: bool = False,
+) -> Iterator[Path]:
+    """The output folder of one command, locked (:class:`~formation_opt.runs.locking.FolderLock`)
+    for the duration of the block.
+
+    The lock is taken before the folder's contents are looked at, so two commands
+    writing to one folder never mix: the second is refused (``ScenarioError``, exit 2).
+    A folder this call created is removed again if it is empty at the end.
+
+    Parameters
+    ----------
+    out, stem, force, stale
+        As for :func:`prepare_out_dir`.
+    marker
+        Name of the file that marks a folder this command may resume (the study's
+        :data:`STUDY_MARKER`).
+    resume
+        Continue the work in ``out``: nothing is removed except interrupted writers'
+        ``.part`` files; a non-empty ``out`` must hold ``marker`` (or ``force`` adopts it
+        without clearing it).
+
+    Raises
+    ------
+    ScenarioError
+        (``--out``) as :func:`prepare_out_dir`, or the folder is locked by a running
+        process; (``--resume``) a non-empty folder without ``marker``.
+    """
+    out = _default_folder(out, stem)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError("--out", f"{out} exists and is not a folder")
+    created = not out.exists()
+    _check_writable(out)
+    lock = FolderLock(out)
+    try:
+        lock.acquire()
+        if _visible(out):
+            if resume:
+                if not force and (marker is None or not (out / marker).exists()):
+                    raise ScenarioError(
+                        "--resume", f"{out} holds no study to resume (no {marker} file); "
+                        "choose the study's folder, a new --out, or add --force to resume "
+                        "into this folder anyway",
+                    )  # fmt: skip
+                remove_stale(out, stale, parts_only=True)
+            elif not force:
+                hint = "use --force to write into it"
+                if marker is not None and (out / marker).exists():
+                    hint = "use --resume to continue the study in it, or --force to write into it"
+                raise ScenarioError("--out", f"{out} exists and is not empty; {hint}")
+            else:
+                remove_stale(out, stale)
+        yield out
+    finally:
+        lock.release()
+        if created:
+            remove_if_empty(out)
+
+
+def remove_if_empty(folder: Path) -> None:
+    """Remove ``folder`` if it exists and is empty (a run that failed before writing)."""
+    with contextlib.suppress(OSError):
+        Path(folder).rmdir()
+
+
+def write_trajectory_csv(path: Path, result: SimResult) -> None:
+    """``t,robot,role,x,y,vx,vy,heading``, one row per robot per logged sample: the
+    robot's centre (a unicycle's axle centre) and velocity (a unicycle's look-ahead
+    point's), and a unicycle's heading (rad; empty for double integrators)."""
+    nl = result.scenario.n_leaders
+    k, n = result.positions.shape[:2]
+    roles = ["leader" if i < nl else "follower" for i in range(n)]
+    t = np.repeat(result.t, n)
+    robot = np.tile(np.arange(n), k)
+    pos = result.positions.reshape(-1, 2)
+    vel = result.velocities.reshape(-1, 2)
+    head = None if result.headings is None else result.headings.reshape(-1)
+    with atomic_open(path) as fh:
+        fh.write("t,robot,role,x,y,vx,vy,heading\n")
+        fh.writelines(
+            f"{t[r]:.15g},{robot[r]},{roles[robot[r]]},{pos[r, 0]:.10g},{pos[r, 1]:.10g},"
+            f"{vel[r, 0]:.15g},{vel[r, 1]:.15g},{'' if head is None else f'{head[r]:.10g}'}\n"
+            for r in range(k * n)
+        )
+
+
+def write_params_csv(path: Path, result: SimResult) -> None:
+    """``t,cx,cy,theta,s_par,s_perp,path_index,min_clearance,formation_error,
+    leaders_limited,filter_active`` per sample; (cx, cy) is the measured leader centroid,
+    θ and s the commanded parameters, the last two the leaders whose acceleration a limit
+    changed and the robots whose command the safety filter changed in the step that led
+    to the sample."""
+    centroid = result.positions[:, : result.scenario.n_leaders].mean(axis=1)
+    cols = np.column_stack([result.t, centroid, result.theta, result.s_par, result.s_perp])
+    with atomic_open(path) as fh:
+        fh.write("t,cx,cy,theta,s_par,s_perp,path_index,min_clearance,formation_error,"
+                 "leaders_limited,filter_active\n")  # fmt: skip
+        for row, idx, clear, err, limited, active in zip(
+            cols, result.path_index, result.min_clearance, result.formation_error,
+            result.leaders_limited, result.filter_active, strict=True,
+        ):  # fmt: skip
+            fh.write(
+                f"{row[0]:.15g},{row[1]:.10g},{row[2]:.10g},{row[3]:.12g},{row[4]:.12g},"
+                f"{row[5]:.12g},{idx},{clear:.10g},{err:.10g},{limited},{active}\n"
+            )
+
+
+def write_path_csv(path: Path, result: SimResult) -> None:
+    """The APF path, ``x,y``."""
+    with atomic_open(path) as fh:
+        fh.write("x,y\n")
+        fh.writelines(f"{x:.10g},{y:.10g}\n" for x, y in result.path.points)
+
+
+def write_obstacles_csv(path: Path, result: SimResult) -> None:
+    """``t,obstacle,kind,x,y,radius``, one row per obstacle (index in the scenario's
+    ``[[obstacles]]`` list) per logged sample: a circle's centre at that time and its
+    radius; a polygon's first vertex and an empty radius (its vertices are in
+    ``scenario.toml``)."""
+    obstacles = result.scenario.obstacles
+    with atomic_open(path) as fh:
+        fh.write("t,obstacle,kind,x,y,radius\n")
+        for t in result.t:
+            for k, ob in enumerate(obstacles):
+                if ob.is_circle:
+                    vx, vy = ob.velocity or (0.0, 0.0)
+                    x, y = ob.center[0] + vx * t, ob.center[1] + vy * t
+                    fh.write(f"{t:.15g},{k},circle,{x:.10g},{y:.10g},{ob.radius:.10g}\n")
+                else:
+                    x, y = ob.polygon[0]
+                    fh.write(f"{t:.15g},{k},polygon,{x:.10g},{y:.10g},\n")
+
+
+def write_run(out_dir: Path, result: SimResult, metrics: dict[str, Any]) -> list[Path]:
+    """Write ``scenario.toml``, the CSVs (``obstacles.csv`` when there are obstacles) and
+    ``metrics.json`` (last, so a folder
+    with a ``metrics.json`` is a complete run). Returns the paths written."""
+    out_dir = Path(out_dir)
+    files = {
+        "scenario.toml": lambda p: atomic_write_text(p, result.scenario.to_toml()),
+        "trajectory.csv": lambda p: write_trajectory_csv(p, result),
+        "params.csv": lambda p: write_params_csv(p, result),
+        "path.csv": lambda p: write_path_csv(p, result),
+    }
+    if result.scenario.obstacles:
+        files["obstacles.csv"] = lambda p: write_obstacles_csv(p, result)
+    files["metrics.json"] = lambda p: write_json(p, metrics)
+    written = []
+    for name, write in files.items():
+        write(out_dir / name)
+        written.append(out_dir / name)
+    return written

@@ -1,0 +1,1 @@
+"""Robots as they are: the safety filter, its barriers and QPs, robot models and limits."""

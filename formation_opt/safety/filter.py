@@ -1,0 +1,544 @@
+"""Safety filter: control-barrier-function (CBF) quadratic programs on double-integrator
+robots with bounded acceleration — braking-distance barriers (safety barrier
+certificates, Wang, Ames & Egerstedt, IEEE T-RO 2017).
+
+The robots integrate ``v⁺ = v + a Δt``, ``p⁺ = p + v⁺ Δt`` (semi-implicit Euler) with
+``‖a‖ <= a_max`` and ``‖v‖ <= v_max``. The filter returns the accelerations closest to
+the nominal ones that keep every pair of robots, and every robot and obstacle, at least
+``separation`` apart edge to edge.
+
+Barrier
+-------
+Every contact (a pair of robots, or a robot and an obstacle) has the unit normal ``n``
+pointing from the other body to the robot, the distance ``d`` from the robot's centre to
+the other body (the other robot's centre; the obstacle's nearest point), the relative
+velocity ``w = v − v_other`` (an obstacle point moves with its circle, a polygon is
+static) and the braking deceleration ``β`` the barrier counts on. With the gap
+``g = d − D`` to the closest allowed distance ``D`` (``2r + separation + δ`` for pairs,
+``r + separation + δ`` for obstacles; ``r`` the robot radius, ``δ`` the discretisation
+margin below), the barrier of every obstacle contact, and of every pair in the
+centralised QP (the decentralised QP's pairs have their own, below), is
+
+.. math::
+
+    h = \\sqrt{2 \\beta g} + n^\\top w ,
+
+the closing speed ``−nᵀw`` is at most the speed from which braking at ``β`` stops within
+the gap; ``h >= 0`` needs ``g >= 0``. For pairs ``β = 2ψ a_b`` (both robots brake, so
+``2β = 4ψ a_b``), for obstacles ``β = ψ a_b``, where ``a_b = a_max cos(π/M)`` is what the
+acceleration polygon (below) guarantees in every direction and ``ψ`` is
+``braking_fraction``: the barrier plans with that fraction of the braking capacity and
+keeps the rest for the other contacts a robot may have at the same time (with ``ψ = 1``
+seven robots converging on one point already leave each other no common solution). Since
+``ḋ = nᵀw`` and ``d̈ = nᵀ(a − a_other) + wᵀ∇²d\\,w`` with ``∇²d ⪰ 0`` (the distance to a
+point or a convex set is convex),
+
+.. math::
+
+    \\dot h \\ \\ge\\ \\frac{\\beta\\, n^\\top w}{\\sqrt{2 \\beta g}} + n^\\top (a - a_{other}),
+
+and the filter imposes ``ḣ >= −α(h)`` through this lower bound, a row linear in the
+accelerations:
+
+.. math::
+
+    -n^\\top (a - a_{other}) \\ \\le\\ b = \\alpha(h) +
+        \\frac{\\beta\\, n^\\top w}{\\sqrt{2\\beta g}},
+    \\qquad
+    \\alpha(h) = \\operatorname{sign}(h)\\,
+        \\min\\left(\\gamma |h|^3,\\ \\frac{\\lambda |h|}{\\Delta t}\\right).
+
+The cubic class-K function is the paper's; the cap ``λ|h|/Δt`` (``λ = 1/2``) keeps one
+sampled step from spending more than half of ``h``. The curvature term
+``wᵀ∇²d w = (‖w‖² − (nᵀw)²)/d`` of the exact ``ḣ`` is left out on purpose: in the
+sampled plant an acceleration moves the position by ``a Δt²``, twice the continuous
+amount, so the credit it gives for sliding past a body lets robots creep into each other
+by about ``(‖w‖Δt)²/(2d)`` per step; without it, sliding only ever opens the gap.
+
+A pair's row holds both robots' accelerations in the centralised QP, which then decides
+how they share the effort. An obstacle row is the robot's alone. A row whose ``b``
+exceeds the largest possible ``−nᵀ(a − a_other)`` cannot bind and is relaxed to
+``+inf``: every admissible acceleration has ``‖a‖ <= a_max``, so
+``−nᵀ(a − a_other) <= 2 a_max`` for a pair (``a_max`` for an obstacle) and such a row
+holds for every point of the feasible set; dropping it changes neither the feasible set
+nor the optimum.
+
+Decentralised pairs
+-------------------
+A robot on its own knows the others' positions and velocities, not their commands, so
+its pair rows count on no other robot's acceleration. With ``c_i = −nᵀv_i`` (robot
+``i``'s speed towards ``j``), ``c_j = nᵀv_j``, speeds ``s = ‖v‖`` and ``κ = ψ a_b``,
+the pair's barrier (m) is
+
+.. math::
+
+    H = g - \\frac{c_i^+ s_i + c_j^+ s_j}{2\\kappa},
+
+the gap less the distance each robot covers towards the other while braking along its
+own velocity at ``κ`` (its stopping distance ``s²/(2κ)`` times the share ``c/s`` of its
+motion that points at the other); ``H >= 0`` implies ``g >= 0``. A robot moving away
+from the other adds nothing to the second term, so whatever it does (brake, turn) it
+cannot lower ``H`` by more than its own motion raises ``g``. Over one sampled step the
+centre distance is at least ``nᵀ(p_i⁺ − p_j⁺) = d − Δt(c_i' + c_j')`` (``c'`` the new
+speeds towards each other; the distance is convex), so the change of ``H`` splits into
+one part per robot, and robot ``i``'s row keeps its part at least ``−w_i Δt α(H)``:
+
+.. math::
+
+    \\Big(-\\Delta t\\, n + \\frac{\\nabla Q_i}{2\\kappa}\\Big)^\\top a_i \\ \\le\\
+        w_i\\,\\alpha(H) - c_i - \\frac{\\max(-\\dot n^\\top v_i, 0)\\, s_i}{2\\kappa},
+
+for a step after which ``i`` moves towards ``j``, with ``Q_i = c_i⁺ s_i`` to first
+order (``∇Q_i = c_i v̂_i − s_i n``; when ``c_i <= 0`` the bound gains
+``−c_i s_i/(2κΔt)``) and the turning of the normal ``ṅ = (I − nnᵀ)(v_i − v_j)/d``
+counted where it raises ``c_i``; and ``−Δt nᵀa_i <= w_i α(H) − c_i + c_i⁺ s_i/(2κΔt)``
+for a step after which it does not (``Q_i⁺ = 0``). ``Q_i⁺`` is the larger of the two
+cases' values, so the step must satisfy both rows. The shares are
+``w_i = (c_i⁺ + ε)/(c_i⁺ + c_j⁺ + 2ε)`` (``ε`` = :data:`formation_opt.safety.barriers.SHARE_SPEED`; ``j``'s share, from the same
+data, is ``1 − w_i``) and ``α(H) = min(k, λ/Δt) H`` for ``H >= 0``, ``(λ/Δt) H``
+below (``k`` = :data:`formation_opt.safety.barriers.PAIR_GAIN`; below the boundary the fastest recovery one step allows). Braking along its own velocity at any ``κ'`` in ``[κ, a_b]``
+satisfies all of a robot's pair rows at once (to first order, when ``α(H) >= 0`` and
+the normal does not turn against it): the left side is
+``−c_i (κ'/κ + Δt κ'/s_i) <= −c_i``. So a robot squeezed between others, or behind one
+that brakes, keeps the braking solution, and a robot that brakes because its rows admit
+nothing (its obstacle rows, a state too fast for ``H``) breaks no assumption of its
+neighbours' rows. The joint barrier ``h`` above would not do on its own: it lets both
+robots push along ``n``, which a robot between two others, or braking for the one ahead,
+cannot, and any split of its bound between the two then leaves such robots without a
+solution and their braking breaks the split of the robots behind them. The terms left
+out (second order in the step, the turning of ``n`` within it) are of order
+``a_max Δt²`` per step, within the margin ``δ``.
+
+Limits
+------
+``‖a‖ <= a_max`` is the inscribed regular ``M``-gon ``m_kᵀ a <= a_max cos(π/M)``,
+``m_k = (cos 2πk/M, sin 2πk/M)``, ``M = 16`` (98 % of the radius). The speed limit is the
+half-plane tangent to the speed circle along the current velocity, moved in so that it
+lies inside the disc wherever one step of acceleration can take the velocity:
+
+.. math::
+
+    \\hat v^\\top (v + a\\,\\Delta t) \\ \\le\\ \\sqrt{v_{max}^2 - (a_{max}\\Delta t)^2} .
+
+Discrete time
+-------------
+The rows are conditions on the continuous flow, applied for one step of the sampled
+plant. In one dimension, braking keeps the sampled state inside ``h >= 0``: with closing
+speed ``s >= 0``, ``s² <= 2βg`` and one step of braking at ``c``,
+
+.. math::
+
+    2\\beta g^+ - (s^+)^2 = (2\\beta g - s^2) + 2\\Delta t\\, s\\,(c - \\beta)
+        + \\Delta t^2 c\\,(2\\beta - c) \\ \\ge\\ 0
+    \\quad\\text{for } \\beta \\le c \\le 2\\beta
+
+(full braking with ``ψ = 1/2`` is ``c = 2β``). Near the boundary a sampled step still
+overshoots by a distance of order ``a_max Δt²``, so the margin ``δ = 2 a_max Δt²`` for
+pairs and ``a_max Δt²`` for obstacles (2.4 mm and 1.2 mm at ``a_max = 3 m/s²``,
+``Δt = 0.02 s``) is added to ``D``; the tests check, step by step, that no robot ever
+comes closer than ``separation`` to a robot or an obstacle.
+
+Infeasible steps
+----------------
+A robot closer to a body than ``D`` (e.g. started overlapping; in the decentralised QP,
+closer to a robot than ``2r + separation``: a sampled step may end within the margin
+``δ``, where ``H < 0`` pushes the pair back out) or whose rows admit no acceleration
+(too fast for the gap left, conflicting rows) brakes at the largest deceleration,
+``a = −v̂ min(a_max, ‖v‖/Δt)`` (it stops, it never reverses), never the unfiltered
+command; each such robot-step is counted. When the centralised QP has no usable
+solution, every robot solves its own (decentralised) QP instead.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import Literal
+
+import numpy as np
+
+from formation_opt.core import checks
+from formation_opt.safety import barriers as cbf
+from formation_opt.safety.robots import limit_acceleration_into, saturate_norm, saturate_norm_into
+
+log = logging.getLogger(__name__)
+
+#: Fraction λ of the barrier value one sampled step may spend (cap of α).
+STEP_FRACTION = 0.5
+#: Sides M of the polygon that approximates ``‖a‖ <= a_max`` from inside.
+POLYGON_SIDES = 16
+#: Obstacle rows per robot in the centralised problem (its nearest obstacles).
+MAX_OBSTACLE_ROWS = 8
+#: OSQP's absolute and relative tolerance.
+OSQP_EPS = 1e-3
+#: A centralised solution may exceed an exact row by this much (m/s²).
+ROW_TOLERANCE = 1e-9
+#: A command moved by more than this (m/s²) counts as changed by the filter.
+ACTIVE_TOLERANCE = 1e-6
+
+
+class SafetyFilter:
+    """CBF safety filter for double-integrator robots (maths in the module docstring).
+
+    Parameters
+    ----------
+    robot_radius
+        Radius of every robot's disc (m), > 0.
+    a_max
+        Acceleration limit (m/s²), > 0 and finite (the barriers brake at it).
+    v_max
+        Speed limit (m/s), > 0; ``inf`` for none.
+    separation
+        Edge-to-edge gap kept between robots and between a robot and an obstacle (m),
+        >= 0.
+    mode
+        ``"centralized"``: one QP with joint pair rows over the accelerations of the
+        robots that have a row that can bind (no row constrains the others: they keep
+        their nominal command limited to ``a_max`` and ``v_max``);
+        ``"decentralized"``: each robot solves its own two-variable QP (exact, compiled)
+        from the robots and obstacles within ``range``, with its own pair rows
+        (decentralised pairs, above) — what a robot computes on board.
+    range
+        Sensing range of the decentralised mode (m; centre to centre for robots, centre
+        to surface for obstacles), > 0. The centralised mode sees every robot and each
+        robot's ``MAX_OBSTACLE_ROWS`` nearest obstacles.
+    dt
+        Integration step of the plant (s), > 0.
+    gamma
+        Gain γ of the class-K function ``γ h³`` (s/m²), > 0.
+    solver
+        Centralised QP solver (default ``"daqp"``, the faster; the simulator uses it):
+        ``"osqp"`` (one persistent problem of fixed sparsity,
+        updated and warm-started every call: :class:`~formation_opt.safety.barriers.CentralQp`) or
+        ``"daqp"`` (the same problem solved exactly by constraint generation on a working
+        set carried over between calls, robots that no working-set row couples by the
+        exact two-variable solver, the coupled ones by DAQP hot-started from its last
+        active set: :class:`~formation_opt.safety.barriers.GeneratedQp`).
+    braking_fraction
+        ψ in ``(0, 1]``: share of the braking capacity a barrier plans with.
+
+    Attributes
+    ----------
+    last_active
+        ``(N,)`` bool: whose command the last call changed beyond what the limits alone
+        change (a command inside the limits that satisfies the rows is returned as is).
+    last_infeasible
+        ``(N,)`` bool: who braked on the last call because no safe command existed.
+
+    Raises
+    ------
+    ValueError
+        For a NaN, out-of-range or otherwise invalid argument, naming it.
+    """
+
+    def __init__(
+        self,
+        robot_radius: float,
+        a_max: float,
+        v_max: float,
+        separation: float = 0.1,
+        mode: Literal["centralized", "decentralized"] = "centralized",
+        range: float = 15.0,
+        dt: float = 0.02,
+        gamma: float = 1.0,
+        solver: Literal["osqp", "daqp"] = "daqp",
+        braking_fraction: float = 0.5,
+    ) -> None:
+        self.robot_radius = checks.scalar(
+            "robot_radius", robot_radius, positive=True, allow_inf=False
+        )
+        self.a_max = checks.scalar("a_max", a_max, positive=True, allow_inf=False)
+        self.v_max = checks.scalar("v_max", v_max, positive=True)
+        self.separation = checks.scalar("separation", separation, allow_inf=False)
+        if mode not in ("centralized", "decentralized"):
+            raise ValueError(f"mode: must be 'centralized' or 'decentralized', got {mode!r}")
+        self.mode = mode
+        self.range = checks.scalar("range", range, positive=True)
+        self.dt = checks.scalar("dt", dt, positive=True, allow_inf=False)
+        self.gamma = checks.scalar("gamma", gamma, positive=True, allow_inf=False)
+        if solver not in ("osqp", "daqp"):
+            raise ValueError(f"solver: must be 'osqp' or 'daqp', got {solver!r}")
+        self.solver = solver
+        psi = checks.scalar("braking_fraction", braking_fraction, positive=True)
+        if psi > 1.0:
+            raise ValueError(f"braking_fraction: must be in (0, 1], got {psi}")
+        self.braking_fraction = psi
+
+        angles = 2.0 * np.pi * np.arange(POLYGON_SIDES) / POLYGON_SIDES
+        self._poly_x, self._poly_y = np.cos(angles), np.sin(angles)
+        #: Acceleration the polygon guarantees in every direction (m/s²).
+        self.a_bound = self.a_max * math.cos(math.pi / POLYGON_SIDES)
+        self.beta_pair = 2.0 * psi * self.a_bound
+        self.beta_obstacle = psi * self.a_bound
+        self.margin_pair = 2.0 * self.a_max * self.dt**2
+        self.margin_obstacle = self.a_max * self.dt**2
+        #: Closest allowed centre distances (m): robot to robot, robot to obstacle.
+        self.d_pair = 2.0 * self.robot_radius + self.separation + self.margin_pair
+        self.d_obstacle = self.robot_radius + self.separation + self.margin_obstacle
+        #: Decentralised: centre distance below which a robot brakes (m), and the
+        #: deceleration along its own velocity its pair barriers plan with (m/s²).
+        self.d_overlap = 2.0 * self.robot_radius + self.separation
+        self.kappa = psi * self.a_bound
+        rho = self.a_max * self.dt
+        self.v_bound = (
+            math.sqrt(max(self.v_max**2 - rho**2, 0.0)) if math.isfinite(self.v_max)
+            else math.inf
+        )  # fmt: skip
+        self._cap = STEP_FRACTION / self.dt
+        # subtracted from the centralised QP's barrier bounds (m/s²): twice OSQP's residual
+        # tolerance eps (1 + ‖Ax‖), so that its solutions satisfy the exact rows; DAQP
+        # solves the same tightened problem, so that both solvers solve one problem
+        self._backoff = 2.0 * OSQP_EPS * (1.0 + 2.0 * self.a_max)
+        self.reset()
+
+    # ------------------------------------------------------------------ bookkeeping
+    def reset(self) -> None:
+        """Forget the statistics and the centralised solver (and its warm start)."""
+        self._qp: cbf.CentralQp | cbf.GeneratedQp | None = None
+        self._times: list[float] = []
+        self._calls = 0
+        self._robot_steps = 0
+        self._active_steps = 0
+        self._infeasible_steps = 0
+        self._infeasible_robot_steps = 0
+        self._qp_solves = 0
+        self._qp_failures = 0
+        self.last_active = np.zeros(0, dtype=bool)
+        self.last_infeasible = np.zeros(0, dtype=bool)
+
+    def stats(self) -> dict:
+        """Statistics of the :meth:`filter` calls since construction or :meth:`reset`.
+
+        Returns
+        -------
+        dict
+            ``filter_time_ms``: ``median``, ``p99`` and ``max`` wall time of a call (ms);
+            ``filter_infeasible_steps``: calls in which at least one robot braked;
+            ``filter_infeasible_robot_steps``: robot-steps that braked;
+            ``filter_active_fraction``: robot-steps whose command was changed / all
+            robot-steps; ``filter_calls``; ``qp_solves``: centralised calls that solved
+            the joint QP; ``qp_failures``: of those, the ones without a usable solution
+            (the per-robot QPs were used).
+        """
+        t = np.asarray(self._times) * 1e3
+        if t.size:
+            times = {"median": float(np.median(t)), "p99": float(np.percentile(t, 99)),
+                     "max": float(t.max())}  # fmt: skip
+        else:
+            times = {"median": math.nan, "p99": math.nan, "max": math.nan}
+        return {
+            "filter_time_ms": times,
+            "filter_infeasible_steps": self._infeasible_steps,
+            "filter_infeasible_robot_steps": self._infeasible_robot_steps,
+            "filter_active_fraction": (
+                self._active_steps / self._robot_steps if self._robot_steps else 0.0
+            ),
+            "filter_calls": self._calls,
+            "qp_solves": self._qp_solves,
+            "qp_failures": self._qp_failures,
+        }
+
+    # ------------------------------------------------------------------------ filter
+    def filter(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        a_nominal: np.ndarray,
+        obs=None,
+        t: float = 0.0,
+    ) -> np.ndarray:
+        """Safe accelerations closest to ``a_nominal``.
+
+        Parameters
+        ----------
+        positions
+            ``(N, 2)`` robot centres (m).
+        velocities
+            ``(N, 2)`` robot velocities (m/s).
+        a_nominal
+            ``(N, 2)`` commanded accelerations (m/s²).
+        obs
+            :class:`~formation_opt.geometry.obstacles.Obstacles` (their state at time ``t`` is
+            used), or ``None``.
+        t
+            Time (s).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(N, 2)`` accelerations with ``‖a‖ <= a_max`` and ``‖v + a Δt‖ <= v_max``.
+            A robot whose nominal command, limited to ``a_max`` and ``v_max``, satisfies
+            all its rows gets that command.
+
+        Raises
+        ------
+        ValueError
+            For wrong shapes or non-finite entries, naming the argument.
+        """
+        t0 = time.perf_counter()
+        p = checks.array("positions", positions, 2)
+        n = p.shape[0]
+        v = checks.array("velocities", velocities, 2, rows=n)
+        a_nom = checks.array("a_nominal", a_nominal, 2, rows=n)
+        a_ref = np.empty((n, 2))
+        limit_acceleration_into(v, a_nom, self.a_max, self.v_max, self.dt, a_ref)
+        contacts = self._obstacle_contacts(p, obs, float(t))
+        out = np.empty((n, 2))
+        infeasible = np.zeros(n, dtype=bool)
+        active = np.zeros(n, dtype=bool)
+        if self.mode == "decentralized":
+            self._decentralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
+        else:
+            self._centralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
+        saturate_norm_into(out, self.a_max)  # rounding guard
+        self.last_active, self.last_infeasible = active, infeasible
+        self._calls += 1
+        self._robot_steps += n
+        self._active_steps += int(active.sum())
+        self._infeasible_robot_steps += int(infeasible.sum())
+        self._infeasible_steps += bool(infeasible.any())
+        self._times.append(time.perf_counter() - t0)
+        return out
+
+    def filter_robot(
+        self,
+        i: int,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        a_nominal_i,
+        obs=None,
+        t: float = 0.0,
+    ) -> tuple[np.ndarray, bool]:
+        """Robot ``i``'s own decentralised QP (what robot ``i`` computes on board),
+        whatever ``mode`` is; the statistics are not updated.
+
+        Parameters
+        ----------
+        i
+            The robot.
+        positions, velocities
+            ``(N, 2)`` as the robot senses them (m, m/s).
+        a_nominal_i
+            ``(2,)`` its commanded acceleration (m/s²).
+        obs, t
+            As for :meth:`filter`.
+
+        Returns
+        -------
+        a : numpy.ndarray
+            ``(2,)`` its safe acceleration.
+        infeasible : bool
+            Whether it brakes because no safe command exists.
+        """
+        p = checks.array("positions", positions, 2)
+        n = p.shape[0]
+        if not (isinstance(i, int | np.integer) and 0 <= i < n):
+            raise ValueError(f"i: must be a robot index in [0, {n}), got {i!r}")
+        v = checks.array("velocities", velocities, 2, rows=n)
+        a_i = checks.array("a_nominal_i", np.reshape(a_nominal_i, (1, -1)), 2, rows=1)
+        a_ref = np.empty((1, 2))
+        limit_acceleration_into(v[i : i + 1], a_i, self.a_max, self.v_max, self.dt, a_ref)
+        on, og, ov, use = self._obstacle_contacts(p, obs, float(t), decentralised=True)
+        size = 2 * n + og.shape[1] + POLYGON_SIDES + 1
+        gx, gy, hb = np.empty(size), np.empty(size), np.empty(size)
+        ax, ay, infeasible, _active = cbf.robot_qp(
+            int(i), p, v, a_i[0, 0], a_i[0, 1], a_ref[0, 0], a_ref[0, 1], self.d_pair,
+            self.d_overlap, self.kappa, on, og, ov, use, self.beta_obstacle, self.gamma,
+            self._cap,
+            self.a_max, self.a_bound, self._poly_x, self._poly_y, self.v_bound, self.dt,
+            self.range, gx, gy, hb,
+        )  # fmt: skip
+        return saturate_norm(np.array([[ax, ay]]), self.a_max)[0], bool(infeasible)
+
+    # ------------------------------------------------------------------- internals
+    def _obstacle_contacts(self, p: np.ndarray, obs, t: float, decentralised: bool | None = None):
+        """Per-robot obstacle contacts ``(normals (N,K,2), gaps (N,K), velocities (N,K,2),
+        use (N,K))`` with the obstacles (at time ``t``) whose edge is within ``range`` of
+        some robot: all of them, used by the robots within ``range`` (decentralised), or
+        each robot's ``MAX_OBSTACLE_ROWS`` nearest (centralised)."""
+        n = p.shape[0]
+        if decentralised is None:
+            decentralised = self.mode == "decentralized"
+        idx = np.zeros(0, dtype=np.int64)
+        if obs is not None and not obs.is_empty:
+            now = obs if obs.is_static else obs.at(t)
+            idx = now.near(p, self.range + self.robot_radius)
+        if idx.size == 0:
+            k = 0 if decentralised or obs is None else min(MAX_OBSTACLE_ROWS, len(obs))
+            return (np.zeros((n, k, 2)), np.ones((n, k)), np.zeros((n, k, 2)),
+                    np.zeros((n, k), dtype=bool))  # fmt: skip
+        _nearest, normals, signed = now.nearest_points(p, idx)
+        vel = np.zeros(normals.shape)
+        circ = idx < now.n_circles
+        vel[:, circ] = now.velocities[idx[circ]][None, :, :]
+        gaps = signed - self.d_obstacle
+        use = signed - self.robot_radius <= self.range
+        if decentralised:
+            return normals, gaps, vel, use
+        k = min(MAX_OBSTACLE_ROWS, len(obs))  # fixed per obstacle set: fixed sparsity
+        if idx.size < k:  # pad with unused slots
+            pad = k - idx.size
+            normals = np.concatenate([normals, np.zeros((n, pad, 2))], axis=1)
+            gaps = np.concatenate([gaps, np.ones((n, pad))], axis=1)
+            vel = np.concatenate([vel, np.zeros((n, pad, 2))], axis=1)
+            use = np.concatenate([use, np.zeros((n, pad), dtype=bool)], axis=1)
+            return normals, gaps, vel, use
+        order = np.argsort(signed, axis=1, kind="stable")[:, :k]
+        take = np.take_along_axis
+        return (
+            np.ascontiguousarray(take(normals, order[:, :, None], axis=1)),
+            take(gaps, order, axis=1),
+            np.ascontiguousarray(take(vel, order[:, :, None], axis=1)),
+            take(use, order, axis=1),
+        )
+
+    def _decentralised(self, p, v, a_nom, a_ref, contacts, out, infeasible, active):
+        on, og, ov, use = contacts
+        cbf.decentralised(
+            p, v, a_nom, a_ref, self.d_pair, self.d_overlap, self.kappa, on, og, ov, use,
+            self.beta_obstacle, self.gamma, self._cap, self.a_max, self.a_bound,
+            self._poly_x, self._poly_y, self.v_bound, self.dt, self.range, out, infeasible,
+            active,
+        )  # fmt: skip
+
+    def _centralised(self, p, v, a_nom, a_ref, contacts, out, infeasible, active):
+        n = p.shape[0]
+        on, og, ov, use = contacts
+        k = og.shape[1]
+        overlap = np.zeros(n, dtype=bool)
+        pn = np.empty((n * (n - 1) // 2, 2))
+        pb = np.empty(n * (n - 1) // 2)
+        ob = np.empty((n, k))
+        binds = cbf.pair_rows(p, v, self.d_pair, self.beta_pair, self.gamma, self._cap,
+                              2.0 * self.a_max, pn, pb, overlap)  # fmt: skip
+        binds |= cbf.obstacle_rows(v, on, og, ov, use, self.beta_obstacle, self.gamma,
+                                   self._cap, self.a_max, ob, overlap)  # fmt: skip
+        if not overlap.any() and (not binds or cbf.all_rows_hold(a_ref, pn, pb, on, ob, 0.0)):
+            out[:] = a_ref  # the limited nominal command is safe
+            return
+        pin = np.zeros((n, 2))
+        for i in np.flatnonzero(overlap):
+            pin[i] = cbf.brake(v[i, 0], v[i, 1], self.a_max, self.dt)
+        if self._qp is None or self._qp.n != n or self._qp.k != k:  # new robots or obstacles
+            if self.solver == "daqp":
+                self._qp = cbf.GeneratedQp(n, k, self._poly_x, self._poly_y, self.a_bound,
+                                           self._backoff)  # fmt: skip
+            else:
+                self._qp = cbf.CentralQp(n, k, self._poly_x, self._poly_y, self.a_bound,
+                                         self._backoff, OSQP_EPS)  # fmt: skip
+        coef, upper = np.empty((n, 2)), np.empty(n)
+        cbf.speed_rows(v, self.a_max, self.dt, self.v_bound, coef, upper)
+        self._qp_solves += 1
+        involved = np.empty(n, dtype=bool)
+        cbf.involved_robots(pb, ob, overlap, involved)
+        x = self._qp.solve(a_nom, pn, pb, on, ob, coef, upper, overlap, pin, involved)
+        if x is None or not cbf.all_rows_hold(x, pn, pb, on, ob, ROW_TOLERANCE):
+            self._qp_failures += 1
+            log.debug("centralised safety QP without a usable solution: per-robot QPs")
+            self._decentralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
+            return
+        out[:] = x
+        infeasible[:] = overlap
+        cbf.give_back(out, a_ref, pn, pb, on, ob, overlap, ROW_TOLERANCE, ACTIVE_TOLERANCE,
+                      active)  # fmt: skip

@@ -1,0 +1,790 @@
+"""Scenario files: TOML in, validated immutable :class:`Scenario` out.
+
+The format is documented in the README ("Scenario file"). Every key has a
+default except ``formation``, ``mission.start`` and ``mission.goal``; unknown keys, wrong
+types, non-finite numbers and physically meaningless values are errors that name the
+field and the rule (:class:`~formation_opt.core.errors.ScenarioError`).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import tomli_w
+from pydantic import (
+    AllowInfNan,
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from formation_opt.core.errors import ScenarioError
+
+#: A finite float: an int is accepted, a bool, a string, NaN or inf is not (no coercion).
+FiniteFloat = Annotated[float, Strict(), AllowInfNan(False)]
+#: An int: a bool, a float (3.0) or a string is not accepted.
+StrictInt = Annotated[int, Strict()]
+#: A bool: 1, 0 or "yes" are not accepted.
+StrictBool = Annotated[bool, Strict()]
+Point = tuple[FiniteFloat, FiniteFloat]
+PositiveFloat = Annotated[FiniteFloat, Field(gt=0)]
+NonNegativeFloat = Annotated[FiniteFloat, Field(ge=0)]
+
+
+#: Most simulation steps a scenario may ask for (t_max / dt).
+MAX_STEPS = 1e8
+#: Longest scenario name (it names files and folders: ``<name>-<controller>-<time>``).
+MAX_NAME_LENGTH = 100
+
+
+class _Section(BaseModel):
+    """Base of every scenario table: immutable, unknown keys rejected, no coercion of
+    strings to numbers."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class FormationSettings(_Section):
+    """``[formation]``: nominal shape, leaders and the directed sensing graph."""
+
+    nominal: list[Point] = Field(min_length=4)
+    """Nominal positions r_i (m), one ``[x, y]`` per robot; the first ``leaders`` lead."""
+    leaders: Annotated[StrictInt, Field(ge=3)] = 3
+    """Number of leaders; 3 or more affinely independent ones span the plane."""
+    edges: list[tuple[StrictInt, StrictInt]] = Field(min_length=1)
+    """Directed edges ``[i, j]``: follower i listens to robot j (0-based)."""
+    weights: list[FiniteFloat] | None = None
+    """Optional edge weights ω_ij, one per edge; default barycentric (min-norm)."""
+    robot_radius: PositiveFloat = 0.5
+    """Physical radius of every robot (m)."""
+
+    @model_validator(mode="after")
+    def _check_sizes(self) -> FormationSettings:
+        if self.leaders >= len(self.nominal):
+            raise ValueError(
+                f"leaders ({self.leaders}) must be fewer than the robots in nominal "
+                f"({len(self.nominal)})"
+            )
+        nominal = np.asarray(self.nominal, dtype=float)
+        extent = float(np.abs(nominal - nominal[: self.leaders].mean(axis=0)).max())
+        if extent < self.robot_radius:
+            raise ValueError(
+                f"the formation reaches only {extent:.3g} m from the leaders' centroid, less "
+                f"than one robot radius (robot_radius = {self.robot_radius:g} m): scale the "
+                "nominal positions up (they are in metres)"
+            )
+        if self.weights is not None and len(self.weights) != len(self.edges):
+            raise ValueError(
+                f"weights has {len(self.weights)} entries but edges has {len(self.edges)}: "
+                "give one weight per edge"
+            )
+        return self
+
+
+class MissionSettings(_Section):
+    """``[mission]``: where the leader centroid starts and must arrive."""
+
+    start: Point
+    """Leader centroid at t = 0 (m)."""
+    goal: Point
+    """Goal of the leader centroid (m)."""
+    goal_tolerance: PositiveFloat = 0.5
+    """The goal counts as reached when the centroid is this close (m)."""
+    formation_tolerance: PositiveFloat = 0.05
+    """...and the formation error (mean over followers of ‖δp_f,i‖) is at most this (m)..."""
+    rate_tolerance: PositiveFloat = 0.05
+    """...and its rate (mean over followers of the velocity relative to the target's) is
+    at most this (m/s)..."""
+    settle_hold: NonNegativeFloat = 2.0
+    """...all of it without a break for this long (s): the formation has settled there."""
+    followers_start: Literal["random"] | list[Point] = "random"
+    """``"random"`` (seeded) or explicit follower start positions (m)."""
+    followers_spread: NonNegativeFloat = 4.0
+    """Random follower starts: uniform offset in ±spread (m) around the nominal slot."""
+
+
+class Obstacle(_Section):
+    """``[[obstacles]]``: a circle (``center``, ``radius``; optionally moving at constant
+    ``velocity``) or a static convex ``polygon`` (vertices; a clockwise list is
+    reordered counter-clockwise)."""
+
+    center: Point | None = None
+    """Centre at t = 0 (m)."""
+    radius: PositiveFloat | None = None
+    """Radius (m)."""
+    velocity: Point | None = None
+    """Constant velocity of a circle (m/s); default static."""
+    polygon: list[Point] | None = None
+    """Vertices of a convex polygon (m), at least 3."""
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Obstacle:
+        if self.polygon is not None:
+            if self.center is not None or self.radius is not None or self.velocity is not None:
+                raise ValueError("a polygon has only `polygon` (no center, radius or velocity)")
+            from formation_opt.geometry.obstacles import clean_polygon
+
+            ccw = clean_polygon("polygon", self.polygon)
+            object.__setattr__(self, "polygon", [tuple(map(float, v)) for v in ccw])
+            return self
+        if self.center is None or self.radius is None:
+            raise ValueError("give `center` and `radius` (a circle) or `polygon`")
+        return self
+
+    @property
+    def is_circle(self) -> bool:
+        """A circle (moving or not), not a polygon."""
+        return self.polygon is None
+
+
+class ApfSettings(_Section):
+    """``[apf]``: artificial potential field path of the centroid (paper Eqs. 15–22)."""
+
+    k_att: PositiveFloat = 5.0
+    """Attraction gain k_att."""
+    k_obs: NonNegativeFloat = 100.0
+    """Repulsion gain k_obs."""
+    influence: PositiveFloat = 15.0
+    """Influence range μ of an obstacle, measured from its edge (m)."""
+    step: PositiveFloat = 0.5
+    """Fixed step length Δ of the path (m)."""
+    max_points: Annotated[StrictInt, Field(ge=10)] = 20000
+    """Hard cap on path points: the planner never loops forever."""
+    stall_window: Annotated[StrictInt, Field(ge=4)] = 40
+    """Steps over which net progress is measured to detect a local minimum/oscillation."""
+    stall_progress: PositiveFloat = 0.25
+    """Detected as stuck when the window's net displacement is below this × window × step."""
+    escape_attempts: Annotated[StrictInt, Field(ge=0)] = 8
+    """Number of escape manoeuvres (wall following) tried before 'goal unreachable'."""
+    inflate: NonNegativeFloat = 0.0
+    """Extra radius added to every obstacle for planning only (m)."""
+
+
+class ControlSettings(_Section):
+    """``[control]``: gains and integration (paper Sec. 4.1)."""
+
+    kp: FiniteFloat = 0.5
+    """Follower position gain k_p."""
+    kv: FiniteFloat = 3.0
+    """Follower velocity gain k_v."""
+    kj: FiniteFloat = 5.0
+    """Leader gain k_j (1/s)."""
+    ptar_min: PositiveFloat = 0.05
+    """Path index advances when the centroid is this close to the current point (m)."""
+    dt: PositiveFloat = 0.02
+    """Integration step h (s)."""
+    t_max: PositiveFloat = 400.0
+    """Simulation stops at this time if the goal is not reached (s)."""
+    follower_law: Literal["exact", "delayed", "no_feedforward"] = "exact"
+    """Follower law (``docs/method.md``, "Follower laws")."""
+    d_gains: list[FiniteFloat] | None = None
+    """Diagonal D of the no-feedforward law, one per follower; default: constructed."""
+    log_every: Annotated[StrictInt, Field(ge=1)] = 1
+    """Log one sample every this many steps."""
+    divergence_limit: PositiveFloat = 1e4
+    """A robot farther than this from the start (m) stops the run as diverged."""
+    error_limit: PositiveFloat | None = None
+    """A formation error beyond this (m) stops the run as diverged; default 10 × (the
+    formation's radius about the leader centroid + the formation error at t = 0)."""
+
+
+class AffineSettings(_Section):
+    """``[affine]``: the affine parameters (θ, s) and the optimised controller."""
+
+    k_dmax: PositiveFloat | None = None
+    """Clearance threshold of the scale rule (m); default: leader centroid to farthest
+    nominal robot (12.69 for the paper's formation)."""
+    s_min: PositiveFloat = 0.6
+    """Lower scale bound (mpc; heuristic only with ``heuristic_bounds``)."""
+    s_max: PositiveFloat = 1.0
+    """Upper scale bound."""
+    theta_rate_max: PositiveFloat = 0.8
+    """Rotation rate limit (rad/s, mpc)."""
+    scaling: Literal["uniform", "nonuniform"] = "uniform"
+    """Uniform s or s_par ≠ s_perp in the formation's own axes (mpc)."""
+    horizon: Annotated[StrictInt, Field(ge=1, le=200)] = 10
+    """MPC horizon (steps)."""
+    margin: NonNegativeFloat = 0.5
+    """Clearance beyond robot_radius required of every target (m, mpc)."""
+    heuristic_bounds: StrictBool = False
+    """Clip the paper's heuristic scale to [s_min, s_max] (the paper has no bound)."""
+    heuristic_path: Literal["apf", "formation"] = "apf"
+    """Path of the heuristic: ``"apf"`` (the paper's APF) or ``"formation"`` (the
+    optimised controller's formation-aware planner: inflated obstacles, APF then grid)."""
+    heuristic_radius_aware: StrictBool = False
+    """The heuristic's scale threshold counts robot size: ``k_dmax + robot_radius +
+    margin`` instead of ``k_dmax``."""
+    # -- optimised controller (mpc) -------------------------------------------------
+    qp_solver: str = "osqp"
+    """QP backend (mpc): ``"osqp"`` (one persistent solver, updated and warm-started),
+    ``"daqp"`` (dense active set, called directly) or ``"qpsolvers:NAME"`` (any installed
+    qpsolvers backend, set up on every call: for cross-checks)."""
+    horizon_dt: PositiveFloat = 0.5
+    """Length of one MPC horizon step h (s); the preview spans ``horizon · horizon_dt``."""
+    tube: NonNegativeFloat = 1.0
+    """Half-width of the box (along and across the path) the centroid target may be
+    shifted off the APF path (m)."""
+    s_rate_max: PositiveFloat = 0.5
+    """Scale rate limit |ds/dt| on every scale (1/s, mpc)."""
+    theta_trust: PositiveFloat = 0.3
+    """Trust region |θ_k − θ̄_k| of the rotation linearisation per solve (rad)."""
+    obstacle_slots: Annotated[StrictInt, Field(ge=1, le=16)] = 3
+    """Clearance rows per robot and horizon step: its nearest candidate obstacles."""
+    envelope: StrictBool = False
+    """Also impose the paper's envelope rule: centroid clearance ≥ s · k_dmax (mpc)."""
+    plan_inflate: StrictBool = True
+    """Plan the mpc path against obstacles inflated by the formation's smallest
+    half-width at s_min plus robot_radius + margin + lag_allowance."""
+    planner: Literal["auto", "apf", "grid"] = "auto"
+    """Path planner of the mpc: ``"apf"`` (the paper's potential field, on the inflated
+    obstacles), ``"grid"`` (grid shortest path in the inflated configuration space,
+    :mod:`formation_opt.planning.grid`) or ``"auto"`` (the APF path unless it needed a
+    local-minimum escape or failed; then the grid path if that reaches the goal)."""
+    grid_resolution: PositiveFloat = 0.25
+    """Grid spacing of the grid planner (m)."""
+    grid_centre_weight: NonNegativeFloat = 0.1
+    """Grid planner: extra cost per metre of path run at the smallest admissible
+    clearance (the formation fully shrunk), falling quadratically to zero where the
+    formation fits at s_max. Larger values prefer the middle of passages and wide detours
+    over narrow passages (dimensionless, metres of detour per metre)."""
+    speed: PositiveFloat = 1.0
+    """Nominal speed of the centroid target along the path (m/s, mpc): the centre moves
+    continuously by ``φ · speed · dt`` per step, φ the lag governor's throttle."""
+    shift_rate_max: PositiveFloat = 1.0
+    """Rate limit of each component of the centroid shift (m/s, mpc)."""
+    lag_allowance: NonNegativeFloat = 0.3
+    """Extra clearance every target keeps for the robots' lag behind their targets (m,
+    mpc). The lag governor slows the targets (rates and progress) when a robot's lag
+    would use up more than its target's clearance beyond robot_radius + margin, so the
+    recorded robots keep ``margin`` while their lag stays below this."""
+    control_period: PositiveFloat | None = 0.1
+    """Time between two QP solves of the mpc (s); None: every ``control.dt``. Between
+    solves the command moves towards the accepted solution linearly in time, every
+    intermediate command verified exactly (all targets keep robot_radius + margin +
+    lag_allowance) and held if it fails: the commanded rates stay within their limits and
+    no unverified target is ever commanded."""
+    block_time: PositiveFloat = 10.0
+    """The mpc run ends blocked when the path index has not advanced for this long (s)."""
+    w_heading: NonNegativeFloat = 10.0
+    """Cost weight of (θ_k − path heading)² (1/rad²)."""
+    w_scale: NonNegativeFloat = 10.0
+    """Cost weight of (s − 1)² per scale."""
+    w_shift: NonNegativeFloat = 1.0
+    """Cost weight of the squared centroid shift (1/m²)."""
+    w_dtheta: NonNegativeFloat = 10.0
+    """Cost weight of squared rotation changes between steps (1/rad²)."""
+    w_dscale: NonNegativeFloat = 10.0
+    """Cost weight of squared scale changes between steps."""
+    w_dshift: NonNegativeFloat = 1.0
+    """Cost weight of squared shift changes between steps (1/m²)."""
+    w_soft: PositiveFloat = 1000.0
+    """Exact-penalty weight of the slack of the predicted steps' clearance rows (1/m; step
+    0's rows are hard)."""
+    qp_eps: PositiveFloat = 1e-6
+    """Absolute and relative tolerance of OSQP (units of the offsets: m, rad)."""
+    qp_max_iter: Annotated[StrictInt, Field(ge=10)] = 50
+    """Iteration limit of OSQP's ADMM (DAQP uses at least 4000 active-set iterations).
+    Low on purpose: a typical step needs 5–10 iterations, and the few that would need
+    hundreds (the initial turn, with the rate limit active over the whole horizon) are
+    re-solved exactly by ``qp_rescue``, sooner."""
+    qp_rescue: Literal["daqp", "none"] = "daqp"
+    """What re-solves a QP that OSQP ends unsolved (iteration limit, inaccurate,
+    infeasible): ``"daqp"`` (exact dense active set, same data; its duals warm-start
+    OSQP's next step) or ``"none"`` (the step falls back as a failed solve)."""
+    obstacle_velocity: Literal["known", "estimated"] = "known"
+    """Velocities of the moving circles the mpc predicts them with: ``"known"`` (the
+    obstacles' given constant velocities) or ``"estimated"`` (the given velocities are
+    ignored; each circle's velocity is the finite difference of its centre between the
+    two latest observations of the obstacles with different times, circles matched by
+    index; zero until a second observation)."""
+
+    @model_validator(mode="after")
+    def _check_bounds(self) -> AffineSettings:
+        if self.s_min > self.s_max:
+            raise ValueError(f"s_min ({self.s_min}) must not exceed s_max ({self.s_max})")
+        return self
+
+
+#: ``sensing.delay`` must be an integer number of ``control.dt`` steps to within this (s).
+DELAY_STEP_TOL = 1e-9
+
+
+class SensingSettings(_Section):
+    """``[sensing]``: imperfect measurements of what controllers and followers see (the
+    recorded trajectory is always the truth)."""
+
+    position_noise: NonNegativeFloat = 0.0
+    """Standard deviation of Gaussian noise on every measured position (m)."""
+    velocity_noise: NonNegativeFloat = 0.0
+    """Standard deviation of Gaussian noise on every measured velocity (m/s)."""
+    delay: NonNegativeFloat = 0.0
+    """Age of the neighbours' states a follower uses (s): a whole number of
+    ``control.dt`` steps (its own state is always current)."""
+    dropout: Annotated[FiniteFloat, Field(ge=0, lt=1)] = 0.0
+    """Probability that a neighbour's message is lost in a step (the last received
+    value is held), in [0, 1)."""
+
+
+class MetricsSettings(_Section):
+    """``[metrics]``."""
+
+    settle_time: NonNegativeFloat = 20.0
+    """The formation error is averaged over t ≥ settle_time (s)."""
+
+
+#: A limit: positive, ``inf`` allowed (no limit), NaN not.
+PositiveLimit = Annotated[float, Strict(), Field(gt=0)]
+
+
+class RobotSettings(_Section):
+    """``[robots]``: the robots' model and limits, the same for leaders and followers.
+
+    The defaults are sized for the paper's 100 m field, crossed at about 1 m/s: 2 m/s
+    leaves the formation room to catch up and to turn (the outer robots of a rotating
+    formation move faster than its centre), and 3 m/s² lets a robot stop from v_max
+    within 0.7 m, less than the margin the optimised controller keeps. ``inf`` gives the
+    paper's ideal model (no limit)."""
+
+    model: Literal["double_integrator", "unicycle"] = "double_integrator"
+    """``"double_integrator"`` (omnidirectional, the paper's platform) or ``"unicycle"``
+    (differential drive: the point ``lookahead`` ahead of the axle is controlled)."""
+    v_max: PositiveLimit = 2.0
+    """No robot's speed ever exceeds this (m/s; inf: no limit)."""
+    a_max: PositiveLimit = 3.0
+    """No robot's applied acceleration ever exceeds this (m/s²; inf: no limit)."""
+    omega_max: PositiveLimit = 4.0
+    """Turn-rate limit of a unicycle (rad/s)."""
+    lookahead: PositiveFloat = 0.2
+    """Unicycle: distance of the controlled point ahead of the axle (m), below
+    robot_radius."""
+
+    @field_validator("v_max", "a_max", "omega_max")
+    @classmethod
+    def _not_nan(cls, value: float) -> float:
+        if math.isnan(value):
+            raise ValueError("must be a positive number or inf, not NaN")
+        return value
+
+
+class SafetySettings(_Section):
+    """``[safety]``: the control-barrier-function filter on every robot's command."""
+
+    filter: Literal["none", "cbf"] = "none"
+    """``"cbf"`` filters every command (robot–robot and robot–obstacle)."""
+    separation: NonNegativeFloat = 0.1
+    """Edge-to-edge gap the filter keeps (m)."""
+    mode: Literal["centralized", "decentralized"] = "centralized"
+    """One QP for all robots, or one per robot from what it senses within ``range``."""
+    range: PositiveFloat = 15.0
+    """What a robot considers in decentralized mode (m, centre to obstacle edge or robot
+    centre)."""
+
+
+class Scenario(_Section):
+    """A complete, validated scenario. Build with :func:`load_scenario` or
+    :func:`scenario_from_dict`."""
+
+    name: str = "unnamed"
+    description: str = ""
+    seed: Annotated[StrictInt, Field(ge=0)] = 0
+    formation: FormationSettings
+    mission: MissionSettings
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    apf: ApfSettings = Field(default_factory=ApfSettings)
+    control: ControlSettings = Field(default_factory=ControlSettings)
+    affine: AffineSettings = Field(default_factory=AffineSettings)
+    metrics: MetricsSettings = Field(default_factory=MetricsSettings)
+    robots: RobotSettings = Field(default_factory=RobotSettings)
+    safety: SafetySettings = Field(default_factory=SafetySettings)
+    sensing: SensingSettings = Field(default_factory=SensingSettings)
+
+    @field_validator("name")
+    @classmethod
+    def _name_is_safe(cls, value: str) -> str:
+        bad = "/\\" + "".join(chr(c) for c in range(32)) + "\x7f"
+        if (
+            not value
+            or len(value) > MAX_NAME_LENGTH
+            or any(c in bad for c in value)
+            or value in (".", "..")
+        ):
+            raise ValueError(
+                f"must be a name of 1 to {MAX_NAME_LENGTH} characters without slashes or "
+                "control characters (it names files and folders)"
+            )
+        return value
+
+    @model_validator(mode="after")
+    def _check_mission(self) -> Scenario:
+        n_f = len(self.formation.nominal) - self.formation.leaders
+        fs = self.mission.followers_start
+        if not isinstance(fs, str) and len(fs) != n_f:
+            raise ValueError(
+                f"mission.followers_start lists {len(fs)} positions but there are {n_f} followers"
+            )
+        if self.control.d_gains is not None and len(self.control.d_gains) != n_f:
+            raise ValueError(
+                f"control.d_gains lists {len(self.control.d_gains)} gains but there are "
+                f"{n_f} followers"
+            )
+        delay, dt = self.sensing.delay, self.control.dt
+        if abs(delay - round(delay / dt) * dt) > DELAY_STEP_TOL:
+            raise ValueError(
+                f"sensing.delay = {delay:g} s must be a whole number of control.dt = {dt:g} s "
+                f"steps (to within {DELAY_STEP_TOL:g} s), e.g. {round(delay / dt) * dt:g} s"
+            )
+        steps = self.control.t_max / self.control.dt
+        if steps > MAX_STEPS:
+            raise ValueError(
+                f"control.t_max / control.dt = {steps:.3g} steps exceeds {MAX_STEPS:.0e}; "
+                "raise control.dt or lower control.t_max"
+            )
+        self._check_reach()
+        if self.robots.lookahead >= self.formation.robot_radius:
+            raise ValueError(
+                f"robots.lookahead ({self.robots.lookahead}) must be below "
+                f"formation.robot_radius ({self.formation.robot_radius})"
+            )
+        if not isinstance(fs, str):
+            starts = np.asarray(fs, dtype=float)
+            gap = np.linalg.norm(starts[:, None] - starts[None], axis=-1)
+            gap += np.diag(np.full(len(starts), np.inf))
+            worst = gap.min() - 2 * self.formation.robot_radius if len(starts) > 1 else np.inf
+            if worst < self.safety.separation:
+                raise ValueError(
+                    f"mission.followers_start: two followers start {worst:.3f} m apart edge "
+                    f"to edge, closer than safety.separation ({self.safety.separation} m)"
+                )
+        from formation_opt.geometry.obstacles import Obstacles
+
+        obs = Obstacles.from_arrays(*self.obstacle_arrays(), self.obstacle_velocities(),
+                                    self.obstacle_polygons())  # fmt: skip
+        names = [k for k, o in enumerate(self.obstacles) if o.is_circle]
+        names += [k for k, o in enumerate(self.obstacles) if not o.is_circle]
+        for key in ("start", "goal"):
+            p = getattr(self.mission, key)
+            d = obs.signed_distances(np.asarray([p], dtype=float))[0]
+            if len(d) and d.min() <= 0:
+                k = names[int(np.argmin(d))]
+                raise ValueError(f"mission.{key} {list(p)} lies inside obstacles[{k}]")
+        nominal = np.asarray(self.formation.nominal, dtype=float)
+        leaders = nominal[: self.formation.leaders]
+        slots = np.asarray(self.mission.start) + leaders - leaders.mean(axis=0)
+        if len(obs):
+            d = obs.signed_distances(slots) - self.formation.robot_radius
+            j, m = np.unravel_index(int(np.argmin(d)), d.shape)
+            if d[j, m] <= 0:
+                raise ValueError(
+                    f"mission.start puts leader {j} at {slots[j].round(3).tolist()}, "
+                    f"overlapping obstacles[{names[m]}]; move the start"
+                )
+        return self
+
+    def _check_reach(self) -> None:
+        """Distances the run must cover fit its limits: robots start inside the
+        divergence box, the goal lies inside it, and the APF path's step can cover the
+        start-to-goal distance within ``apf.max_points``."""
+        ms, limit = self.mission, self.control.divergence_limit
+        nominal = np.asarray(self.formation.nominal, dtype=float)
+        offsets = nominal - nominal[: self.formation.leaders].mean(axis=0)
+        reach = float(np.abs(offsets).max())
+        box = f"the ±control.divergence_limit = ±{limit:g} m box about mission.start"
+        if reach >= limit:
+            raise ValueError(
+                f"formation.nominal: robots start up to {reach:.3g} m from mission.start, "
+                f"outside {box} (the run would count as diverged at once)"
+            )
+        fs = ms.followers_start
+        if isinstance(fs, str):
+            if reach + ms.followers_spread >= limit:
+                raise ValueError(
+                    f"mission.followers_spread = {ms.followers_spread:g} m puts followers "
+                    f"outside {box}"
+                )
+        elif np.abs(np.asarray(fs, dtype=float) - ms.start).max() >= limit:
+            raise ValueError(f"mission.followers_start: a follower starts outside {box}")
+        distance = math.dist(ms.start, ms.goal)
+        if np.abs(np.subtract(ms.goal, ms.start)).max() + reach >= limit:
+            raise ValueError(
+                f"mission.goal is {distance:.3g} m from mission.start: the formation would "
+                f"leave {box} on the way"
+            )
+        if distance / self.apf.step > self.apf.max_points:
+            raise ValueError(
+                f"apf.step = {self.apf.step:g} m needs {distance / self.apf.step:.3g} path "
+                f"points for the {distance:.3g} m from start to goal, more than "
+                f"apf.max_points = {self.apf.max_points}; raise apf.step or apf.max_points"
+            )
+
+    # -- derived values ------------------------------------------------------------
+    @property
+    def n_robots(self) -> int:
+        """Number of robots N."""
+        return len(self.formation.nominal)
+
+    @property
+    def n_leaders(self) -> int:
+        """Number of leaders N_l."""
+        return self.formation.leaders
+
+    @property
+    def delay_steps(self) -> int:
+        """``sensing.delay`` in simulator steps of ``control.dt``."""
+        return round(self.sensing.delay / self.control.dt)
+
+    @property
+    def k_dmax(self) -> float:
+        """The scale rule's threshold (m): given, or leader centroid to farthest robot."""
+        if self.affine.k_dmax is not None:
+            return self.affine.k_dmax
+        r = np.asarray(self.formation.nominal, dtype=float)
+        centre = r[: self.n_leaders].mean(axis=0)
+        return float(np.max(np.linalg.norm(r - centre, axis=1)))
+
+    def obstacle_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Circle centres at t = 0 ``(M, 2)`` and radii ``(M,)`` in metres (circles only,
+        in file order; polygons: :meth:`obstacle_polygons`)."""
+        circles = [o for o in self.obstacles if o.is_circle]
+        if not circles:
+            return np.zeros((0, 2)), np.zeros(0)
+        centres = np.array([o.center for o in circles], dtype=float)
+        radii = np.array([o.radius for o in circles], dtype=float)
+        return centres, radii
+
+    def obstacle_velocities(self) -> np.ndarray:
+        """Circle velocities ``(M, 2)`` (m/s), zeros for static circles."""
+        circles = [o for o in self.obstacles if o.is_circle]
+        return np.array([o.velocity or (0.0, 0.0) for o in circles], dtype=float).reshape(-1, 2)
+
+    def obstacle_polygons(self) -> list[np.ndarray]:
+        """The polygons' counter-clockwise vertices, each ``(V, 2)`` (m)."""
+        return [np.asarray(o.polygon, dtype=float) for o in self.obstacles if not o.is_circle]
+
+    def resolved(self) -> Scenario:
+        """The same scenario with derived defaults written out (``affine.k_dmax``)."""
+        if self.affine.k_dmax is not None:
+            return self
+        affine = self.affine.model_copy(update={"k_dmax": self.k_dmax})
+        return self.model_copy(update={"affine": affine})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (TOML-ready, ``None`` values dropped)."""
+        return _drop_none(self.model_dump(mode="python"))
+
+    def to_toml(self) -> str:
+        """The fully resolved scenario as TOML text; loading it gives an equal scenario."""
+        return tomli_w.dumps(_tomlable(self.resolved().to_dict()))
+
+    def with_overrides(self, overrides: Iterable[str]) -> Scenario:
+        """A copy with ``KEY=VALUE`` overrides applied (see :func:`apply_overrides`)."""
+        data = apply_overrides(self.to_dict(), overrides)
+        return scenario_from_dict(data, source=self.name)
+
+
+# -- loading ---------------------------------------------------------------------
+def _drop_none(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list | tuple):
+        return [_drop_none(v) for v in value]
+    return value
+
+
+def _tomlable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _tomlable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_tomlable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _field_path(loc: tuple[Any, ...]) -> str:
+    parts: list[str] = []
+    for item in loc:
+        if isinstance(item, int):
+            parts[-1:] = [f"{parts[-1]}[{item}]"] if parts else [f"[{item}]"]
+        elif not str(item).isidentifier() or item in ("str", "int", "float", "list", "tuple"):
+            continue  # pydantic's union-branch labels ("literal['random']"), not user fields
+        else:
+            parts.append(str(item))
+    return ".".join(parts)
+
+
+def _first_error(exc: ValidationError, source: str | None) -> ScenarioError:
+    errors = exc.errors(include_url=False)
+    err = errors[0]
+    field = _field_path(tuple(err["loc"]))
+    # a value that fits no branch of a union gets one error per branch: say all of them
+    branches = [e for e in errors if _field_path(tuple(e["loc"])).startswith(field)]
+    if len(branches) > 1 and {e["loc"][: len(err["loc"])] for e in branches} == {err["loc"]}:
+        field = _field_path(tuple(err["loc"][:-1])) or field
+    if len(branches) > 1 and any(e["type"] == "literal_error" for e in branches):
+        lit = next(e for e in branches if e["type"] == "literal_error")
+        field = _field_path(tuple(lit["loc"]))
+        got = lit.get("input")
+        return ScenarioError(
+            field, f"{lit['msg']} or a list of [x, y] points (got {got!r})", source
+        )
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key (check the spelling; see the README's scenario format)"
+    elif err["type"] == "missing":
+        msg = "required key is missing"
+    elif err["type"] == "finite_number":
+        msg = "must be a finite number (NaN and inf are not allowed)"
+    elif msg.startswith("Value error, "):
+        msg = msg.removeprefix("Value error, ")
+    elif "input" in err and not isinstance(err["input"], dict | list):
+        msg = f"{msg} (got {err['input']!r})"
+    return ScenarioError(field, msg, source)
+
+
+def scenario_from_dict(data: Mapping[str, Any], source: str | None = None) -> Scenario:
+    """Validate plain data (as parsed from TOML) into a :class:`Scenario`.
+
+    Also checks the formation graph (:func:`formation_opt.core.formation.FormationGraph`), so a
+    scenario that loads is one the simulator can run.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first offending field and the rule it breaks.
+    """
+    from formation_opt.core.formation import FormationGraph  # local: formation imports scenario
+
+    try:
+        scenario = Scenario.model_validate(dict(data))
+    except ValidationError as exc:
+        raise _first_error(exc, source) from None
+    try:
+        FormationGraph.from_settings(scenario.formation)
+    except ScenarioError as exc:
+        raise ScenarioError(exc.field, exc.rule, source) from None
+    return scenario
+
+
+def builtin_dir() -> Path:
+    """Folder of the built-in scenario files."""
+    return Path(__file__).resolve().parent / "builtin"
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios."""
+    return sorted(p.stem for p in builtin_dir().glob("*.toml"))
+
+
+def load_scenario(spec: str | Path, overrides: Iterable[str] = ()) -> Scenario:
+    """Load a built-in scenario by name, or a TOML file by path, and apply overrides.
+
+    Parameters
+    ----------
+    spec
+        A built-in name (``"paper"``; see :func:`builtin_names`) or a path to a TOML file.
+    overrides
+        ``KEY=VALUE`` strings, e.g. ``"affine.s_min=0.5"`` (TOML value syntax).
+
+    Raises
+    ------
+    ScenarioError
+        Unreadable file, TOML syntax error, unknown key or invalid value.
+    """
+    source = str(spec)
+    if "\x00" in source:
+        raise ScenarioError("", "a scenario path or name cannot contain a NUL character", source)
+    path = Path(spec)
+    if not path.suffix and source in builtin_names():
+        path = builtin_dir() / f"{spec}.toml"
+    if path.is_dir():
+        raise ScenarioError("", "is a folder, not a scenario file (give a .toml file)", source)
+    if not path.is_file():
+        raise ScenarioError(
+            "",
+            f"no such scenario file or built-in name (built-ins: {', '.join(builtin_names())})",
+            source,
+        )
+    try:  # utf-8-sig: a byte-order mark, as some editors write, is accepted
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError("", f"cannot read the file ({exc})", source) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("", f"not valid TOML ({exc})", source) from None
+    data = apply_overrides(data, overrides, source=source)
+    return scenario_from_dict(data, source=source)
+
+
+def parse_override(item: str, source: str | None = None) -> tuple[list[str], Any]:
+    """Split ``"a.b=VALUE"`` into the key path and the value (TOML syntax; a bare word
+    that is not TOML is taken as a string, so ``follower_law=delayed`` works)."""
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ScenarioError("--set", f"expected KEY=VALUE with a dotted key, got {item!r}", source)
+    try:
+        doc = tomllib.loads(f"v = {raw.strip()}")
+    except tomllib.TOMLDecodeError:
+        if "\n" in raw or "\r" in raw:
+            raise ScenarioError(
+                "--set", f"{item!r}: one value per --set (this one spans several lines)", source
+            ) from None
+        return key.split("."), raw.strip()
+    if set(doc) != {"v"}:
+        raise ScenarioError(
+            "--set", f"{item!r}: one KEY=VALUE per --set (this one sets more than one value; "
+            "give each key its own --set)", source,
+        )  # fmt: skip
+    return key.split("."), doc["v"]
+
+
+def apply_overrides(
+    data: Mapping[str, Any], overrides: Iterable[str], source: str | None = None
+) -> dict[str, Any]:
+    """Return a deep copy of ``data`` with each ``KEY=VALUE`` override set.
+
+    Numeric parts index lists (``obstacles.0.radius=3``). Unknown keys are not created
+    silently: the validation that follows rejects them.
+    """
+    out = tomllib.loads(tomli_w.dumps(_tomlable(_drop_none(dict(data)))))
+    for item in overrides:
+        path, value = parse_override(item, source)
+        node: Any = out
+        for depth, part in enumerate(path[:-1]):
+            if isinstance(node, list):
+                node = _list_item(node, part, path[: depth + 1], source)
+            else:
+                node = node.setdefault(part, {})
+            if not isinstance(node, dict | list):
+                raise ScenarioError(
+                    ".".join(path[: depth + 1]),
+                    f"is a value, not a table or list: {'.'.join(path)} does not exist",
+                    source,
+                )
+        last = path[-1]
+        if isinstance(node, list):
+            index = _list_index(node, last, path, source)
+            node[index] = value
+        else:
+            node[last] = value
+    return out
+
+
+def _list_index(node: list[Any], part: str, path: list[str], source: str | None) -> int:
+    if not part.isdigit() or int(part) >= len(node):
+        raise ScenarioError(
+            ".".join(path), f"index must be 0..{len(node) - 1} for a list of {len(node)}", source
+        )
+    return int(part)
+
+
+def _list_item(node: list[Any], part: str, path: list[str], source: str | None) -> Any:
+    return node[_list_index(node, part, path, source)]
