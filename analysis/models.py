@@ -91,14 +91,6 @@ from formation_opt.core.formation import FormationGraph
 if TYPE_CHECKING:  # python-control is imported where a system is built (import cost)
     import control
 
-#: Names of the follower loops analysed, and the law each uses.
-FOLLOWER_LOOPS = {
-    "follower_exact": "exact",
-    "follower_delayed": "delayed",
-    "follower_no_feedforward_without_D": "no_feedforward",
-    "follower_no_feedforward_with_D": "no_feedforward",
-}
-
 
 def check_dt(dt: float | None) -> float | None:
     """Return ``dt`` (s) if it is None (continuous time) or finite and positive.
@@ -406,13 +398,6 @@ def delay_loop_matrices(
         a, b, c, np.zeros((nf, nl + nf)), states,
         [f"n[{j}]" for j in range(nl + nf)], [f"dp[{i}]" for i in ids], h,
     )  # fmt: skip
-
-
-def delay_loop(
-    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, dt: float, steps: int
-) -> control.StateSpace:
-    """:func:`delay_loop_matrices` as a labelled python-control system (``dt`` set)."""
-    return delay_loop_matrices(graph, law, kp, kv, dt, steps).to_ss(f"follower_delay_{steps}")
 
 
 def leader_loop_matrices(n_leaders: int, kj: float, dt: float | None = None) -> LoopMatrices:

@@ -36,14 +36,6 @@ from formation_opt.sim.simulator import SimResult
 
 log = logging.getLogger(__name__)
 
-LOOP_TEXT = {
-    "follower_exact": "exact law: neighbour accelerations solved simultaneously",
-    "follower_delayed": "delayed law: last step's neighbour accelerations",
-    "follower_no_feedforward_without_D": "no feedforward, D = I",
-    "follower_no_feedforward_with_D": "no feedforward, with the stabilising D",
-    "leader": "leader tracking, ṗ = −k_j (p − p^tar)",
-}
-
 
 # -- helpers --------------------------------------------------------------------
 def _pairs(values) -> list[list[float]]:

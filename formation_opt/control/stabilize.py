@@ -55,8 +55,6 @@ import numpy as np
 
 from formation_opt.core.errors import FormationGraphError
 
-#: Every eigenvalue of D L_ff must have real part at least this (relative to ‖L_ff‖).
-MIN_REAL_PART = 1e-3
 #: A principal minor counts as zero when its block's condition number exceeds 1/MINOR_TOL
 #: (leading minors: when the elimination's pivot is below MINOR_TOL relative to what
 #: remains to be eliminated).

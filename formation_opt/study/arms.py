@@ -111,8 +111,6 @@ FACTORS = (
 )  # fmt: skip
 """Ablation factors in the order the ablation adds them."""
 
-ABLATION_KEYS = frozenset(f.key for f in FACTORS if f.key)
-
 
 def factors(arm: Arm) -> frozenset[str] | None:
     """The ablation factors an arm switches on, or None when it changes anything else

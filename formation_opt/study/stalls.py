@@ -85,9 +85,6 @@ STALLED_RUN_COLUMNS = ("scenario", "arm", "sweep_point", "cause", "t_end",
                        *(q for q, _, _ in QUANTITIES))  # fmt: skip
 """Columns of ``stalls.csv`` (one line per stalled run)."""
 
-STALL_SUMMARY_COLUMNS = ("arm", "cause", "runs", *(f"{q}_median" for q, _, _ in QUANTITIES))
-"""Columns of the per-arm, per-cause table (``stall_causes`` in ``summary.json``)."""
-
 
 def is_stall(row: Mapping[str, Any]) -> bool:
     """Whether a row is a run that stalled: completed, goal not reached, not blocked, not
@@ -157,8 +154,8 @@ def stall_rates(rows: Sequence[Mapping[str, Any]], arms: Sequence[str]) -> list[
 
 def stall_causes(rows: Sequence[Mapping[str, Any]], arms: Sequence[str]) -> list[dict[str, Any]]:
     """Per arm with stalled runs: one entry over all of them (cause :data:`ALL`), then
-    one per cause with at least one: ``runs`` and the median of each of
-    :data:`QUANTITIES` over them (:data:`STALL_SUMMARY_COLUMNS`)."""
+    one per cause with at least one: ``arm``, ``cause``, ``runs`` and ``<q>_median``,
+    the median of each quantity ``q`` of :data:`QUANTITIES` over them."""
     out = []
     for arm in arms:
         stalled = [r for r in rows if arm_of(r) == arm and is_stall(r)]
