@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from formation_opt.control.mpc import MpcController
     from formation_opt.safety.filter import SafetyFilter
 
-__version__ = "0.2.0"
+from formation_opt._version import __version__  # noqa: E402
 
 #: Imported on first use: the optimised controller loads CasADi and the QP solvers.
 _LAZY = {

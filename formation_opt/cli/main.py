@@ -45,6 +45,26 @@ OutOption = Annotated[Path | None, typer.Option("--out", help="Output folder.")]
 ForceOption = Annotated[bool, typer.Option("--force", help="Write into a non-empty --out.")]
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from formation_opt._version import __version__
+
+        print(f"formation-opt {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", help="Print the version and exit.", callback=_print_version, is_eager=True
+        ),
+    ] = False,
+) -> None:
+    """Options taken before any command (``--version``)."""
+
+
 def _load(spec: str, sets: list[str] | None) -> Scenario:
     return load_scenario(spec, sets or [])
 
