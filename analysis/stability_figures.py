@@ -16,7 +16,7 @@ from matplotlib.collections import LineCollection
 
 from analysis.regions import GainRegion
 from analysis.stability import StabilityAnalysis
-from formation_opt.runs.outputs import atomic_save
+from formation_opt.core.atomic_files import atomic_save
 
 #: One colour and marker per loop, fixed so every figure agrees.
 STYLE = {

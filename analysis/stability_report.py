@@ -29,8 +29,8 @@ from analysis.regions import (
 from analysis.stability import StabilityAnalysis, analyse_scenario
 from formation_opt.control.dynamics import exact_law_dt_limit, leader_dt_limit
 from formation_opt.control.stabilize import loop_stable_for_mu
+from formation_opt.core.atomic_files import atomic_write_text, json_clean, write_json
 from formation_opt.core.blas import one_blas_thread
-from formation_opt.runs.outputs import atomic_write_text, json_clean, write_json
 from formation_opt.scenario.schema import Scenario
 from formation_opt.sim.simulator import SimResult
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import pytest
 from PIL import Image
 
+from formation_opt.core.atomic_files import atomic_open
 from formation_opt.core.errors import ScenarioError
-from formation_opt.runs.outputs import atomic_open, prepare_out_dir
+from formation_opt.runs.outputs import prepare_out_dir
 from tests.conftest import cli
 
 

@@ -14,9 +14,9 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
+from formation_opt.core.atomic_files import atomic_write_text
 from formation_opt.core.errors import ScenarioError
 from formation_opt.runs.locking import FolderLock
-from formation_opt.runs.outputs import atomic_write_text
 from formation_opt.runs.runner import RunOutcome, run_scenario
 from formation_opt.scenario.schema import load_scenario
 from formation_opt.sim.metrics import exit_status, summary_line

@@ -11,8 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_opt.core.formation import FormationGraph
-
 #: The paper's 7-robot formation: Zhao (IEEE TAC 2018) scaled by 5 (``docs/method.md``, "Formation").
 PAPER_NOMINAL = [[10, 0], [5, 5], [5, -5], [0, 5], [0, -5], [-5, 5], [-5, -5]]
 #: A directed graph for it in which every follower has three affinely independent
@@ -48,7 +46,8 @@ def grid_formation(n_robots: int, spacing: float = 4.0) -> FormationSpec:
 
     Each follower listens to the three nearest robots with a lower index that are
     affinely independent, so L_ff is unit lower triangular (nonsingular, every leading
-    principal minor 1). The formation points along +x.
+    principal minor 1; :meth:`~formation_opt.core.formation.Formation.grid` builds and
+    validates the formation). The formation points along +x.
 
     Parameters
     ----------
@@ -62,9 +61,7 @@ def grid_formation(n_robots: int, spacing: float = 4.0) -> FormationSpec:
     leaders = np.array([[spacing, 0.0], [0.0, spacing], [0.0, -spacing]])
     nominal = np.vstack([leaders, _grid_behind(n_robots - 3, spacing)])
     edges = _nearest_lower_edges(nominal, 3)
-    spec = FormationSpec(nominal.round(6).tolist(), 3, edges)
-    FormationGraph.build(spec.nominal, spec.leaders, spec.edges)  # validate
-    return spec
+    return FormationSpec(nominal.round(6).tolist(), 3, edges)
 
 
 def _grid_behind(n: int, spacing: float) -> np.ndarray:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from formation_opt.core.catalogue import grid_formation, paper_formation
 from formation_opt.core.errors import FormationGraphError
 
 #: L_ff whose condition number exceeds this is refused as numerically singular.
@@ -145,8 +146,6 @@ class Formation:
     @classmethod
     def paper(cls, robot_radius: float = 0.5) -> Formation:
         """The paper's formation: 3 leaders, 4 followers, 12 edges."""
-        from formation_opt.core.catalogue import paper_formation
-
         spec = paper_formation()
         return cls(spec.nominal, spec.leaders, spec.edges, robot_radius=robot_radius)
 
@@ -154,8 +153,6 @@ class Formation:
     def grid(cls, n: int, spacing: float = 4.0, robot_radius: float = 0.5) -> Formation:
         """An ``n``-robot formation (3 leaders in front, followers on a grid behind) for
         scaling studies."""
-        from formation_opt.core.catalogue import grid_formation
-
         spec = grid_formation(n, spacing)
         return cls(spec.nominal, spec.leaders, spec.edges, robot_radius=robot_radius)
 

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle, Polygon
 
-from formation_opt.runs.outputs import atomic_save
+from formation_opt.core.atomic_files import atomic_save
 from formation_opt.scenario.build import obstacles_of
 from formation_opt.sim.metrics import sample_robot_gaps
 from formation_opt.sim.simulator import SimResult

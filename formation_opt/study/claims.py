@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from formation_opt.runs.outputs import atomic_write_text
+from formation_opt.core.atomic_files import atomic_write_text
 
 Metrics = Mapping[str, Any]
 

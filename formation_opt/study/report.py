@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from formation_opt.runs.outputs import atomic_write_text, write_json
+from formation_opt.core.atomic_files import atomic_write_text, write_json
 from formation_opt.study.stalls import CAUSES, QUANTITIES, STALLED_RUN_COLUMNS, rules_markdown
 from formation_opt.study.store import _line, encode
 from formation_opt.study.summary import (

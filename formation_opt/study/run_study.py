@@ -11,8 +11,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from formation_opt.core.atomic_files import atomic_write_text
 from formation_opt.core.errors import ScenarioError, StudyIncompleteError
-from formation_opt.runs.outputs import STUDY_MARKER, atomic_write_text
+from formation_opt.runs.outputs import STUDY_MARKER
 from formation_opt.scenario.schema import Scenario
 from formation_opt.study.arms import Arm, resolve_arms
 from formation_opt.study.design import design_study

@@ -18,8 +18,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from formation_opt.core.atomic_files import atomic_open
 from formation_opt.core.errors import ScenarioError
-from formation_opt.runs.outputs import atomic_open
 from formation_opt.study.tasks import KEY_COLUMNS
 
 log = logging.getLogger(__name__)

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from formation_opt.runs.outputs import atomic_save
+from formation_opt.core.atomic_files import atomic_save
 from formation_opt.study.summary import (
     PAIRED_METRICS,
     arm_of,
