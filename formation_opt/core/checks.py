@@ -1,13 +1,20 @@
 """Argument checks of the plain-array API: one line naming the argument and the rule.
 
 Every check raises :class:`ValueError` with a message ``"<name>: <rule>, got <value>"``.
+:func:`typed` checks a value against a type hint with ``annotated_types`` bounds (the
+settings' declarations).
 """
 
 from __future__ import annotations
 
 import math
+import operator
+import types
+import typing
+from typing import Any
 
 import numpy as np
+from annotated_types import Ge, Gt, Le, Lt
 
 
 def scalar(name: str, value, *, positive: bool = False, allow_inf: bool = True) -> float:
@@ -73,3 +80,82 @@ def vector(name: str, value, rows: int) -> np.ndarray:
     if not np.isfinite(a).all():
         raise ValueError(f"{name}: must be finite (no NaN or inf)")
     return a
+
+
+#: The bounds a typed value may carry (``annotated_types``), with their comparison and
+#: the words of the rule (the words pydantic uses, so a file and a keyword say the same).
+_BOUNDS: dict[type, tuple[str, Any]] = {
+    Gt: ("greater than", operator.gt),
+    Ge: ("greater than or equal to", operator.ge),
+    Lt: ("less than", operator.lt),
+    Le: ("less than or equal to", operator.le),
+}
+
+
+def bound_value(bound: Any) -> Any:
+    """The number of an ``annotated_types`` bound: ``Ge(10)`` → 10."""
+    return getattr(bound, type(bound).__name__.lower())
+
+
+def bound_rule(bound: Any) -> str:
+    """The rule of an ``annotated_types`` bound in words: ``Ge(10)`` → ``"greater than or
+    equal to 10"``."""
+    words, _ = _BOUNDS[type(bound)]
+    return f"{words} {bound_value(bound)}"
+
+
+def bounds_of(metadata: tuple[Any, ...]) -> tuple[Any, ...]:
+    """The bounds (``Gt``, ``Ge``, ``Lt``, ``Le``) among ``Annotated`` metadata.
+
+    Raises
+    ------
+    TypeError
+        For any other metadata: a rule this module cannot check must not pass silently.
+    """
+    for item in metadata:
+        if type(item) not in _BOUNDS:
+            raise TypeError(f"unsupported constraint {item!r} (use Gt, Ge, Lt or Le)")
+    return tuple(metadata)
+
+
+def typed(name: str, value: Any, hint: Any) -> None:
+    """Check ``value`` against the type hint ``hint`` and the bounds it carries.
+
+    ``hint`` is ``float`` (a finite int or float, not a bool), ``int`` (not a bool),
+    ``bool``, ``str``, a ``Literal[...]`` of options, a class (an instance of it),
+    ``X | None`` (None or an ``X``) or ``Annotated[X, bound, ...]`` with ``annotated_types``
+    bounds (:func:`bounds_of`).
+
+    Raises
+    ------
+    ValueError
+        ``"<name>: <rule>, got <value>"`` for the first rule ``value`` breaks.
+    """
+    origin = typing.get_origin(hint)
+    if origin is typing.Annotated:
+        base, *metadata = typing.get_args(hint)
+        typed(name, value, base)
+        for bound in bounds_of(tuple(metadata)):
+            if not _BOUNDS[type(bound)][1](value, bound_value(bound)):
+                raise ValueError(f"{name}: must be {bound_rule(bound)}, got {value!r}")
+    elif origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(hint) if a is not type(None)]
+        if value is not None:
+            (inner,) = options
+            typed(name, value, inner)
+    elif origin is typing.Literal:
+        options = typing.get_args(hint)
+        if isinstance(value, bool) or value not in options:
+            raise ValueError(f"{name}: must be one of {', '.join(options)}, got {value!r}")
+    elif hint is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{name}: must be true or false, got {value!r}")
+    elif hint is int or hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{name}: must be a number, got {value!r}")
+        if hint is int and not isinstance(value, int):
+            raise ValueError(f"{name}: must be an integer, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{name}: must be finite, got {value!r}")
+    elif not isinstance(value, hint):
+        raise ValueError(f"{name}: must be a {hint.__name__}, got {value!r}")

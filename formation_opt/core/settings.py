@@ -1,170 +1,385 @@
 """Settings of the core objects: small frozen dataclasses, validated on construction.
 
-The field names are the scenario file's key names (``[apf]``, ``[affine]``, the
-``[control]`` and ``[mission]`` keys a controller uses) with the same defaults, so
+Each setting is declared once, here, as a dataclass field: its name (the scenario file's
+key), its type and bounds (the ``Annotated`` hint, with ``annotated_types`` bounds such as
+``Gt(0)``), its default, and its unit and meaning (the field's metadata, :func:`setting`).
+Constructing a dataclass checks every field against its hint
+(:func:`formation_opt.core.checks.typed`) and the cross-field rules (``ordered``); the
+class docstring (``help(MpcSettings)``) lists every key with its type, bounds, default,
+unit and meaning. The scenario file's tables are generated from these declarations, so
 ``MpcController(..., s_min=0.5, horizon=12)`` means what ``affine.s_min = 0.5`` and
-``affine.horizon = 12`` mean in a scenario. The scenario module builds these from a
-validated file; library users pass keywords.
+``affine.horizon = 12`` mean in a scenario.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+import inspect
+import textwrap
+import types
+import typing
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypeVar
+from functools import cache
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
+
+from annotated_types import Ge, Gt, Le, Lt
+
+from formation_opt.core.checks import bound_value, bounds_of, typed
+
+#: The unit of a dimensionless setting.
+DIMENSIONLESS = "1"
 
 
-def _num(default: float | int | None, rule: str, doc: str = "") -> Any:
-    """A numeric dataclass field with a validation rule (see :func:`_check_value`)."""
-    return field(default=default, metadata={"rule": rule, "doc": doc})
-
-
-def _choice(default: str, options: tuple[str, ...]) -> Any:
-    return field(default=default, metadata={"options": options})
-
-
-def _flag(default: bool) -> Any:
-    return field(default=default, metadata={"rule": "bool"})
-
-
-def _check_value(name: str, value: Any, meta: Any) -> None:
-    """Raise ``ValueError`` naming ``name`` if ``value`` breaks its field's rule."""
-    if "options" in meta:
-        if value not in meta["options"]:
-            raise ValueError(f"{name}: must be one of {', '.join(meta['options'])}, got {value!r}")
-        return
-    rule = meta.get("rule")
-    if rule is None:
-        return
-    if rule == "bool":
-        if not isinstance(value, bool):
-            raise ValueError(f"{name}: must be true or false, got {value!r}")
-        return
-    if value is None and rule.endswith("?"):
-        return
-    rule = rule.rstrip("?")
-    is_int = rule.startswith("int")
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{name}: must be a number, got {value!r}")
-    if is_int and not isinstance(value, int):
-        raise ValueError(f"{name}: must be an integer, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: must be finite, got {value!r}")
-    bound = rule.removeprefix("int")
-    if bound.startswith(">="):
-        if value < float(bound[2:]):
-            raise ValueError(f"{name}: must be ≥ {bound[2:]}, got {value!r}")
-    elif bound.startswith(">") and value <= float(bound[1:]):
-        raise ValueError(f"{name}: must be > {bound[1:]}, got {value!r}")
-
-
-class _Validated:
-    """Mixin: validate every field in ``__post_init__``."""
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            _check_value(f.name, getattr(self, f.name), f.metadata)
+def setting(default: Any, meaning: str, unit: str = "") -> Any:
+    """A settings field: its default, its meaning (one sentence) and its unit (``"m"``,
+    ``"rad/s"``, :data:`DIMENSIONLESS`; ``""`` for flags, options and text)."""
+    return field(default=default, metadata={"meaning": meaning, "unit": unit})
 
 
 @dataclass(frozen=True)
+class Declaration:
+    """One setting as declared: the dataclass field and its resolved type hint."""
+
+    field: dataclasses.Field
+    hint: Any
+
+    @property
+    def name(self) -> str:
+        """The key name."""
+        return self.field.name
+
+    @property
+    def default(self) -> Any:
+        """The default value."""
+        if self.field.default_factory is not dataclasses.MISSING:
+            return self.field.default_factory()
+        return self.field.default
+
+    @property
+    def meaning(self) -> str:
+        """What the setting means (one sentence)."""
+        return self.field.metadata.get("meaning", "")
+
+    @property
+    def unit(self) -> str:
+        """Its unit (``""`` for flags, options and text)."""
+        return self.field.metadata.get("unit", "")
+
+    @property
+    def bounds(self) -> tuple[Any, ...]:
+        """Its ``annotated_types`` bounds (``Gt(0)``, …), outside any ``| None``."""
+        hint = _without_none(self.hint)
+        if typing.get_origin(hint) is Annotated:
+            return bounds_of(typing.get_args(hint)[1:])
+        return ()
+
+    def describe(self) -> str:
+        """The numpydoc entry: ``name : type bounds, default D, in UNIT`` and the meaning."""
+        factory = self.field.default_factory
+        default = (
+            f"{factory.__name__}()" if factory is not dataclasses.MISSING else repr(self.default)
+        )
+        head = f"{self.name} : {_type_words(self.hint)}, default {default}"
+        if self.unit == DIMENSIONLESS:
+            head += ", dimensionless"
+        elif self.unit:
+            head += f", in {self.unit}"
+        return f"{head}\n{textwrap.fill(self.meaning, 88, initial_indent='    ', subsequent_indent='    ')}"
+
+
+def _without_none(hint: Any) -> Any:
+    """``X`` of ``X | None``; any other hint as it is."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        (hint,) = [a for a in typing.get_args(hint) if a is not type(None)]
+    return hint
+
+
+#: How a bound reads in a docstring's type line.
+_SIGNS = {Gt: ">", Ge: "≥", Lt: "<", Le: "≤"}
+
+
+def _type_words(hint: Any) -> str:
+    """``Annotated[float, Gt(0)] | None`` → ``"float > 0 or None"``."""
+    inner = _without_none(hint)
+    if inner is not hint:
+        return f"{_type_words(inner)} or None"
+    origin = typing.get_origin(hint)
+    if origin is Annotated:
+        base, *meta = typing.get_args(hint)
+        parts = [f"{_SIGNS[type(b)]} {bound_value(b)}" for b in bounds_of(tuple(meta))]
+        return f"{_type_words(base)} {' and '.join(parts)}"
+    if origin is Literal:
+        return "{" + ", ".join(repr(o) for o in typing.get_args(hint)) + "}"
+    return hint.__name__
+
+
+@cache
+def declarations(cls: type) -> dict[str, Declaration]:
+    """Every setting of the settings class ``cls`` (inherited ones included), by name."""
+    hints = typing.get_type_hints(cls, include_extras=True)
+    return {f.name: Declaration(f, hints[f.name]) for f in dataclasses.fields(cls)}
+
+
+def check_ordered(values: Any, pairs: Iterable[tuple[str, str]]) -> None:
+    """The cross-field rule ``low <= high`` for each ``(low, high)`` name pair.
+
+    Parameters
+    ----------
+    values
+        Any object with the named attributes (a settings dataclass, a scenario table).
+    pairs
+        ``(low, high)`` attribute names.
+
+    Raises
+    ------
+    ValueError
+        ``"s_min (0.9) must not exceed s_max (0.8)"`` for the first pair out of order.
+    """
+    for low, high in pairs:
+        a, b = getattr(values, low), getattr(values, high)
+        if a > b:
+            raise ValueError(f"{low} ({a}) must not exceed {high} ({b})")
+
+
+class _Validated:
+    """Mixin: check every field against its declaration in ``__post_init__``."""
+
+    #: ``(low, high)`` pairs of settings with ``low <= high``.
+    ordered: ClassVar[tuple[tuple[str, str], ...]] = ()
+
+    def __post_init__(self) -> None:
+        for d in declarations(type(self)).values():
+            typed(d.name, getattr(self, d.name), d.hint)
+        check_ordered(self, type(self).ordered)
+
+
+C = TypeVar("C", bound=type)
+
+
+def _settings_class(cls: C) -> C:
+    """``cls`` as a frozen dataclass whose docstring lists every setting."""
+    cls = dataclass(frozen=True)(cls)
+    entries = "\n".join(d.describe() for d in declarations(cls).values())
+    cls.__doc__ = f"{inspect.cleandoc(cls.__doc__ or '')}\n\nParameters\n----------\n{entries}\n"
+    return cls
+
+
+@_settings_class
 class PlannerSettings(_Validated):
     """The centroid path planners: the paper's APF (the ``[apf]`` keys) and the
     formation-aware planner of the optimised controller (``plan_inflate``, ``planner``,
     ``grid_resolution``, ``grid_centre_weight`` of ``[affine]``)."""
 
-    k_att: float = _num(5.0, ">0", "attraction gain k_att")
-    k_obs: float = _num(100.0, ">=0", "repulsion gain k_obs")
-    influence: float = _num(15.0, ">0", "influence range μ from an obstacle's edge (m)")
-    step: float = _num(0.5, ">0", "path step Δ (m)")
-    max_points: int = _num(20000, "int>=10", "hard cap on path points")
-    stall_window: int = _num(40, "int>=4", "steps over which progress is measured")
-    stall_progress: float = _num(0.25, ">0", "stalled below this × window × step")
-    escape_attempts: int = _num(8, "int>=0", "boundary-following escapes before giving up")
-    inflate: float = _num(0.0, ">=0", "extra obstacle radius for planning only (m)")
-    plan_inflate: bool = _flag(True)
-    planner: Literal["auto", "apf", "grid"] = _choice("auto", ("auto", "apf", "grid"))
-    grid_resolution: float = _num(0.25, ">0", "grid spacing (m)")
-    grid_centre_weight: float = _num(0.1, ">=0", "grid cost of running near a wall")
+    k_att: Annotated[float, Gt(0)] = setting(
+        5.0, "APF attraction gain k_att: f_att = k_att (goal − p).", "force/m"
+    )
+    k_obs: Annotated[float, Ge(0)] = setting(
+        100.0, "APF repulsion gain k_obs: k_obs (1/ρ − 1/μ) / ρ² per obstacle.", "force·m³"
+    )
+    influence: Annotated[float, Gt(0)] = setting(
+        15.0, "Influence range μ of an obstacle, measured from its edge.", "m"
+    )
+    step: Annotated[float, Gt(0)] = setting(0.5, "Fixed step length Δ of the path.", "m")
+    max_points: Annotated[int, Ge(10)] = setting(
+        20000, "Hard cap on path points: the planner never loops forever.", "points"
+    )
+    stall_window: Annotated[int, Ge(4)] = setting(
+        40, "Path steps over which net progress is measured to detect a local minimum "
+        "or an oscillation.", "steps",
+    )  # fmt: skip
+    stall_progress: Annotated[float, Gt(0)] = setting(
+        0.25, "Stuck when the window's net displacement is below this × stall_window × "
+        "step.", DIMENSIONLESS,
+    )  # fmt: skip
+    escape_attempts: Annotated[int, Ge(0)] = setting(
+        8, "Escape manoeuvres (boundary following) tried before 'goal unreachable'.",
+        DIMENSIONLESS,
+    )  # fmt: skip
+    inflate: Annotated[float, Ge(0)] = setting(
+        0.0, "Extra radius added to every obstacle for planning only.", "m"
+    )
+    plan_inflate: bool = setting(
+        True, "Plan the formation-aware path against obstacles inflated by the "
+        "formation's smallest half-width at s_min plus robot_radius + margin + "
+        "lag_allowance.",
+    )  # fmt: skip
+    planner: Literal["auto", "apf", "grid"] = setting(
+        "auto", "Formation-aware planner: 'apf' (the potential field on the inflated "
+        "obstacles), 'grid' (grid shortest path in the inflated configuration space) or "
+        "'auto' (the APF path unless it needed a local-minimum escape or failed; then the "
+        "grid path if that reaches the goal).",
+    )  # fmt: skip
+    grid_resolution: Annotated[float, Gt(0)] = setting(
+        0.25, "Grid spacing of the grid planner.", "m"
+    )
+    grid_centre_weight: Annotated[float, Ge(0)] = setting(
+        0.1, "Grid planner's extra cost per metre of path run at the smallest admissible "
+        "clearance (the formation fully shrunk), falling quadratically to zero where the "
+        "formation fits at s_max: larger values prefer the middle of passages and wide "
+        "detours (metres of detour per metre).", DIMENSIONLESS,
+    )  # fmt: skip
 
 
-@dataclass(frozen=True)
-class HeuristicSettings(_Validated):
+@_settings_class
+class ControllerSettings(_Validated):
+    """The settings both leader controllers share (the base of
+    :class:`HeuristicSettings` and :class:`MpcSettings`)."""
+
+    ordered = (("s_min", "s_max"),)
+
+    k_dmax: Annotated[float, Gt(0)] | None = setting(
+        None, "Clearance threshold of the scale rule; None: leader centroid to the "
+        "farthest nominal robot (12.69 m for the paper's formation).", "m",
+    )  # fmt: skip
+    s_min: Annotated[float, Gt(0)] = setting(
+        0.6, "Lower scale bound (mpc; the heuristic only with heuristic_bounds).",
+        DIMENSIONLESS,
+    )  # fmt: skip
+    s_max: Annotated[float, Gt(0)] = setting(1.0, "Upper scale bound.", DIMENSIONLESS)
+    margin: Annotated[float, Ge(0)] = setting(
+        0.5, "Clearance beyond robot_radius required of every target (mpc; the "
+        "radius-aware heuristic adds it to k_dmax).", "m",
+    )  # fmt: skip
+    lag_allowance: Annotated[float, Ge(0)] = setting(
+        0.3, "Extra clearance every target keeps for the robots' lag behind their "
+        "targets: the lag governor slows the targets when a robot's lag would use up "
+        "more than its target's clearance beyond robot_radius + margin (the inflated "
+        "planning obstacles include it).", "m",
+    )  # fmt: skip
+    goal_tolerance: Annotated[float, Gt(0)] = setting(
+        0.5, "The goal counts as reached when the leader centroid is this close.", "m"
+    )
+    planning: PlannerSettings = field(
+        default_factory=PlannerSettings,
+        metadata={"meaning": "The path planner's settings (its keys are accepted flat by "
+                  "settings_from_keywords; see PlannerSettings).", "unit": ""},
+    )  # fmt: skip
+
+
+@_settings_class
+class HeuristicSettings(ControllerSettings):
     """The paper's heuristic (``HeuristicController``)."""
 
-    ptar_min: float = _num(0.05, ">0", "path index advances within this distance (m)")
-    k_dmax: float | None = _num(None, ">0?", "scale rule threshold (m); None: from the shape")
-    s_min: float = _num(0.6, ">0", "lower scale bound (with heuristic_bounds)")
-    s_max: float = _num(1.0, ">0", "upper scale bound (with heuristic_bounds)")
-    heuristic_bounds: bool = _flag(False)
-    heuristic_path: Literal["apf", "formation"] = _choice("apf", ("apf", "formation"))
-    heuristic_radius_aware: bool = _flag(False)
-    margin: float = _num(0.5, ">=0", "clearance beyond robot_radius (m)")
-    lag_allowance: float = _num(0.3, ">=0", "planning allowance for tracking lag (m)")
-    goal_tolerance: float = _num(0.5, ">0", "goal reached within this distance (m)")
-    planning: PlannerSettings = field(default_factory=PlannerSettings)
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.s_min > self.s_max:
-            raise ValueError(f"s_min: ({self.s_min}) must not exceed s_max ({self.s_max})")
-
-
-@dataclass(frozen=True)
-class MpcSettings(_Validated):
-    """The optimised controller (``MpcController``); the meaning of each key is in the
-    scenario module's ``AffineSettings`` (the same names)."""
-
-    s_min: float = _num(0.6, ">0")
-    s_max: float = _num(1.0, ">0")
-    k_dmax: float | None = _num(None, ">0?")
-    theta_rate_max: float = _num(0.8, ">0", "rad/s")
-    scaling: Literal["uniform", "nonuniform"] = _choice("uniform", ("uniform", "nonuniform"))
-    horizon: int = _num(10, "int>=1", "horizon steps")
-    horizon_dt: float = _num(0.5, ">0", "s per horizon step")
-    margin: float = _num(0.5, ">=0", "m")
-    tube: float = _num(1.0, ">=0", "m")
-    s_rate_max: float = _num(0.5, ">0", "1/s")
-    theta_trust: float = _num(0.3, ">0", "rad")
-    obstacle_slots: int = _num(3, "int>=1")
-    envelope: bool = _flag(False)
-    speed: float = _num(1.0, ">0", "m/s")
-    shift_rate_max: float = _num(1.0, ">0", "m/s")
-    lag_allowance: float = _num(0.3, ">=0", "m")
-    control_period: float = _num(0.1, ">0", "s between QP solves")
-    block_time: float = _num(10.0, ">0", "s")
-    w_heading: float = _num(10.0, ">=0")
-    w_scale: float = _num(10.0, ">=0")
-    w_shift: float = _num(1.0, ">=0")
-    w_dtheta: float = _num(10.0, ">=0")
-    w_dscale: float = _num(10.0, ">=0")
-    w_dshift: float = _num(1.0, ">=0")
-    w_soft: float = _num(1000.0, ">0")
-    qp_solver: str = "osqp"
-    qp_eps: float = _num(1e-6, ">0")
-    qp_max_iter: int = _num(50, "int>=10")
-    qp_rescue: Literal["daqp", "none"] = _choice("daqp", ("daqp", "none"))
-    dt: float | None = _num(
-        None,
-        ">0?",
-        "expected call period (s): only the first call's interval; None: control_period",
+    ptar_min: Annotated[float, Gt(0)] = setting(
+        0.05, "The path index advances when the centroid is this close to the current "
+        "path point.", "m",
+    )  # fmt: skip
+    heuristic_bounds: bool = setting(
+        False, "Clip the paper's heuristic scale to [s_min, s_max] (the paper has no bound)."
     )
-    settle_time: float = _num(20.0, ">=0", "s: lag statistics from here on")
-    goal_tolerance: float = _num(0.5, ">0", "m")
-    obstacle_velocity: Literal["known", "estimated"] = _choice("known", ("known", "estimated"))
-    planning: PlannerSettings = field(default_factory=PlannerSettings)
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.s_min > self.s_max:
-            raise ValueError(f"s_min: ({self.s_min}) must not exceed s_max ({self.s_max})")
-        if self.horizon > 200:
-            raise ValueError(f"horizon: must be ≤ 200, got {self.horizon}")
-        if self.obstacle_slots > 16:
-            raise ValueError(f"obstacle_slots: must be ≤ 16, got {self.obstacle_slots}")
+    heuristic_path: Literal["apf", "formation"] = setting(
+        "apf", "Path of the heuristic: 'apf' (the paper's APF) or 'formation' (the "
+        "optimised controller's formation-aware planner: inflated obstacles, APF then grid).",
+    )  # fmt: skip
+    heuristic_radius_aware: bool = setting(
+        False, "The heuristic's scale threshold counts robot size: k_dmax + robot_radius "
+        "+ margin instead of k_dmax.",
+    )  # fmt: skip
 
 
-S = TypeVar("S", HeuristicSettings, MpcSettings)
+@_settings_class
+class MpcSettings(ControllerSettings):
+    """The optimised controller (``MpcController``)."""
+
+    theta_rate_max: Annotated[float, Gt(0)] = setting(0.8, "Rotation rate limit.", "rad/s")
+    scaling: Literal["uniform", "nonuniform"] = setting(
+        "uniform", "Uniform s, or s_par ≠ s_perp in the formation's own axes."
+    )
+    horizon: Annotated[int, Ge(1), Le(200)] = setting(10, "MPC horizon.", "steps")
+    horizon_dt: Annotated[float, Gt(0)] = setting(
+        0.5, "Length of one horizon step h; the preview spans horizon · horizon_dt.", "s"
+    )
+    tube: Annotated[float, Ge(0)] = setting(
+        1.0, "Half-width of the box (along and across the path) the centroid target may "
+        "be shifted off the path.", "m",
+    )  # fmt: skip
+    s_rate_max: Annotated[float, Gt(0)] = setting(
+        0.5, "Scale rate limit |ds/dt| on every scale.", "1/s"
+    )
+    theta_trust: Annotated[float, Gt(0)] = setting(
+        0.3, "Trust region |θ_k − θ̄_k| of the rotation linearisation per solve.", "rad"
+    )
+    obstacle_slots: Annotated[int, Ge(1), Le(16)] = setting(
+        3, "Clearance rows per robot and horizon step: its nearest candidate obstacles.",
+        DIMENSIONLESS,
+    )  # fmt: skip
+    envelope: bool = setting(
+        False, "Also impose the paper's envelope rule: centroid clearance ≥ s · k_dmax."
+    )
+    speed: Annotated[float, Gt(0)] = setting(
+        1.0, "Nominal speed of the centroid target along the path: the centre moves by "
+        "φ · speed · dt per step, φ the lag governor's throttle.", "m/s",
+    )  # fmt: skip
+    shift_rate_max: Annotated[float, Gt(0)] = setting(
+        1.0, "Rate limit of each component of the centroid shift.", "m/s"
+    )
+    control_period: Annotated[float, Gt(0)] = setting(
+        0.1, "Time between two QP solves; between solves the command moves towards the "
+        "accepted solution linearly in time, every intermediate command verified exactly "
+        "and held if it fails.", "s",
+    )  # fmt: skip
+    block_time: Annotated[float, Gt(0)] = setting(
+        10.0, "The run ends blocked when the path index has not advanced for this long.", "s"
+    )
+    w_heading: Annotated[float, Ge(0)] = setting(
+        10.0, "Cost weight of (θ_k − path heading)².", "1/rad²"
+    )
+    w_scale: Annotated[float, Ge(0)] = setting(
+        10.0, "Cost weight of (s − 1)² per scale.", DIMENSIONLESS
+    )
+    w_shift: Annotated[float, Ge(0)] = setting(
+        1.0, "Cost weight of the squared centroid shift.", "1/m²"
+    )
+    w_dtheta: Annotated[float, Ge(0)] = setting(
+        10.0, "Cost weight of squared rotation changes between steps.", "1/rad²"
+    )
+    w_dscale: Annotated[float, Ge(0)] = setting(
+        10.0, "Cost weight of squared scale changes between steps.", DIMENSIONLESS
+    )
+    w_dshift: Annotated[float, Ge(0)] = setting(
+        1.0, "Cost weight of squared shift changes between steps.", "1/m²"
+    )
+    w_soft: Annotated[float, Gt(0)] = setting(
+        1000.0, "Exact-penalty weight of the slack of the predicted steps' clearance rows "
+        "(step 0's rows are hard).", "1/m",
+    )  # fmt: skip
+    qp_solver: str = setting(
+        "osqp", "QP backend: 'osqp' (one persistent solver, updated and warm-started), "
+        "'daqp' (dense active set, called directly) or 'qpsolvers:NAME' (any installed "
+        "qpsolvers backend, set up on every call: for cross-checks).",
+    )  # fmt: skip
+    qp_eps: Annotated[float, Gt(0)] = setting(
+        1e-6, "Absolute and relative tolerance of OSQP (in the units of the offsets).",
+        "m, rad",
+    )  # fmt: skip
+    qp_max_iter: Annotated[int, Ge(10)] = setting(
+        50, "Iteration limit of OSQP's ADMM (DAQP uses at least 4000 active-set "
+        "iterations); low on purpose: the few steps that would need hundreds are re-solved "
+        "exactly by qp_rescue, sooner.", "iterations",
+    )  # fmt: skip
+    qp_rescue: Literal["daqp", "none"] = setting(
+        "daqp", "What re-solves a QP that OSQP ends unsolved: 'daqp' (exact dense active "
+        "set, same data; its duals warm-start OSQP's next step) or 'none' (the step falls "
+        "back as a failed solve).",
+    )  # fmt: skip
+    dt: Annotated[float, Gt(0)] | None = setting(
+        None, "Expected call period, used only for the first call's interval; None: "
+        "control_period.", "s",
+    )  # fmt: skip
+    settle_time: Annotated[float, Ge(0)] = setting(
+        20.0, "Averages over time (the formation error, the controller's lag statistics) "
+        "start here.", "s",
+    )  # fmt: skip
+    obstacle_velocity: Literal["known", "estimated"] = setting(
+        "known", "Velocities the moving circles are predicted with: 'known' (their given "
+        "constant velocities) or 'estimated' (the finite difference of each circle's "
+        "centre between the two latest observations with different times, circles "
+        "matched by index; zero until a second observation).",
+    )  # fmt: skip
+
+
+S = TypeVar("S", bound=ControllerSettings)
 
 
 def settings_from_keywords(cls: type[S], keywords: dict[str, Any]) -> S:

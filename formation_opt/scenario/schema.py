@@ -12,7 +12,8 @@ import math
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from types import UnionType
+from typing import Annotated, Any, ClassVar, Literal, Union, get_args, get_origin
 
 import numpy as np
 import tomli_w
@@ -23,11 +24,20 @@ from pydantic import (
     Field,
     Strict,
     ValidationError,
+    create_model,
     field_validator,
     model_validator,
 )
 
 from formation_opt.core.errors import ScenarioError
+from formation_opt.core.settings import (
+    Declaration,
+    HeuristicSettings,
+    MpcSettings,
+    PlannerSettings,
+    check_ordered,
+    declarations,
+)
 
 #: A finite float: an int is accepted, a bool, a string, NaN or inf is not (no coercion).
 FiniteFloat = Annotated[float, Strict(), AllowInfNan(False)]
@@ -51,6 +61,77 @@ class _Section(BaseModel):
     strings to numbers."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    #: The core settings among its keys (:func:`core_keys`), by name.
+    core_keys: ClassVar[dict[str, Declaration]] = {}
+
+
+# -- the core's settings as keys of the file -------------------------------------------
+#: The core settings (:mod:`formation_opt.core.settings`) each table holds besides its own
+#: keys, in file order; every other core setting is an ``[affine]`` key. Not a key:
+#: ``MpcSettings.dt`` (the controller's expected call period; the simulator passes
+#: ``control.dt``, its own step, see :mod:`formation_opt.scenario.build`) and ``planning``
+#: (the nested planner settings, whose fields are keys themselves).
+CORE_PLACES: dict[str, tuple[str, ...]] = {
+    "apf": ("k_att", "k_obs", "influence", "step", "max_points", "stall_window",
+            "stall_progress", "escape_attempts", "inflate"),
+    "control": ("ptar_min",),
+    "mission": ("goal_tolerance",),
+    "metrics": ("settle_time",),
+}  # fmt: skip
+#: The core classes whose settings are keys, and the core fields that are not keys.
+CORE_CLASSES = (HeuristicSettings, MpcSettings, PlannerSettings)
+NOT_KEYS = ("dt", "planning")
+
+
+def core_keys(table: str) -> dict[str, Declaration]:
+    """The core settings that are keys of ``table``, by name, in file order."""
+    every: dict[str, Declaration] = {}
+    for cls in CORE_CLASSES:
+        for name, decl in declarations(cls).items():
+            every.setdefault(name, decl)
+    if table in CORE_PLACES:
+        return {name: every[name] for name in CORE_PLACES[table]}
+    if table != "affine":
+        return {}
+    placed = {name for names in CORE_PLACES.values() for name in names}
+    return {n: d for n, d in every.items() if n not in placed and n not in NOT_KEYS}
+
+
+def _file_type(hint: Any) -> Any:
+    """A core type hint as the file reads it: numbers and flags strict (no bool for a
+    number, no string coerced), floats finite; the bounds kept."""
+    origin = get_origin(hint)
+    if origin is Annotated:
+        base, *bounds = get_args(hint)
+        return Annotated[(_file_type(base), *bounds)]
+    if origin in (Union, UnionType):
+        return Union[tuple(_file_type(a) for a in get_args(hint))]  # noqa: UP007
+    return {float: FiniteFloat, int: StrictInt, bool: StrictBool}.get(hint, hint)
+
+
+def _with_core_keys(table: str) -> Any:
+    """Class decorator: the table ``cls`` with the core settings that are keys of ``table``
+    added as fields (type, bounds, default and meaning from their declaration) and the
+    core's cross-field rules among them checked."""
+
+    def add(cls: type[_Section]) -> type[_Section]:
+        keys = core_keys(table)
+        pairs = {p for c in CORE_CLASSES for p in c.ordered if set(p) <= set(keys)}
+
+        def check_ordered_keys(self: _Section) -> _Section:
+            check_ordered(self, sorted(pairs))
+            return self
+
+        model = create_model(
+            cls.__name__, __base__=cls, __module__=cls.__module__, __doc__=cls.__doc__,
+            __validators__={"_core_ordered": model_validator(mode="after")(check_ordered_keys)},
+            **{n: (_file_type(d.hint), Field(default=d.default, description=d.meaning))
+               for n, d in keys.items()},
+        )  # fmt: skip
+        model.core_keys = keys
+        return model
+
+    return add
 
 
 class FormationSettings(_Section):
@@ -90,22 +171,23 @@ class FormationSettings(_Section):
         return self
 
 
+@_with_core_keys("mission")
 class MissionSettings(_Section):
-    """``[mission]``: where the leader centroid starts and must arrive."""
+    """``[mission]``: where the leader centroid starts and must arrive. The goal counts as
+    reached when the centroid is within ``goal_tolerance`` of it and the formation has
+    settled there (``formation_tolerance``, ``rate_tolerance``, ``settle_hold``)."""
 
     start: Point
     """Leader centroid at t = 0 (m)."""
     goal: Point
     """Goal of the leader centroid (m)."""
-    goal_tolerance: PositiveFloat = 0.5
-    """The goal counts as reached when the centroid is this close (m)."""
     formation_tolerance: PositiveFloat = 0.05
-    """...and the formation error (mean over followers of ‖δp_f,i‖) is at most this (m)..."""
+    """Settled: the formation error (mean over followers of ‖δp_f,i‖) is at most this (m)..."""
     rate_tolerance: PositiveFloat = 0.05
     """...and its rate (mean over followers of the velocity relative to the target's) is
     at most this (m/s)..."""
     settle_hold: NonNegativeFloat = 2.0
-    """...all of it without a break for this long (s): the formation has settled there."""
+    """...both without a break for this long (s)."""
     followers_start: Literal["random"] | list[Point] = "random"
     """``"random"`` (seeded) or explicit follower start positions (m)."""
     followers_spread: NonNegativeFloat = 4.0
@@ -146,29 +228,12 @@ class Obstacle(_Section):
         return self.polygon is None
 
 
+@_with_core_keys("apf")
 class ApfSettings(_Section):
     """``[apf]``: artificial potential field path of the centroid (paper Eqs. 15–22)."""
 
-    k_att: PositiveFloat = 5.0
-    """Attraction gain k_att."""
-    k_obs: NonNegativeFloat = 100.0
-    """Repulsion gain k_obs."""
-    influence: PositiveFloat = 15.0
-    """Influence range μ of an obstacle, measured from its edge (m)."""
-    step: PositiveFloat = 0.5
-    """Fixed step length Δ of the path (m)."""
-    max_points: Annotated[StrictInt, Field(ge=10)] = 20000
-    """Hard cap on path points: the planner never loops forever."""
-    stall_window: Annotated[StrictInt, Field(ge=4)] = 40
-    """Steps over which net progress is measured to detect a local minimum/oscillation."""
-    stall_progress: PositiveFloat = 0.25
-    """Detected as stuck when the window's net displacement is below this × window × step."""
-    escape_attempts: Annotated[StrictInt, Field(ge=0)] = 8
-    """Number of escape manoeuvres (wall following) tried before 'goal unreachable'."""
-    inflate: NonNegativeFloat = 0.0
-    """Extra radius added to every obstacle for planning only (m)."""
 
-
+@_with_core_keys("control")
 class ControlSettings(_Section):
     """``[control]``: gains and integration (paper Sec. 4.1)."""
 
@@ -178,8 +243,6 @@ class ControlSettings(_Section):
     """Follower velocity gain k_v."""
     kj: FiniteFloat = 5.0
     """Leader gain k_j (1/s)."""
-    ptar_min: PositiveFloat = 0.05
-    """Path index advances when the centroid is this close to the current point (m)."""
     dt: PositiveFloat = 0.02
     """Integration step h (s)."""
     t_max: PositiveFloat = 400.0
@@ -197,121 +260,9 @@ class ControlSettings(_Section):
     formation's radius about the leader centroid + the formation error at t = 0)."""
 
 
+@_with_core_keys("affine")
 class AffineSettings(_Section):
     """``[affine]``: the affine parameters (θ, s) and the optimised controller."""
-
-    k_dmax: PositiveFloat | None = None
-    """Clearance threshold of the scale rule (m); default: leader centroid to farthest
-    nominal robot (12.69 for the paper's formation)."""
-    s_min: PositiveFloat = 0.6
-    """Lower scale bound (mpc; heuristic only with ``heuristic_bounds``)."""
-    s_max: PositiveFloat = 1.0
-    """Upper scale bound."""
-    theta_rate_max: PositiveFloat = 0.8
-    """Rotation rate limit (rad/s, mpc)."""
-    scaling: Literal["uniform", "nonuniform"] = "uniform"
-    """Uniform s or s_par ≠ s_perp in the formation's own axes (mpc)."""
-    horizon: Annotated[StrictInt, Field(ge=1, le=200)] = 10
-    """MPC horizon (steps)."""
-    margin: NonNegativeFloat = 0.5
-    """Clearance beyond robot_radius required of every target (m, mpc)."""
-    heuristic_bounds: StrictBool = False
-    """Clip the paper's heuristic scale to [s_min, s_max] (the paper has no bound)."""
-    heuristic_path: Literal["apf", "formation"] = "apf"
-    """Path of the heuristic: ``"apf"`` (the paper's APF) or ``"formation"`` (the
-    optimised controller's formation-aware planner: inflated obstacles, APF then grid)."""
-    heuristic_radius_aware: StrictBool = False
-    """The heuristic's scale threshold counts robot size: ``k_dmax + robot_radius +
-    margin`` instead of ``k_dmax``."""
-    # -- optimised controller (mpc) -------------------------------------------------
-    qp_solver: str = "osqp"
-    """QP backend (mpc): ``"osqp"`` (one persistent solver, updated and warm-started),
-    ``"daqp"`` (dense active set, called directly) or ``"qpsolvers:NAME"`` (any installed
-    qpsolvers backend, set up on every call: for cross-checks)."""
-    horizon_dt: PositiveFloat = 0.5
-    """Length of one MPC horizon step h (s); the preview spans ``horizon · horizon_dt``."""
-    tube: NonNegativeFloat = 1.0
-    """Half-width of the box (along and across the path) the centroid target may be
-    shifted off the APF path (m)."""
-    s_rate_max: PositiveFloat = 0.5
-    """Scale rate limit |ds/dt| on every scale (1/s, mpc)."""
-    theta_trust: PositiveFloat = 0.3
-    """Trust region |θ_k − θ̄_k| of the rotation linearisation per solve (rad)."""
-    obstacle_slots: Annotated[StrictInt, Field(ge=1, le=16)] = 3
-    """Clearance rows per robot and horizon step: its nearest candidate obstacles."""
-    envelope: StrictBool = False
-    """Also impose the paper's envelope rule: centroid clearance ≥ s · k_dmax (mpc)."""
-    plan_inflate: StrictBool = True
-    """Plan the mpc path against obstacles inflated by the formation's smallest
-    half-width at s_min plus robot_radius + margin + lag_allowance."""
-    planner: Literal["auto", "apf", "grid"] = "auto"
-    """Path planner of the mpc: ``"apf"`` (the paper's potential field, on the inflated
-    obstacles), ``"grid"`` (grid shortest path in the inflated configuration space,
-    :mod:`formation_opt.planning.grid`) or ``"auto"`` (the APF path unless it needed a
-    local-minimum escape or failed; then the grid path if that reaches the goal)."""
-    grid_resolution: PositiveFloat = 0.25
-    """Grid spacing of the grid planner (m)."""
-    grid_centre_weight: NonNegativeFloat = 0.1
-    """Grid planner: extra cost per metre of path run at the smallest admissible
-    clearance (the formation fully shrunk), falling quadratically to zero where the
-    formation fits at s_max. Larger values prefer the middle of passages and wide detours
-    over narrow passages (dimensionless, metres of detour per metre)."""
-    speed: PositiveFloat = 1.0
-    """Nominal speed of the centroid target along the path (m/s, mpc): the centre moves
-    continuously by ``φ · speed · dt`` per step, φ the lag governor's throttle."""
-    shift_rate_max: PositiveFloat = 1.0
-    """Rate limit of each component of the centroid shift (m/s, mpc)."""
-    lag_allowance: NonNegativeFloat = 0.3
-    """Extra clearance every target keeps for the robots' lag behind their targets (m,
-    mpc). The lag governor slows the targets (rates and progress) when a robot's lag
-    would use up more than its target's clearance beyond robot_radius + margin, so the
-    recorded robots keep ``margin`` while their lag stays below this."""
-    control_period: PositiveFloat | None = 0.1
-    """Time between two QP solves of the mpc (s); None: every ``control.dt``. Between
-    solves the command moves towards the accepted solution linearly in time, every
-    intermediate command verified exactly (all targets keep robot_radius + margin +
-    lag_allowance) and held if it fails: the commanded rates stay within their limits and
-    no unverified target is ever commanded."""
-    block_time: PositiveFloat = 10.0
-    """The mpc run ends blocked when the path index has not advanced for this long (s)."""
-    w_heading: NonNegativeFloat = 10.0
-    """Cost weight of (θ_k − path heading)² (1/rad²)."""
-    w_scale: NonNegativeFloat = 10.0
-    """Cost weight of (s − 1)² per scale."""
-    w_shift: NonNegativeFloat = 1.0
-    """Cost weight of the squared centroid shift (1/m²)."""
-    w_dtheta: NonNegativeFloat = 10.0
-    """Cost weight of squared rotation changes between steps (1/rad²)."""
-    w_dscale: NonNegativeFloat = 10.0
-    """Cost weight of squared scale changes between steps."""
-    w_dshift: NonNegativeFloat = 1.0
-    """Cost weight of squared shift changes between steps (1/m²)."""
-    w_soft: PositiveFloat = 1000.0
-    """Exact-penalty weight of the slack of the predicted steps' clearance rows (1/m; step
-    0's rows are hard)."""
-    qp_eps: PositiveFloat = 1e-6
-    """Absolute and relative tolerance of OSQP (units of the offsets: m, rad)."""
-    qp_max_iter: Annotated[StrictInt, Field(ge=10)] = 50
-    """Iteration limit of OSQP's ADMM (DAQP uses at least 4000 active-set iterations).
-    Low on purpose: a typical step needs 5–10 iterations, and the few that would need
-    hundreds (the initial turn, with the rate limit active over the whole horizon) are
-    re-solved exactly by ``qp_rescue``, sooner."""
-    qp_rescue: Literal["daqp", "none"] = "daqp"
-    """What re-solves a QP that OSQP ends unsolved (iteration limit, inaccurate,
-    infeasible): ``"daqp"`` (exact dense active set, same data; its duals warm-start
-    OSQP's next step) or ``"none"`` (the step falls back as a failed solve)."""
-    obstacle_velocity: Literal["known", "estimated"] = "known"
-    """Velocities of the moving circles the mpc predicts them with: ``"known"`` (the
-    obstacles' given constant velocities) or ``"estimated"`` (the given velocities are
-    ignored; each circle's velocity is the finite difference of its centre between the
-    two latest observations of the obstacles with different times, circles matched by
-    index; zero until a second observation)."""
-
-    @model_validator(mode="after")
-    def _check_bounds(self) -> AffineSettings:
-        if self.s_min > self.s_max:
-            raise ValueError(f"s_min ({self.s_min}) must not exceed s_max ({self.s_max})")
-        return self
 
 
 #: ``sensing.delay`` must be an integer number of ``control.dt`` steps to within this (s).
@@ -334,11 +285,9 @@ class SensingSettings(_Section):
     value is held), in [0, 1)."""
 
 
+@_with_core_keys("metrics")
 class MetricsSettings(_Section):
-    """``[metrics]``."""
-
-    settle_time: NonNegativeFloat = 20.0
-    """The formation error is averaged over t ≥ settle_time (s)."""
+    """``[metrics]``: the formation error is averaged over t ≥ ``settle_time``."""
 
 
 #: A limit: positive, ``inf`` allowed (no limit), NaN not.
