@@ -146,6 +146,14 @@ def test_missing_file_and_bad_toml(tmp_path):
     [
         (["run", "paper", "--set", "control.kpp=1"], "control.kpp: unknown key"),
         (["run", "paper", "--set", "control.dt=nan"], "control.dt: must be a finite number"),
+        (
+            ["run", "paper", "--set", "affine.horizon=500"],
+            "affine.horizon: Input should be less than or equal to 200",
+        ),
+        (
+            ["run", "paper", "--set", "control.ptar_min=0"],
+            "control.ptar_min: Input should be greater than 0",
+        ),
         (["run", "nowhere.toml"], "no such scenario"),
         (["run", "paper", "--bogus"], "No such option"),
         (["run", "paper", "--controller", "pid"], "--controller"),

@@ -10,9 +10,10 @@ import math
 import pydoc
 import tomllib
 from pathlib import Path
+from typing import Annotated
 
 import pytest
-from annotated_types import Ge, Gt, Le, Lt
+from annotated_types import Ge, Gt, Le, Lt, MultipleOf
 
 import formation_opt as fo
 from formation_opt.core.checks import bound_rule, bound_value
@@ -23,7 +24,10 @@ from formation_opt.core.settings import (
     HeuristicSettings,
     MpcSettings,
     PlannerSettings,
+    _settings_class,
+    _Validated,
     declarations,
+    setting,
     settings_from_keywords,
 )
 from formation_opt.scenario import schema
@@ -177,6 +181,16 @@ def test_keywords_validate_through_the_dataclass():
     assert settings_from_keywords(MpcSettings, {"step": 0.25, "horizon": 12}) == MpcSettings(
         horizon=12, planning=PlannerSettings(step=0.25)
     )
+
+
+def test_a_constraint_the_core_cannot_check_is_refused_at_declaration():
+    with pytest.raises(TypeError, match="unsupported constraint"):
+
+        @_settings_class
+        class Odd(_Validated):
+            """Not checkable."""
+
+            x: Annotated[float, MultipleOf(2.0)] = setting(2.0, "An even number.", "m")
 
 
 # -- documentation ---------------------------------------------------------------------

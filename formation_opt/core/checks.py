@@ -140,9 +140,10 @@ def typed(name: str, value: Any, hint: Any) -> None:
                 raise ValueError(f"{name}: must be {bound_rule(bound)}, got {value!r}")
     elif origin in (typing.Union, types.UnionType):
         options = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(options) != 1:
+            raise TypeError(f"unsupported type hint {hint!r} (only X | None)")
         if value is not None:
-            (inner,) = options
-            typed(name, value, inner)
+            typed(name, value, options[0])
     elif origin is typing.Literal:
         options = typing.get_args(hint)
         if isinstance(value, bool) or value not in options:

@@ -85,7 +85,8 @@ class Declaration:
             head += ", dimensionless"
         elif self.unit:
             head += f", in {self.unit}"
-        return f"{head}\n{textwrap.fill(self.meaning, 88, initial_indent='    ', subsequent_indent='    ')}"
+        indent = " " * 4
+        return f"{head}\n{textwrap.fill(self.meaning, 88, initial_indent=indent, subsequent_indent=indent)}"
 
 
 def _without_none(hint: Any) -> Any:
