@@ -26,6 +26,12 @@ Rows:
 - ``decentralized``: a whole ``filter`` call divided by ``N`` (the compiled per-robot
   QPs in one call), and ``filter_robot`` (one robot's QP through the Python API, what a
   robot calls on board) on states recorded from the run;
+- ``paper field``: :func:`paper_field`, the paper's formation (``N = 7``; else
+  :meth:`Formation.grid <formation_opt.core.formation.Formation.grid>`) among the paper
+  scenario's 8 circles, centralised (DAQP) and decentralised: a whole ``filter`` call
+  over the calls in which no constraint was active (the command returned unchanged),
+  beside the median ``qp only, generated daqp`` step of the crossing case of the same
+  ``N`` measured in the same run, and their ratio;
 - ``ring``: :func:`ring`, ``N`` robots on a circle at full speed towards the antipodal
   point (all meet in the middle), decentralised and centralised (DAQP): a whole
   ``filter`` call, the smallest edge-to-edge gap and the braking robot-steps.
@@ -76,6 +82,24 @@ def ring(n: int, spacing: float = 2.5, seed: int = 1):
     return p, -p / radius * V_MAX, -p
 
 
+def paper_field(n: int, seed: int = 1):
+    """The paper's formation (``n = 7``) or a grid formation of ``n`` robots (2.5 m apart)
+    at the paper scenario's start, facing its goal and moving towards it at full speed;
+    each robot's goal is its place in the formation around the scenario's goal. Returns
+    ``(positions, velocities, goals, obstacles)``."""
+    from formation_opt.core.formation import Formation
+    from formation_opt.scenario.build import obstacles_of
+    from formation_opt.scenario.schema import load_scenario
+
+    scenario = load_scenario("paper")
+    form = Formation.paper() if n == 7 else Formation.grid(n, 2.5)
+    start, goal = np.asarray(scenario.mission.start), np.asarray(scenario.mission.goal)
+    u = (goal - start) / np.linalg.norm(goal - start)
+    rot = np.array([[u[0], -u[1]], [u[1], u[0]]])
+    offsets = (np.asarray(form.nominal) - np.mean(form.nominal, axis=0)) @ rot.T
+    return start + offsets, np.tile(V_MAX * u, (n, 1)), goal + offsets, obstacles_of(scenario)
+
+
 def nominal(p, v, goals):
     d = goals - p
     dist = np.linalg.norm(d, axis=1, keepdims=True)
@@ -83,10 +107,14 @@ def nominal(p, v, goals):
     return 10.0 * (v_want - v)
 
 
-def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None, case=crossing):
-    """Run ``case``; returns the smallest edge-to-edge gap (m), per-call flags of QP
-    solves and the CPU time of each ``filter`` call (s)."""
-    p, v, goals = case(n)
+def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None, case=crossing,
+                changed=None):  # fmt: skip
+    """Run ``case`` (its obstacles, if it returns any, given to the filter); returns the
+    smallest edge-to-edge gap (m), per-call flags of QP solves and the CPU time of each
+    ``filter`` call (s). ``record``: list to append each call's arguments to;
+    ``changed``: list to append whether each call solved a QP or changed a command."""
+    p, v, goals, *rest = case(n)
+    obs = rest[0] if rest else None
     iu = np.triu_indices(n, 1)
     gap, solved, cpu = np.inf, [], []
     for _ in range(steps):
@@ -95,10 +123,12 @@ def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None, case=crossin
             record.append((p.copy(), v.copy(), a_nom.copy()))
         before = flt._qp_solves
         c0 = time.process_time()
-        a_safe = flt.filter(p, v, a_nom)
+        a_safe = flt.filter(p, v, a_nom, obs)
         cpu.append(time.process_time() - c0)
         a = limit_acceleration(v, a_safe, A_MAX, V_MAX, DT)
         solved.append(flt._qp_solves > before)
+        if changed is not None:
+            changed.append(solved[-1] or bool(flt.last_active.any()))
         v = v + DT * a
         p = p + DT * v
         gap = min(gap, float((np.linalg.norm(p[:, None] - p[None], axis=2)[iu] - 2 * R).min()))
@@ -209,6 +239,7 @@ def main() -> None:
             print(f"{label + ', QP calls':40s} {ms(cpu[solved])} "
                   f"({np.median(wall[solved]) * 1e3:7.3f})")  # fmt: skip
             what = "persistent osqp" if solver == "osqp" else "generated daqp"
+            qp_alone = float(np.median(cap.times)) if cap.times else np.nan
             print(f"{f'N={n} qp only, {what}':40s} {ms(cap.times)}{'':12s}"
                   f"{np.median(cap.iterations):.0f} iterations (median), "
                   f"{max(cap.iterations)} max")  # fmt: skip
@@ -233,6 +264,15 @@ def main() -> None:
             f"{f'N={n} decentralized, filter_robot':40s} {ms(one)}{'':12s}"
             "one robot, through the Python API"
         )
+        for mode in ("centralized", "decentralized"):
+            flt = make(mode, "daqp")
+            changed: list = []
+            gap, _, cpu = closed_loop(flt, n, args.steps, case=paper_field, changed=changed)
+            quiet = cpu[~np.array(changed)]
+            ratio = np.median(quiet) / qp_alone if quiet.size else np.nan
+            print(f"{f'N={n} paper field, {mode}, quiet':40s} {ms(quiet)}{'':12s}"
+                  f"{quiet.size} of {cpu.size} calls unchanged; {ratio:.2f}x the qp only "
+                  f"daqp step ({qp_alone * 1e3:.3f} ms); min gap {gap:.3f} m")  # fmt: skip
         for mode in ("decentralized", "centralized"):
             flt = make(mode, "daqp")
             gap, _, cpu = closed_loop(flt, n, args.steps, case=ring)

@@ -437,3 +437,83 @@ def test_braking_along_its_velocity_satisfies_a_decentralised_pair_row(
     a = -(flt.kappa + brake_at * (flt.a_bound - flt.kappa)) * vi / speed
     assert gx * a[0] + gy * a[1] <= b + 1e-9
     assert -n @ a <= b_off + 1e-9
+
+
+def _random_field(rng, circles, squares, moving):
+    centres = rng.uniform(-20.0, 20.0, (circles, 2))
+    radii = rng.uniform(0.3, 3.0, circles)
+    vel = rng.normal(0.0, 1.0, (circles, 2)) * (rng.random(circles) < moving)[:, None]
+    corners = rng.uniform(-20.0, 20.0, (squares, 2))
+    polygons = [c + np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.5], [0.0, 1.5]]) for c in corners]
+    return Obstacles.from_arrays(centres, radii, vel, polygons, time=0.5)
+
+
+def _reference_contacts(flt, p, obs, t, decentralised):
+    """The contacts from every obstacle's nearest point (numpy): all those in range,
+    padded to 8 slots, or each robot's 8 nearest."""
+    now = obs.at(t)
+    _q, normal, signed = now.nearest_points(p)
+    keep = np.flatnonzero((signed - flt.robot_radius <= flt.range).any(axis=0))
+    normal, signed = normal[:, keep], signed[:, keep]
+    circle = keep < now.n_circles
+    vel = np.zeros((len(keep), 2))
+    vel[circle] = now.velocities[keep[circle]]
+    vel = np.broadcast_to(vel, normal.shape)
+    gaps, use = signed - flt.d_obstacle, signed - flt.robot_radius <= flt.range
+    if decentralised:
+        return normal, gaps, vel, use
+    k = min(8, len(obs))
+    order = np.tile(np.arange(len(keep)), (len(p), 1))
+    if len(keep) >= k:
+        order = np.argsort(signed, axis=1, kind="stable")[:, :k]
+    pad = k - order.shape[1]
+    take = [np.take_along_axis(x, order if x.ndim == 2 else order[:, :, None], axis=1)
+            for x in (normal, gaps, vel, use)]  # fmt: skip
+    fill = [np.zeros((len(p), pad, 2)), np.ones((len(p), pad)), np.zeros((len(p), pad, 2)),
+            np.zeros((len(p), pad), dtype=bool)]  # fmt: skip
+    return tuple(np.concatenate([a, b], axis=1) for a, b in zip(take, fill, strict=True))
+
+
+@pytest.mark.parametrize("decentralised", [False, True])
+@pytest.mark.parametrize("seed", range(6))
+def test_obstacle_contacts_are_the_nearest_points_of_the_obstacles_in_range(seed, decentralised):
+    rng = np.random.default_rng(seed)
+    obs = _random_field(rng, int(rng.integers(0, 14)), int(rng.integers(0, 4)), 0.3)
+    if obs.is_empty:
+        obs = _random_field(rng, 3, 0, 0.3)
+    flt = SafetyFilter(0.5, 3.0, 2.0, range=float(rng.uniform(2.0, 15.0)))
+    p = rng.uniform(-25.0, 25.0, (int(rng.integers(1, 12)), 2))
+    got = flt._obstacle_contacts(p, obs, 1.3, decentralised=decentralised)
+    want = _reference_contacts(flt, p, obs, 1.3, decentralised)
+    for g, w in zip(got, want, strict=True):
+        assert g.shape == w.shape
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["centralized", "decentralized"])
+def test_direct_obstacle_lookup_gives_what_the_kd_trees_give(monkeypatch, mode):
+    """Small obstacle sets skip the KD-trees: the filter's rows and commands are the same
+    bit for bit as through the trees."""
+    from formation_opt.geometry import obstacles as geometry
+
+    rng = np.random.default_rng(3)
+    found = changed = 0
+    for _ in range(20):
+        obs = _random_field(rng, int(rng.integers(1, 30)), int(rng.integers(0, 5)), 0.3)
+        p = rng.uniform(-20.0, 20.0, (int(rng.integers(1, 15)), 2))
+        v, a = rng.normal(0.0, 1.5, p.shape), rng.normal(0.0, 3.0, p.shape)
+        results = []
+        for direct in (True, False):
+            monkeypatch.setattr(geometry, "NEAR_DIRECT_PAIRS", 10**9 if direct else -(10**9))
+            flt = SafetyFilter(0.5, 3.0, 2.0, mode=mode, range=8.0)
+            results.append((obs.at(0.7).near(p, 8.5), flt._obstacle_contacts(p, obs, 0.7),
+                            flt.filter(p, v, a, obs, 0.7), flt.last_active))  # fmt: skip
+        (i0, c0, x0, a0), (i1, c1, x1, a1) = results
+        np.testing.assert_array_equal(i0, i1)
+        for g, w in zip(c0, c1, strict=True):
+            np.testing.assert_array_equal(g, w)
+        np.testing.assert_array_equal(x0, x1)
+        np.testing.assert_array_equal(a0, a1)
+        found += len(i0)
+        changed += int(a0.sum())
+    assert found > 0 and changed > 0  # the cases had obstacles in range and active rows

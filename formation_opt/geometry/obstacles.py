@@ -40,11 +40,13 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from itertools import pairwise
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
-from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 #: Elements of one ``(points × edges)`` or ``(points × circles)`` intermediate array in
 #: the chunked numpy paths (8 bytes each; about ten such arrays are alive at once).
@@ -52,6 +54,16 @@ CHUNK_ELEMENTS = 1 << 16
 #: From this many obstacles on, :meth:`Obstacles.clearance` evaluates only the
 #: candidates found in KD-trees instead of every obstacle.
 TREE_MIN_OBSTACLES = 256
+#: :meth:`Obstacles.near` checks every obstacle with the compiled :func:`near_kernel`
+#: while ``P (M + NEAR_VERTEX_WEIGHT V) <= NEAR_DIRECT_PAIRS + NEAR_DIRECT_PER_POINT P``
+#: (``P`` points, ``M`` circles, ``V`` polygon vertices: the direct check's work in
+#: circle distances against the KD-tree queries' fixed and per-point cost), and queries
+#: the KD-trees beyond. Measured with 7 to 200 points and 8 to 1024 circles or squares.
+NEAR_DIRECT_PAIRS = 20_000
+#: See :data:`NEAR_DIRECT_PAIRS`.
+NEAR_DIRECT_PER_POINT = 2_000
+#: Cost of one polygon vertex in circle distances; see :data:`NEAR_DIRECT_PAIRS`.
+NEAR_VERTEX_WEIGHT = 4
 #: Points per KD-tree query batch in :meth:`Obstacles.clearance` is
 #: :data:`CHUNK_ELEMENTS` divided by this.
 TREE_CHUNK_WIDTH = 16
@@ -419,6 +431,39 @@ def nearest_points_kernel(
                 normal[i, a, 1] = ny
                 signed[i, a] = sd
     return nearest, normal, signed
+
+
+@numba.njit(cache=True)
+def near_kernel(
+    points: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    poly_vertices: np.ndarray,
+    poly_start: np.ndarray,
+    radius: float,
+) -> np.ndarray:
+    """Sorted ``int64`` indices of the obstacles (circles ``0 … M−1``, then polygons)
+    whose signed distance to at least one point ``(P, 2)`` is at most ``radius`` (m), by
+    checking every pair; compiled twin of :meth:`Obstacles.near` (same distance
+    formulas, hence the same set)."""
+    m = centres.shape[0]
+    n_k = m + poly_start.shape[0] - 1
+    hit = np.zeros(n_k, dtype=np.bool_)
+    for k in range(n_k):
+        for i in range(points.shape[0]):
+            if k < m:
+                dx = points[i, 0] - centres[k, 0]
+                dy = points[i, 1] - centres[k, 1]
+                d = np.sqrt(dx * dx + dy * dy) - radii[k]
+            else:
+                d = point_polygon_signed_distance(
+                    points[i, 0], points[i, 1], poly_vertices, poly_start[k - m],
+                    poly_start[k - m + 1],
+                )  # fmt: skip
+            if d <= radius:
+                hit[k] = True
+                break
+    return np.flatnonzero(hit).astype(np.int64)
 
 
 @numba.njit(cache=True)
@@ -1040,13 +1085,20 @@ class Obstacles:
 
         Static circles and polygons are looked up in KD-trees (of the centres and of the
         polygons' bounding circles; built once and shared with :meth:`at`), moving
-        circles are checked directly."""
+        circles are checked directly; for few points and obstacles
+        (:data:`NEAR_DIRECT_PAIRS`) every obstacle is checked directly
+        (:func:`near_kernel`), with the same result."""
         p = _check_points(points)
         radius = float(radius)
         if not radius >= 0.0:
             raise ValueError(f"radius: must be >= 0, got {radius}")
         if len(p) == 0 or self.is_empty:
             return np.zeros(0, dtype=np.int64)
+        work = len(p) * (self.n_circles + NEAR_VERTEX_WEIGHT * len(self.poly_vertices))
+        if work <= NEAR_DIRECT_PAIRS + NEAR_DIRECT_PER_POINT * len(p):
+            return near_kernel(
+                p, self.centres, self.radii, self.poly_vertices, self.poly_start, radius
+            )
         ix = self._spatial_index()
         found = [np.zeros(0, dtype=np.int64)]
         if len(ix.moving_ids):
@@ -1077,6 +1129,8 @@ class _StaticIndex:
     polygons' bounding circles (box middles); the moving circles' indices."""
 
     def __init__(self, obs: Obstacles) -> None:
+        from scipy.spatial import cKDTree  # import cost paid only by large obstacle sets
+
         moving = np.any(obs.velocities != 0.0, axis=1)
         self.moving_ids = np.flatnonzero(moving)
         self.static_ids = np.flatnonzero(~moving)

@@ -395,9 +395,10 @@ class SafetyFilter:
         self.last_active, self.last_infeasible = active, infeasible
         self._calls += 1
         self._robot_steps += n
-        self._active_steps += int(active.sum())
-        self._infeasible_robot_steps += int(infeasible.sum())
-        self._infeasible_steps += bool(infeasible.any())
+        self._active_steps += np.count_nonzero(active)
+        braked = np.count_nonzero(infeasible)
+        self._infeasible_robot_steps += braked
+        self._infeasible_steps += braked > 0
         self._times.append(time.perf_counter() - t0)
         return out
 
@@ -454,44 +455,27 @@ class SafetyFilter:
     # ------------------------------------------------------------------- internals
     def _obstacle_contacts(self, p: np.ndarray, obs, t: float, decentralised: bool | None = None):
         """Per-robot obstacle contacts ``(normals (N,K,2), gaps (N,K), velocities (N,K,2),
-        use (N,K))`` with the obstacles (at time ``t``) whose edge is within ``range`` of
-        some robot: all of them, used by the robots within ``range`` (decentralised), or
-        each robot's ``MAX_OBSTACLE_ROWS`` nearest (centralised)."""
-        n = p.shape[0]
+        use (N,K))`` (:func:`~formation_opt.safety.barriers.obstacle_contacts`) with the
+        obstacles (at time ``t``) whose edge is within ``range`` of some robot: all of
+        them, used by the robots within ``range`` (decentralised), or each robot's
+        ``MAX_OBSTACLE_ROWS`` nearest (centralised)."""
         if decentralised is None:
             decentralised = self.mode == "decentralized"
+        n = p.shape[0]
         idx = np.zeros(0, dtype=np.int64)
         if obs is not None and not obs.is_empty:
             now = obs if obs.is_static else obs.at(t)
             idx = now.near(p, self.range + self.robot_radius)
-        if idx.size == 0:
-            k = 0 if decentralised or obs is None else min(MAX_OBSTACLE_ROWS, len(obs))
-            return (np.zeros((n, k, 2)), np.ones((n, k)), np.zeros((n, k, 2)),
-                    np.zeros((n, k), dtype=bool))  # fmt: skip
-        _nearest, normals, signed = now.nearest_points(p, idx)
-        vel = np.zeros(normals.shape)
-        circ = idx < now.n_circles
-        vel[:, circ] = now.velocities[idx[circ]][None, :, :]
-        gaps = signed - self.d_obstacle
-        use = signed - self.robot_radius <= self.range
-        if decentralised:
-            return normals, gaps, vel, use
-        k = min(MAX_OBSTACLE_ROWS, len(obs))  # fixed per obstacle set: fixed sparsity
-        if idx.size < k:  # pad with unused slots
-            pad = k - idx.size
-            normals = np.concatenate([normals, np.zeros((n, pad, 2))], axis=1)
-            gaps = np.concatenate([gaps, np.ones((n, pad))], axis=1)
-            vel = np.concatenate([vel, np.zeros((n, pad, 2))], axis=1)
-            use = np.concatenate([use, np.zeros((n, pad), dtype=bool)], axis=1)
-            return normals, gaps, vel, use
-        order = np.argsort(signed, axis=1, kind="stable")[:, :k]
-        take = np.take_along_axis
-        return (
-            np.ascontiguousarray(take(normals, order[:, :, None], axis=1)),
-            take(gaps, order, axis=1),
-            np.ascontiguousarray(take(vel, order[:, :, None], axis=1)),
-            take(use, order, axis=1),
-        )
+        k = len(idx) if decentralised or obs is None else min(MAX_OBSTACLE_ROWS, len(obs))
+        on, og, ov = np.empty((n, k, 2)), np.empty((n, k)), np.empty((n, k, 2))
+        use = np.empty((n, k), dtype=bool)
+        if k:  # fixed per obstacle set (centralised): fixed sparsity
+            cbf.obstacle_contacts(
+                p, now.centres, now.radii, now.velocities, now.poly_vertices, now.poly_start,
+                idx, self.robot_radius, self.d_obstacle, self.range, not decentralised, on,
+                og, ov, use,
+            )  # fmt: skip
+        return on, og, ov, use
 
     def _decentralised(self, p, v, a_nom, a_ref, contacts, out, infeasible, active):
         on, og, ov, use = contacts
