@@ -17,42 +17,48 @@ objects → :func:`~formation_opt.sim.simulator.simulate` → metrics, outputs, 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+from formation_opt.core.lazy import lazy_exports
 from formation_opt.core.numba_cache import ensure_writable_cache
 
 ensure_writable_cache()  # before any module defines a cached numba kernel
 
-from typing import TYPE_CHECKING, Any  # noqa: E402
-
-from formation_opt.control import Command, HeuristicController  # noqa: E402
-from formation_opt.control.dynamics import FollowerLaw  # noqa: E402
-from formation_opt.core.formation import Formation  # noqa: E402
-from formation_opt.core.settings import HeuristicSettings, MpcSettings, PlannerSettings  # noqa: E402
-from formation_opt.geometry.obstacles import Obstacles  # noqa: E402
-from formation_opt.safety.robots import unicycle_command  # noqa: E402
-from formation_opt.scenario.schema import Scenario, load_scenario  # noqa: E402
-
 if TYPE_CHECKING:
-    from formation_opt.control.mpc import MpcController
+    from formation_opt.control.base import Command
+    from formation_opt.control.dynamics import FollowerLaw
+    from formation_opt.control.heuristic import HeuristicController
+    from formation_opt.control.mpc.controller import MpcController
+    from formation_opt.core.formation import Formation
+    from formation_opt.core.settings import HeuristicSettings, MpcSettings, PlannerSettings
+    from formation_opt.geometry.obstacles import Obstacles
     from formation_opt.safety.filter import SafetyFilter
+    from formation_opt.safety.robots import unicycle_command
+    from formation_opt.scenario.build import make_controller
+    from formation_opt.scenario.schema import Scenario, load_scenario
 
 __version__ = "0.2.0"
 
-#: Imported on first use: the optimised controller loads CasADi and the QP solvers.
-_LAZY = {
-    "MpcController": ("formation_opt.control.mpc", "MpcController"),
-    "make_controller": ("formation_opt.scenario.build", "make_controller"),
-    "SafetyFilter": ("formation_opt.safety.filter", "SafetyFilter"),
+#: Every name of the API, imported on first use: ``import formation_opt`` stays light
+#: (no numba kernels, scipy, pydantic, CasADi or QP solvers until a name needs them).
+_EXPORTS = {
+    "Command": "formation_opt.control.base",
+    "FollowerLaw": "formation_opt.control.dynamics",
+    "Formation": "formation_opt.core.formation",
+    "HeuristicController": "formation_opt.control.heuristic",
+    "HeuristicSettings": "formation_opt.core.settings",
+    "MpcController": "formation_opt.control.mpc.controller",
+    "MpcSettings": "formation_opt.core.settings",
+    "Obstacles": "formation_opt.geometry.obstacles",
+    "PlannerSettings": "formation_opt.core.settings",
+    "SafetyFilter": "formation_opt.safety.filter",
+    "Scenario": "formation_opt.scenario.schema",
+    "load_scenario": "formation_opt.scenario.schema",
+    "make_controller": "formation_opt.scenario.build",
+    "unicycle_command": "formation_opt.safety.robots",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        module, attr = _LAZY[name]
-        return getattr(importlib.import_module(module), attr)
-    raise AttributeError(f"module 'formation_opt' has no attribute {name!r}")
-
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
     "Command",

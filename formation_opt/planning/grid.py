@@ -43,13 +43,15 @@ clearance of every robot.
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
 
 from formation_opt.geometry.obstacles import Obstacles
 from formation_opt.planning.apf import ApfPath
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 log = logging.getLogger(__name__)
 
@@ -153,6 +155,8 @@ def plan_grid_path(
         )  # fmt: skip
     free[start_node] = True  # the start itself was checked exactly above
     graph = _grid_graph(free, clear - inflate, nx, ny, resolution, centre_weight, clearance_pref)
+    from scipy.sparse.csgraph import dijkstra  # import cost paid only when planning
+
     dist, pred = dijkstra(graph, indices=start_node, return_predecessors=True)
     if not np.isfinite(dist[goal_node]):
         return ApfPath(
@@ -183,6 +187,8 @@ def _nearest_free(nodes: np.ndarray, free: np.ndarray, p: np.ndarray) -> int:
 
 def _grid_graph(free, excess, nx, ny, res, weight, pref) -> sp.csr_matrix:
     """Sparse 8-connected graph of the free nodes with the cost of the module docstring."""
+    import scipy.sparse as sp  # import cost paid only when planning
+
     f2 = free.reshape(nx, ny)
     e2 = excess.reshape(nx, ny)
     ids = np.arange(nx * ny).reshape(nx, ny)

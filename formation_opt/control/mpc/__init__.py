@@ -11,8 +11,23 @@ Modules, one job each:
   of one step, verification of a returned point);
 - :mod:`~formation_opt.control.mpc.backends`: persistent OSQP, DAQP and qpsolvers;
 - :mod:`~formation_opt.control.mpc.controller`: :class:`MpcController`.
+
+The controller is imported on first use (it loads the QP solvers).
 """
 
-from formation_opt.control.mpc.controller import MpcController
+from __future__ import annotations
 
-__all__ = ["MpcController"]
+from typing import TYPE_CHECKING
+
+from formation_opt.core.lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from formation_opt.control.mpc.controller import MpcController
+
+_EXPORTS = {"MpcController": "formation_opt.control.mpc.controller"}
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+
+__all__ = [
+    "MpcController",
+]

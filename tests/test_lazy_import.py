@@ -1,0 +1,94 @@
+"""``import formation_opt`` is light: the heavy dependencies load only with the names that
+need them, and every exported name resolves."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+import formation_opt
+import formation_opt.control
+import formation_opt.control.mpc
+
+#: Top-level modules that neither ``import formation_opt`` nor the array API may load.
+FORBIDDEN = ("pydantic", "matplotlib", "dask", "scipy.stats", "casadi", "typer", "tomli_w")
+
+
+def _loaded_after(statement: str) -> list[str]:
+    """The forbidden modules loaded after running ``statement`` in a fresh interpreter."""
+    code = (
+        f"{statement}\nimport json, sys\n"
+        f"print(json.dumps(sorted(m for m in {list(FORBIDDEN)!r} if m in sys.modules)))"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    )
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def test_import_loads_no_heavy_dependency():
+    assert _loaded_after("import formation_opt") == []
+
+
+def test_array_api_of_the_core_loads_no_heavy_dependency():
+    names = "Formation, Obstacles, HeuristicController, FollowerLaw, SafetyFilter, Command"
+    more = "unicycle_command, HeuristicSettings, MpcSettings, PlannerSettings"
+    assert _loaded_after(f"from formation_opt import {names}, {more}") == []
+
+
+def test_subpackages_import_nothing_heavy():
+    assert _loaded_after("import formation_opt.control, formation_opt.control.mpc") == []
+
+
+def test_a_function_named_like_its_module_stays_the_function():
+    """``formation_opt.study`` exports ``run_study`` from its module ``run_study``: it is
+    imported eagerly, since importing the module later would replace a lazily exported
+    function by the module."""
+    code = (
+        "import formation_opt.study.run_study\n"
+        "from formation_opt.study import run_study\n"
+        "assert callable(run_study) and run_study.__name__ == 'run_study'"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    subprocess.run([sys.executable, "-c", code], env=env, check=True)
+
+
+def test_the_scenario_names_load_their_dependencies_on_use():
+    assert "pydantic" in _loaded_after("from formation_opt import load_scenario")
+
+
+PACKAGES = [formation_opt, formation_opt.control, formation_opt.control.mpc]
+
+
+@pytest.mark.parametrize("package", PACKAGES, ids=lambda p: p.__name__)
+def test_every_exported_name_resolves_and_is_listed(package):
+    assert set(package._EXPORTS) <= set(package.__all__)
+    for name in package.__all__:
+        value = getattr(package, name)
+        assert value is not None
+        assert name in dir(package)
+    module = package.__name__
+    namespace: dict = {}
+    exec(f"from {module} import {', '.join(package.__all__)}", namespace)
+    assert all(namespace[n] is getattr(package, n) for n in package.__all__)
+
+
+def test_exported_names_are_the_defining_objects():
+    from formation_opt.control.heuristic import HeuristicController
+    from formation_opt.safety.filter import SafetyFilter
+
+    assert formation_opt.SafetyFilter is SafetyFilter
+    assert formation_opt.HeuristicController is HeuristicController
+    assert formation_opt.control.HeuristicController is HeuristicController
+
+
+def test_unknown_name_raises_attribute_error():
+    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
+        _ = formation_opt.Nope
+    with pytest.raises(ImportError):
+        exec("from formation_opt import Nope", {})
