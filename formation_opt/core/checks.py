@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 
@@ -49,7 +50,7 @@ def array(name: str, value, columns: int, rows: int | None = None) -> np.ndarray
     if a.ndim != 2 or a.shape[1] != columns or (rows is not None and a.shape[0] != rows):
         want = f"({'N' if rows is None else rows}, {columns})"
         raise ValueError(f"{name}: must have shape {want}, got {a.shape}")
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise ValueError(f"{name}: must be finite (no NaN or inf)")
     return a
 
@@ -70,6 +71,16 @@ def vector(name: str, value, rows: int) -> np.ndarray:
         a = np.full(rows, float(a))
     if a.shape != (rows,):
         raise ValueError(f"{name}: must have shape ({rows},), got {a.shape}")
-    if not np.isfinite(a).all():
+    if not _all_finite(a):
         raise ValueError(f"{name}: must be finite (no NaN or inf)")
     return a
+
+
+@numba.njit(cache=True)
+def _all_finite(a: np.ndarray) -> bool:
+    """Whether no entry of ``a`` is NaN or infinite (compiled: the per-call check of the
+    robot loop's arrays)."""
+    for x in a.flat:
+        if not math.isfinite(x):
+            return False
+    return True

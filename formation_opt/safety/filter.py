@@ -462,11 +462,12 @@ class SafetyFilter:
         if decentralised is None:
             decentralised = self.mode == "decentralized"
         n = p.shape[0]
+        count = 0 if obs is None else len(obs)
         idx = np.zeros(0, dtype=np.int64)
-        if obs is not None and not obs.is_empty:
+        if count:
             now = obs if obs.is_static else obs.at(t)
             idx = now.near(p, self.range + self.robot_radius)
-        k = len(idx) if decentralised or obs is None else min(MAX_OBSTACLE_ROWS, len(obs))
+        k = len(idx) if decentralised else min(MAX_OBSTACLE_ROWS, count)
         on, og, ov = np.empty((n, k, 2)), np.empty((n, k)), np.empty((n, k, 2))
         use = np.empty((n, k), dtype=bool)
         if k:  # fixed per obstacle set (centralised): fixed sparsity
