@@ -269,9 +269,9 @@ def main() -> None:
             changed: list = []
             gap, _, cpu = closed_loop(flt, n, args.steps, case=paper_field, changed=changed)
             quiet = cpu[~np.array(changed)]
-            ratio = np.median(quiet) / qp_alone if quiet.size else np.nan
+            ratio = f"{np.median(quiet) / qp_alone:.2f}x" if quiet.size else "–"
             print(f"{f'N={n} paper field, {mode}, quiet':40s} {ms(quiet)}{'':12s}"
-                  f"{quiet.size} of {cpu.size} calls unchanged; {ratio:.2f}x the qp only "
+                  f"{quiet.size} of {cpu.size} calls unchanged; {ratio} the qp only "
                   f"daqp step ({qp_alone * 1e3:.3f} ms); min gap {gap:.3f} m")  # fmt: skip
         for mode in ("decentralized", "centralized"):
             flt = make(mode, "daqp")

@@ -5,8 +5,9 @@
 Each statement runs in ``repeat`` fresh interpreters (warm: the files and numba's
 on-disk cache are in the page cache after the first); the time is measured inside the
 child around the statement alone (``time.perf_counter``), so the interpreter's own
-start-up is not counted. Printed: the median and the largest, in seconds, and the heavy
-modules the statement loaded. Compare figures measured in the same run.
+start-up is not counted (``-P``: the working directory is not on the module path, so
+``PYTHONPATH`` chooses the package). Printed: the median and the largest, in seconds,
+and the heavy modules the statement loaded. Compare figures measured in the same run.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def time_statement(statement: str, repeat: int) -> tuple[np.ndarray, list[str]]:
     code = CHILD.format(statement=statement, heavy=HEAVY)
     times, loaded = [], []
     for _ in range(repeat + 1):  # the first run warms the caches and is not counted
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+        out = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True,
                              env=env, check=True).stdout  # fmt: skip
         t, loaded = json.loads(out.splitlines()[-1])
         times.append(t)

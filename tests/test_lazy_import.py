@@ -26,7 +26,7 @@ def _loaded_after(statement: str) -> list[str]:
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+        [sys.executable, "-P", "-c", code], capture_output=True, text=True, env=env, check=True
     )
     return json.loads(done.stdout.splitlines()[-1])
 
@@ -55,7 +55,7 @@ def test_a_function_named_like_its_module_stays_the_function():
         "assert callable(run_study) and run_study.__name__ == 'run_study'"
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    subprocess.run([sys.executable, "-c", code], env=env, check=True)
+    subprocess.run([sys.executable, "-P", "-c", code], env=env, check=True)
 
 
 def test_the_scenario_names_load_their_dependencies_on_use():
