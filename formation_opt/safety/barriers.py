@@ -1,5 +1,6 @@
 """Compiled pieces of the safety filter (:mod:`formation_opt.safety.filter` holds the maths
-and the public class): the barrier bound of one contact, the rows of every contact, the
+and the public class): the robots' contacts with the obstacles, the barrier bound of one
+contact, the rows of every contact, the
 exact two-variable QP, and the centralised QP (OSQP, fixed sparsity; DAQP, constraint
 generation).
 
