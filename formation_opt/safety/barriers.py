@@ -1,8 +1,7 @@
 """Compiled pieces of the safety filter (:mod:`formation_opt.safety.filter` holds the maths
 and the public class): the robots' contacts with the obstacles, the barrier bound of one
-contact, the rows of every contact, the
-exact two-variable QP, and the centralised QP (OSQP, fixed sparsity; DAQP, constraint
-generation).
+contact, the rows of every contact, the exact two-variable QP, and the centralised QP
+(OSQP, fixed sparsity; DAQP, constraint generation).
 
 Notation (see :mod:`formation_opt.safety.filter`): a contact has unit normal ``n`` (from the
 other body to the robot), gap ``g`` to the closest allowed distance, relative velocity
