@@ -48,12 +48,12 @@ def mpc_step_times(rate_hz: float) -> tuple[list[float], list[float]]:
     every, solving = [], []
     while t < 60.0:
         if t >= t_next - 1e-9:
-            before = len(ctl.counters.solve_ms)
+            before = ctl.stats()["qp_steps"]
             t0 = time.perf_counter()
             cmd = ctl.step(t, p, v)
             ms = (time.perf_counter() - t0) * 1e3
             every.append(ms)
-            if len(ctl.counters.solve_ms) > before:
+            if ctl.stats()["qp_steps"] > before:
                 solving.append(ms)
             t_next += 1.0 / rate_hz
         acc = np.empty((n, 2))

@@ -110,8 +110,12 @@ class IpoptBaseline:
 
     def __init__(self, c: MpcController) -> None:
         lay = self.lay = c.layout
-        cfg = lay.cfg
-        h, n, sl, nvk = cfg.horizon, cfg.n_robots, cfg.slots, lay.nvk
+        h, n, sl, nvk = (
+            lay.settings.horizon,
+            lay.derived.n_robots,
+            lay.settings.obstacle_slots,
+            lay.nvk,
+        )
         self.n_lin_rows = lay.r_clear  # bounds are separate; rows n_var..r_clear are rates
         dz = ca.SX.sym("dz", lay.n_var)
         zlin = ca.SX.sym("zlin", lay.n_var)
@@ -141,8 +145,8 @@ class IpoptBaseline:
 
     def solve(self, st, data) -> tuple[float, bool]:
         """IPOPT on the captured step; returns (seconds, success)."""
-        lay, cfg = self.lay, self.lay.cfg
-        h, n, sl = cfg.horizon, cfg.n_robots, cfg.slots
+        lay = self.lay
+        h, n, sl = lay.settings.horizon, lay.derived.n_robots, lay.settings.obstacle_slots
         lin5 = lay.to_lin5(st.lin)
         # the QP's obstacle slots: the `sl` nearest candidates of each robot at z̄
 
@@ -158,7 +162,7 @@ class IpoptBaseline:
                 rows = np.arange(h * n) * sl + q
                 obs[rows, :2] = st.centres[idx]
                 obs[rows, 2] = st.radii[idx]
-                lbg_c[rows] = cfg.need
+                lbg_c[rows] = lay.derived.need
         obs[lbg_c == -np.inf, :2] = 1e6  # empty slots: far away, unconstrained
         p = np.r_[data.z_lin, np.column_stack([st.preview, st.tangents]).ravel(order="F"),
                   obs.ravel(order="F"), data.q]  # fmt: skip
@@ -222,7 +226,7 @@ def own_loop(ctl, obs, moving: bool, t_max: float = 250.0, call_dt: float = 0.02
                 ctl.update_obstacles(obs.at(t))
                 update_s.append(time.perf_counter() - t0)
             cmd = ctl.step(t, p, v)
-            target_gap = min(target_gap, obs.at(t).min_clearance(ctl.targets_all) - need)
+            target_gap = min(target_gap, obs.at(t).min_clearance(ctl.applied.targets) - need)
             done = cmd.done or cmd.blocked
             t_next += call_dt
         acc = np.empty((n, 2))

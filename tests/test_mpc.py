@@ -8,6 +8,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -20,6 +21,8 @@ from formation_opt.control.mpc.casadi_model import (
     casadi_row_function,
 )
 from formation_opt.control.mpc.model import clearance_rows
+from formation_opt.control.mpc.path_progress import PathProgress
+from formation_opt.control.mpc.verify import Verifier
 from formation_opt.core.affine import affine_image
 from formation_opt.geometry.obstacles import Obstacles
 from formation_opt.scenario.build import formation_of, make_controller
@@ -105,40 +108,42 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
     sc = _scenario(obstacles, scaling)
     c, graph = _controller(sc)
     violations = []
-    accept = c._accept
+    point = Verifier.point
 
-    def recording_accept(res, data, st_, *args):
-        z = accept(res, data, st_, *args)
+    def recording_point(self, res, data, st_, *args, **kwargs):
+        z = point(self, res, data, st_, *args, **kwargs)
         if z is not None:
             violations.append(c.layout.violation(data, res.dz))
             if st_.soft:  # the predicted steps' slack variables are non-negative
                 assert (data.z_lin + res.dz)[c.layout.i_soft].min() >= -1e-5
         return z
 
-    c._accept = recording_accept
     p = initial_positions(sc, graph)
-    theta, scales = c.theta, c.scales.copy()
-    cfg = c.cfg
+    a = c.settings
     need = sc.formation.robot_radius + sc.affine.margin + sc.affine.lag_allowance
-    shift = c.shift.copy()
+    before = c.applied
     h = sc.control.dt  # the rate limits hold per simulator step, between solves too
-    for k in range(n_steps + 1):
-        cmd = c.step(k * h, p, np.zeros_like(p))
-        assert not cmd.blocked
-        assert abs(cmd.theta - theta) <= cfg.theta_rate * h + 1e-12
-        for s_new, s_old in zip(c.scales, scales, strict=True):
-            assert cfg.s_min - 1e-12 <= s_new <= cfg.s_max + 1e-12
-            assert abs(s_new - s_old) <= cfg.s_rate * h + 1e-12
-        # shift: inside the tube, moved by at most the rate window per component
-        # (components in the path frame; frames of consecutive steps differ slightly)
-        assert np.abs(c.shift).max() <= math.sqrt(2) * cfg.tube + 1e-9
-        assert np.linalg.norm(c.shift - shift) <= math.sqrt(2) * cfg.shift_rate * h + 1e-3
-        tg = affine_image(cmd.centroid, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
-        np.testing.assert_allclose(tg[: sc.n_leaders], cmd.targets, atol=1e-12)
-        assert c.obstacles.min_clearance(tg) >= need - 1e-9
-        theta, scales, shift = cmd.theta, c.scales.copy(), c.shift.copy()
-        # move the leaders onto their targets (the QP is what is under test here)
-        p[: sc.n_leaders] = cmd.targets
+    with mock.patch.object(Verifier, "point", recording_point):
+        for k in range(n_steps + 1):
+            cmd = c.step(k * h, p, np.zeros_like(p))
+            now = c.applied
+            assert not cmd.blocked
+            assert abs(cmd.theta - before.theta) <= a.theta_rate_max * h + 1e-12
+            for s_new, s_old in zip(now.scales, before.scales, strict=True):
+                assert a.s_min - 1e-12 <= s_new <= a.s_max + 1e-12
+                assert abs(s_new - s_old) <= a.s_rate_max * h + 1e-12
+            # shift: inside the tube, moved by at most the rate window per component
+            # (components in the path frame; frames of consecutive steps differ slightly)
+            assert np.abs(now.shift).max() <= math.sqrt(2) * a.tube + 1e-9
+            step = np.linalg.norm(now.shift - before.shift)
+            assert step <= math.sqrt(2) * a.shift_rate_max * h + 1e-3
+            tg = affine_image(cmd.centroid, c.offsets, cmd.theta, cmd.s_par, cmd.s_perp)
+            np.testing.assert_allclose(tg[: sc.n_leaders], cmd.targets, atol=1e-12)
+            np.testing.assert_allclose(tg, now.targets, atol=1e-12)
+            assert c.obstacles.min_clearance(tg) >= need - 1e-9
+            before = now
+            # move the leaders onto their targets (the QP is what is under test here)
+            p[: sc.n_leaders] = cmd.targets
     assert violations, "no QP point was accepted"
     assert max(violations) <= 1e-5
 
@@ -151,16 +156,17 @@ def test_infeasible_layout_is_rejected():
     c, graph = _controller(sc)
     # put an obstacle right where a robot's target is, after planning
     c.update_obstacles(
-        Obstacles(circles=[((c.targets_all[0, 0] + 10.0, c.targets_all[0, 1]), 10.5)])
+        Obstacles(circles=[((c.applied.targets[0, 0] + 10.0, c.applied.targets[0, 1]), 10.5)])
     )
     p = initial_positions(sc, graph)
-    before = c.targets_all.copy()
+    before = c.applied.targets.copy()
     n = int(0.5 / sc.control.dt) + 3
     for k in range(n):
         cmd = c.step(k * sc.control.dt, p, np.zeros_like(p))
-        np.testing.assert_array_equal(c.targets_all, before)
-    assert c.counters.qp_failures >= 5
-    assert c.counters.held_steps >= 5
+        np.testing.assert_array_equal(c.applied.targets, before)
+    stats = c.stats()
+    assert stats["qp_failures"] >= 5
+    assert stats["qp_held_steps"] >= 5
     assert cmd.blocked and c.status.blocked
     assert "no progress" in cmd.reason
 
@@ -168,13 +174,10 @@ def test_infeasible_layout_is_rejected():
 def test_osqp_and_daqp_agree():
     """The same QP through persistent OSQP and DAQP: same solution within tolerance."""
     sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0)])
-    c, graph = _controller(sc)
-    p = initial_positions(sc, graph)
-    c.sigma = float(c.arc[np.argmin(np.linalg.norm(c.path_points - [22.0, 0.0], axis=1))])
-    c.centre = c.point(np.array([c.sigma]))[0]
-    c.targets_all = affine_image(c.centre, c.offsets, 0.0, 1.0, 1.0)
-    p[: sc.n_leaders] = c.targets_all[: sc.n_leaders]
-    st_ = c._state(c.sigma, c.centre)
+    c, _ = _controller(sc)
+    path = PathProgress(c.path.points, c.settings.planning.step)
+    sigma = float(path.arc[np.argmin(np.linalg.norm(path.points - [22.0, 0.0], axis=1))])
+    st_ = c.step_state(sigma)  # the centre between the two circles
     data = c.layout.build(st_)
     a = OsqpBackend(c.layout, eps=1e-7, max_iter=20000).solve(data)
     b = DaqpBackend(c.layout).solve(data)
@@ -297,11 +300,11 @@ def test_compiled_kernels_match_numpy_reference():
 
     sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0), ((60.0, 20.0), 2.0)])
     c, _ = _controller(sc)
-    sig = np.linspace(-1.0, c.length + 2.0, 37)
-    pts, tan, ref = path_preview(c.arc, c.path_points, sig, c.tan_d, 0.3)
-    c.theta = 0.3
-    np.testing.assert_allclose(pts, c.point(sig), atol=1e-12)
-    np.testing.assert_allclose(tan, c.tangent(sig), atol=1e-12)
+    path = PathProgress(c.path.points, c.settings.planning.step)
+    sig = np.linspace(-1.0, path.length + 2.0, 37)
+    pts, tan, ref = path_preview(path.arc, path.points, sig, path.tangent_step, 0.3)
+    np.testing.assert_allclose(pts, path.point(sig), atol=1e-12)
+    np.testing.assert_allclose(tan, path.tangent(sig, 0.3), atol=1e-12)
     np.testing.assert_allclose(np.cos(ref), tan[:, 0], atol=1e-12)
     assert np.abs(np.diff(ref)).max() < math.pi
     o = c.obstacles
@@ -312,7 +315,7 @@ def test_compiled_kernels_match_numpy_reference():
         )
     tg = affine_points(3.0, -2.0, c.offsets, 0.7, 0.8, 0.65)
     np.testing.assert_allclose(tg, affine_image(np.array([3.0, -2.0]), c.offsets, 0.7, 0.8, 0.65))
-    st_ = c._state(c.sigma, c.centre)
+    st_ = c.step_state()
     data = c.layout.build(st_)
     dz = np.random.default_rng(1).normal(size=c.layout.n_var) * 0.01
     lay = c.layout
@@ -328,8 +331,8 @@ def test_osqp_rescue_by_daqp():
 
     sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0)])
     c, _ = _controller(sc)
-    c.theta = 0.0
-    st_ = c._state(c.sigma, c.centre)
+    assert c.applied.theta == 0.0
+    st_ = c.step_state()
     st_.theta_ref[:] = 1.0  # a turn: the rate chain is active, ADMM needs many iterations
     data = c.layout.build(st_)
     exact = DaqpBackend(c.layout).solve(data)

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 import formation_opt as fo
 from formation_opt.control.mpc.model import clearance_rows
 from formation_opt.control.mpc.obstacle_state import ObstacleState
+from formation_opt.control.mpc.path_progress import PathProgress
 from formation_opt.core.affine import affine_image
 
 PAPER = fo.Formation.paper()
@@ -48,10 +49,10 @@ def _fly(ctl, truth, observe=None, t_max=150.0, rate=0.1, dt=0.01):
                 ctl.update_obstacles(observe(t))
             cmd = ctl.step(t, p, v)
             assert not cmd.blocked, cmd.reason
-            margin = truth.at(t).min_clearance(ctl.targets_all) - need
+            margin = truth.at(t).min_clearance(ctl.applied.targets) - need
             assert margin >= -1e-9, f"a target within the required clearance at t = {t:.2f} s"
             worst_target = min(worst_target, margin)
-            history.append((t, ctl.sigma))
+            history.append((t, ctl.arc_length))
             if cmd.done:
                 return t, worst_target, worst_robot, np.array(history)
             t_next += rate
@@ -102,9 +103,9 @@ def test_doorway_polygon_wall_is_squeezed_through():
     ctl.step = step
     arrival, target_margin, robot_gap, _ = _fly(ctl, obs)
     assert min(scales) < 0.9  # it had to shrink to pass
-    assert ctl.centre[0] > 42.0 and arrival < 120.0
+    assert ctl.applied.centre[0] > 42.0 and arrival < 120.0
     assert target_margin >= 0.0 and robot_gap >= ctl.settings.margin
-    assert ctl.counters.held_steps == 0
+    assert ctl.stats()["qp_held_steps"] == 0
 
 
 def _convex(rng, centre, size):
@@ -221,7 +222,7 @@ def test_estimated_velocities_also_pass_the_crossing():
     ctl = fo.MpcController(PAPER, observe(0.0), start=(0, 0), goal=(70, 0), block_time=5.0,
                            obstacle_velocity="estimated")  # fmt: skip
     _, target_margin, robot_gap, history = _fly(ctl, CROSSING, observe=observe)
-    np.testing.assert_allclose(ctl.scene.velocities, [[0.0, 1.0]], atol=1e-9)
+    np.testing.assert_allclose(ctl.obstacle_velocities, [[0.0, 1.0]], atol=1e-9)
     assert _longest_stall(history) > 8.0
     assert target_margin >= 0.0 and robot_gap > 0.0
     latest = ctl.obstacles
@@ -257,7 +258,7 @@ def test_two_circles_closing_from_both_sides_are_given_way_to():
     shifts = []
 
     def observe(t):
-        shifts.append(float(np.hypot(*ctl.shift)))
+        shifts.append(float(np.hypot(*ctl.applied.shift)))
         return PINCER.at(t)
 
     record = _record_commands(ctl)
@@ -273,25 +274,25 @@ def test_two_circles_closing_from_both_sides_are_given_way_to():
 def test_give_way_grid_is_coarsened_to_its_cell_cap():
     """With ``horizon_dt = 0.1`` s the give-way grid at steps of ``horizon_dt`` would
     hold far more than ``GIVE_WAY_MAX_CELLS`` cells: its time step becomes a multiple of
-    ``horizon_dt`` that keeps it within the cap; at the default 0.5 s it is unchanged."""
-    from formation_opt.control.mpc.controller import GIVE_WAY_MAX_CELLS, GIVE_WAY_PACE
+    ``horizon_dt`` that keeps it within the cap; at 0.5 s it is unchanged."""
+    from formation_opt.control.mpc.moving import GIVE_WAY_MAX_CELLS, GIVE_WAY_PACE, grid_size
 
-    def size(**kw):
-        ctl = fo.MpcController(PAPER, PINCER, start=(0, 0), goal=(70, 0), **kw)
-        p = np.asarray(ctl.start) + PAPER.nominal - PAPER.nominal[:3].mean(axis=0)
-        ctl.step(0.0, p, np.zeros_like(p))
-        return ctl, ctl._give_way_size()
-
-    ctl, (dt, cell, half, steps) = size()
-    assert dt == ctl.settings.horizon_dt and (2 * half + 1) ** 2 * steps <= GIVE_WAY_MAX_CELLS
-    ctl, (dt, cell, half, steps) = size(horizon_dt=0.1)
-    fine_half = math.ceil(ctl.reach / (cell * 0.1 / dt))
-    fine_steps = math.ceil(ctl.stop_time / 0.1) + 1
+    reach, stop_time, rate = 25.0, 50.0, 1.0  # m, s, m/s
+    coarse = grid_size(reach, stop_time, 0.5, rate)
+    assert coarse.dt == 0.5 and (2 * coarse.half + 1) ** 2 * coarse.steps <= GIVE_WAY_MAX_CELLS
+    fine = grid_size(reach, stop_time, 0.1, rate)
+    fine_half = math.ceil(reach / (GIVE_WAY_PACE * rate * 0.1))
+    fine_steps = math.ceil(stop_time / 0.1) + 1
     assert (2 * fine_half + 1) ** 2 * fine_steps > GIVE_WAY_MAX_CELLS
-    m = dt / 0.1
+    m = fine.dt / 0.1
     assert m > 1 and abs(m - round(m)) < 1e-9
-    assert (2 * half + 1) ** 2 * steps <= GIVE_WAY_MAX_CELLS
-    assert cell == pytest.approx(GIVE_WAY_PACE * ctl.settings.shift_rate_max * dt)
+    assert (2 * fine.half + 1) ** 2 * fine.steps <= GIVE_WAY_MAX_CELLS
+    # the smallest multiple: one step finer would exceed the cap
+    finer = (round(m) - 1) * 0.1
+    half = math.ceil(reach / (GIVE_WAY_PACE * rate * finer))
+    assert (2 * half + 1) ** 2 * (math.ceil(stop_time / finer) + 1) > GIVE_WAY_MAX_CELLS
+    assert fine.cell == pytest.approx(GIVE_WAY_PACE * rate * fine.dt)
+    assert fine.half == math.ceil(reach / fine.cell)
 
 
 def test_random_moving_field_gives_way_within_the_shift_rate():
@@ -317,7 +318,7 @@ def _record_commands(ctl) -> list:
 
     def recording_step(t, p, v):
         cmd = step(t, p, v)
-        out.append((t, ctl.sigma, *cmd.centroid))
+        out.append((t, ctl.arc_length, *cmd.centroid))
         return cmd
 
     ctl.step = recording_step
@@ -337,7 +338,7 @@ def _standing_rates(ctl, record: list) -> np.ndarray:
     flat = np.diff(r[:, 1]) == 0.0
     runs = np.convolve(flat, np.ones(m, dtype=int), mode="full")[: len(flat)]
     same = np.flatnonzero(runs == m)  # moves i → i + 1 with m flat moves ending there
-    tan = ctl.tangent(r[same, 1])
+    tan = PathProgress(ctl.path.points, ctl.settings.planning.step).tangent(r[same, 1], 0.0)
     d = (r[same + 1, 2:4] - r[same, 2:4]) / dt[same, None]
     along = d[:, 0] * tan[:, 0] + d[:, 1] * tan[:, 1]
     across = -d[:, 0] * tan[:, 1] + d[:, 1] * tan[:, 0]
@@ -360,12 +361,12 @@ def test_static_blockage_still_blocks_with_a_moving_circle_about():
         t = 0.1 * k
         ctl.update_obstacles(wall.at(t))
         cmd = ctl.step(t, p, np.zeros_like(p))
-        assert wall.at(t).min_clearance(ctl.targets_all) >= _need(ctl) - 1e-9
-        p = ctl.targets_all.copy()  # every robot on its target
+        assert wall.at(t).min_clearance(ctl.applied.targets) >= _need(ctl) - 1e-9
+        p = ctl.applied.targets.copy()  # every robot on its target
         if cmd.blocked:
             break
     assert cmd.blocked and "no progress" in cmd.reason
-    assert t < 30.0 and ctl.centre[0] < 32.0 - 9.0
+    assert t < 30.0 and ctl.applied.centre[0] < 32.0 - 9.0
 
 
 def test_obstacle_state_estimates_velocities_by_finite_differences():
@@ -429,16 +430,16 @@ def test_every_new_command_keeps_the_exact_clearance(cs, bs, ms, scaling):
                            planner="apf", block_time=3.0)  # fmt: skip
     assume(ctl.path.reached)
     need = _need(ctl)
-    before = ctl.targets_all.copy()
+    before = ctl.applied.targets.copy()
     moved = 0
     for k in range(120):
         t = 0.1 * k
         cmd = ctl.step(t, p, np.zeros_like(p))
-        if not np.array_equal(ctl.targets_all, before):
+        if not np.array_equal(ctl.applied.targets, before):
             moved += 1
-            assert obs.at(t).min_clearance(ctl.targets_all) >= need - 1e-9
-        before = ctl.targets_all.copy()
-        p = ctl.targets_all.copy()  # every robot on its target (the QP is under test)
+            assert obs.at(t).min_clearance(ctl.applied.targets) >= need - 1e-9
+        before = ctl.applied.targets.copy()
+        p = ctl.applied.targets.copy()  # every robot on its target (the QP is under test)
         if cmd.blocked or cmd.done:
             break
     assert moved > 0

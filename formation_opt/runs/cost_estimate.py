@@ -50,7 +50,7 @@ class QpCost:
 
 def mpc_cost(scenario: Scenario) -> QpCost:
     """The estimated QP cost of running ``scenario`` with the mpc controller."""
-    from formation_opt.control.mpc.qp import QpConfig, QpLayout
+    from formation_opt.control.mpc.qp import QpDerived, QpLayout
     from formation_opt.core.affine import formation_offsets, max_reach
     from formation_opt.core.settings import MpcSettings, settings_from_keywords
     from formation_opt.scenario.build import controller_settings
@@ -58,10 +58,8 @@ def mpc_cost(scenario: Scenario) -> QpCost:
     settings = settings_from_keywords(MpcSettings, controller_settings(scenario, "mpc"))
     offsets = formation_offsets(np.asarray(scenario.formation.nominal), scenario.n_leaders)
     k_dmax = scenario.affine.k_dmax or max_reach(offsets)
-    cfg = QpConfig.from_settings(
-        settings, scenario.n_robots, k_dmax, scenario.formation.robot_radius
-    )
-    layout = QpLayout(cfg, offsets)
+    derived = QpDerived.of(settings, scenario.n_robots, scenario.formation.robot_radius, k_dmax)
+    layout = QpLayout(settings, derived, offsets)
     work = float(layout.n_var) ** 2 * layout.n_rows
     period = scenario.affine.control_period or scenario.control.dt
     return QpCost(layout.n_var, layout.n_rows, work * SECONDS_PER_WORK, 1.0 / period)

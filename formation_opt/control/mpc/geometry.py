@@ -84,3 +84,33 @@ def window_min(arc: np.ndarray, values: np.ndarray, back: float, front: float) -
     for j in range(len(arc)):
         out[j] = values[lo[j] : hi[j]].min(axis=0)
     return out
+
+
+def scale_reference(
+    points: np.ndarray,
+    arc: np.ndarray,
+    tangents: np.ndarray,
+    offsets: np.ndarray,
+    static: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    need: float,
+    s_min: float,
+    s_max: float,
+    nonuniform: bool,
+) -> np.ndarray:
+    """The QP cost's scale reference ``(K, n_scale)`` along the path (points ``(K, 2)``
+    (m) at arc lengths ``arc (K,)`` (m), unit ``tangents (K, 2)``): the largest scales
+    at which the formation keeps ``need + 0.01`` m from the static obstacles (circles'
+    centres and radii, packed polygons' vertices and starts) at each path point
+    (:func:`scale_profile`, never above the nominal shape s = 1), minimised over the
+    stretch of path the formation covers (its length at ``s_max`` behind and ahead of
+    the centre, plus 1 m). The formation does not grow into every notch of a wall while
+    part of it is still in a passage: a uniformly scaled formation that grows there
+    cannot shrink again without pushing its rear robots forward into the next
+    obstacle."""
+    nominal = min(s_max, max(1.0, s_min))
+    fit = scale_profile(points, tangents, offsets, *static, need + 1e-2, s_min, nominal,
+                        nonuniform)  # fmt: skip
+    ext = s_max * offsets[:, 0]
+    return window_min(
+        arc, fit, back=float(max(-ext.min(), 0.0)) + 1.0, front=float(max(ext.max(), 0.0)) + 1.0
+    )

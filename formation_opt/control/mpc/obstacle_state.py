@@ -97,6 +97,8 @@ class ObstacleState:
         The packed convex polygons (as in :class:`~formation_opt.geometry.obstacles.Obstacles`).
     has_moving
         Whether any circle moves.
+    saw_moving
+        Whether a circle has moved in any observation so far.
     """
 
     def __init__(self, velocity_mode: str) -> None:
@@ -114,6 +116,7 @@ class ObstacleState:
         self.poly_vertices = _NO_VERTICES
         self.poly_start = _NO_START
         self.has_moving = False
+        self.saw_moving = False
         self._moving_centres = self.centres
         self._moving_radii = self.radii
         self._moving_velocities = self.velocities
@@ -150,6 +153,7 @@ class ObstacleState:
         self._radii_for = (math.nan, self.radii)
         moving = np.any(self.velocities != 0.0, axis=1)
         self.has_moving = bool(moving.any())
+        self.saw_moving |= self.has_moving
         if self.has_moving:
             still = ~moving
             self.static_centres = np.ascontiguousarray(self.centres[still])

@@ -76,57 +76,27 @@ _NO_IDS = np.zeros(0, dtype=np.int64)
 
 
 @dataclass(frozen=True)
-class QpConfig:
-    """Everything about the QP that is fixed for a run (units in the names' docs).
+class QpDerived:
+    """The quantities of a run's QP that are not settings themselves: derived from the
+    formation (the settings are read under their own names,
+    :class:`~formation_opt.core.settings.MpcSettings`)."""
 
-    Built from the controller settings with :meth:`from_settings`.
-    """
-
-    horizon: int
     n_robots: int
-    slots: int
-    nonuniform: bool
-    envelope: bool
-    period: float
-    """Control period: the time between two QP solves (s); the rate windows of step 0
-    span this time."""
-    horizon_dt: float
-    """Horizon step (s)."""
-    theta_rate: float
-    s_rate: float
-    shift_rate: float
-    """Rate limit of each shift component (m/s)."""
-    s_min: float
-    s_max: float
-    tube: float
-    trust: float
+    """Number of robots N."""
     need: float
-    """robot_radius + margin + lag_allowance (m): what every target must keep."""
+    """Clearance every target must keep from an obstacle edge, centre to edge (m)."""
     k_dmax: float
-    w_heading: float
-    w_scale: float
-    w_shift: float
-    w_dtheta: float
-    w_dscale: float
-    w_dshift: float
-    w_soft: float
-    """Exact-penalty weight of the predicted steps' clearance slack (per metre)."""
+    """Envelope gain of the centroid clearance rule (m per unit scale)."""
 
     @classmethod
-    def from_settings(
-        cls, a: MpcSettings, n_robots: int, k_dmax: float, robot_radius: float
-    ) -> QpConfig:
-        """The QP configuration of an :class:`~formation_opt.core.settings.MpcSettings`."""
-        return cls(
-            horizon=a.horizon, n_robots=n_robots, slots=a.obstacle_slots,
-            nonuniform=a.scaling == "nonuniform", envelope=a.envelope, period=a.control_period,
-            horizon_dt=a.horizon_dt, theta_rate=a.theta_rate_max, s_rate=a.s_rate_max,
-            shift_rate=a.shift_rate_max, s_min=a.s_min, s_max=a.s_max, tube=a.tube,
-            trust=a.theta_trust, need=robot_radius + a.margin + a.lag_allowance,
-            k_dmax=k_dmax,
-            w_heading=a.w_heading, w_scale=a.w_scale, w_shift=a.w_shift,
-            w_dtheta=a.w_dtheta, w_dscale=a.w_dscale, w_dshift=a.w_dshift, w_soft=a.w_soft,
-        )  # fmt: skip
+    def of(
+        cls, settings: MpcSettings, n_robots: int, robot_radius: float, k_dmax: float
+    ) -> QpDerived:
+        """The derived quantities: ``need = robot_radius + margin + lag_allowance`` (m),
+        for ``n_robots`` robots of ``robot_radius`` (m) and the envelope gain ``k_dmax``
+        (m)."""
+        need = robot_radius + settings.margin + settings.lag_allowance
+        return cls(n_robots=n_robots, need=need, k_dmax=k_dmax)
 
 
 @dataclass
@@ -164,7 +134,8 @@ class StepState:
     short: bool = False
     scale_ref: np.ndarray | None = None
     """``(H, n_scale)`` scale references of the cost (default 1): the formation's
-    look-ahead scale profile along the path (see the controller)."""
+    look-ahead scale profile along the path
+    (:func:`~formation_opt.control.mpc.geometry.scale_reference`)."""
     soft: bool = True
     """The predicted steps' clearance rows are soft (slack free); False pins the slack
     to zero (hard predictions: the controller's first attempt, fast for OSQP)."""
@@ -217,17 +188,21 @@ class QpLayout:
 
     Parameters
     ----------
-    cfg
-        The run's QP configuration.
+    settings
+        The controller settings (horizon, rates, bounds, weights, slots, scaling).
+    derived
+        The run's derived quantities (robots, clearance, envelope gain).
     offsets
         ``(N, 2)`` nominal offsets of all robots from the leader centroid (m).
     """
 
-    def __init__(self, cfg: QpConfig, offsets: np.ndarray) -> None:
-        self.cfg = cfg
+    def __init__(self, settings: MpcSettings, derived: QpDerived, offsets: np.ndarray) -> None:
+        self.settings = settings
+        self.derived = derived
+        cfg = settings
         self.offsets = np.ascontiguousarray(offsets, dtype=float)
         h = cfg.horizon
-        self.n_scale = 2 if cfg.nonuniform else 1
+        self.n_scale = 2 if cfg.scaling == "nonuniform" else 1
         self.nvk = 3 + self.n_scale
         self.n_z = h * self.nvk
         self.n_soft = h - 1
@@ -241,22 +216,29 @@ class QpLayout:
         # the linearisation error of step 0's targets per robot, per unit |Δθ_0| (m/rad;
         # × φ with the throttle): |x(z̄+Δ) − x̄ − JΔ| ≤ ‖r_i‖ (0.51 s_max Δθ² + |Δθ| |Δs|)
         # ≤ ‖r_i‖ (0.51 s_max w_θ + w_s) |Δθ| within the windows w
-        dth = cfg.theta_rate * cfg.period
-        ds = cfg.s_rate * cfg.period
+        dth = cfg.theta_rate_max * cfg.control_period
+        ds = cfg.s_rate_max * cfg.control_period
         rn = np.linalg.norm(self.offsets, axis=1)
         self.lin_err0 = rn * (0.51 * cfg.s_max * dth + ds)
         # step 0's full rate windows (θ, scales, α, β) and the rate limits per horizon step
-        self.window = np.r_[dth, np.full(self.n_scale, ds), np.full(2, cfg.shift_rate * cfg.period)]
+        self.window = np.r_[
+            dth, np.full(self.n_scale, ds), np.full(2, cfg.shift_rate_max * cfg.control_period)
+        ]
         self.rate_lim = (
             cfg.horizon_dt
-            * np.r_[cfg.theta_rate, np.full(self.n_scale, cfg.s_rate), np.full(2, cfg.shift_rate)]
+            * np.r_[
+                cfg.theta_rate_max,
+                np.full(self.n_scale, cfg.s_rate_max),
+                np.full(2, cfg.shift_rate_max),
+            ]
         )
         self._build_pattern()
         self._build_cost()
 
     # -- structure -----------------------------------------------------------------
     def _build_pattern(self) -> None:
-        cfg, h, n, sl = self.cfg, self.cfg.horizon, self.cfg.n_robots, self.cfg.slots
+        cfg, h, sl = self.settings, self.settings.horizon, self.settings.obstacle_slots
+        n = self.derived.n_robots
         rows: list[np.ndarray] = []
         cols: list[np.ndarray] = []
         r0 = 0
@@ -267,7 +249,6 @@ class QpLayout:
 
         add(np.arange(self.n_var), np.arange(self.n_var))
         r0 = self.n_var
-        self.r_rate = r0
         k1 = np.arange(1, h)
         for ivar in [self.i_theta, *self.i_scale, self.i_alpha, self.i_beta]:
             rr = r0 + np.arange(h - 1)
@@ -291,7 +272,6 @@ class QpLayout:
         soft_cols = [self.i_soft[kk[kk > 0] - 1]]
         r0 += n_clear
         self.n_clear = n_clear
-        self.clear_step = kk
         # envelope rows: (k, slot, scale) row-major, columns α, β, scale
         self.r_env = r0
         self.n_env = h * sl * self.n_scale if cfg.envelope else 0
@@ -304,9 +284,7 @@ class QpLayout:
             soft_rows.append(r0 + np.flatnonzero(ke > 0))
             soft_cols.append(self.i_soft[ke[ke > 0] - 1])
             r0 += self.n_env
-            self.env_step = ke
         # step 0's clearance rows once more: the two rows carry ∓c|Δθ_0| (see build)
-        self.r_mirror = r0
         self.n_mirror = n * sl
         add(np.repeat(r0 + np.arange(self.n_mirror), self.nvk), ccols[: self.n_mirror])
         r0 += self.n_mirror
@@ -335,7 +313,7 @@ class QpLayout:
         self._a_coo[self._soft_off :] = 1.0
 
     def _build_cost(self) -> None:
-        cfg, h = self.cfg, self.cfg.horizon
+        cfg, h = self.settings, self.settings.horizon
         terms: list[tuple[dict[int, float], float]] = []  # (row of L, weight)
         self.y_heading: list[int] = []
         self.y_scale_one: list[int] = []
@@ -385,7 +363,7 @@ class QpLayout:
 
     def build(self, st: StepState) -> QpData:
         """The QP data of one step (see module docstring)."""
-        cfg, h = self.cfg, self.cfg.horizon
+        cfg, h = self.settings, self.settings.horizon
         zl = np.ascontiguousarray(st.lin, dtype=float)
         zf = np.zeros(self.n_var)
         zf[: self.n_z] = zl.ravel()
@@ -404,8 +382,8 @@ class QpLayout:
         # bounds (absolute), then offsets
         lo = np.empty((h, self.nvk))
         hi = np.empty((h, self.nvk))
-        lo[:, 0] = zl[:, 0] - cfg.trust
-        hi[:, 0] = zl[:, 0] + cfg.trust
+        lo[:, 0] = zl[:, 0] - cfg.theta_trust
+        hi[:, 0] = zl[:, 0] + cfg.theta_trust
         lo[:, 1 : 1 + self.n_scale] = cfg.s_min
         hi[:, 1 : 1 + self.n_scale] = cfg.s_max
         bound = cfg.tube if st.shift_bound is None else st.shift_bound
@@ -439,7 +417,7 @@ class QpLayout:
         if st.hard_moving and not st.short:  # no slack in the moving circles' rows
             n_soft_clear = self.n_clear - self.n_mirror
             a[self._soft_off : self._soft_off + n_soft_clear][moving[1:].ravel()] = 0.0
-        lc = cfg.need + QP_BACKOFF - slack
+        lc = self.derived.need + QP_BACKOFF - slack
         ok = valid.copy()
         if st.short:
             ok[1:] = False
@@ -448,7 +426,7 @@ class QpLayout:
         a[self._clear_off : self._env_off] *= okr
         # step 0: g·Δ ∓ c_i Δθ_0 ≥ l, i.e. g·Δ − c_i |Δθ_0| ≥ l (linearisation error)
         m = self.n_mirror
-        c0 = np.repeat(self.lin_err0 * st.throttle, cfg.slots) * ok[0].ravel()
+        c0 = np.repeat(self.lin_err0 * st.throttle, cfg.obstacle_slots) * ok[0].ravel()
         g0 = a[self._clear_off : self._clear_off + m * self.nvk].reshape(m, self.nvk).copy()
         g0[:, 0] += c0
         a[self._mirror_off : self._soft_off] = g0.ravel()
@@ -483,11 +461,11 @@ class QpLayout:
             polygons = (st.poly_vertices, st.poly_start, st.poly_ids)
         return clearance_rows(
             lin5, st.preview, st.tangents, offsets, st.centres, st.radii, vel, ahead,
-            *polygons, self.cfg.slots,
+            *polygons, self.settings.obstacle_slots,
         )  # fmt: skip
 
     def _envelope(self, st: StepState, zl: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        cfg = self.cfg
+        slots, k_dmax = self.settings.obstacle_slots, self.derived.k_dmax
         lin5 = self.to_lin5(zl)
         # centroid only: (H, 1, slots, ·)
         grad, slack, valid, moving = self._rows(st, lin5, np.zeros((1, 2)))
@@ -498,10 +476,10 @@ class QpLayout:
         mv = np.repeat(moving[:, 0], ns, axis=1)
         if st.short:
             ok[1:] = False
-        sbar = np.tile(zl[:, 1 : 1 + ns], (1, cfg.slots))  # (H, slots*ns)
-        coef = np.stack([g[..., 3], g[..., 4], np.full(sl.shape, -cfg.k_dmax)], axis=-1)
+        sbar = np.tile(zl[:, 1 : 1 + ns], (1, slots))  # (H, slots*ns)
+        coef = np.stack([g[..., 3], g[..., 4], np.full(sl.shape, -k_dmax)], axis=-1)
         coef *= ok[..., None]
-        low = np.where(ok, cfg.k_dmax * sbar + QP_BACKOFF - sl, -np.inf)
+        low = np.where(ok, k_dmax * sbar + QP_BACKOFF - sl, -np.inf)
         return low.ravel(), coef.ravel(), mv
 
     # -- checks ----------------------------------------------------------------------
@@ -520,4 +498,4 @@ class QpLayout:
 
     def unflatten(self, z: np.ndarray) -> np.ndarray:
         """Flat solution → ``(H, nvk)`` (the slack variables dropped)."""
-        return z[: self.n_z].reshape(self.cfg.horizon, self.nvk)
+        return z[: self.n_z].reshape(self.settings.horizon, self.nvk)
