@@ -8,6 +8,7 @@ import numpy as np
 
 from formation_opt.control.mpc.attempts import Attempt, Ladder, Pace
 from formation_opt.control.mpc.backends import DaqpBackend, OsqpBackend, QpsolversBackend
+from formation_opt.control.mpc.give_way import GiveWay
 from formation_opt.control.mpc.moving import MovingGuard
 from formation_opt.control.mpc.qp import QpLayout, StepState
 from formation_opt.control.mpc.stats import MpcCounters
@@ -49,12 +50,13 @@ class AttemptRunner:
 
     def state(
         self, sigma: float, windows: float, span: float, t_cmd: float, hold: float,
-        pace: Pace = Pace.FORWARD, **kw,
+        pace: Pace = Pace.FORWARD, with_moving: bool = True, plan: GiveWay | None = None,
     ) -> StepState:  # fmt: skip
-        """:meth:`StepStates.state` of the step from the applied command."""
+        """:meth:`StepStates.state` of the step from the applied command, linearised
+        about the previous solution."""
         tr = self._track
         return self._states.state(tr.applied, tr.prev, sigma, windows, span, t_cmd, hold,
-                                  pace, **kw)  # fmt: skip
+                                  pace, with_moving, plan)  # fmt: skip
 
     def run(
         self, ladder: Ladder, st: StepState | None, new: float, sigma: float,
