@@ -348,6 +348,10 @@ class QpLayout:
         self.p_dense[self.i_soft, self.i_soft] += 2.0 * SOFT_QUADRATIC * cfg.w_soft
         self.q_soft = cfg.w_soft
         self.p_upper = sp.triu(sp.csc_matrix(self.p_dense), format="csc")
+        # where the applied command (θ, scales) and the previous shift enter y
+        first = self.y_first
+        self._y_applied = np.array([first["theta"], *(first[f"s{j}"] for j in range(self.n_scale))])
+        self._y_shift = np.array([first["alpha"], first["beta"]])
         self.m_lin = 2.0 * lmat.T * wvec[None, :]
         self.n_terms = len(terms)
 
@@ -371,12 +375,8 @@ class QpLayout:
         y = np.zeros(self.n_terms)
         y[self.y_heading] = st.theta_ref
         y[self.y_scale_one] = 1.0 if st.scale_ref is None else st.scale_ref.ravel()
-        y[self.y_first["theta"]] = st.applied[0]
-        for j in range(self.n_scale):
-            y[self.y_first[f"s{j}"]] = st.applied[1 + j]
-        prev_shift = st.applied[-2:] if st.shift_prev is None else st.shift_prev
-        y[self.y_first["alpha"]] = prev_shift[0]
-        y[self.y_first["beta"]] = prev_shift[1]
+        y[self._y_applied] = st.applied[: 1 + self.n_scale]
+        y[self._y_shift] = st.applied[-2:] if st.shift_prev is None else st.shift_prev
         q = self.p_dense @ zf - self.m_lin @ y
         q[self.i_soft] += self.q_soft
         # bounds (absolute), then offsets
@@ -394,13 +394,18 @@ class QpLayout:
             a0 = st.applied
             lo[0] = np.maximum(lo[0], a0 - w)
             hi[0] = np.minimum(hi[0], a0 + w)
-        zz = zf[: self.n_z]
-        l_parts = [lo.ravel() - zz, np.zeros(self.n_soft)]
-        u_parts = [hi.ravel() - zz, np.full(self.n_soft, np.inf if st.soft else 0.0)]
+        # l and u in row order: bounds, slack bounds, rates, clearance, envelope, mirror
+        nz, nv, rc, re = self.n_z, self.n_var, self.r_clear, self.r_env
+        zz = zf[:nz]
+        lv = np.empty(self.n_rows)
+        uv = np.full(self.n_rows, np.inf)
+        lv[:nz] = lo.ravel() - zz
+        uv[:nz] = hi.ravel() - zz
+        lv[nz:nv] = 0.0
+        uv[nz:nv] = np.inf if st.soft else 0.0
         dzs = np.diff(zl, axis=0)
-        for j, lim in enumerate(self.rate_lim):
-            l_parts.append(-lim - dzs[:, j])
-            u_parts.append(lim - dzs[:, j])
+        lv[nv:rc] = (-self.rate_lim - dzs).T.ravel()
+        uv[nv:rc] = (self.rate_lim - dzs).T.ravel()
         # clearance
         lin5 = self.to_lin5(zl)
         grad, slack, valid, moving = self._rows(st, lin5, self.offsets)
@@ -431,20 +436,15 @@ class QpLayout:
         g0[:, 0] += c0
         a[self._mirror_off : self._soft_off] = g0.ravel()
         a[self._clear_off : self._clear_off + m * self.nvk : self.nvk] -= c0
-        l_parts.append(lc)
-        u_parts.append(np.full(self.n_clear, np.inf))
+        lv[rc:re] = lc
         if self.n_env:
             le, ae, env_moving = self._envelope(st, zl)
             a[self._env_off : self._mirror_off] = ae
             if st.hard_moving and not st.short:
                 first = self._soft_off + self.n_clear - self.n_mirror
                 a[first:][env_moving[1:].ravel()] = 0.0
-            l_parts.append(le)
-            u_parts.append(np.full(self.n_env, np.inf))
-        l_parts.append(lc[:m])
-        u_parts.append(np.full(m, np.inf))
-        lv = np.concatenate(l_parts)
-        uv = np.concatenate(u_parts)
+            lv[re : re + self.n_env] = le
+        lv[re + self.n_env :] = lc[:m]
         return QpData(q, a, a[self.csc_perm], lv, uv, zf)
 
     def _rows(
