@@ -1,4 +1,4 @@
-"""The Python API as a user calls it, and the cost of evaluating the MPC's CasADi model.
+"""The Python API as a user calls it, and the cost of each model of the MPC's rows.
 
 Prints:
 
@@ -6,10 +6,11 @@ Prints:
   own, every call timed with all its Python overhead: at 10 Hz (every call solves the
   QP) and at 50 Hz (one call in five solves);
 - ``FollowerLaw.acceleration_of`` (one follower, delayed law);
-- the clearance rows of one QP step (N = 7, horizon 10, 3 slots: 210 rows) through the
-  compiled kernel, through the CasADi ``Function`` of the same model (mapped over the
-  rows), and through CasADi's generated C compiled with the system compiler (if any):
-  the choice of the kernel is made on these numbers (at most 10 % of a step).
+- the per-step cost of each clearance-row model (``affine.model``): ``MpcController.step``
+  at 10 Hz with each, and the rows of one QP build (N = 7, horizon 10, 3 slots: 210
+  rows) through the compiled kernel and through the CasADi ``Function`` s
+  (:class:`~formation_opt.control.mpc.casadi_model.CasadiRows`), on the arguments of
+  every build of the paper run.
 
 Run: ``python benchmarks/bench_api.py``. Numbers vary on a shared machine: compare the
 ratios within one run.
@@ -17,17 +18,14 @@ ratios within one run.
 
 from __future__ import annotations
 
-import shutil
 import statistics
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 import formation_opt as fo
 from formation_opt.scenario.build import formation_of, make_controller
-from formation_opt.scenario.schema import load_scenario
+from formation_opt.scenario.schema import load_scenario, scenario_from_dict
 
 
 def _percentiles(ms: list[float]) -> str:
@@ -35,9 +33,11 @@ def _percentiles(ms: list[float]) -> str:
     return f"median {np.median(a):.3f} ms, p99 {np.percentile(a, 99):.3f} ms (n = {len(a)})"
 
 
-def mpc_step_times(rate_hz: float) -> tuple[list[float], list[float]]:
-    """Wall times (ms) of every ``step`` call and of the calls that solved."""
-    sc = load_scenario("paper")
+def mpc_step_times(rate_hz: float, model: str = "compiled") -> tuple[list[float], list[float]]:
+    """Wall times (ms) of every ``step`` call and of the calls that solved, with the
+    clearance rows of ``model`` (``affine.model``)."""
+    base = load_scenario("paper").to_dict()
+    sc = scenario_from_dict({**base, "affine": {**base["affine"], "model": model}})
     f = formation_of(sc)
     ctl = make_controller(sc, "mpc")
     law = fo.FollowerLaw(f, kind="delayed")
@@ -79,70 +79,35 @@ def follower_law_times(repeat: int = 20000) -> float:
     return statistics.median(times) * 1e6
 
 
-def row_model_times(repeat: int = 300) -> dict[str, float]:
-    """Median wall time (ms) of the 210 clearance rows of one step, by evaluator."""
-    import casadi as ca
-
-    from formation_opt.control.mpc.casadi_model import casadi_row_function
+def row_model_times(seconds: float = 30.0) -> dict[str, float]:
+    """Median wall time (ms) of the clearance rows of one QP build, by row model, on
+    the arguments of every build of the paper run's first ``seconds`` (10 Hz)."""
+    from formation_opt.control.mpc.casadi_model import CasadiRows
     from formation_opt.control.mpc.model import clearance_rows
 
-    rng = np.random.default_rng(1)
-    h, n, slots = 10, 7, 3
-    lin = np.column_stack(
-        [rng.normal(size=h), rng.uniform(0.6, 1, (h, 2)), rng.normal(size=(h, 2)) * 0.2]
-    )
-    preview = np.cumsum(np.ones((h, 2)), axis=0)
-    tang = np.tile([1.0, 0.0], (h, 1))
-    offsets = fo.Formation.paper().nominal - fo.Formation.paper().nominal[:3].mean(axis=0)
-    centres = rng.normal(size=(4, 2)) * 20
-    radii = np.full(4, 2.0)
-    # static circles, no polygons (the rows the CasADi circle model below evaluates)
-    args = (lin, preview, tang, offsets, centres, radii, np.zeros((4, 2)), np.zeros(h),
-            np.zeros((0, 2)), np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64), slots)  # fmt: skip
-    clearance_rows(*args)  # compile
-    out = {}
-    t = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        clearance_rows(*args)
-        t.append(time.perf_counter() - t0)
-    out["compiled kernel (numba)"] = statistics.median(t) * 1e3
-    # the same rows through CasADi: one column of inputs per row
-    rows = h * n * slots
-    fun = casadi_row_function().map(rows)
-    z = np.repeat(lin, n * slots, axis=0).T
-    geo = np.zeros((9, rows))
-    r = 0
-    for k in range(h):
-        for i in range(n):
-            for s in range(slots):
-                geo[:, r] = np.r_[preview[k], tang[k], offsets[i], centres[s], radii[s]]
-                r += 1
-    t = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fun(z, geo)
-        t.append(time.perf_counter() - t0)
-    out["CasADi Function (mapped SX)"] = statistics.median(t) * 1e3
-    compiler = shutil.which("gcc") or shutil.which("cc")
-    if compiler:
-        import subprocess
+    sc = load_scenario("paper")
+    ctl = make_controller(sc, "mpc")
+    calls = []
 
-        with tempfile.TemporaryDirectory() as tmp:
-            src = Path(tmp) / "rows.c"
-            cg = ca.CodeGenerator(src.name, {"with_header": False})
-            cg.add(fun)
-            cg.generate(str(Path(tmp)) + "/")
-            lib = Path(tmp) / "rows.so"
-            subprocess.run([compiler, "-O2", "-fPIC", "-shared", str(src), "-o", str(lib)],
-                           check=True)  # fmt: skip
-            ext = ca.external(fun.name(), str(lib))
-            t = []
-            for _ in range(repeat):
-                t0 = time.perf_counter()
-                ext(z, geo)
-                t.append(time.perf_counter() - t0)
-            out["CasADi generated C (-O2)"] = statistics.median(t) * 1e3
+    def recording_rows(*args):
+        calls.append(args)
+        return clearance_rows(*args)
+
+    ctl.layout.rows = recording_rows
+    f = formation_of(sc)
+    p = np.asarray(sc.mission.start) + f.nominal - f.nominal[: f.n_leaders].mean(axis=0)
+    for k in range(round(10 * seconds)):
+        cmd = ctl.step(0.1 * k, p, np.zeros_like(p))
+        p[: f.n_leaders] = cmd.targets  # leaders on their targets: the rows are under test
+    out = {}
+    for name, rows in (("compiled kernel (numba)", clearance_rows),
+                       ("CasADi Functions (CasadiRows)", CasadiRows())):  # fmt: skip
+        t = []
+        for args in calls:
+            t0 = time.perf_counter()
+            rows(*args)
+            t.append(time.perf_counter() - t0)
+        out[name] = statistics.median(t) * 1e3
     return out
 
 
@@ -152,9 +117,13 @@ def main() -> None:
         print(f"MpcController.step at {rate:g} Hz, N = 7: every call {_percentiles(every)}")
         print(f"    calls that solve the QP: {_percentiles(solving)}")
     print(f"FollowerLaw.acceleration_of: median {follower_law_times():.1f} µs")
-    _, solving = mpc_step_times(10.0)
-    step = float(np.median(solving))
-    print(f"clearance rows of one step (210 rows), against a {step:.3f} ms solving step:")
+    steps = {}
+    for model in ("compiled", "casadi"):
+        _, solving = mpc_step_times(10.0, model)
+        steps[model] = float(np.median(solving))
+        print(f"MpcController.step at 10 Hz, affine.model = {model!r}: {_percentiles(solving)}")
+    step = steps["compiled"]
+    print(f"clearance rows of one QP build (210 rows), against a {step:.3f} ms solving step:")
     for name, ms in row_model_times().items():
         print(f"    {name:30s} {ms:8.4f} ms = {100 * ms / step:5.1f} % of the step")
 

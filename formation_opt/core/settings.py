@@ -113,7 +113,8 @@ class HeuristicSettings(_Validated):
 @dataclass(frozen=True)
 class MpcSettings(_Validated):
     """The optimised controller (``MpcController``); the meaning of each key is in the
-    scenario module's ``AffineSettings`` (the same names)."""
+    scenario module's ``AffineSettings`` (the same names). ``model``: what evaluates the
+    QP's clearance rows, ``"compiled"`` (numba kernel) or ``"casadi"`` (CasADi model)."""
 
     s_min: float = _num(0.6, ">0")
     s_max: float = _num(1.0, ">0")
@@ -152,6 +153,7 @@ class MpcSettings(_Validated):
     settle_time: float = _num(20.0, ">=0", "s: lag statistics from here on")
     goal_tolerance: float = _num(0.5, ">0", "m")
     obstacle_velocity: Literal["known", "estimated"] = _choice("known", ("known", "estimated"))
+    model: Literal["compiled", "casadi"] = _choice("compiled", ("compiled", "casadi"))
     planning: PlannerSettings = field(default_factory=PlannerSettings)
 
     def __post_init__(self) -> None:

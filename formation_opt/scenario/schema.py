@@ -306,6 +306,9 @@ class AffineSettings(_Section):
     ignored; each circle's velocity is the finite difference of its centre between the
     two latest observations of the obstacles with different times, circles matched by
     index; zero until a second observation)."""
+    model: Literal["compiled", "casadi"] = "compiled"
+    """What evaluates the QP's clearance rows (mpc): ``"compiled"`` (numba kernel) or
+    ``"casadi"`` (the CasADi model, same rows; slower)."""
 
     @model_validator(mode="after")
     def _check_bounds(self) -> AffineSettings:

@@ -135,6 +135,7 @@ from formation_opt.control.mpc.model import (
     gather_candidates,
     near_obstacles,
     path_preview,
+    row_model,
     row_violation,
     shifted_plan,
 )
@@ -316,7 +317,7 @@ class MpcController(Controller):
         self.k_dmax = a.k_dmax if a.k_dmax is not None else max_reach(self.offsets)
         self.cfg = QpConfig.from_settings(a, f.n_robots, self.k_dmax, f.robot_radius)
         self.n_leaders = f.n_leaders
-        self.layout = QpLayout(self.cfg, self.offsets)
+        self.layout = QpLayout(self.cfg, self.offsets, row_model(a.model))
         self.backend = make_backend(a.qp_solver, self.layout, a.qp_eps, a.qp_max_iter,
                                     a.qp_rescue)  # fmt: skip
         _compile_kernels()

@@ -28,18 +28,19 @@ satisfying the row keeps ``need`` from the polygon. Linearised:
 Each robot and step gets rows for its ``slots`` nearest candidates of either kind, by
 signed distance.
 
-:func:`~formation_opt.control.mpc.casadi_model.casadi_row_function` and
-:func:`~formation_opt.control.mpc.casadi_model.casadi_halfplane_row_function` are the
-reference model (CasADi symbolics and automatic derivatives). The loop evaluates the
-same formulas with the compiled kernel :func:`clearance_rows`, checked against the
-CasADi model in the test suite, because evaluating the CasADi model costs more than the
-10 % of a step it may take (measured by ``benchmarks/bench_api.py``; numbers in the
-README). CasADi is therefore not imported at run time.
+Two models evaluate these rows (``affine.model``, :func:`row_model`):
+``"compiled"`` (the default), the numba kernel :func:`clearance_rows`, and
+``"casadi"``, :class:`~formation_opt.control.mpc.casadi_model.CasadiRows`, the same
+formulas as CasADi ``Function`` s (symbolics and automatic derivatives), where the model
+is changed symbolically. Both give the same rows to rounding (tested at every step of
+a run); the compiled kernel is the faster (``benchmarks/bench_api.py`` prints both).
+CasADi is imported only when its model is selected.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -53,6 +54,14 @@ from formation_opt.geometry.obstacles import (
 
 #: Added under the square root of a distance so its derivative stays finite (m²).
 _DIST_EPS = 1e-12
+
+#: What a row model returns: gradients, values, valid and moving slots (see
+#: :func:`clearance_rows`).
+RowArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+#: A row model: called with the arguments of :func:`clearance_rows`.
+RowModel = Callable[..., RowArrays]
+#: The names of the row models (``affine.model``).
+ROW_MODELS = ("compiled", "casadi")
 
 
 @numba.njit(cache=True)
@@ -158,6 +167,59 @@ def clearance_rows(lin: np.ndarray, preview: np.ndarray, tangents: np.ndarray,
                 slack[k, i, q] = value
                 valid[k, i, q] = True
     return grad, slack, valid, moving
+
+
+def row_model(name: str) -> RowModel:
+    """The clearance-row model named ``name``: ``"compiled"`` (:func:`clearance_rows`)
+    or ``"casadi"`` (:class:`~formation_opt.control.mpc.casadi_model.CasadiRows`; CasADi
+    is imported here).
+
+    Raises
+    ------
+    ValueError
+        For any other name.
+    """
+    if name == "compiled":
+        return clearance_rows
+    if name == "casadi":
+        from formation_opt.control.mpc.casadi_model import CasadiRows
+
+        return CasadiRows()
+    raise ValueError(f"model: must be one of {', '.join(ROW_MODELS)}, got {name!r}")
+
+
+@numba.njit(cache=True)
+def candidate_contacts(points: np.ndarray, circles: np.ndarray, radii: np.ndarray,
+                       poly_vertices: np.ndarray, poly_start: np.ndarray,
+                       poly_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Signed distances and polygon contacts of every point ``(K, 2)`` (m) to its
+    candidates: the circles ``circles (K, M, 2)`` (centres where they are for that
+    point, m), ``radii (M,)`` (m), and the polygons ``poly_ids (Q,)`` of the pack.
+
+    Returns
+    -------
+    dist, contact
+        ``(K, M + Q)`` signed distances (m; circles first, the distances
+        :func:`clearance_rows` ranks its candidates by) and ``(K, Q, 4)`` each
+        polygon's nearest boundary point q (m) and outward unit normal ν there
+        (:func:`~formation_opt.geometry.obstacles.point_polygon_nearest`).
+    """
+    k_pts, m, nq = points.shape[0], radii.shape[0], poly_ids.shape[0]
+    dist = np.empty((k_pts, m + nq))
+    contact = np.empty((k_pts, nq, 4))
+    for r in range(k_pts):
+        x, y = points[r, 0], points[r, 1]
+        for o in range(m):
+            dist[r, o] = point_circle_signed_distance(x, y, circles[r, o, 0], circles[r, o, 1],
+                                                      radii[o])  # fmt: skip
+        for j in range(nq):
+            p = poly_ids[j]
+            qx, qy, nx, ny, sd = point_polygon_nearest(
+                x, y, poly_vertices, poly_start[p], poly_start[p + 1]
+            )
+            contact[r, j, 0], contact[r, j, 1], contact[r, j, 2], contact[r, j, 3] = qx, qy, nx, ny
+            dist[r, m + j] = sd
+    return dist, contact
 
 
 @numba.njit(cache=True)

@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from formation_opt.control.mpc.model import clearance_rows
+from formation_opt.control.mpc.model import RowModel, clearance_rows
 from formation_opt.core.settings import MpcSettings
 
 #: Quadratic weight of the slack relative to its linear penalty (1/m).
@@ -221,10 +221,13 @@ class QpLayout:
         The run's QP configuration.
     offsets
         ``(N, 2)`` nominal offsets of all robots from the leader centroid (m).
+    rows
+        The clearance-row model (:func:`~formation_opt.control.mpc.model.row_model`).
     """
 
-    def __init__(self, cfg: QpConfig, offsets: np.ndarray) -> None:
+    def __init__(self, cfg: QpConfig, offsets: np.ndarray, rows: RowModel = clearance_rows) -> None:
         self.cfg = cfg
+        self.rows = rows
         self.offsets = np.ascontiguousarray(offsets, dtype=float)
         h = cfg.horizon
         self.n_scale = 2 if cfg.nonuniform else 1
@@ -472,7 +475,7 @@ class QpLayout:
     def _rows(
         self, st: StepState, lin5: np.ndarray, offsets: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """:func:`~formation_opt.control.mpc.model.clearance_rows` of the step."""
+        """The clearance rows of the step (the layout's row model)."""
         vel = st.velocities
         if vel is None:
             vel = np.zeros((len(st.radii), 2))
@@ -481,7 +484,7 @@ class QpLayout:
             polygons = (_NO_VERTICES, _NO_START, _NO_IDS)
         else:
             polygons = (st.poly_vertices, st.poly_start, st.poly_ids)
-        return clearance_rows(
+        return self.rows(
             lin5, st.preview, st.tangents, offsets, st.centres, st.radii, vel, ahead,
             *polygons, self.cfg.slots,
         )  # fmt: skip
