@@ -378,6 +378,10 @@ class MpcSettings(ControllerSettings):
         "centre between the two latest observations with different times, circles "
         "matched by index; zero until a second observation).",
     )  # fmt: skip
+    model: Literal["compiled", "casadi"] = setting(
+        "compiled", "What evaluates the QP's clearance rows: 'compiled' (the numba kernels) "
+        "or 'casadi' (CasADi Functions of the symbolic model, the model of record).",
+    )  # fmt: skip
 
 
 S = TypeVar("S", bound=ControllerSettings)

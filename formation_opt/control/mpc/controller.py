@@ -26,6 +26,7 @@ from formation_opt.control.mpc.backends import make_backend
 from formation_opt.control.mpc.block_timer import BlockTimer
 from formation_opt.control.mpc.kernels import compile_kernels
 from formation_opt.control.mpc.lag import throttle
+from formation_opt.control.mpc.model import row_model
 from formation_opt.control.mpc.moving import MovingGuard
 from formation_opt.control.mpc.obstacle_state import ObstacleState
 from formation_opt.control.mpc.path_progress import PathProgress
@@ -75,7 +76,7 @@ class MpcController(Controller):
         sc.observe(self.obstacles)
         k_dmax = a.k_dmax if a.k_dmax is not None else max_reach(self.offsets)
         derived = QpDerived.of(a, f.n_robots, f.robot_radius, k_dmax)
-        self.layout = lay = QpLayout(a, derived, self.offsets)
+        self.layout = lay = QpLayout(a, derived, self.offsets, row_model(a.model))
         backend = make_backend(a.qp_solver, lay, a.qp_eps, a.qp_max_iter, a.qp_rescue)
         compile_kernels()
         self._path = PathProgress(self.path.points, a.planning.step)
