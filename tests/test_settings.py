@@ -75,16 +75,17 @@ def test_each_core_setting_is_declared_by_one_class():
 
 def test_schema_declares_no_core_setting_itself():
     """No table class in schema.py writes a field (type or default) of a core setting:
-    the tables get them from the core's declarations. ``control.dt`` is the simulator's
-    step, not ``MpcSettings.dt`` (the controller's expected call period)."""
-    core = set(_core_fields()) - {"dt"}
+    the tables get them from the core's declarations. A key of another table may share a
+    core setting's name (``robots.model`` is not ``affine.model``; ``control.dt`` is the
+    simulator's step, not ``MpcSettings.dt``)."""
+    table_of = {cls.__name__: table for table, cls in TABLES.items()}
     tree = ast.parse(Path(schema.__file__).read_text())
     written = [
         (node.name, item.target.id)
         for node in ast.walk(tree) if isinstance(node, ast.ClassDef)
         for item in node.body
         if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name)
-        and item.target.id in core
+        and item.target.id in schema.core_keys(table_of.get(node.name, ""))
     ]  # fmt: skip
     assert written == []
 
