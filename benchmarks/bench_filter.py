@@ -20,7 +20,7 @@ Rows:
   <formation_opt.safety.barriers.GeneratedQp.solve>`: constraint generation with DAQP), each followed
   by ``qpsolvers.solve_qp`` with the ``osqp`` and with the ``daqp`` backend on the same
   QPs — the whole joint QP of each captured call (every finite pair row, every polygon
-  face; :func:`~formation_opt.safety.barriers.joint_problem`), one fresh solve per call, matrices
+  face; :func:`joint_problem`), one fresh solve per call, matrices
   built beforehand and not timed, OSQP with the filter's OSQP settings and tolerance —
   and the ratio of the medians;
 - ``decentralized``: a whole ``filter`` call divided by ``N`` (the compiled per-robot
@@ -173,9 +173,35 @@ BACKENDS = {
 }  # fmt: skip
 
 
+def joint_problem(a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value,
+                  involved, poly_x, poly_y, a_bound, backoff):  # fmt: skip
+    """The whole centralised QP of one call in dense form (every finite pair row, every
+    polygon face), built by the filter's own dense assembly, for timing other solvers on it.
+
+    Returns
+    -------
+    robots : numpy.ndarray
+        The robots that take part; the variables are their accelerations in this order.
+    f, a, upper, lower, sense
+        ``min ½‖x‖² + fᵀx`` subject to ``a x <= upper`` on the rows with ``sense == 0``
+        and ``a x == upper`` on those with ``sense == 5`` (``lower`` is ``-1e30`` on the
+        inequality rows).
+    """
+    robots = np.flatnonzero(involved)
+    label = np.where(involved, 0, -1)
+    work = pb != cbf.FREE
+    pwork = np.ones((a_nom.shape[0], poly_x.shape[0]), dtype=bool)
+    pair_i, pair_j = (v.astype(np.int64) for v in np.triu_indices(a_nom.shape[0], 1))
+    cold = (np.zeros(pb.shape[0], dtype=bool), np.zeros(pwork.shape, dtype=bool),
+            np.zeros(ob.shape, dtype=bool), np.zeros(a_nom.shape[0], dtype=bool))  # fmt: skip
+    return (robots, *cbf._dense_problem(robots, label, work, pwork, pair_i, pair_j, pn, pb, on,
+                                    ob, speed_coef, speed_upper, pinned, pin_value, a_nom,
+                                    poly_x, poly_y, a_bound, backoff, cold))  # fmt: skip
+
+
 def qpsolvers_times(flt: SafetyFilter, problems, backend: str, limit: int = 1000):
     """CPU time of ``qpsolvers.solve_qp(..., solver=backend)`` on the whole joint QP of
-    each captured call (:func:`~formation_opt.safety.barriers.joint_problem`: every finite pair row,
+    each captured call (:func:`joint_problem`: every finite pair row,
     every face), one fresh solve per call; the matrices are built beforehand and not
     timed (sparse CSC for OSQP, dense for DAQP)."""
     import qpsolvers
@@ -183,7 +209,7 @@ def qpsolvers_times(flt: SafetyFilter, problems, backend: str, limit: int = 1000
 
     out = []
     for args in problems[:limit]:
-        _robots, f, a, upper, _lower, sense = cbf.joint_problem(
+        _robots, f, a, upper, _lower, sense = joint_problem(
             *args, flt._poly_x, flt._poly_y, flt.a_bound, flt._backoff
         )
         ineq = sense == 0

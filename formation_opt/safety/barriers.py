@@ -1004,29 +1004,3 @@ def _add_violated_faces(x, label, poly_x, poly_y, a_bound, slack, pwork):
                 pwork[i, t] = True
                 added += 1
     return added
-
-
-def joint_problem(a_nom, pn, pb, on, ob, speed_coef, speed_upper, pinned, pin_value,
-                  involved, poly_x, poly_y, a_bound, backoff):  # fmt: skip
-    """The whole centralised QP of one call in dense form (every finite pair row, every
-    polygon face), for cross-checks against other solvers.
-
-    Returns
-    -------
-    robots : numpy.ndarray
-        The robots that take part; the variables are their accelerations in this order.
-    f, a, upper, lower, sense
-        ``min ½‖x‖² + fᵀx`` subject to ``a x <= upper`` on the rows with ``sense == 0``
-        and ``a x == upper`` on those with ``sense == 5`` (``lower`` is ``-1e30`` on the
-        inequality rows).
-    """
-    robots = np.flatnonzero(involved)
-    label = np.where(involved, 0, -1)
-    work = pb != FREE
-    pwork = np.ones((a_nom.shape[0], poly_x.shape[0]), dtype=bool)
-    pair_i, pair_j = (v.astype(np.int64) for v in np.triu_indices(a_nom.shape[0], 1))
-    cold = (np.zeros(pb.shape[0], dtype=bool), np.zeros(pwork.shape, dtype=bool),
-            np.zeros(ob.shape, dtype=bool), np.zeros(a_nom.shape[0], dtype=bool))  # fmt: skip
-    return (robots, *_dense_problem(robots, label, work, pwork, pair_i, pair_j, pn, pb, on,
-                                    ob, speed_coef, speed_upper, pinned, pin_value, a_nom,
-                                    poly_x, poly_y, a_bound, backoff, cold))  # fmt: skip
