@@ -25,6 +25,7 @@ import control
 import numpy as np
 
 from analysis.models import error_loop_matrices, follower_law
+from formation_opt.core.formation import Formation
 from formation_opt.sim.simulator import SimResult
 
 log = logging.getLogger(__name__)
@@ -76,19 +77,18 @@ def _rate(x: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def _replay(result: SimResult, law_name: str, free: bool, forced: bool) -> np.ndarray:
     """Formation error (m) predicted by the discrete error loop for this run."""
-    sc = result.scenario
-    cs = sc.control
+    st = result.settings
     graph = result.graph
     nl = graph.n_leaders
     law = (
         result.law
-        if law_name == cs.follower_law
-        else follower_law(graph, law_name, cs.d_gains, (cs.kp, cs.kv), cs.dt)
+        if law_name == st.follower_law
+        else follower_law(graph, law_name, st.d_gains, (st.kp, st.kv), st.dt)
     )
-    m = error_loop_matrices(graph, law, cs.kp, cs.kv, cs.dt)
-    sys = control.ss(m.a, m.b[:, :nl], m.c, m.d[:, :nl], cs.dt)
+    m = error_loop_matrices(graph, law, st.kp, st.kv, st.dt)
+    sys = control.ss(m.a, m.b[:, :nl], m.c, m.d[:, :nl], st.dt)
     k = len(result.t)
-    t = np.arange(k) * cs.dt
+    t = np.arange(k) * st.dt
     # a_l[k] is computed in step k and logged with sample k + 1
     accel = np.zeros((k, nl, 2))
     accel[:-1] = result.leader_accel[1:]
@@ -110,19 +110,19 @@ def _replay(result: SimResult, law_name: str, free: bool, forced: bool) -> np.nd
 
 def compare_run(label: str, result: SimResult) -> RunComparison:
     """Statistics and model replay of one run (see module docstring)."""
-    sc = result.scenario
+    st = result.settings
     t = result.t
-    settle = sc.metrics.settle_time
+    settle = st.settle_time
     theta = np.unwrap(result.theta)
     th_rate = _rate(theta, t)
     s_rate = _rate(result.s_par, t)
     acc = np.linalg.norm(result.leader_accel, axis=-1).max(axis=-1)
     err = result.formation_error
     late = t >= settle
-    limit = sc.affine.theta_rate_max
+    limit = st.theta_rate_max
     stats = {
         "controller": result.controller,
-        "follower_law": sc.control.follower_law,
+        "follower_law": st.follower_law,
         "duration_s": float(t[-1]) if len(t) else 0.0,
         "reached_goal": bool(result.reached_goal),
         "theta_min_deg": float(np.degrees(theta.min())),
@@ -144,11 +144,11 @@ def compare_run(label: str, result: SimResult) -> RunComparison:
         "max_formation_error_after_settle_m": float(err[late].max()) if late.any() else None,
     }
     comp = RunComparison(label, stats, t, theta, result.s_par.copy(), acc, err.copy())
-    uniform = len(t) > 1 and np.allclose(np.diff(t), sc.control.dt, rtol=1e-6, atol=1e-12)
-    if not uniform or sc.control.log_every != 1:
+    uniform = len(t) > 1 and np.allclose(np.diff(t), st.dt, rtol=1e-6, atol=1e-12)
+    if not uniform or st.log_every != 1:
         stats["model_replay"] = "skipped: needs a run logged every step (control.log_every = 1)"
         return comp
-    law = sc.control.follower_law
+    law = st.follower_law
     try:
         comp.error_model = _replay(result, law, free=True, forced=True)
         comp.error_free = _replay(result, law, free=True, forced=False)
@@ -175,6 +175,18 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _same_formation(a: Formation, b: Formation) -> bool:
+    """Same nominal shape, leaders, edges, weights and robot radius."""
+    return (
+        a.n_leaders == b.n_leaders
+        and a.robot_radius == b.robot_radius
+        and all(
+            x.shape == y.shape and np.array_equal(x, y)
+            for x, y in ((a.nominal, b.nominal), (a.edges, b.edges), (a.weights, b.weights))
+        )
+    )
+
+
 def compare_runs(runs: dict[str, SimResult]) -> tuple[list[RunComparison], list[str]]:
     """Compare runs of the same scenario.
 
@@ -193,11 +205,11 @@ def compare_runs(runs: dict[str, SimResult]) -> tuple[list[RunComparison], list[
     first = next(iter(runs.values()))
     notes: list[str] = []
     for label, r in runs.items():
-        a, b = first.scenario.control, r.scenario.control
+        a, b = first.settings, r.settings
         for key in ("kp", "kv", "kj", "dt", "follower_law"):
             if getattr(a, key) != getattr(b, key):
                 notes.append(f"run {label!r} differs in control.{key}")
-        if first.scenario.formation != r.scenario.formation:
+        if not _same_formation(first.graph, r.graph):
             notes.append(f"run {label!r} has a different formation")
         if len(r.positions) and not np.allclose(first.positions[0], r.positions[0]):
             notes.append(f"run {label!r} starts from different positions")

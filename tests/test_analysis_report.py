@@ -10,9 +10,9 @@ import pytest
 from analysis.compare import compare_runs
 from analysis.stability_report import distinct_poles, write_stability_report
 from formation_opt.core.formation import FormationGraph
-from formation_opt.scenario.build import make_controller
+from formation_opt.runs.runner import simulate
+from formation_opt.scenario.build import initial_positions, make_controller, obstacles_of
 from formation_opt.scenario.schema import load_scenario
-from formation_opt.sim.simulator import initial_positions, simulate
 
 LOOP_KEYS = {"name", "law", "time", "dt", "poles", "stable", "damping", "settling_time_s"}
 
@@ -85,7 +85,7 @@ def test_exact_law_error_is_only_the_initial_transient():
     run, however the leaders accelerate: the report's 'gain 0' claim."""
     sc = load_scenario("paper", ["control.t_max=60.0"])
     graph = FormationGraph.from_settings(sc.formation)
-    p0 = initial_positions(sc, graph)
+    p0 = initial_positions(sc, graph, obstacles_of(sc))
     targets = graph.follower_targets(p0[: graph.n_leaders])
     on_target = sc.with_overrides([f"mission.followers_start={targets.tolist()}"])
     result = simulate(on_target, make_controller(on_target, "heuristic"))

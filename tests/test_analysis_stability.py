@@ -9,9 +9,9 @@ import pytest
 
 from analysis.stability import analyse_scenario
 from formation_opt.core.catalogue import paper_formation
+from formation_opt.runs.runner import simulate
 from formation_opt.scenario.build import make_controller
 from formation_opt.scenario.schema import load_scenario, scenario_from_dict
-from formation_opt.sim.simulator import simulate
 
 #: Paper nominal, a graph whose barycentric L_ff has an eigenvalue −0.267 and whose
 #: Jacobi matrix −Λ⁻¹(L_ff − Λ) has spectral radius 1.53.

@@ -101,13 +101,14 @@ def test_cli_refuses_a_bad_arm_naming_arm_and_key_before_writing(tmp_path):
 
 def test_heuristic_fair_uses_the_same_path_as_mpc():
     sc = load_scenario("corridor")
-    fair = run_scenario(BUILTIN_ARMS["heuristic-fair"].apply(sc), "heuristic", plots=False)
+    fair_sc = BUILTIN_ARMS["heuristic-fair"].apply(sc)
+    fair = run_scenario(fair_sc, "heuristic", plots=False)
     mpc = run_scenario(sc, "mpc", plots=False)
     plain = run_scenario(sc, "heuristic", plots=False)
     np.testing.assert_array_equal(fair.result.path.points, mpc.result.path.points)
     assert not np.array_equal(plain.result.path.points, mpc.result.path.points)
     # its k_dmax counts robot radius and margin
-    assert fair.result.scenario.affine.heuristic_radius_aware is True
+    assert fair_sc.affine.heuristic_radius_aware is True
     assert fair.metrics["min_clearance"] > 0 > plain.metrics["min_clearance"]
 
 

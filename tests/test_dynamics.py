@@ -14,8 +14,8 @@ from formation_opt.core.catalogue import grid_formation
 from formation_opt.core.formation import FormationGraph
 from formation_opt.core.settings import HeuristicSettings
 from formation_opt.planning.apf import ApfPath
+from formation_opt.runs.runner import simulate
 from formation_opt.scenario.build import formation_of, obstacles_of
-from formation_opt.sim.simulator import simulate
 from tests.conftest import make_scenario
 
 

@@ -41,13 +41,13 @@ def test_formation_error_beyond_the_limit_is_divergence(tmp_path):
 
 
 def _monitor(hold: float = 2.0):
-    from formation_opt.sim.goal import GoalMonitor
+    from formation_opt.scenario.build import goal_monitor_of
 
     sc = make_scenario(mission={"settle_hold": hold})
     graph = Formation.from_settings(sc.formation)
     law = make_follower_law(graph, "exact")
     goal = np.asarray(sc.mission.goal, dtype=float)
-    return GoalMonitor(sc, graph, law, goal), graph
+    return goal_monitor_of(sc, graph, law, goal), graph
 
 
 def _state(graph: Formation, goal: np.ndarray, offset: float, rate: float):

@@ -18,8 +18,8 @@ from formation_opt.integrations.irsim import (
     run_in_irsim,
     world_description,
 )
-from formation_opt.scenario.build import formation_of, make_controller, obstacles_of
-from formation_opt.sim.simulator import initial_positions, simulate
+from formation_opt.runs.runner import simulate
+from formation_opt.scenario.build import build_run, make_controller, obstacles_of
 
 from .conftest import make_scenario
 
@@ -150,8 +150,9 @@ def test_world_description_follows_the_scenario():
         ],
         robots={"model": "unicycle", "omega_max": 2.5},
     )
-    p0 = initial_positions(sc, formation_of(sc))
-    desc = world_description(sc, p0)
+    run = build_run(sc, "heuristic")
+    p0 = run.start_positions
+    desc = world_description(run, p0)
     assert desc["world"]["step_time"] == sc.control.dt
     assert desc["world"]["collision_mode"] == "unobstructed_obstacles"
     robots = desc["robot"]
@@ -165,7 +166,9 @@ def test_world_description_follows_the_scenario():
     assert "kinematics" not in static and static["state"][:2] == [20.0, 12.0]
     assert moving["kinematics"] == {"name": "omni"}
     assert poly["shape"]["vertices"] == [[30, -3], [34, -3], [34, 3], [30, 3]]
-    omni = world_description(sc.with_overrides(["robots.model=double_integrator"]), p0, False)
+    omni = world_description(
+        build_run(sc.with_overrides(["robots.model=double_integrator"]), "heuristic"), p0, False
+    )
     assert omni["robot"][0]["kinematics"] == {"name": "omni"}
     assert omni["robot"][0]["acce"] == [3.0, 3.0]
     assert omni["world"]["collision_mode"] == "unobstructed"
@@ -174,8 +177,9 @@ def test_world_description_follows_the_scenario():
 def test_irsim_world_is_built_as_described_and_moves_obstacles():
     sc = _field([{"center": [20.0, -40.0], "radius": 2.0, "velocity": [0.5, 1.5]},
                  {"polygon": [[30, -3], [34, -3], [34, 3], [30, 3]]}])  # fmt: skip
-    p0 = initial_positions(sc, formation_of(sc))
-    env = make_env(sc, p0)
+    run = build_run(sc, "heuristic")
+    p0 = run.start_positions
+    env = make_env(run)
     try:
         assert [o.role for o in env.objects] == ["robot"] * 7 + ["obstacle"] * 2
         got = np.array([rb.state[:2, 0] for rb in env.robot_list])
@@ -207,4 +211,4 @@ def test_bad_arguments_name_the_argument(kwargs, word):
 def test_bad_positions_name_the_argument():
     sc = _field([])
     with pytest.raises(ValueError, match="positions"):
-        world_description(sc, np.zeros((3, 2)))
+        world_description(build_run(sc, "heuristic"), np.zeros((3, 2)))

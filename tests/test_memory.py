@@ -10,9 +10,9 @@ import pytest
 from scipy.spatial.distance import pdist
 
 from formation_opt.core.catalogue import grid_formation
+from formation_opt.runs.runner import simulate
 from formation_opt.scenario.build import make_controller
 from formation_opt.sim.metrics import compute_metrics
-from formation_opt.sim.simulator import simulate
 from tests.conftest import make_scenario
 
 MB = 2**20

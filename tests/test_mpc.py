@@ -22,9 +22,14 @@ from formation_opt.control.mpc.casadi_model import (
 from formation_opt.control.mpc.model import clearance_rows
 from formation_opt.core.affine import affine_image
 from formation_opt.geometry.obstacles import Obstacles
-from formation_opt.scenario.build import formation_of, make_controller
+from formation_opt.runs.runner import simulate
+from formation_opt.scenario.build import (
+    formation_of,
+    initial_positions,
+    make_controller,
+    obstacles_of,
+)
 from formation_opt.scenario.schema import load_scenario, scenario_from_dict
-from formation_opt.sim.simulator import initial_positions, simulate
 from tests.conftest import cli
 
 CLI = Path(sys.executable).with_name("formation-opt")
@@ -116,7 +121,7 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
         return z
 
     c._accept = recording_accept
-    p = initial_positions(sc, graph)
+    p = initial_positions(sc, graph, obstacles_of(sc))
     theta, scales = c.theta, c.scales.copy()
     cfg = c.cfg
     need = sc.formation.robot_radius + sc.affine.margin + sc.affine.lag_allowance
@@ -153,7 +158,7 @@ def test_infeasible_layout_is_rejected():
     c.update_obstacles(
         Obstacles(circles=[((c.targets_all[0, 0] + 10.0, c.targets_all[0, 1]), 10.5)])
     )
-    p = initial_positions(sc, graph)
+    p = initial_positions(sc, graph, obstacles_of(sc))
     before = c.targets_all.copy()
     n = int(0.5 / sc.control.dt) + 3
     for k in range(n):
@@ -169,7 +174,7 @@ def test_osqp_and_daqp_agree():
     """The same QP through persistent OSQP and DAQP: same solution within tolerance."""
     sc = _scenario([((30.0, 6.0), 3.0), ((30.0, -6.5), 3.0)])
     c, graph = _controller(sc)
-    p = initial_positions(sc, graph)
+    p = initial_positions(sc, graph, obstacles_of(sc))
     c.sigma = float(c.arc[np.argmin(np.linalg.norm(c.path_points - [22.0, 0.0], axis=1))])
     c.centre = c.point(np.array([c.sigma]))[0]
     c.targets_all = affine_image(c.centre, c.offsets, 0.0, 1.0, 1.0)

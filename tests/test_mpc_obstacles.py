@@ -298,9 +298,9 @@ def test_random_moving_field_gives_way_within_the_shift_rate():
     """random-8-0009 of the moving field (the pincer's source) in the simulator, called
     every simulator step: the formation gives way, reaches the goal without collision,
     and the centroid moves within ``shift_rate_max`` per path axis while it stands."""
+    from formation_opt.runs.runner import simulate
     from formation_opt.scenario.random_field import FieldParams, random_scenarios
     from formation_opt.sim.metrics import compute_metrics
-    from formation_opt.sim.simulator import simulate
 
     sc = random_scenarios(10, 8, FieldParams(field="moving"))[9]
     ctl = fo.make_controller(sc, "mpc")

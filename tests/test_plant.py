@@ -12,18 +12,23 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from formation_opt.control.dynamics import make_follower_law
-from formation_opt.scenario.build import formation_of, make_controller, obstacles_of
+from formation_opt.runs.runner import simulate
+from formation_opt.scenario.build import (
+    formation_of,
+    initial_positions,
+    make_controller,
+    obstacles_of,
+)
 from formation_opt.scenario.schema import load_scenario, scenario_from_dict
 from formation_opt.sim.metrics import compute_metrics
 from formation_opt.sim.plant import Plant, RobotModel
-from formation_opt.sim.simulator import initial_positions, simulate
 
 
 def _plant(robots: RobotModel, law: str = "exact"):
     sc = load_scenario("paper")
     f = formation_of(sc)
     m = make_follower_law(f, law, None, (0.5, 3.0))
-    p0 = initial_positions(sc, f)
+    p0 = initial_positions(sc, f, obstacles_of(sc))
     return Plant(f, m, (0.5, 3.0, 5.0), 0.02, robots, None, obstacles_of(sc), p0), f
 
 

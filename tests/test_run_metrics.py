@@ -7,12 +7,12 @@ import math
 import os
 import subprocess
 import sys
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from formation_opt.runs.runner import run_scenario
+from formation_opt.scenario.build import run_settings_of
 from formation_opt.scenario.schema import load_scenario
 from formation_opt.sim.metrics import jerk_rms, leader_independent_error, summary_line
 
@@ -28,22 +28,24 @@ def test_jerk_of_known_motions():
 
 
 def test_leader_independence_of_the_formation_error():
-    paper = load_scenario("paper")
-    assert leader_independent_error(paper)
-    assert not leader_independent_error(load_scenario("paper", ["control.follower_law=delayed"]))
+    def independent(overrides=(), **fractions):
+        sc = load_scenario("paper", list(overrides))
+        st = run_settings_of(sc, "heuristic")
+        return leader_independent_error(
+            st.follower_law, st.measured_exactly, sc.robots.model, **fractions
+        )
 
-    # any imperfection or limit a later scenario table brings makes it dependent
-    def like(**tables):
-        return SimpleNamespace(control=paper.control, **tables)
-
-    assert not leader_independent_error(like(sensing=SimpleNamespace(position_noise=0.05)))
-    assert leader_independent_error(like(sensing=SimpleNamespace(position_noise=0.0, delay=0.0)))
-    ideal = SimpleNamespace(model="double_integrator")
-    assert leader_independent_error(like(robots=ideal))
-    assert not leader_independent_error(like(robots=ideal), saturated_fraction=0.01)
-    assert not leader_independent_error(like(robots=ideal), filter_active_fraction=0.2)
-    assert leader_independent_error(like(robots=ideal), filter_active_fraction=0.0)
-    assert not leader_independent_error(like(robots=SimpleNamespace(model="unicycle")))
+    assert independent()
+    assert not independent(["control.follower_law=delayed"])
+    # any imperfection or limit makes it dependent
+    assert not independent(["sensing.position_noise=0.05"])
+    assert not independent(["sensing.delay=0.1"])
+    assert not independent(["sensing.dropout=0.1"])
+    assert independent(["sensing.position_noise=0.0", "sensing.delay=0.0"])
+    assert not independent(saturated_fraction=0.01)
+    assert not independent(filter_active_fraction=0.2)
+    assert independent(filter_active_fraction=0.0)
+    assert not independent(["robots.model=unicycle"])
 
 
 def test_the_error_trajectory_really_is_the_same_for_both_controllers():

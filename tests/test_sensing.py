@@ -17,12 +17,17 @@ from formation_opt.control.dynamics import make_follower_law
 from formation_opt.core.catalogue import paper_formation
 from formation_opt.core.formation import FormationGraph
 from formation_opt.geometry.obstacles import Obstacles
-from formation_opt.runs.runner import run_scenario
-from formation_opt.scenario.build import formation_of, make_controller
+from formation_opt.runs.runner import run_scenario, simulate
+from formation_opt.scenario.build import (
+    formation_of,
+    initial_positions,
+    make_controller,
+    obstacles_of,
+    sensing_of,
+)
 from formation_opt.sim.metrics import compute_metrics
 from formation_opt.sim.plant import Plant, RobotModel
 from formation_opt.sim.sensing import SensingModel, Sensors
-from formation_opt.sim.simulator import initial_positions, simulate
 from tests.conftest import make_scenario
 
 DT, KJ = 0.02, 5.0
@@ -193,16 +198,16 @@ def test_dropout_changes_the_run_but_it_stays_bounded(controller, bound):
     formation. The largest settled formation error stays bounded (mpc 0.11 m either
     way; the heuristic's target jumps make the leaders' accelerations impulses, and a
     follower holding one over lost messages applies it again: 0.11 m → 6.6 m)."""
-    runs = []
-    for q in (0.0, 0.3):
-        s = make_scenario(control={"t_max": 120.0}, sensing={"dropout": q})
-        runs.append(simulate(s, make_controller(s, controller)))
+    scenarios = [
+        make_scenario(control={"t_max": 120.0}, sensing={"dropout": q}) for q in (0.0, 0.3)
+    ]
+    runs = [simulate(s, make_controller(s, controller)) for s in scenarios]
     k = min(len(r.t) for r in runs)
     assert not np.array_equal(runs[0].positions[:k], runs[1].positions[:k])
-    for result in runs:
+    for s, result in zip(scenarios, runs, strict=True):
         m = compute_metrics(result)
         assert result.reached_goal and not result.diverged
-        assert result.formation_error[-1] <= result.scenario.mission.formation_tolerance
+        assert result.formation_error[-1] <= s.mission.formation_tolerance
         assert m["max_formation_error"] < bound
 
 
@@ -258,7 +263,8 @@ def test_same_seed_same_run_and_sensing_leaves_the_start_alone():
     # the follower starts come from the seed's root stream, not the sensing streams
     plain = make_scenario(**base)
     np.testing.assert_array_equal(
-        initial_positions(a, formation_of(a)), initial_positions(plain, formation_of(plain))
+        initial_positions(a, formation_of(a), obstacles_of(a)),
+        initial_positions(plain, formation_of(plain), obstacles_of(plain)),
     )
     rp = simulate(plain, make_controller(plain, "heuristic"))
     np.testing.assert_array_equal(ra.positions[0], rp.positions[0])
@@ -301,7 +307,7 @@ def test_zero_sensing_table_is_the_run_without_it():
     sc = make_scenario(control={"t_max": 30.0})
     zero = make_scenario(control={"t_max": 30.0}, sensing={"position_noise": 0.0, "delay": 0.0,
                                                             "velocity_noise": 0.0, "dropout": 0.0})  # fmt: skip
-    assert not SensingModel.from_scenario(zero).active
+    assert not sensing_of(zero).active
     r0 = simulate(sc, make_controller(sc, "heuristic"))
     r1 = simulate(zero, make_controller(zero, "heuristic"))
     np.testing.assert_array_equal(r0.positions, r1.positions)

@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
+from formation_opt.runs.runner import simulate
 from formation_opt.scenario.build import make_controller
 from formation_opt.scenario.random_field import random_scenarios
 from formation_opt.scenario.schema import load_scenario
 from formation_opt.sim.metrics import THETA_REVERSAL_DEG, compute_metrics, theta_reversals
-from formation_opt.sim.simulator import simulate
 from formation_opt.study import stalls
 from formation_opt.study.arms import BUILTIN_ARMS
 from formation_opt.study.run_study import finish_study

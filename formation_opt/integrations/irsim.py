@@ -4,10 +4,12 @@ sends velocity commands, through the same calls a user's robot loop makes.
 
 The world
 ---------
-:func:`world_description` turns a :class:`~formation_opt.scenario.schema.Scenario` into an
-IR-SIM world (the dictionary of its YAML file): one robot per formation robot at the
-start positions formation-opt uses (:func:`~formation_opt.sim.simulator.initial_positions`,
-heading 0), a circle of ``formation.robot_radius``; ``"omni"`` kinematics for
+:func:`world_description` turns the objects of a run
+(:class:`~formation_opt.sim.run_objects.RunObjects`, built from the scenario by
+:func:`~formation_opt.scenario.build.build_run`) into an IR-SIM world (the dictionary of
+its YAML file): one robot per formation robot at the start positions formation-opt uses
+(:func:`~formation_opt.scenario.build.initial_positions`, heading 0), a circle of
+``formation.robot_radius``; ``"omni"`` kinematics for
 ``robots.model = "double_integrator"``, ``"diff"`` for ``"unicycle"``; IR-SIM's own
 per-component limits set from ``[robots]`` (they contain formation-opt's norm limits, so
 they never cut a command that respects those); static circles and convex polygons as
@@ -20,7 +22,7 @@ Every step at ``t = k · dt``, from the state IR-SIM reports (positions of the r
 centres, or of the look-ahead points of diff-drive robots; velocities and accelerations
 as finite differences of those positions):
 
-1. the leader controller (:func:`~formation_opt.scenario.build.make_controller`,
+1. the leader controller (built by :func:`~formation_opt.scenario.build.build_run`,
    ``.step(t, positions, velocities)``) gives the leader targets;
 2. each leader wants the velocity ``−k_j (p − p^tar)`` (capped at ``sqrt(2 a_max d)``, the
    speed from which it can still stop at its target ``d`` away, when ``a_max`` is
@@ -64,14 +66,13 @@ from typing import Any, Literal
 import numpy as np
 
 from formation_opt.control.dynamics import FollowerLaw
-from formation_opt.geometry.obstacles import Obstacles, min_robot_gap_kernel
+from formation_opt.geometry.obstacles import min_robot_gap_kernel
 from formation_opt.safety.filter import SafetyFilter
 from formation_opt.safety.robots import limit_acceleration, lookahead_points, unicycle_command
 from formation_opt.scenario import build
 from formation_opt.scenario.schema import Scenario
-from formation_opt.sim.goal import GoalMonitor
 from formation_opt.sim.plant import leader_accelerations
-from formation_opt.sim.simulator import initial_positions, make_plant
+from formation_opt.sim.run_objects import RunObjects
 
 log = logging.getLogger(__name__)
 
@@ -208,16 +209,17 @@ def import_irsim() -> ModuleType:
 
 
 def world_description(
-    scenario: Scenario, positions: np.ndarray, stop_at_collision: bool = True
+    run: RunObjects, positions: np.ndarray | None = None, stop_at_collision: bool = True
 ) -> dict[str, Any]:
-    """The IR-SIM world of ``scenario`` (the content of its YAML file; module docstring).
+    """The IR-SIM world of a run (the content of its YAML file; module docstring).
 
     Parameters
     ----------
-    scenario
-        A validated scenario.
+    run
+        The run's objects (formation, obstacles, robot model, step, start and goal).
     positions
-        ``(N, 2)`` start positions of the robots' centres (m), leaders first.
+        ``(N, 2)`` start positions of the robots' centres (m), leaders first; default
+        the run's ``start_positions``.
     stop_at_collision
         IR-SIM's ``collision_mode``: ``"unobstructed_obstacles"`` (a robot that collides
         stops; obstacles pass through each other, as the scenario's overlapping circles
@@ -236,14 +238,14 @@ def world_description(
     ValueError
         For a ``positions`` array of the wrong shape or with non-finite entries.
     """
-    p = np.asarray(positions, dtype=float)
-    if p.shape != (scenario.n_robots, 2) or not np.all(np.isfinite(p)):
+    p = np.asarray(run.start_positions if positions is None else positions, dtype=float)
+    n = run.formation.n_robots
+    if p.shape != (n, 2) or not np.all(np.isfinite(p)):
         raise ValueError(
-            f"positions: expected finite ({scenario.n_robots}, 2) start positions, got shape "
-            f"{p.shape}"
+            f"positions: expected finite ({n}, 2) start positions, got shape {p.shape}"
         )
-    r = scenario.robots
-    radius = float(scenario.formation.robot_radius)
+    r = run.robots
+    radius = float(run.formation.robot_radius)
     unicycle = r.model == "unicycle"
     if unicycle:
         kinematics = {"name": "diff"}
@@ -266,9 +268,9 @@ def world_description(
         for i, (x, y) in enumerate(p)
     ]
     obstacles = []
-    centres, radii = scenario.obstacle_arrays()
+    obs = run.obstacles
     for k, ((cx, cy), rad, (vx, vy)) in enumerate(
-        zip(centres, radii, scenario.obstacle_velocities(), strict=True)
+        zip(obs.centres, obs.radii, obs.velocities, strict=True)
     ):
         ob: dict[str, Any] = {
             "name": f"obstacle_{k}",
@@ -282,8 +284,8 @@ def world_description(
                 vel_min=[-math.inf, -math.inf],
             )
         obstacles.append(ob)
-    m = len(radii)
-    for k, vertices in enumerate(scenario.obstacle_polygons()):
+    m = obs.n_circles
+    for k, vertices in enumerate(obs.polygons):
         obstacles.append(
             {
                 "name": f"obstacle_{m + k}",
@@ -291,66 +293,53 @@ def world_description(
                 "state": [0.0, 0.0, 0.0],
             }
         )
-    lo, hi = _extent(scenario, p)
+    lo, hi = _extent(run, p)
     world = {
         "offset": (lo - WORLD_MARGIN).tolist(),
         "width": float(hi[0] - lo[0] + 2 * WORLD_MARGIN),
         "height": float(hi[1] - lo[1] + 2 * WORLD_MARGIN),
-        "step_time": float(scenario.control.dt),
-        "sample_time": float(scenario.control.dt),
+        "step_time": float(run.settings.dt),
+        "sample_time": float(run.settings.dt),
         "collision_mode": "unobstructed_obstacles" if stop_at_collision else "unobstructed",
     }
     return {"world": world, "robot": robots, "obstacle": obstacles}
 
 
-def _extent(scenario: Scenario, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _extent(run: RunObjects, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Corners ``(lo, hi)`` of the box around the robots, start, goal and obstacles."""
-    pts = np.vstack([positions, [scenario.mission.start], [scenario.mission.goal]])
+    pts = np.vstack([positions, [run.settings.start], [run.settings.goal]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
-    olo, ohi = build.obstacles_of(scenario).bounding_box()
+    olo, ohi = run.obstacles.bounding_box()
     return np.minimum(lo, olo), np.maximum(hi, ohi)
 
 
-def make_env(scenario: Scenario, positions: np.ndarray, stop_at_collision: bool = True) -> Any:
-    """A headless IR-SIM environment of ``scenario`` (:func:`world_description`, written
-    to a temporary YAML file that is removed again): no figure, no window, no keyboard,
-    IR-SIM's log at ERROR level, seeded with ``scenario.seed``."""
+def make_env(
+    run: RunObjects, positions: np.ndarray | None = None, stop_at_collision: bool = True
+) -> Any:
+    """A headless IR-SIM environment of a run (:func:`world_description`, written to a
+    temporary YAML file that is removed again): no figure, no window, no keyboard,
+    IR-SIM's log at ERROR level, seeded with the run's seed."""
     import yaml
 
     irsim = import_irsim()
-    desc = world_description(scenario, positions, stop_at_collision)
+    desc = world_description(run, positions, stop_at_collision)
     with tempfile.TemporaryDirectory(prefix="formation_opt_irsim_") as tmp:
-        path = Path(tmp) / f"{scenario.name}.yaml"
+        path = Path(tmp) / f"{run.settings.name}.yaml"
         path.write_text(yaml.safe_dump(desc, sort_keys=False))
-        return irsim.make(str(path), headless=True, log_level="ERROR", seed=scenario.seed)
-
-
-def make_safety_filter(scenario: Scenario) -> SafetyFilter:
-    """The CBF filter formation-opt's own simulator uses for ``scenario`` with
-    ``safety.filter = "cbf"`` (:func:`~formation_opt.sim.simulator.make_plant`): its
-    ``[safety]`` settings, the radius grown by ``lookahead`` for diff-drive robots (the
-    filter acts on the look-ahead point), the braking capacity and the QP solver."""
-    if scenario.safety.filter != "cbf":
-        scenario = scenario.with_overrides(["safety.filter=cbf"])
-    formation = build.formation_of(scenario)
-    law = FollowerLaw(formation, scenario.control.kp, scenario.control.kv, kind="delayed")
-    plant = make_plant(
-        scenario, formation, law.matrices, build.obstacles_of(scenario), formation.nominal
-    )
-    return plant.safety
+        return irsim.make(str(path), headless=True, log_level="ERROR", seed=run.settings.seed)
 
 
 class _Robots:
     """The IR-SIM side of the loop: reads the robots' state, sends velocity commands
     and collects IR-SIM's collision flags."""
 
-    def __init__(self, env: Any, scenario: Scenario) -> None:
+    def __init__(self, env: Any, run: RunObjects) -> None:
         self.env = env
         self.robots = list(env.robot_list)
-        self.unicycle = scenario.robots.model == "unicycle"
-        self.lookahead = scenario.robots.lookahead
+        self.unicycle = run.robots.model == "unicycle"
+        self.lookahead = run.robots.lookahead
         self.ids = [rb.id for rb in self.robots]
-        vel = scenario.obstacle_velocities()
+        vel = run.obstacles.velocities
         self.moving = [
             (obj.id, vel[k])
             for k, obj in enumerate(env.obstacle_list[: len(vel)])
@@ -406,7 +395,7 @@ def run_in_irsim(
         A validated scenario; ``[robots]`` gives the model and limits, ``[control]`` the
         gains and the step, ``[safety]`` the filter's settings.
     controller
-        ``"mpc"`` or ``"heuristic"`` (:func:`~formation_opt.scenario.build.make_controller`).
+        ``"mpc"`` or ``"heuristic"`` (built by :func:`~formation_opt.scenario.build.build_run`).
     safety
         Apply the CBF safety filter (True), not (False), or as ``safety.filter`` says
         (None).
@@ -437,44 +426,38 @@ def run_in_irsim(
     if not (math.isfinite(horizon) and horizon > 0):
         raise ValueError(f"t_max: must be a positive number of seconds, got {t_max!r}")
     use_filter = scenario.safety.filter == "cbf" if safety is None else bool(safety)
-
-    formation = build.formation_of(scenario)
-    obstacles = build.obstacles_of(scenario)
-    ctl = build.make_controller(scenario, controller)
-    law = FollowerLaw(formation, cs.kp, cs.kv, kind="delayed")
-    sfilter = make_safety_filter(scenario) if use_filter else None
-    start = initial_positions(scenario, formation)
-    env = make_env(scenario, start, stop_at_collision)
+    filtered = scenario
+    if use_filter and scenario.safety.filter != "cbf":
+        filtered = scenario.with_overrides(["safety.filter=cbf"])
+    run = build.build_run(filtered, controller, follower_law="delayed")
+    law = FollowerLaw(run.formation, cs.kp, cs.kv, kind="delayed")
+    sfilter = run.safety if use_filter else None
+    env = make_env(run, None, stop_at_collision)
     try:
-        return _loop(
-            scenario, controller, env, ctl, law, sfilter, obstacles, horizon,
-            stop_at_collision, wall0,
-        )  # fmt: skip
+        return _loop(scenario, run, env, law, sfilter, horizon, stop_at_collision, wall0)
     finally:
         env.end(0.0)
 
 
 def _loop(
     scenario: Scenario,
-    name: str,
+    run: RunObjects,
     env: Any,
-    ctl: Any,
     law: FollowerLaw,
     sfilter: SafetyFilter | None,
-    obstacles: Obstacles,
     t_max: float,
     stop_at_collision: bool,
     wall0: float,
 ) -> IrsimResult:
     """The loop of :func:`run_in_irsim` (module docstring) on a fresh environment."""
-    cs, r = scenario.control, scenario.robots
-    dt = cs.dt
-    formation = law.formation
+    st, r, obstacles, ctl = run.settings, run.robots, run.obstacles, run.controller
+    dt = st.dt
+    formation = run.formation
     n, nl = formation.n_robots, formation.n_leaders
-    radius = scenario.formation.robot_radius
+    radius = formation.robot_radius
     n_steps = int(np.floor(t_max / dt + 1e-9))
-    robots = _Robots(env, scenario)
-    goal = GoalMonitor(scenario, formation, law.matrices, ctl.path.points[-1])
+    robots = _Robots(env, run)
+    goal = run.goal
 
     centres, headings = robots.state()
     p = robots.controlled_points(centres, headings)
@@ -517,7 +500,7 @@ def _loop(
             break
 
         # leaders, then each follower's own law from its neighbours' rows
-        al = leader_accelerations(p[:nl], v[:nl], cmd.targets, cs.kj, r.a_max, r.v_max, dt)
+        al = leader_accelerations(p[:nl], v[:nl], cmd.targets, st.kj, r.a_max, r.v_max, dt)
         known_v, known_a = v.copy(), a.copy()
         known_v[:nl] = v[:nl] + dt * al
         known_a[:nl] = al
@@ -557,7 +540,7 @@ def _loop(
     t_arr = np.asarray(log_t)
     return IrsimResult(
         scenario=scenario,
-        controller=name,
+        controller=ctl.name,
         t=t_arr,
         positions=np.asarray(log_c),
         velocities=np.asarray(log_v),

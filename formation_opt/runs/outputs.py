@@ -18,6 +18,7 @@ import numpy as np
 
 from formation_opt.core.errors import ScenarioError
 from formation_opt.runs.locking import LOCK_NAME, FolderLock
+from formation_opt.scenario.schema import Scenario
 from formation_opt.sim.simulator import SimResult
 
 
@@ -273,7 +274,7 @@ def write_trajectory_csv(path: Path, result: SimResult) -> None:
     """``t,robot,role,x,y,vx,vy,heading``, one row per robot per logged sample: the
     robot's centre (a unicycle's axle centre) and velocity (a unicycle's look-ahead
     point's), and a unicycle's heading (rad; empty for double integrators)."""
-    nl = result.scenario.n_leaders
+    nl = result.graph.n_leaders
     k, n = result.positions.shape[:2]
     roles = ["leader" if i < nl else "follower" for i in range(n)]
     t = np.repeat(result.t, n)
@@ -296,7 +297,7 @@ def write_params_csv(path: Path, result: SimResult) -> None:
     θ and s the commanded parameters, the last two the leaders whose acceleration a limit
     changed and the robots whose command the safety filter changed in the step that led
     to the sample."""
-    centroid = result.positions[:, : result.scenario.n_leaders].mean(axis=1)
+    centroid = result.positions[:, : result.graph.n_leaders].mean(axis=1)
     cols = np.column_stack([result.t, centroid, result.theta, result.s_par, result.s_perp])
     with atomic_open(path) as fh:
         fh.write("t,cx,cy,theta,s_par,s_perp,path_index,min_clearance,formation_error,"
@@ -318,12 +319,12 @@ def write_path_csv(path: Path, result: SimResult) -> None:
         fh.writelines(f"{x:.10g},{y:.10g}\n" for x, y in result.path.points)
 
 
-def write_obstacles_csv(path: Path, result: SimResult) -> None:
+def write_obstacles_csv(path: Path, result: SimResult, scenario: Scenario) -> None:
     """``t,obstacle,kind,x,y,radius``, one row per obstacle (index in the scenario's
     ``[[obstacles]]`` list) per logged sample: a circle's centre at that time and its
     radius; a polygon's first vertex and an empty radius (its vertices are in
     ``scenario.toml``)."""
-    obstacles = result.scenario.obstacles
+    obstacles = scenario.obstacles
     with atomic_open(path) as fh:
         fh.write("t,obstacle,kind,x,y,radius\n")
         for t in result.t:
@@ -337,19 +338,21 @@ def write_obstacles_csv(path: Path, result: SimResult) -> None:
                     fh.write(f"{t:.15g},{k},polygon,{x:.10g},{y:.10g},\n")
 
 
-def write_run(out_dir: Path, result: SimResult, metrics: dict[str, Any]) -> list[Path]:
-    """Write ``scenario.toml``, the CSVs (``obstacles.csv`` when there are obstacles) and
+def write_run(
+    out_dir: Path, result: SimResult, metrics: dict[str, Any], scenario: Scenario
+) -> list[Path]:
+    """Write ``scenario.toml`` (of ``scenario``, the one ``result`` ran), the CSVs (``obstacles.csv`` when there are obstacles) and
     ``metrics.json`` (last, so a folder
     with a ``metrics.json`` is a complete run). Returns the paths written."""
     out_dir = Path(out_dir)
     files = {
-        "scenario.toml": lambda p: atomic_write_text(p, result.scenario.to_toml()),
+        "scenario.toml": lambda p: atomic_write_text(p, scenario.to_toml()),
         "trajectory.csv": lambda p: write_trajectory_csv(p, result),
         "params.csv": lambda p: write_params_csv(p, result),
         "path.csv": lambda p: write_path_csv(p, result),
     }
-    if result.scenario.obstacles:
-        files["obstacles.csv"] = lambda p: write_obstacles_csv(p, result)
+    if scenario.obstacles:
+        files["obstacles.csv"] = lambda p: write_obstacles_csv(p, result, scenario)
     files["metrics.json"] = lambda p: write_json(p, metrics)
     written = []
     for name, write in files.items():

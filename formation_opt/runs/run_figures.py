@@ -19,7 +19,6 @@ import numpy as np
 from matplotlib.patches import Circle, Polygon
 
 from formation_opt.runs.outputs import atomic_save
-from formation_opt.scenario.build import obstacles_of
 from formation_opt.sim.metrics import sample_robot_gaps
 from formation_opt.sim.simulator import SimResult
 
@@ -42,10 +41,11 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 OBSTACLE_COLOUR = "tab:red"
 
 
-def _moving(result: SimResult) -> list:
-    """The scenario's moving circles."""
-    return [ob for ob in result.scenario.obstacles
-            if ob.is_circle and ob.velocity and any(ob.velocity)]  # fmt: skip
+def _moving(result: SimResult) -> list[tuple[np.ndarray, float, np.ndarray]]:
+    """The run's moving circles: ``(centre at t = 0, radius, velocity)`` each (m, m, m/s)."""
+    obs = result.obstacles
+    return [(c, float(r), v) for c, r, v in zip(obs.centres, obs.radii, obs.velocities,
+                                                 strict=True) if np.any(v != 0.0)]  # fmt: skip
 
 
 def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
@@ -54,22 +54,21 @@ def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
     with a legend entry) and faint at the run's end, the end labelled with its time
     (``"track"``: the track only)."""
     t_end = float(result.t[-1]) if len(result.t) else 0.0
-    for ob in result.scenario.obstacles:
-        if not ob.is_circle:
-            ax.add_patch(Polygon(ob.polygon, closed=True, color=OBSTACLE_COLOUR, alpha=0.55,
-                                 lw=0))  # fmt: skip
-        elif not (ob.velocity and any(ob.velocity)):
-            ax.add_patch(Circle(ob.center, ob.radius, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
-    for ob in _moving(result):
-        start = np.asarray(ob.center, dtype=float)
-        end = start + t_end * np.asarray(ob.velocity)
+    obs = result.obstacles
+    for polygon in obs.polygons:
+        ax.add_patch(Polygon(polygon, closed=True, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
+    for centre, radius, velocity in zip(obs.centres, obs.radii, obs.velocities, strict=True):
+        if not np.any(velocity != 0.0):
+            ax.add_patch(Circle(centre, radius, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
+    for start, radius, velocity in _moving(result):
+        end = start + t_end * velocity
         ax.plot(*np.vstack([start, end]).T, color=OBSTACLE_COLOUR, lw=0.7, ls=":")
         ax.annotate("", end, xytext=start + 0.97 * (end - start),
                     arrowprops={"arrowstyle": "-|>", "color": OBSTACLE_COLOUR, "lw": 0.7})  # fmt: skip
         if moving == "ends":
-            ax.add_patch(Circle(start, ob.radius, fc=OBSTACLE_COLOUR, alpha=0.55, lw=0))
-            ax.add_patch(Circle(start, ob.radius, fill=False, ec="darkred", lw=0.9, ls="--"))
-            ax.add_patch(Circle(end, ob.radius, color=OBSTACLE_COLOUR, alpha=0.18, lw=0))
+            ax.add_patch(Circle(start, radius, fc=OBSTACLE_COLOUR, alpha=0.55, lw=0))
+            ax.add_patch(Circle(start, radius, fill=False, ec="darkred", lw=0.9, ls="--"))
+            ax.add_patch(Circle(end, radius, color=OBSTACLE_COLOUR, alpha=0.18, lw=0))
             ax.annotate(f"{t_end:.0f} s", end, fontsize=6.5, color=OBSTACLE_COLOUR,
                         ha="center", va="center")  # fmt: skip
     if moving == "ends" and _moving(result):
@@ -82,9 +81,9 @@ def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
 
 
 def _endpoints(ax: plt.Axes, result: SimResult) -> None:
-    m = result.scenario.mission
-    ax.plot(*m.start, marker="*", ms=14, color="tab:blue", ls="none", label="start")
-    ax.plot(*m.goal, marker="o", ms=9, color="tab:green", ls="none", label="goal")
+    st = result.settings
+    ax.plot(*st.start, marker="*", ms=14, color="tab:blue", ls="none", label="start")
+    ax.plot(*st.goal, marker="o", ms=9, color="tab:green", ls="none", label="goal")
 
 
 SCENE_MARGIN_M = 2.0
@@ -93,11 +92,11 @@ SCENE_MARGIN_M = 2.0
 
 def _scene_box(result: SimResult) -> tuple[np.ndarray, np.ndarray]:
     """Lower-left and upper-right corners (m) of what the maps show: the robots, the path
-    and the obstacles as the scenario gives them (moving circles where they start),
+    and the obstacles at t = 0 (moving circles where they start),
     :data:`SCENE_MARGIN_M` around. A moving circle's later positions are drawn only
     where they fall inside."""
     pts = [result.positions.reshape(-1, 2), result.path.points]
-    lo, hi = obstacles_of(result.scenario).at(0.0).bounding_box()
+    lo, hi = result.obstacles.at(0.0).bounding_box()
     if np.all(np.isfinite(lo)):
         pts.append(np.vstack([lo, hi]))
     allp = np.vstack(pts)
@@ -133,8 +132,8 @@ def collisions(result: SimResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         Sample indices and robot indices of every (sample, robot) with clearance < 0,
         and that clearance (m); empty arrays without a collision.
     """
-    obs = obstacles_of(result.scenario)
-    radius = result.scenario.formation.robot_radius
+    obs = result.obstacles
+    radius = result.graph.robot_radius
     ks, rs, cs = [], [], []
     for k in np.flatnonzero(result.min_clearance < 0):
         per_robot = obs.at(float(result.t[k])).clearance(result.positions[k], radius)
@@ -221,7 +220,7 @@ def plot_path(result: SimResult, path: Path) -> Path:
     ax.plot(pts[:, 0], pts[:, 1], "k-", lw=1.4, label=f"APF path ({result.path.length:.1f} m)")
     _endpoints(ax, result)
     _fit_scene(ax, result)
-    ax.set_title(f"{result.scenario.name}: obstacle-avoidance path (Fig. 7)")
+    ax.set_title(f"{result.settings.name}: obstacle-avoidance path (Fig. 7)")
     ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
 
@@ -244,7 +243,7 @@ def draw_trajectories(ax: plt.Axes, result: SimResult, snapshots: int = 9) -> No
     where it is at each snapshot's time, outlined in that snapshot's colour and labelled
     with the same time (its track dotted, the arrow at its end); collisions marked."""
     _obstacles(ax, result, moving="track")
-    nl = result.scenario.n_leaders
+    nl = result.graph.n_leaders
     pos = result.positions
     for i in range(pos.shape[1]):
         ax.plot(pos[:, i, 0], pos[:, i, 1], lw=0.8,
@@ -282,7 +281,7 @@ def plot_trajectories(result: SimResult, path: Path, snapshots: int = 9) -> Path
     """Fig. 8a (:func:`draw_trajectories`)."""
     fig, ax = plt.subplots(figsize=_map_figsize(result))
     draw_trajectories(ax, result, snapshots)
-    ax.set_title(f"{result.scenario.name} / {result.controller}: trajectories (Fig. 8a)")
+    ax.set_title(f"{result.settings.name} / {result.controller}: trajectories (Fig. 8a)")
     ax.legend(loc="best", fontsize=8, framealpha=0.85)
     return _save(fig, path)
 
@@ -291,7 +290,7 @@ def plot_formation_error(result: SimResult, path: Path) -> Path:
     """Fig. 8b: formation error over time (log scale), settle time marked."""
     fig, ax = plt.subplots(figsize=(6.4, 3.4))
     ax.semilogy(result.t, np.maximum(result.formation_error, 1e-12), color="tab:purple")
-    settle = result.scenario.metrics.settle_time
+    settle = result.settings.settle_time
     ax.axvline(settle, color="0.5", ls="--", lw=0.8, label=f"settle time {settle:g} s")
     m = result.t >= settle
     if m.any():
@@ -354,8 +353,8 @@ def plot_rotation(result: SimResult, path: Path) -> Path:
 def centroid_obstacle_distance(result: SimResult) -> np.ndarray:
     """``(K,)`` distance from the leader centroid to the nearest obstacle edge (m), the
     obstacles where they are at each sample's time."""
-    obs = obstacles_of(result.scenario)
-    centroid = result.positions[:, : result.scenario.n_leaders].mean(axis=1)
+    obs = result.obstacles
+    centroid = result.positions[:, : result.graph.n_leaders].mean(axis=1)
     if obs.is_static:
         return obs.clearance(centroid)
     return np.array([obs.at(float(t)).clearance(c[None])[0]
@@ -375,8 +374,8 @@ def plot_scale(result: SimResult, path: Path) -> Path:
     ax2 = ax.twinx()
     ax2.plot(result.t, centroid_obstacle_distance(result), color="tab:gray", lw=0.9,
              label="centroid to nearest obstacle (m)")  # fmt: skip
-    ax2.axhline(result.scenario.k_dmax, color="tab:gray", ls=":", lw=0.9,
-                label=f"k_dmax = {result.scenario.k_dmax:.2f} m")  # fmt: skip
+    ax2.axhline(result.settings.k_dmax, color="tab:gray", ls=":", lw=0.9,
+                label=f"k_dmax = {result.settings.k_dmax:.2f} m")  # fmt: skip
     ax2.set_ylabel("distance (m)")
     lines = ax.get_legend_handles_labels()
     lines2 = ax2.get_legend_handles_labels()
@@ -412,7 +411,7 @@ def plot_comparison(results: Sequence[SimResult], path: Path) -> Path:
     for col, result in enumerate(results):
         ax = fig.add_subplot(grid[0, col])
         _obstacles(ax, result)
-        nl = result.scenario.n_leaders
+        nl = result.graph.n_leaders
         for i in range(result.positions.shape[1]):
             ax.plot(*result.positions[:, i].T, lw=0.7,
                     color=LEADER_COLOUR if i < nl else FOLLOWER_COLOUR)  # fmt: skip
@@ -436,7 +435,7 @@ def plot_comparison(results: Sequence[SimResult], path: Path) -> Path:
     draw_clearance(ax, results, [r.controller for r in results])
     ax.set_title("min robot–obstacle clearance, edge to edge")
     ax.legend(fontsize=8, loc="upper right", ncol=n + 1)
-    fig.suptitle(f"{results[0].scenario.name}: " + " vs ".join(r.controller for r in results))
+    fig.suptitle(f"{results[0].settings.name}: " + " vs ".join(r.controller for r in results))
     atomic_save(path, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
     plt.close(fig)
     return path
@@ -447,7 +446,7 @@ def write_animation(result: SimResult, path: Path, frames: int = 120, fps: int =
     circle where it is at each frame's time (its track dotted)."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    nl = result.scenario.n_leaders
+    nl = result.graph.n_leaders
     pos = result.positions
     lo, hi = pos.reshape(-1, 2).min(axis=0) - 5, pos.reshape(-1, 2).max(axis=0) + 5
     span = hi - lo

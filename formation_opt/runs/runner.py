@@ -1,5 +1,5 @@
-"""One run end to end: scenario → simulation → metrics → files (used by the CLI, the
-demo and the studies)."""
+"""One run end to end: scenario → run objects → simulation → metrics → files (used by
+the CLI, the demo and the studies)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from formation_opt.control.base import Controller
 from formation_opt.runs.outputs import write_run
 from formation_opt.runs.warmup import warm_up
-from formation_opt.scenario.build import make_controller
+from formation_opt.scenario.build import build_run
 from formation_opt.scenario.schema import Scenario
+from formation_opt.sim import simulator
 from formation_opt.sim.metrics import compute_metrics
-from formation_opt.sim.simulator import SimResult, simulate
+from formation_opt.sim.simulator import SimResult
 
 log = logging.getLogger(__name__)
 
@@ -25,6 +27,22 @@ class RunOutcome:
     result: SimResult
     metrics: dict[str, Any]
     files: list[Path]
+
+
+def simulate(scenario: Scenario, controller: str | Controller) -> SimResult:
+    """Simulate ``scenario`` with ``controller``: its objects built once
+    (:func:`~formation_opt.scenario.build.build_run`), then
+    :func:`formation_opt.sim.simulator.simulate`.
+
+    Parameters
+    ----------
+    scenario
+        A validated scenario.
+    controller
+        ``"heuristic"``, ``"mpc"``, or a fresh controller for ``scenario``
+        (:func:`~formation_opt.scenario.build.make_controller`).
+    """
+    return simulator.simulate(build_run(scenario, controller))
 
 
 def preflight_warnings(scenario: Scenario) -> list[str]:
@@ -59,11 +77,11 @@ def run_scenario(
     ``wall_time_s`` never counts their compilation.
     """
     warm_up(scenario, controller)
-    result = simulate(scenario, make_controller(scenario, controller))
+    result = simulate(scenario, controller)
     metrics = compute_metrics(result)
     files: list[Path] = []
     if out_dir is not None:
-        files += write_run(out_dir, result, metrics)
+        files += write_run(out_dir, result, metrics, scenario)
         if plots:
             from formation_opt.runs.run_figures import write_run_figures  # matplotlib import cost
 

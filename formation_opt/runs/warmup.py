@@ -38,7 +38,7 @@ def warm_up(scenario: Scenario, controller: str) -> float:
         Wall time of the warm-up (s): numba compilation or cache loading, planning of the
         short run; 0.0 when nothing was done.
     """
-    from formation_opt.scenario.build import make_controller
+    from formation_opt.scenario.build import build_run
     from formation_opt.sim.simulator import simulate
 
     key = (controller, scenario.control.follower_law, scenario.affine.scaling)
@@ -49,7 +49,7 @@ def warm_up(scenario: Scenario, controller: str) -> float:
     t_max = (WARMUP_STEPS + 1) * dt + 2 * period
     t0 = time.perf_counter()
     short = scenario.with_overrides([f"control.t_max={t_max!r}"])
-    simulate(short, make_controller(short, controller))
+    simulate(build_run(short, controller))
     _WARM[key] = elapsed = time.perf_counter() - t0
     log.info("warm-up of %s (%s law): %.2f s", controller, key[1], elapsed)
     return elapsed

@@ -1,19 +1,40 @@
-"""From a validated scenario to the core objects: the one place where the file's tables
-meet the array API (:class:`~formation_opt.core.formation.Formation`,
-:class:`~formation_opt.geometry.obstacles.Obstacles`, the controllers and the follower law).
+"""From a validated scenario to the runtime objects: the one place where the file's
+tables meet the array API (:class:`~formation_opt.core.formation.Formation`,
+:class:`~formation_opt.geometry.obstacles.Obstacles`, the controllers, the follower law,
+the robot model, the sensors, the safety filter and the goal monitor).
+
+:func:`build_run` makes every object of one run once
+(:class:`~formation_opt.sim.run_objects.RunObjects`); the simulator, the metrics and the
+figures take those objects and never read the scenario.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
+
+import numpy as np
 
 from formation_opt.control import CONTROLLERS
 from formation_opt.control.base import Controller
+from formation_opt.control.dynamics import LawMatrices, make_follower_law
+from formation_opt.core.errors import ScenarioError
 from formation_opt.core.formation import Formation
 from formation_opt.core.settings import HeuristicSettings, MpcSettings, PlannerSettings
-from formation_opt.geometry.obstacles import Obstacles
+from formation_opt.geometry.obstacles import Obstacles, min_robot_gap_kernel
+from formation_opt.safety.filter import SafetyFilter
 from formation_opt.scenario.schema import Scenario
+from formation_opt.sim.goal import GoalMonitor, GoalSettings
+from formation_opt.sim.plant import RobotModel
+from formation_opt.sim.run_objects import RunObjects, RunSettings
+from formation_opt.sim.sensing import SensingModel
+
+#: The centralised filter's QP solver: DAQP (exact, dense) is faster than a persistent
+#: OSQP on these small problems (``benchmarks/bench_filter.py``).
+FILTER_SOLVER = "daqp"
+#: Braking capacity the safety filter assumes when robots.a_max is inf (m/s²).
+DEFAULT_FILTER_A_MAX = 3.0
 
 
 def formation_of(scenario: Scenario) -> Formation:
@@ -58,6 +79,13 @@ def make_controller(scenario: Scenario, name: str) -> Controller:
     ValueError
         For an unknown name.
     """
+    return _controller(scenario, name, formation_of(scenario), obstacles_of(scenario))
+
+
+def _controller(
+    scenario: Scenario, name: str, formation: Formation, obstacles: Obstacles
+) -> Controller:
+    """:func:`make_controller` on an already built formation and obstacles."""
     if name not in CONTROLLERS:
         raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {name!r}")
     if name == "heuristic":
@@ -65,6 +93,186 @@ def make_controller(scenario: Scenario, name: str) -> Controller:
     else:
         from formation_opt.control.mpc import MpcController as cls  # casadi/osqp cost
     return cls(
-        formation_of(scenario), obstacles_of(scenario), scenario.mission.start,
-        scenario.mission.goal, **controller_settings(scenario, name),
+        formation, obstacles, scenario.mission.start, scenario.mission.goal,
+        **controller_settings(scenario, name),
     )  # fmt: skip
+
+
+def follower_law_of(
+    scenario: Scenario, formation: Formation, name: str | None = None
+) -> LawMatrices:
+    """The matrices of follower law ``name`` (default ``control.follower_law``) with the
+    scenario's ``d_gains``, ``kp``, ``kv`` and ``dt``."""
+    cs = scenario.control
+    name = cs.follower_law if name is None else name
+    return make_follower_law(formation, name, cs.d_gains, (cs.kp, cs.kv), cs.dt)
+
+
+def robot_model_of(scenario: Scenario) -> RobotModel:
+    """The scenario's ``[robots]`` as a :class:`RobotModel`."""
+    r = scenario.robots
+    return RobotModel(r.model, r.v_max, r.a_max, r.omega_max, r.lookahead)
+
+
+def sensing_of(scenario: Scenario) -> SensingModel:
+    """The scenario's ``[sensing]`` as a :class:`SensingModel` (delay in steps of
+    ``control.dt``, the scenario's seed)."""
+    s = scenario.sensing
+    return SensingModel(s.position_noise, s.velocity_noise, scenario.delay_steps, s.dropout,
+                        scenario.seed)  # fmt: skip
+
+
+def safety_filter_of(scenario: Scenario) -> SafetyFilter | None:
+    """The CBF filter of ``safety.filter = "cbf"`` (None otherwise): the ``[safety]``
+    settings, the robot radius grown by ``robots.lookahead`` for unicycles (the filter
+    acts on the look-ahead point, and the disc lies within ``lookahead`` of it), the
+    braking capacity ``robots.a_max`` (:data:`DEFAULT_FILTER_A_MAX` when it is inf) and
+    :data:`FILTER_SOLVER`."""
+    r, sf = scenario.robots, scenario.safety
+    if sf.filter != "cbf":
+        return None
+    grow = r.lookahead if r.model == "unicycle" else 0.0
+    a_max = r.a_max if math.isfinite(r.a_max) else DEFAULT_FILTER_A_MAX
+    return SafetyFilter(
+        scenario.formation.robot_radius + grow, a_max, r.v_max, sf.separation, sf.mode,
+        sf.range, scenario.control.dt, solver=FILTER_SOLVER,
+    )  # fmt: skip
+
+
+def initial_positions(scenario: Scenario, graph: Formation, obstacles: Obstacles) -> np.ndarray:
+    """Start positions ``(N, 2)`` (m): leaders in nominal shape about ``mission.start``;
+    followers as given, or (``"random"``) at their nominal slot plus a seeded uniform
+    offset in ±``followers_spread``, redrawn until clear of ``obstacles`` (at t = 0) and of
+    each other.
+
+    Raises
+    ------
+    ScenarioError
+        When no clear random start is found, or a given start overlaps.
+    """
+    nl = graph.n_leaders
+    start = np.asarray(scenario.mission.start, dtype=float)
+    slots = start + graph.nominal - graph.nominal[:nl].mean(axis=0)
+    p = slots.copy()
+    radius = graph.robot_radius
+    fs = scenario.mission.followers_start
+    if not isinstance(fs, str):
+        p[nl:] = np.asarray(fs, dtype=float)
+        if not _clear(p, obstacles, radius):
+            raise ScenarioError(
+                "mission.followers_start", "robots overlap each other or an obstacle"
+            )
+        return p
+    rng = np.random.default_rng(scenario.seed)
+    spread = scenario.mission.followers_spread
+    for _ in range(1000):
+        p[nl:] = slots[nl:] + rng.uniform(-spread, spread, size=(graph.n_followers, 2))
+        if _clear(p, obstacles, radius):
+            return p
+    raise ScenarioError(
+        "mission.followers_spread",
+        "no random follower start clear of obstacles and robots in 1000 draws; reduce it "
+        "or give mission.followers_start",
+    )
+
+
+def _clear(p: np.ndarray, obstacles: Obstacles, radius: float) -> bool:
+    """Robots at least 0.1 m apart and from every obstacle (at t = 0), edge to edge."""
+    if min_robot_gap_kernel(p, radius) < 0.1:
+        return False
+    return obstacles.is_empty or obstacles.min_clearance(p, radius) > 0.1
+
+
+def goal_monitor_of(
+    scenario: Scenario, graph: Formation, law: LawMatrices, goal: np.ndarray
+) -> GoalMonitor:
+    """The end test of a run of ``scenario`` (``[mission]`` tolerances and hold,
+    ``[control]`` limits, step, t_max and gains) for ``graph`` and ``law``, the leader
+    centroid to reach ``goal`` ``(2,)`` (m)."""
+    ms, cs = scenario.mission, scenario.control
+    settings = GoalSettings(
+        start=tuple(ms.start), goal_tolerance=ms.goal_tolerance,
+        formation_tolerance=ms.formation_tolerance, rate_tolerance=ms.rate_tolerance,
+        settle_hold=ms.settle_hold, divergence_limit=cs.divergence_limit,
+        error_limit=cs.error_limit, dt=cs.dt, t_max=cs.t_max, gains=(cs.kp, cs.kv, cs.kj),
+    )  # fmt: skip
+    return GoalMonitor(settings, graph, law, goal)
+
+
+def _scale_bounds(scenario: Scenario, controller: str) -> tuple[float | None, float | None]:
+    """The bounds the controller keeps every scale within, by its construction: the mpc
+    and the heuristic with ``affine.heuristic_bounds`` enforce [s_min, s_max]; the
+    paper's rule s = min(1, d / k_dmax) only caps s at 1 (no lower bound: None)."""
+    affine = scenario.affine
+    if controller == "mpc" or affine.heuristic_bounds:
+        return (float(affine.s_min), float(affine.s_max))
+    return (None, 1.0)
+
+
+def run_settings_of(
+    scenario: Scenario, controller: str, follower_law: str | None = None
+) -> RunSettings:
+    """The plain settings of a run of ``scenario`` with the controller named
+    ``controller`` and follower law ``follower_law`` (default ``control.follower_law``)."""
+    cs, s = scenario.control, scenario.sensing
+    return RunSettings(
+        name=scenario.name, seed=scenario.seed, dt=cs.dt, t_max=cs.t_max,
+        log_every=cs.log_every, follower_law=follower_law or cs.follower_law,
+        d_gains=None if cs.d_gains is None else tuple(cs.d_gains),
+        kp=cs.kp, kv=cs.kv, kj=cs.kj,
+        start=tuple(scenario.mission.start), goal=tuple(scenario.mission.goal),
+        settle_time=scenario.metrics.settle_time, k_dmax=scenario.k_dmax,
+        theta_rate_max=scenario.affine.theta_rate_max,
+        scale_bounds=_scale_bounds(scenario, controller),
+        measured_exactly=not any(
+            (s.position_noise, s.velocity_noise, s.delay, s.dropout)
+        ),
+    )  # fmt: skip
+
+
+def build_run(
+    scenario: Scenario, controller: str | Controller, follower_law: str | None = None
+) -> RunObjects:
+    """Every runtime object of one run of ``scenario``, each built once.
+
+    Parameters
+    ----------
+    scenario
+        A validated scenario.
+    controller
+        ``"heuristic"`` or ``"mpc"`` (built here on the run's formation and obstacles),
+        or a fresh controller for ``scenario``.
+    follower_law
+        The followers' law to run instead of ``control.follower_law`` (None: that one).
+
+    Returns
+    -------
+    RunObjects
+        For one :func:`~formation_opt.sim.simulator.simulate` call.
+
+    Raises
+    ------
+    ValueError
+        For an unknown controller name.
+    ScenarioError
+        When the followers' start overlaps (:func:`initial_positions`).
+    """
+    formation = formation_of(scenario)
+    obstacles = obstacles_of(scenario)
+    if isinstance(controller, str):
+        controller = _controller(scenario, controller, formation, obstacles)
+    law = follower_law_of(scenario, formation, follower_law)
+    sensing = sensing_of(scenario)
+    return RunObjects(
+        settings=run_settings_of(scenario, controller.name, follower_law),
+        formation=formation,
+        law=law,
+        obstacles=obstacles,
+        robots=robot_model_of(scenario),
+        start_positions=initial_positions(scenario, formation, obstacles),
+        controller=controller,
+        # the path's end: the goal
+        goal=goal_monitor_of(scenario, formation, law, controller.path.points[-1]),
+        safety=safety_filter_of(scenario),
+        sensing=sensing if sensing.active else None,
+    )

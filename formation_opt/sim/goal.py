@@ -23,7 +23,6 @@ import numpy as np
 
 from formation_opt.control.dynamics import LawMatrices
 from formation_opt.core.formation import Formation
-from formation_opt.scenario.schema import Scenario
 from formation_opt.sim.loops import LoopCheck, loop_checks
 
 log = logging.getLogger(__name__)
@@ -57,13 +56,54 @@ def max_offset(p: np.ndarray, start: np.ndarray) -> float:
     return out
 
 
+@dataclass(frozen=True)
+class GoalSettings:
+    """The end test's settings (the module docstring says how each is used).
+
+    Attributes
+    ----------
+    start
+        ``(2,)`` mission start (m): the centre of the divergence box.
+    goal_tolerance
+        Largest leader-centroid distance from the goal (m).
+    formation_tolerance
+        Largest formation error (m).
+    rate_tolerance
+        Largest formation error rate (m/s).
+    settle_hold
+        How long all of them must hold (s).
+    divergence_limit
+        Half-width of the box about the start the robots must stay in (m).
+    error_limit
+        Largest formation error before the run counts as diverged (m), or None for
+        :data:`ERROR_LIMIT_FACTOR` × (formation radius + formation error at t = 0).
+    dt
+        Simulator step (s).
+    t_max
+        Longest simulated time (s).
+    gains
+        ``(k_p, k_v, k_j)`` of the loops checked for stability.
+    """
+
+    start: tuple[float, float]
+    goal_tolerance: float
+    formation_tolerance: float
+    rate_tolerance: float
+    settle_hold: float
+    divergence_limit: float
+    error_limit: float | None
+    dt: float
+    t_max: float
+    gains: tuple[float, float, float]
+
+
 class GoalMonitor:
     """Per-step end test of a run.
 
     Parameters
     ----------
-    scenario
-        The scenario (tolerances, hold, limits, t_max).
+    settings
+        Tolerances, hold, limits, step, t_max and gains.
     graph, law
         The formation graph and the follower law the run uses.
     goal
@@ -71,24 +111,25 @@ class GoalMonitor:
     """
 
     def __init__(
-        self, scenario: Scenario, graph: Formation, law: LawMatrices, goal: np.ndarray
+        self, settings: GoalSettings, graph: Formation, law: LawMatrices, goal: np.ndarray
     ) -> None:
-        ms, cs = scenario.mission, scenario.control
+        s = settings
         self.nl = graph.n_leaders
         self.target_map = np.ascontiguousarray(graph.target_map)
         self.goal = np.asarray(goal, dtype=float)
-        self.start = np.asarray(ms.start, dtype=float)
+        self.start = np.asarray(s.start, dtype=float)
         self.tol_goal, self.tol_err, self.tol_rate = (
-            ms.goal_tolerance, ms.formation_tolerance, ms.rate_tolerance,
+            s.goal_tolerance, s.formation_tolerance, s.rate_tolerance,
         )  # fmt: skip
-        self.hold = ms.settle_hold
-        self.box = cs.divergence_limit
-        self.error_limit = cs.error_limit
+        self.hold = s.settle_hold
+        self.box = s.divergence_limit
+        self.error_limit = s.error_limit
         self.radius = formation_radius(graph)
-        self.h = cs.dt
-        self.n_steps = int(np.floor(cs.t_max / cs.dt + 1e-9))
-        self.t_max = cs.t_max
-        self.loops: list[LoopCheck] = loop_checks(graph, law, cs.kp, cs.kv, cs.kj, cs.dt)
+        self.h = s.dt
+        self.n_steps = int(np.floor(s.t_max / s.dt + 1e-9))
+        self.t_max = s.t_max
+        kp, kv, kj = s.gains
+        self.loops: list[LoopCheck] = loop_checks(graph, law, kp, kv, kj, s.dt)
         self.bad_loops = [c for c in self.loops if not c.stable]
         for c in self.bad_loops:
             log.warning("%s: the run cannot settle at the goal", c.describe())

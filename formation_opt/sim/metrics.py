@@ -15,7 +15,6 @@ import numba
 import numpy as np
 
 from formation_opt.geometry.obstacles import min_clearance_kernel, min_robot_gap_kernel
-from formation_opt.scenario.build import obstacles_of
 from formation_opt.sim.simulator import SimResult
 
 
@@ -23,15 +22,14 @@ def sample_clearances(result: SimResult) -> np.ndarray:
     """``(K,)`` min over robots and obstacles of the edge-to-edge clearance at each logged
     sample (m): moving circles at the sample's time, polygons by their signed distance;
     one sample at a time (memory O(N + M))."""
-    sc = result.scenario
-    obs = obstacles_of(sc)
+    obs = result.obstacles
     out = np.full(len(result.t), math.inf)
     if obs.is_empty:
         return out
     radii, pv, ps = np.ascontiguousarray(obs.radii), obs.poly_vertices, obs.poly_start
     c0, vel = np.ascontiguousarray(obs.centres), np.ascontiguousarray(obs.velocities)
     moving = not obs.is_static
-    radius = sc.formation.robot_radius
+    radius = result.graph.robot_radius
     for k, t in enumerate(result.t):
         centres = c0 + vel * t if moving else c0
         out[k] = min_clearance_kernel(result.positions[k], centres, radii, pv, ps, radius)
@@ -40,7 +38,7 @@ def sample_clearances(result: SimResult) -> np.ndarray:
 
 def sample_robot_gaps(result: SimResult) -> np.ndarray:
     """``(K,)`` min over robot pairs of the edge-to-edge gap at each logged sample (m)."""
-    radius = result.scenario.formation.robot_radius
+    radius = result.graph.robot_radius
     return np.array([min_robot_gap_kernel(p, radius) for p in result.positions])
 
 
@@ -190,39 +188,26 @@ def jerk_rms(t: np.ndarray, velocities: np.ndarray) -> float:
     return float(np.sqrt((jerk**2).sum(axis=-1).mean()))
 
 
-def scale_bounds(scenario: Any, controller: str) -> tuple[float | None, float | None]:
-    """The bounds the controller keeps every scale within, by its construction: the mpc
-    and the heuristic with ``affine.heuristic_bounds`` enforce [s_min, s_max]; the
-    paper's rule s = min(1, d / k_dmax) only caps s at 1 (no lower bound: None)."""
-    affine = scenario.affine
-    if controller == "mpc" or affine.heuristic_bounds:
-        return (float(affine.s_min), float(affine.s_max))
-    return (None, 1.0)
-
-
 def leader_independent_error(
-    scenario: Any, saturated_fraction: float = 0.0, filter_active_fraction: float | None = None
+    follower_law: str,
+    measured_exactly: bool,
+    robot_model: str,
+    saturated_fraction: float = 0.0,
+    filter_active_fraction: float | None = None,
 ) -> bool:
     """Whether the formation error of a run cannot have depended on the leaders' motion.
 
-    True for the ``exact`` follower law with exact measurements and double-integrator
-    robots when no limit ever bound (``saturated_fraction`` 0) and no safety filter
-    changed a command (``filter_active_fraction`` 0 or no filter): the run is then the
-    ideal model's, whose error dynamics do not depend on the leaders at all, so every
-    leader controller gives the same error trajectory and only the run's length changes
-    its mean. Sensing noise, delay or dropout (when the scenario has ``[sensing]``) make
-    it False.
+    True for the ``exact`` follower law with exact measurements (``measured_exactly``:
+    no sensing noise, delay or dropout) and ``"double_integrator"`` robots when no limit
+    ever bound (``saturated_fraction`` 0) and no safety filter changed a command
+    (``filter_active_fraction`` 0 or None: no filter): the run is then the ideal model's,
+    whose error dynamics do not depend on the leaders at all, so every leader controller
+    gives the same error trajectory and only the run's length changes its mean.
     """
-    if scenario.control.follower_law != "exact":
+    if follower_law != "exact" or not measured_exactly:
         return False
-    sensing = getattr(scenario, "sensing", None)
-    if sensing is not None and any(
-        getattr(sensing, k, 0) for k in ("position_noise", "velocity_noise", "delay", "dropout")
-    ):
+    if robot_model != "double_integrator":
         return False
-    if getattr(scenario, "robots", None) is not None:
-        if scenario.robots.model != "double_integrator":
-            return False
     return saturated_fraction == 0 and not filter_active_fraction
 
 
@@ -242,23 +227,23 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     (:func:`progress_metrics`); ``formation_error_leader_independent``
     (:func:`leader_independent_error`).
     """
-    sc = result.scenario
-    nl = sc.n_leaders
+    st = result.settings
+    nl = result.graph.n_leaders
     t = result.t
     min_clear = float(sample_clearances(result).min())
     gaps = sample_robot_gaps(result)
-    settle = t >= sc.metrics.settle_time
+    settle = t >= st.settle_time
     err = result.formation_error
     centroid = result.positions[:, :nl].mean(axis=1)
     rates = theta_rate(t, result.theta)
     theta_deg = np.degrees(np.unwrap(result.theta))
     deformation = 1.0 - result.s_par * result.s_perp
-    goal = np.asarray(sc.mission.goal, dtype=float)
-    heading = math.atan2(*(goal - np.asarray(sc.mission.start, dtype=float))[::-1])
-    bounds = scale_bounds(sc, result.controller)
+    goal = np.asarray(st.goal, dtype=float)
+    heading = math.atan2(*(goal - np.asarray(st.start, dtype=float))[::-1])
+    bounds = st.scale_bounds
     collision = min_clear < 0
     metrics: dict[str, Any] = {
-        "scenario": sc.name,
+        "scenario": st.name,
         "controller": result.controller,
         "reached_goal": bool(result.reached_goal),
         "collision": bool(collision),
@@ -279,7 +264,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         # extras
         "diverged": bool(result.diverged),
         "reason": result.reason,
-        "follower_law": sc.control.follower_law,
+        "follower_law": st.follower_law,
         "t_end": float(t[-1]),
         "steps": int(result.steps),
         "loop_steps_per_s": (
@@ -300,7 +285,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         ),
         "mean_deformation": float(deformation.mean()),
         "max_deformation": float(deformation.max()),
-        "k_dmax": sc.k_dmax,
+        "k_dmax": st.k_dmax,
         "s_par_min": float(result.s_par.min()),
         "s_par_max": float(result.s_par.max()),
         "s_perp_min": float(result.s_perp.min()),
@@ -313,8 +298,9 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     metrics.update(robot_metrics(result))
     metrics.update(progress_metrics(result))
     metrics["formation_error_leader_independent"] = leader_independent_error(
-        sc, metrics["saturated_fraction"], metrics.get("filter_active_fraction")
-    )
+        st.follower_law, st.measured_exactly, result.robots.model,
+        metrics["saturated_fraction"], metrics.get("filter_active_fraction"),
+    )  # fmt: skip
     metrics.update(result.controller_stats)
     return metrics
 
@@ -328,14 +314,14 @@ def robot_metrics(result: SimResult) -> dict[str, Any]:
     ``filter_time_ms`` and ``filter_infeasible_steps``."""
     ps = result.plant_stats
     out: dict[str, Any] = {
-        "robot_model": result.scenario.robots.model,
+        "robot_model": result.robots.model,
         "max_speed": ps.max_speed,
         "max_acceleration": ps.max_acceleration,
         "saturated_fraction": ps.saturated / ps.robot_steps if ps.robot_steps else 0.0,
         "robot_contact": bool(result.min_robot_gap_all_steps < 0),
         "control_effort": ps.effort,
     }
-    if result.scenario.robots.model == "unicycle":
+    if result.robots.model == "unicycle":
         out["max_omega"] = ps.max_omega
     fs = result.filter_stats
     if fs is not None:

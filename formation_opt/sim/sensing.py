@@ -38,14 +38,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Spawn key of the sensing streams under ``SeedSequence(scenario.seed)``; their
+#: Spawn key of the sensing streams under ``SeedSequence(seed)``; their
 #: children 0, 1, 2 drive the position noise, the velocity noise and the dropout.
 SENSING_STREAM = 1
 
 
 @dataclass(frozen=True)
 class SensingModel:
-    """Imperfect sensing of one run (the scenario's ``[sensing]``, delay in steps).
+    """Imperfect sensing of one run (delay in steps).
 
     Attributes
     ----------
@@ -58,7 +58,7 @@ class SensingModel:
     dropout
         Probability that a message from one robot to one follower is lost in a step.
     seed
-        The scenario's seed.
+        Root seed of the random streams (:data:`SENSING_STREAM`).
     """
 
     position_noise: float = 0.0
@@ -86,13 +86,6 @@ class SensingModel:
             or self.delay_steps > 0
             or self.dropout > 0
         )
-
-    @classmethod
-    def from_scenario(cls, scenario) -> SensingModel:
-        """The model of a validated :class:`~formation_opt.scenario.schema.Scenario`."""
-        s = scenario.sensing
-        return cls(s.position_noise, s.velocity_noise, scenario.delay_steps, s.dropout,
-                   scenario.seed)  # fmt: skip
 
 
 class Sensors:
