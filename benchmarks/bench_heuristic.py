@@ -18,10 +18,10 @@ import numpy as np
 
 from formation_opt.core.catalogue import grid_formation
 from formation_opt.core.formation import FormationGraph
+from formation_opt.runs.runner import simulate
 from formation_opt.scenario.build import make_controller
 from formation_opt.scenario.random_field import FieldParams, random_scenario
 from formation_opt.scenario.schema import load_scenario
-from formation_opt.sim.simulator import simulate
 
 
 def steps_per_second(scenario, repeat: int) -> tuple[float, int]:

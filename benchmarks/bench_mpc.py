@@ -45,10 +45,10 @@ import formation_opt as fo
 from formation_opt.control.mpc import MpcController
 from formation_opt.control.mpc.casadi_model import casadi_target
 from formation_opt.core.catalogue import grid_formation
+from formation_opt.runs.runner import simulate
 from formation_opt.scenario.build import make_controller, obstacles_of
 from formation_opt.scenario.random_field import random_scenario
 from formation_opt.scenario.schema import load_scenario
-from formation_opt.sim.simulator import simulate
 
 log = logging.getLogger(__name__)
 
