@@ -2,7 +2,7 @@
 for every one that is unstable (or undamped, or unstable at ``sensing.delay``).
 
 Checked, in discrete time at ``control.dt`` and with exactly the law the simulator builds
-(:func:`formation_opt.control.dynamics.make_follower_law`, the dt-aware D included): the leader
+(:func:`formation_opt.scenario.build.follower_law_of`, the dt-aware D included): the leader
 loop (its closed-form step limit), the follower loop of ``control.follower_law`` from its
 modal blocks (:mod:`analysis.modes`), and — when ``sensing.delay`` > 0 — the same loop
 with neighbour states that old (:mod:`analysis.imperfect_sensing`). Costs a few milliseconds for
@@ -15,10 +15,11 @@ import numpy as np
 
 from analysis.imperfect_sensing import cap_steps, delay_margin, stable_at_delay
 from analysis.modes import loop_modes, spectral_measure_of_blocks
-from formation_opt.control.dynamics import make_follower_law, step_warnings
+from formation_opt.control.dynamics import step_warnings
 from formation_opt.control.stabilize import STABILITY_TOL, d_for_step, gain_scaled_d, stabilising_d
 from formation_opt.core.errors import FormationOptError
 from formation_opt.core.formation import FormationGraph
+from formation_opt.scenario.build import follower_law_of, formation_of
 from formation_opt.scenario.schema import Scenario
 
 #: The delayed loop is checked before a run only up to this many states (a larger one is
@@ -46,9 +47,9 @@ def loop_warnings(scenario: Scenario) -> list[str]:
     cs = scenario.control
     # the leader loop (closed form; "leader" asks step_warnings for the leader line only)
     out = step_warnings(cs.kp, cs.kv, cs.kj, cs.dt, "leader")
-    graph = FormationGraph.from_settings(scenario.formation)
+    graph = formation_of(scenario)
     try:
-        law = make_follower_law(graph, cs.follower_law, cs.d_gains, (cs.kp, cs.kv), cs.dt)
+        law = follower_law_of(scenario, graph)
     except FormationOptError:
         return out
     name = f"follower loop ({cs.follower_law} law)"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import matplotlib
 
@@ -41,11 +42,19 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 OBSTACLE_COLOUR = "tab:red"
 
 
-def _moving(result: SimResult) -> list[tuple[np.ndarray, float, np.ndarray]]:
-    """The run's moving circles: ``(centre at t = 0, radius, velocity)`` each (m, m, m/s)."""
+class _MovingCircle(NamedTuple):
+    """A moving circle: its centre at t = 0 (m), radius (m) and velocity (m/s)."""
+
+    center: np.ndarray
+    radius: float
+    velocity: np.ndarray
+
+
+def _moving(result: SimResult) -> list[_MovingCircle]:
+    """The run's moving circles."""
     obs = result.obstacles
-    return [(c, float(r), v) for c, r, v in zip(obs.centres, obs.radii, obs.velocities,
-                                                 strict=True) if np.any(v != 0.0)]  # fmt: skip
+    return [_MovingCircle(c, float(r), v) for c, r, v in zip(obs.centres, obs.radii,
+            obs.velocities, strict=True) if np.any(v != 0.0)]  # fmt: skip
 
 
 def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
