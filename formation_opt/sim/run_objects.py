@@ -1,9 +1,8 @@
 """What one simulated run is made of: its runtime objects and its plain settings.
 
-:func:`formation_opt.scenario.build.build_run` makes a :class:`RunObjects` from a
-scenario once per run; :func:`formation_opt.sim.simulator.simulate` runs it, and the
-metrics and figures read the :class:`RunSettings` the result carries. Nothing here knows
-about scenario files.
+A :class:`RunObjects` is built once per run (by the application, from a scenario file);
+:func:`formation_opt.sim.simulator.simulate` runs it, and the metrics and figures read
+the :class:`RunSettings` the result carries. Nothing here reads scenario files.
 """
 
 from __future__ import annotations

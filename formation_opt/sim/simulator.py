@@ -109,9 +109,8 @@ def simulate(run: RunObjects) -> SimResult:
     Parameters
     ----------
     run
-        The fresh objects of one run
-        (:func:`~formation_opt.scenario.build.build_run`); their controller, filter and
-        goal monitor are used up.
+        The fresh objects of one run; their controller, filter and goal monitor are
+        used up.
 
     Returns
     -------
