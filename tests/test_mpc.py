@@ -25,9 +25,14 @@ from formation_opt.control.mpc.path_progress import PathProgress
 from formation_opt.control.mpc.verify import Verifier
 from formation_opt.core.affine import affine_image
 from formation_opt.geometry.obstacles import Obstacles
-from formation_opt.scenario.build import formation_of, make_controller
+from formation_opt.runs.runner import simulate
+from formation_opt.scenario.build import (
+    formation_of,
+    initial_positions,
+    make_controller,
+    obstacles_of,
+)
 from formation_opt.scenario.schema import load_scenario, scenario_from_dict
-from formation_opt.sim.simulator import initial_positions, simulate
 from tests.conftest import cli
 
 CLI = Path(sys.executable).with_name("formation-opt")
@@ -118,7 +123,7 @@ def test_accepted_qp_satisfies_every_constraint(obs, scaling, n_steps):
                 assert (data.z_lin + res.dz)[c.layout.i_soft].min() >= -1e-5
         return z
 
-    p = initial_positions(sc, graph)
+    p = initial_positions(sc, graph, obstacles_of(sc))
     a = c.settings
     need = sc.formation.robot_radius + sc.affine.margin + sc.affine.lag_allowance
     before = c.applied
@@ -158,7 +163,7 @@ def test_infeasible_layout_is_rejected():
     c.update_obstacles(
         Obstacles(circles=[((c.applied.targets[0, 0] + 10.0, c.applied.targets[0, 1]), 10.5)])
     )
-    p = initial_positions(sc, graph)
+    p = initial_positions(sc, graph, obstacles_of(sc))
     before = c.applied.targets.copy()
     n = int(0.5 / sc.control.dt) + 3
     for k in range(n):
