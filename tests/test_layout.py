@@ -124,3 +124,14 @@ def test_the_core_loads_no_application_code_at_run_time():
         or ".".join(m.split(".")[:2]) in application
     ]
     assert not bad, bad
+
+
+def test_the_check_sees_imports_inside_functions_and_for_type_checking(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "from typing import TYPE_CHECKING\n"
+        "if TYPE_CHECKING:\n    from formation_opt.runs import runner\n"
+        "def f():\n    from formation_opt.scenario.build import build_run\n"
+    )
+    found = imports_of(probe)
+    assert {"formation_opt.runs.runner", "formation_opt.scenario.build"} <= found

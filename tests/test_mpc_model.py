@@ -11,7 +11,8 @@ import pytest
 
 import formation_opt as fo
 from formation_opt.control.mpc.casadi_model import CasadiRows
-from formation_opt.control.mpc.model import clearance_rows, row_model
+from formation_opt.control.mpc.model import clearance_rows
+from formation_opt.control.mpc.row_models import row_model
 from formation_opt.core.settings import MpcSettings
 from formation_opt.geometry.obstacles import Obstacles
 from formation_opt.scenario.build import formation_of, make_controller
@@ -37,7 +38,7 @@ def test_importing_the_package_does_not_import_casadi():
         "from formation_opt.scenario.schema import load_scenario\n"
         "make_controller(load_scenario('paper'), 'mpc')\n"
         "print('casadi' in sys.modules)\n"
-        "from formation_opt.control.mpc.model import row_model\n"
+        "from formation_opt.control.mpc.row_models import row_model\n"
         "row_model('casadi')\n"
         "print('casadi' in sys.modules)\n"
     )

@@ -13,8 +13,9 @@ Modules, one job each:
   one step);
 - :mod:`~formation_opt.control.mpc.model`: the compiled kernels of the targets, their
   clearance rows and the path preview;
-- :mod:`~formation_opt.control.mpc.casadi_model`: the CasADi reference of the same
-  formulas;
+- :mod:`~formation_opt.control.mpc.casadi_model`: the same formulas as CasADi
+  Functions, the model of record (``affine.model = "casadi"``);
+- :mod:`~formation_opt.control.mpc.row_models`: the row model by name;
 - :mod:`~formation_opt.control.mpc.backends`: persistent OSQP, DAQP and qpsolvers;
 - :mod:`~formation_opt.control.mpc.attempts`: the QP attempts of a step as named values;
 - :mod:`~formation_opt.control.mpc.solve`: running a ladder of attempts;

@@ -11,7 +11,7 @@ change of the model written here (a different target map or clearance function)
 changes the rows of the QP when this model is selected.
 
 This module imports CasADi; nothing imports it unless ``model = "casadi"`` is chosen
-(:func:`~formation_opt.control.mpc.model.row_model`).
+(:func:`~formation_opt.control.mpc.row_models.row_model`).
 """
 
 from __future__ import annotations

@@ -26,11 +26,11 @@ from formation_opt.control.mpc.backends import make_backend
 from formation_opt.control.mpc.block_timer import BlockTimer
 from formation_opt.control.mpc.kernels import compile_kernels
 from formation_opt.control.mpc.lag import throttle
-from formation_opt.control.mpc.model import row_model
 from formation_opt.control.mpc.moving import MovingGuard
 from formation_opt.control.mpc.obstacle_state import ObstacleState
 from formation_opt.control.mpc.path_progress import PathProgress
 from formation_opt.control.mpc.qp import QpDerived, QpLayout, StepState
+from formation_opt.control.mpc.row_models import row_model
 from formation_opt.control.mpc.solve import AttemptRunner
 from formation_opt.control.mpc.stats import MpcCounters
 from formation_opt.control.mpc.step_state import StepStates

@@ -28,7 +28,7 @@ satisfying the row keeps ``need`` from the polygon. Linearised:
 Each robot and step gets rows for its ``slots`` nearest candidates of either kind, by
 signed distance.
 
-Two models evaluate these rows (``affine.model``, :func:`row_model`):
+Two models evaluate these rows (``affine.model``, :func:`~formation_opt.control.mpc.row_models.row_model`):
 ``"compiled"`` (the default), the numba kernel :func:`clearance_rows`, and
 ``"casadi"``, :class:`~formation_opt.control.mpc.casadi_model.CasadiRows`, the same
 formulas as CasADi ``Function`` s (symbolics and automatic derivatives), where the model
@@ -60,8 +60,6 @@ _DIST_EPS = 1e-12
 RowArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 #: A row model: called with the arguments of :func:`clearance_rows`.
 RowModel = Callable[..., RowArrays]
-#: The names of the row models (``affine.model``).
-ROW_MODELS = ("compiled", "casadi")
 
 
 @numba.njit(cache=True)
@@ -167,25 +165,6 @@ def clearance_rows(lin: np.ndarray, preview: np.ndarray, tangents: np.ndarray,
                 slack[k, i, q] = value
                 valid[k, i, q] = True
     return grad, slack, valid, moving
-
-
-def row_model(name: str) -> RowModel:
-    """The clearance-row model named ``name``: ``"compiled"`` (:func:`clearance_rows`)
-    or ``"casadi"`` (:class:`~formation_opt.control.mpc.casadi_model.CasadiRows`; CasADi
-    is imported here).
-
-    Raises
-    ------
-    ValueError
-        For any other name.
-    """
-    if name == "compiled":
-        return clearance_rows
-    if name == "casadi":
-        from formation_opt.control.mpc.casadi_model import CasadiRows
-
-        return CasadiRows()
-    raise ValueError(f"model: must be one of {', '.join(ROW_MODELS)}, got {name!r}")
 
 
 @numba.njit(cache=True)

@@ -195,7 +195,7 @@ class QpLayout:
     offsets
         ``(N, 2)`` nominal offsets of all robots from the leader centroid (m).
     rows
-        The clearance-row model (:func:`~formation_opt.control.mpc.model.row_model`).
+        The clearance-row model (:func:`~formation_opt.control.mpc.row_models.row_model`).
     """
 
     def __init__(
