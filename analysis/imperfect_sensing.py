@@ -47,7 +47,7 @@ from analysis.models import check_dt, delay_loop_matrices, delay_step_matrices
 from analysis.modes import DelayModes, delay_modes
 from formation_opt.control.dynamics import FollowerLaw
 from formation_opt.control.stabilize import STABILITY_TOL
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 
 #: The delay margin is searched up to this delay (s) ...
 DELAY_CAP_S = 2.0
@@ -65,7 +65,7 @@ def cap_steps(dt: float) -> int:
 
 
 def delayed_radius(
-    graph: FormationGraph,
+    graph: Formation,
     law: FollowerLaw,
     kp: float,
     kv: float,
@@ -141,7 +141,7 @@ class DelayMargin:
 
 
 def delay_margin(
-    graph: FormationGraph,
+    graph: Formation,
     law: FollowerLaw,
     kp: float,
     kv: float,
@@ -218,7 +218,7 @@ def _steps(m: int) -> str:
 
 
 def stable_at_delay(
-    graph: FormationGraph,
+    graph: Formation,
     law: FollowerLaw,
     kp: float,
     kv: float,
@@ -250,7 +250,7 @@ class NoiseGain:
 
 
 def noise_gain(
-    graph: FormationGraph,
+    graph: Formation,
     law: FollowerLaw,
     kp: float,
     kv: float,

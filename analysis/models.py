@@ -86,7 +86,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formation_opt.control.dynamics import FollowerLaw, make_follower_law
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 
 if TYPE_CHECKING:  # python-control is imported where a system is built (import cost)
     import control
@@ -116,7 +116,7 @@ def check_gain(name: str, value: float) -> float:
 
 
 def follower_law(
-    graph: FormationGraph,
+    graph: Formation,
     law: str,
     d_gains=None,
     gains: tuple[float, float] | None = None,
@@ -156,7 +156,7 @@ class LoopMatrices:
 
 
 def error_loop_matrices(
-    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, dt: float | None = None
+    graph: Formation, law: FollowerLaw, kp: float, kv: float, dt: float | None = None
 ) -> LoopMatrices:
     """Matrices of the follower error loop (module docstring), one coordinate.
 
@@ -263,7 +263,7 @@ def _blocks(rows: list[list[np.ndarray]]) -> np.ndarray:
 
 
 def error_loop(
-    graph: FormationGraph,
+    graph: Formation,
     law: FollowerLaw,
     kp: float,
     kv: float,
@@ -354,7 +354,7 @@ def delay_step_matrices(
 
 
 def delay_loop_matrices(
-    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, dt: float, steps: int
+    graph: Formation, law: FollowerLaw, kp: float, kv: float, dt: float, steps: int
 ) -> LoopMatrices:
     """The follower loop with neighbour states ``steps`` steps old and noisy measured
     positions (module docstring), one coordinate.
@@ -423,7 +423,7 @@ def leader_loop(n_leaders: int, kj: float, dt: float | None = None) -> control.S
 
 
 def plant_step_matrices(
-    graph: FormationGraph, law: FollowerLaw, kp: float, kv: float, kj: float, dt: float
+    graph: Formation, law: FollowerLaw, kp: float, kv: float, kj: float, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """One-step map of :func:`~formation_opt.control.dynamics.plant_step`, one coordinate.
 

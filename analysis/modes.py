@@ -34,7 +34,7 @@ import numpy as np
 
 from analysis.models import delay_step_matrices, loop_a
 from formation_opt.control.dynamics import FollowerLaw
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 
 #: Two matrices agree when every entry differs by at most this, relative to the larger.
 MATCH_TOL = 1e-12
@@ -139,7 +139,7 @@ def _group(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return values[first], counts
 
 
-def loop_modes(graph: FormationGraph, law: FollowerLaw) -> LoopModes | None:
+def loop_modes(graph: Formation, law: FollowerLaw) -> LoopModes | None:
     """The modal blocks of the loop without delay, or None when no single X exists."""
     ml, ff = law.gain @ graph.l_ff, law.ff_followers
     order = follower_order(graph.l_ff)
@@ -152,7 +152,7 @@ def loop_modes(graph: FormationGraph, law: FollowerLaw) -> LoopModes | None:
     return None
 
 
-def delay_modes(graph: FormationGraph, law: FollowerLaw) -> DelayModes | None:
+def delay_modes(graph: Formation, law: FollowerLaw) -> DelayModes | None:
     """The modal blocks of the loop with delayed neighbour states, or None when no
     single X exists (then use the full :func:`~analysis.models.delay_loop_matrices`)."""
     lam = np.diag(np.diag(graph.l_ff))

@@ -18,7 +18,7 @@ from analysis.modes import loop_modes, spectral_measure_of_blocks
 from formation_opt.control.dynamics import step_warnings
 from formation_opt.control.stabilize import STABILITY_TOL, d_for_step, gain_scaled_d, stabilising_d
 from formation_opt.core.errors import FormationOptError
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 from formation_opt.scenario.build import follower_law_of, formation_of
 from formation_opt.scenario.schema import Scenario
 
@@ -99,7 +99,7 @@ def loop_warnings(scenario: Scenario) -> list[str]:
     return out
 
 
-def _d_story(graph: FormationGraph, kp: float, kv: float, dt: float) -> str:
+def _d_story(graph: Formation, kp: float, kv: float, dt: float) -> str:
     """Why the constructed D leaves the no-feedforward loop unstable at ``dt``."""
     d = gain_scaled_d(stabilising_d(graph.l_ff), graph.l_ff, kp, kv)
     return d_for_step(d, graph.l_ff, kp, kv, dt).how

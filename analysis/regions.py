@@ -17,7 +17,7 @@ from analysis.models import check_dt, error_loop_matrices, leader_loop_matrices
 from analysis.modes import loop_modes
 from analysis.stability import STABILITY_TOL, follower_spec
 from formation_opt.control.dynamics import FollowerLaw
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ def _damping(ev: np.ndarray, dt: float | None) -> np.ndarray:
 
 
 def gain_region(
-    graph: FormationGraph,
+    graph: Formation,
     law: FollowerLaw,
     kp: np.ndarray,
     kv: np.ndarray,
@@ -100,7 +100,7 @@ def gain_region(
 
 
 def dt_sweep(
-    graph: FormationGraph,
+    graph: Formation,
     laws: dict[str, FollowerLaw],
     kp: float,
     kv: float,

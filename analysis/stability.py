@@ -61,7 +61,7 @@ from formation_opt.control.stabilize import (
     min_d_scale,
 )
 from formation_opt.core.blas import one_blas_thread
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 from formation_opt.scenario.schema import Scenario
 
 log = logging.getLogger(__name__)
@@ -443,7 +443,7 @@ def analyse_loop(
 
 def add_sensing(
     result: LoopResult,
-    graph: FormationGraph,
+    graph: Formation,
     law: FollowerLaw,
     kp: float,
     kv: float,
@@ -482,7 +482,7 @@ class StabilityAnalysis:
     """Everything :func:`analyse_scenario` computed."""
 
     scenario: Scenario
-    graph: FormationGraph
+    graph: Formation
     loops: list[LoopResult]
     stabilisation: DiagonalStabilisation
     d_used: np.ndarray | None
@@ -519,9 +519,7 @@ def _all_inputs(sys: control.StateSpace) -> list[str]:
     return list(sys.input_labels)
 
 
-def follower_spec(
-    name: str, graph: FormationGraph, law: FollowerLaw, kp: float, kv: float
-) -> LoopSpec:
+def follower_spec(name: str, graph: Formation, law: FollowerLaw, kp: float, kv: float) -> LoopSpec:
     """The :class:`LoopSpec` of a follower error loop (modal when it reduces)."""
     modes = loop_modes(graph, law)
     return LoopSpec(
@@ -533,7 +531,7 @@ def follower_spec(
 
 
 def choose_d(
-    graph: FormationGraph, stab: DiagonalStabilisation, cs
+    graph: Formation, stab: DiagonalStabilisation, cs
 ) -> tuple[np.ndarray | None, str, StepChoiceOfD | None]:
     """The D the simulator uses (``control.d_gains``, else the constructed D scaled for
     the gains and chosen for ``control.dt``: what
@@ -575,7 +573,7 @@ def analyse_scenario(
     """
     cs = scenario.control
     dt = check_dt(cs.dt)
-    graph = FormationGraph.from_settings(scenario.formation)
+    graph = Formation.from_settings(scenario.formation)
     nl, nf = graph.n_leaders, graph.n_followers
     stab = analyse_diagonal_stabilisation(graph.l_ff)
     d_used, d_source, d_step = choose_d(graph, stab, cs)

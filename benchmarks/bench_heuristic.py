@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from formation_opt.core.catalogue import grid_formation
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 from formation_opt.runs.runner import simulate
 from formation_opt.scenario.build import make_controller
 from formation_opt.scenario.random_field import FieldParams, random_scenario
@@ -36,7 +36,7 @@ def steps_per_second(scenario, repeat: int) -> tuple[float, int]:
 
 def numpy_reference(scenario, n_steps: int = 20000) -> float:
     """A plain numpy loop of the same per-step work (heuristic + exact law + logging)."""
-    g = FormationGraph.from_settings(scenario.formation)
+    g = Formation.from_settings(scenario.formation)
     nl, n = g.n_leaders, g.n_robots
     gm, off = g.target_map, g.nominal_leader_offsets
     centres, radii = scenario.obstacle_arrays()

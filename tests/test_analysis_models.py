@@ -16,21 +16,21 @@ from analysis.models import (
 )
 from formation_opt.control.dynamics import plant_step
 from formation_opt.core.catalogue import grid_formation, paper_formation
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 
 LAWS = ["exact", "delayed", "no_feedforward", "no_feedforward_without_D"]
 NEG_EDGES = [[3, 4], [3, 5], [3, 6], [4, 0], [4, 2], [4, 5],
              [5, 1], [5, 2], [5, 3], [6, 0], [6, 2], [6, 5]]  # fmt: skip
 
 
-def _graph(kind: str) -> FormationGraph:
+def _graph(kind: str) -> Formation:
     if kind == "paper":
         spec = paper_formation()
-        return FormationGraph.build(spec.nominal, spec.leaders, spec.edges)
+        return Formation.build(spec.nominal, spec.leaders, spec.edges)
     if kind == "negative":
-        return FormationGraph.build(paper_formation().nominal, 3, NEG_EDGES)
+        return Formation.build(paper_formation().nominal, 3, NEG_EDGES)
     spec = grid_formation(10)
-    return FormationGraph.build(spec.nominal, spec.leaders, spec.edges)
+    return Formation.build(spec.nominal, spec.leaders, spec.edges)
 
 
 def _step(graph, law, p, v, a, targets, kp, kv, kj, h):

@@ -9,7 +9,7 @@ import pytest
 
 from analysis.compare import compare_runs
 from analysis.stability_report import distinct_poles, write_stability_report
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 from formation_opt.runs.runner import simulate
 from formation_opt.scenario.build import initial_positions, make_controller, obstacles_of
 from formation_opt.scenario.schema import load_scenario
@@ -84,7 +84,7 @@ def test_exact_law_error_is_only_the_initial_transient():
     """Followers started exactly on their targets stay there (to rounding) for the whole
     run, however the leaders accelerate: the report's 'gain 0' claim."""
     sc = load_scenario("paper", ["control.t_max=60.0"])
-    graph = FormationGraph.from_settings(sc.formation)
+    graph = Formation.from_settings(sc.formation)
     p0 = initial_positions(sc, graph, obstacles_of(sc))
     targets = graph.follower_targets(p0[: graph.n_leaders])
     on_target = sc.with_overrides([f"mission.followers_start={targets.tolist()}"])

@@ -15,7 +15,7 @@ import analysis.responses as responses
 from analysis.models import error_loop_matrices, follower_law
 from analysis.responses import FrequencyResponse, triangular_blocks
 from formation_opt.core.catalogue import grid_formation
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 from formation_opt.scenario.schema import scenario_from_dict
 
 
@@ -56,7 +56,7 @@ def grid20():
         "formation": grid_formation(20).as_table(),
         "mission": {"start": [0.0, 0.0], "goal": [40.0, 0.0]},
     })  # fmt: skip
-    return FormationGraph.from_settings(sc.formation)
+    return Formation.from_settings(sc.formation)
 
 
 @pytest.mark.parametrize("law", ["delayed", "no_feedforward_without_D"])

@@ -11,7 +11,7 @@ from analysis.imperfect_sensing import delay_margin, delayed_radius, noise_gain
 from analysis.models import delay_loop_matrices, error_loop_matrices, follower_law
 from analysis.modes import delay_modes, loop_modes, modal_poles
 from formation_opt.core.catalogue import grid_formation, paper_formation
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 
 KP, KV, DT = 0.5, 3.0, 0.02
 #: Paper nominal, a graph with follower cycles: finite delay margins.
@@ -19,10 +19,10 @@ NEG_EDGES = [[3, 4], [3, 5], [3, 6], [4, 0], [4, 2], [4, 5],
              [5, 1], [5, 2], [5, 3], [6, 0], [6, 2], [6, 5]]  # fmt: skip
 
 
-def _graph(kind: str) -> FormationGraph:
+def _graph(kind: str) -> Formation:
     spec = grid_formation(10) if kind == "grid" else paper_formation()
     edges = NEG_EDGES if kind == "negative" else spec.edges
-    return FormationGraph.build(spec.nominal, spec.leaders, edges)
+    return Formation.build(spec.nominal, spec.leaders, edges)
 
 
 def simulate_delayed(graph, law, steps, delay, p0, noise=None, chains=1):

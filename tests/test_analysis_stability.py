@@ -151,11 +151,11 @@ def test_dt_aware_d_is_stable_in_simulation_where_the_constructed_d_is_not():
         loop_stable_for_mu,
         stabilising_d,
     )
-    from formation_opt.core.formation import FormationGraph
+    from formation_opt.core.formation import Formation
 
     sc = dt_scenario()
     kp, kv, dt = sc.control.kp, sc.control.kv, sc.control.dt
-    graph = FormationGraph.from_settings(sc.formation)
+    graph = Formation.from_settings(sc.formation)
     old = gain_scaled_d(stabilising_d(graph.l_ff), graph.l_ff, kp, kv)
     assert loop_stable_for_mu(np.linalg.eigvals(old[:, None] * graph.l_ff), kp, kv)
     assert discrete_loop_radius(old, graph.l_ff, kp, kv, dt) > 1.03

@@ -11,7 +11,7 @@ from formation_opt.control.base import Command, Controller
 from formation_opt.control.dynamics import make_follower_law
 from formation_opt.core.affine import affine_image
 from formation_opt.core.catalogue import grid_formation
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 from formation_opt.core.settings import HeuristicSettings
 from formation_opt.planning.apf import ApfPath
 from formation_opt.runs.runner import simulate
@@ -78,7 +78,7 @@ def test_exact_law_discrete_error_dynamics_do_not_depend_on_leaders():
     from formation_opt.control.dynamics import plant_step
 
     spec = grid_formation(9)
-    g = FormationGraph.build(spec.nominal, spec.leaders, spec.edges)
+    g = Formation.build(spec.nominal, spec.leaders, spec.edges)
     law = make_follower_law(g, "exact")
     rng = np.random.default_rng(3)
     h, kp, kv, kj = 0.02, 0.5, 3.0, 5.0

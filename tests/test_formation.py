@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from formation_opt.core.catalogue import grid_formation, paper_formation
 from formation_opt.core.errors import FormationGraphError
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 
 GRAPHS = {
     "paper": paper_formation(),
@@ -21,14 +21,14 @@ GRAPHS = {
 @pytest.mark.parametrize("name", GRAPHS)
 def test_laplacian_annihilates_nominal(name):
     spec = GRAPHS[name]
-    g = FormationGraph.build(spec.nominal, spec.leaders, spec.edges)
+    g = Formation.build(spec.nominal, spec.leaders, spec.edges)
     assert np.allclose(g.laplacian @ g.nominal, 0.0, atol=1e-9)
     assert np.allclose(g.laplacian[: g.n_leaders], 0.0)
     assert np.allclose(g.laplacian.sum(axis=1), 0.0, atol=1e-12)  # L 1 = 0
 
 
 def test_paper_barycentric_weights_match_hand_computation():
-    g = FormationGraph.build(paper_formation().nominal, 3, paper_formation().edges)
+    g = Formation.build(paper_formation().nominal, 3, paper_formation().edges)
     # follower 3 at (0, 5) listens to 1 (5, 5), 4 (0, -5), 5 (-5, 5): (0,5) = ½(5,5) + ½(-5,5)
     row = {int(j): w for (i, j), w in zip(g.edges, g.weights, strict=True) if i == 3}
     assert row[1] == pytest.approx(0.5) and row[5] == pytest.approx(0.5)
@@ -45,7 +45,7 @@ shifts = st.tuples(st.floats(-100, 100), st.floats(-100, 100))
 @given(a=matrices, b=shifts, name=st.sampled_from(sorted(GRAPHS)))
 def test_affine_image_of_leaders_gives_affine_image_of_followers(a, b, name):
     spec = GRAPHS[name]
-    g = FormationGraph.build(spec.nominal, spec.leaders, spec.edges)
+    g = Formation.build(spec.nominal, spec.leaders, spec.edges)
     A = np.array(a).reshape(2, 2)
     image = g.nominal @ A.T + np.array(b)
     targets = g.follower_targets(image[: g.n_leaders])
@@ -54,7 +54,7 @@ def test_affine_image_of_leaders_gives_affine_image_of_followers(a, b, name):
 
 
 def _build(nominal, edges, leaders=3, weights=None):
-    return FormationGraph.build(nominal, leaders, edges, weights)
+    return Formation.build(nominal, leaders, edges, weights)
 
 
 NOM = paper_formation().nominal
@@ -104,6 +104,6 @@ def test_singular_lff_is_refused():
 @pytest.mark.parametrize("n", [4, 7, 20, 50, 100])
 def test_grid_formation_is_valid_for_any_n(n):
     spec = grid_formation(n)
-    g = FormationGraph.build(spec.nominal, spec.leaders, spec.edges)
+    g = Formation.build(spec.nominal, spec.leaders, spec.edges)
     assert g.n_robots == n
     assert np.allclose(g.laplacian @ g.nominal, 0.0, atol=1e-8)

@@ -6,7 +6,7 @@ import numpy as np
 
 from analysis.preflight import loop_warnings
 from formation_opt.control.stabilize import gain_scaled_d, stabilising_d
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 from formation_opt.scenario.schema import load_scenario
 from tests.conftest import cli
 from tests.test_analysis_stability import dt_scenario, negative_scenario
@@ -49,7 +49,7 @@ def test_delay_beyond_the_margin():
 def test_no_feedforward_with_the_constructed_d_that_is_unstable_at_dt():
     assert loop_warnings(dt_scenario()) == []  # the dt-aware D
     sc = dt_scenario()
-    graph = FormationGraph.from_settings(sc.formation)
+    graph = Formation.from_settings(sc.formation)
     old = gain_scaled_d(stabilising_d(graph.l_ff), graph.l_ff, 0.5, 3.0)
     (line,) = loop_warnings(dt_scenario(d_gains=np.round(old, 12).tolist()))
     assert line.startswith("follower loop (no_feedforward law) is unstable at control.dt = 0.02")

@@ -15,7 +15,7 @@ from analysis.imperfect_sensing import delay_margin, noise_gain
 from analysis.models import delay_loop_matrices
 from formation_opt.control.dynamics import make_follower_law
 from formation_opt.core.catalogue import paper_formation
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 from formation_opt.geometry.obstacles import Obstacles
 from formation_opt.runs.runner import run_scenario, simulate
 from formation_opt.scenario.build import (
@@ -37,9 +37,9 @@ CYCLIC_EDGES = [[3, 4], [3, 5], [3, 6], [4, 0], [4, 2], [4, 5],
                 [5, 1], [5, 2], [5, 3], [6, 0], [6, 2], [6, 5]]  # fmt: skip
 
 
-def _graph(cyclic: bool) -> FormationGraph:
+def _graph(cyclic: bool) -> Formation:
     spec = paper_formation()
-    return FormationGraph.build(spec.nominal, spec.leaders, CYCLIC_EDGES if cyclic else spec.edges)
+    return Formation.build(spec.nominal, spec.leaders, CYCLIC_EDGES if cyclic else spec.edges)
 
 
 def _cyclic_scenario(**tables):

@@ -17,7 +17,7 @@ from formation_opt.control.stabilize import (
 )
 from formation_opt.core.catalogue import grid_formation, paper_formation
 from formation_opt.core.errors import FormationGraphError
-from formation_opt.core.formation import FormationGraph
+from formation_opt.core.formation import Formation
 
 #: A 7-robot graph (paper nominal) whose barycentric L_ff has eigenvalue −0.267.
 NEG_EDGES = [[3, 4], [3, 5], [3, 6], [4, 0], [4, 2], [4, 5],
@@ -25,7 +25,7 @@ NEG_EDGES = [[3, 4], [3, 5], [3, 6], [4, 0], [4, 2], [4, 5],
 
 
 def _lff(spec_nominal, leaders, edges) -> np.ndarray:
-    return FormationGraph.build(spec_nominal, leaders, edges).l_ff
+    return Formation.build(spec_nominal, leaders, edges).l_ff
 
 
 def test_leading_minors_match_determinants():

@@ -39,7 +39,7 @@ import numpy as np
 
 from formation_opt.control.stabilize import d_for_step, gain_scaled_d, stabilising_d
 from formation_opt.core import checks
-from formation_opt.core.formation import Formation, FormationGraph
+from formation_opt.core.formation import Formation
 
 LAWS = ("exact", "delayed", "no_feedforward")
 
@@ -73,7 +73,7 @@ class LawMatrices:
 
 
 def make_follower_law(
-    graph: FormationGraph,
+    graph: Formation,
     name: str,
     d_gains: np.ndarray | list | None = None,
     gains: tuple[float, float] | None = None,

@@ -216,10 +216,6 @@ class Formation:
         )
 
 
-#: The name the package used before the public API; the same class.
-FormationGraph = Formation
-
-
 def _validated(
     r: np.ndarray,
     n_leaders: int,

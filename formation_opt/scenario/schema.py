@@ -30,6 +30,7 @@ from pydantic import (
 )
 
 from formation_opt.core.errors import ScenarioError
+from formation_opt.core.formation import Formation
 from formation_opt.core.settings import (
     Declaration,
     HeuristicSettings,
@@ -590,7 +591,7 @@ def _first_error(exc: ValidationError, source: str | None) -> ScenarioError:
 def scenario_from_dict(data: Mapping[str, Any], source: str | None = None) -> Scenario:
     """Validate plain data (as parsed from TOML) into a :class:`Scenario`.
 
-    Also checks the formation graph (:func:`formation_opt.core.formation.FormationGraph`), so a
+    Also checks the formation graph (:class:`~formation_opt.core.formation.Formation`), so a
     scenario that loads is one the simulator can run.
 
     Raises
@@ -598,14 +599,12 @@ def scenario_from_dict(data: Mapping[str, Any], source: str | None = None) -> Sc
     ScenarioError
         Naming the first offending field and the rule it breaks.
     """
-    from formation_opt.core.formation import FormationGraph  # local: formation imports scenario
-
     try:
         scenario = Scenario.model_validate(dict(data))
     except ValidationError as exc:
         raise _first_error(exc, source) from None
     try:
-        FormationGraph.from_settings(scenario.formation)
+        Formation.from_settings(scenario.formation)
     except ScenarioError as exc:
         raise ScenarioError(exc.field, exc.rule, source) from None
     return scenario
