@@ -191,3 +191,22 @@ def spectral_measure_of_blocks(blocks: np.ndarray, dt: float | None) -> np.ndarr
     axes ``(q, s, s)`` of ``blocks``."""
     ev = np.linalg.eigvals(blocks)
     return ev.real.max(axis=(-1, -2)) if dt is None else np.abs(ev).max(axis=(-1, -2))
+
+
+def follower_loop_radius(
+    graph: Formation, law: FollowerLaw, kp: float, kv: float, dt: float
+) -> float:
+    """Spectral radius of the discrete follower loop at step ``dt`` (s), exactly as the
+    simulator integrates it, with gains ``kp`` (1/s²) and ``kv`` (1/s): from the modal
+    blocks (:func:`loop_modes`), or from the whole loop when no reduction applies.
+
+    The loop is asymptotically stable iff the radius is below 1; ``k_v = 0`` gives
+    exactly 1 (undamped).
+    """
+    modes = loop_modes(graph, law)
+    if modes is None:
+        from analysis.models import error_loop_matrices
+
+        a = error_loop_matrices(graph, law, kp, kv, dt).a
+        return float(np.abs(np.linalg.eigvals(a)).max())
+    return float(spectral_measure_of_blocks(modes.a(kp, kv, dt), dt))

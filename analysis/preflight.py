@@ -11,10 +11,8 @@ the paper scenario; imports nothing heavy (no python-control).
 
 from __future__ import annotations
 
-import numpy as np
-
 from analysis.imperfect_sensing import cap_steps, delay_margin, stable_at_delay
-from analysis.modes import loop_modes, spectral_measure_of_blocks
+from analysis.modes import follower_loop_radius
 from formation_opt.control.dynamics import step_warnings
 from formation_opt.control.stabilize import STABILITY_TOL, d_for_step, gain_scaled_d, stabilising_d
 from formation_opt.core.errors import FormationOptError
@@ -53,14 +51,7 @@ def loop_warnings(scenario: Scenario) -> list[str]:
     except FormationOptError:
         return out
     name = f"follower loop ({cs.follower_law} law)"
-    modes = loop_modes(graph, law)
-    if modes is None:  # no modal reduction: the whole loop (never the case for LAWS)
-        from analysis.models import error_loop_matrices
-
-        a = error_loop_matrices(graph, law, cs.kp, cs.kv, cs.dt).a
-        radius = float(np.abs(np.linalg.eigvals(a)).max())
-    else:
-        radius = float(spectral_measure_of_blocks(modes.a(cs.kp, cs.kv, cs.dt), cs.dt))
+    radius = follower_loop_radius(graph, law, cs.kp, cs.kv, cs.dt)
     if cs.kv == 0:
         out.append(
             f"{name} is undamped: k_v = 0 (discrete poles at |z| = {radius:.6g}, the "

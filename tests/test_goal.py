@@ -98,7 +98,7 @@ def _cyclic_graph() -> Formation:
 
 def test_follower_loop_radius_matches_the_full_step_matrix():
     """The per-mode reduction against the plainly built 3 N_f matrix."""
-    from formation_opt.sim.loops import follower_loop_radius
+    from analysis.modes import follower_loop_radius
 
     graph = _cyclic_graph()
     lff = graph.l_ff
@@ -116,7 +116,7 @@ def test_follower_loop_radius_matches_the_full_step_matrix():
                 [-kp * b, -kv * b, ff],
             ])  # fmt: skip
             expected = np.abs(np.linalg.eigvals(full)).max()
-            assert follower_loop_radius(law, lff, kp, kv, h) == pytest.approx(expected, rel=1e-9)
+            assert follower_loop_radius(graph, law, kp, kv, h) == pytest.approx(expected, rel=1e-9)
 
 
 def test_loop_verdicts_at_the_closed_form_limits():

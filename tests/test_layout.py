@@ -15,12 +15,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: The layers, lowest first: a module may import its own layer and the ones before it.
 LAYERS = (
-    "core", "geometry", "planning", "control", "safety", "sim",  # the core: plain arrays
+    "core", "geometry", "planning", "control", "spectra", "safety", "sim",  # the core
     "scenario", "analysis", "runs", "study", "integrations", "cli",  # the application
 )  # fmt: skip
 CORE = LAYERS[: LAYERS.index("sim") + 1]
-#: Third-party packages only the application may load.
-APPLICATION_LIBRARIES = ("pydantic", "typer", "tomli_w", "matplotlib", "dask")
+#: The analysis modules of the loop spectra, which the core's goal test uses too.
+SPECTRA = ("analysis.models", "analysis.modes")
+#: Third-party packages only the application may load (``control`` is python-control).
+APPLICATION_LIBRARIES = ("pydantic", "typer", "tomli_w", "matplotlib", "dask", "control")
 
 
 def _modules() -> dict[str, Path]:
@@ -39,6 +41,8 @@ def layer_of(module: str) -> str | None:
     """The layer of a project module (the version is core's), ``"api"`` for the package
     root, None for other packages."""
     parts = module.split(".")
+    if ".".join(parts[:2]) in SPECTRA:
+        return "spectra"
     if parts[0] == "analysis":
         return "analysis"
     if parts[0] != "formation_opt":
@@ -63,6 +67,7 @@ def imports_of(path: Path) -> set[str]:
 def test_every_module_belongs_to_a_layer():
     for module in MODULES:
         assert layer_of(module) in (*LAYERS, "api"), module
+    assert set(SPECTRA) <= set(MODULES)
 
 
 def test_layers_import_only_downwards():
@@ -101,7 +106,7 @@ def test_the_package_root_holds_few_modules():
     modules = sorted(p.name for p in (ROOT / "formation_opt").glob("*.py"))
     assert len(modules) <= 12, modules
     packages = {p.name for p in (ROOT / "formation_opt").iterdir() if (p / "__init__.py").exists()}
-    assert packages == {*LAYERS} - {"analysis"}
+    assert packages == {*LAYERS} - {"analysis", "spectra"}
 
 
 def test_the_core_loads_no_application_code_at_run_time():
@@ -120,7 +125,8 @@ def test_the_core_loads_no_application_code_at_run_time():
     bad = [
         m
         for m in loaded
-        if m.split(".")[0] in (*APPLICATION_LIBRARIES, "analysis")
+        if m.split(".")[0] in APPLICATION_LIBRARIES
+        or (m.split(".")[0] == "analysis" and m not in ("analysis", *SPECTRA))
         or ".".join(m.split(".")[:2]) in application
     ]
     assert not bad, bad
