@@ -4,7 +4,8 @@ Prints:
 
 - ``MpcController.step`` on the paper scenario (N = 7) called from a plant loop of our
   own, every call timed with all its Python overhead: at 10 Hz (every call solves the
-  QP) and at 50 Hz (one call in five solves);
+  QP) and at 50 Hz (one call in five solves), beside the QP solver alone (the
+  backend's ``solve``) in the same calls;
 - ``FollowerLaw.acceleration_of`` (one follower, delayed law);
 - the per-step cost of each clearance-row model (``affine.model``): ``MpcController.step``
   at 10 Hz with each, and the rows of one QP build (N = 7, horizon 10, 3 slots: 210
@@ -33,28 +34,43 @@ def _percentiles(ms: list[float]) -> str:
     return f"median {np.median(a):.3f} ms, p99 {np.percentile(a, 99):.3f} ms (n = {len(a)})"
 
 
-def mpc_step_times(rate_hz: float, model: str = "compiled") -> tuple[list[float], list[float]]:
-    """Wall times (ms) of every ``step`` call and of the calls that solved, with the
-    clearance rows of ``model`` (``affine.model``)."""
+def mpc_step_times(
+    rate_hz: float, model: str = "compiled"
+) -> tuple[list[float], list[float], list[float]]:
+    """Wall times (ms) of every ``step`` call, of the calls that solved, and of the QP
+    solver alone in each call that solved (the backend's ``solve``: update, solve and
+    any rescue; the sum over the call's attempts), with the clearance rows of ``model``
+    (``affine.model``)."""
     base = load_scenario("paper").to_dict()
     sc = scenario_from_dict({**base, "affine": {**base["affine"], "model": model}})
     f = formation_of(sc)
     ctl = make_controller(sc, "mpc")
+    solver_s = []
+    backend_solve = ctl.backend.solve
+
+    def timed_solve(data):
+        res = backend_solve(data)
+        solver_s.append(res.solve_s)
+        return res
+
+    ctl.backend.solve = timed_solve
     law = fo.FollowerLaw(f, kind="delayed")
     nl, n = f.n_leaders, f.n_robots
     p = np.asarray(sc.mission.start) + f.nominal - f.nominal[:nl].mean(axis=0)
     v, a = np.zeros((n, 2)), np.zeros((n, 2))
     dt, t, t_next = 0.01, 0.0, 0.0
-    every, solving = [], []
+    every, solving, solver = [], [], []
     while t < 60.0:
         if t >= t_next - 1e-9:
             before = len(ctl.counters.solve_ms)
+            solver_s.clear()
             t0 = time.perf_counter()
             cmd = ctl.step(t, p, v)
             ms = (time.perf_counter() - t0) * 1e3
             every.append(ms)
             if len(ctl.counters.solve_ms) > before:
                 solving.append(ms)
+                solver.append(sum(solver_s) * 1e3)
             t_next += 1.0 / rate_hz
         acc = np.empty((n, 2))
         acc[:nl] = (5.0 * (cmd.targets - p[:nl]) - v[:nl]) / 0.1
@@ -62,7 +78,7 @@ def mpc_step_times(rate_hz: float, model: str = "compiled") -> tuple[list[float]
         v, a = v + dt * acc, acc
         p = p + dt * v
         t += dt
-    return every, solving
+    return every, solving, solver
 
 
 def follower_law_times(repeat: int = 20000) -> float:
@@ -113,13 +129,14 @@ def row_model_times(seconds: float = 30.0) -> dict[str, float]:
 
 def main() -> None:
     for rate in (10.0, 50.0):
-        every, solving = mpc_step_times(rate)
+        every, solving, solver = mpc_step_times(rate)
         print(f"MpcController.step at {rate:g} Hz, N = 7: every call {_percentiles(every)}")
         print(f"    calls that solve the QP: {_percentiles(solving)}")
+        print(f"    the QP solver alone in them: {_percentiles(solver)}")
     print(f"FollowerLaw.acceleration_of: median {follower_law_times():.1f} µs")
     steps = {}
     for model in ("compiled", "casadi"):
-        _, solving = mpc_step_times(10.0, model)
+        _, solving, _ = mpc_step_times(10.0, model)
         steps[model] = float(np.median(solving))
         print(f"MpcController.step at 10 Hz, affine.model = {model!r}: {_percentiles(solving)}")
     step = steps["compiled"]

@@ -153,3 +153,24 @@ def test_polygon_run_same_qp_rows_and_commands_at_every_step():
     base["mission"] = {**base["mission"], "start": [28.0, 0.0]}
     _, with_polygons = _lockstep(base, DOORWAY_SECONDS)
     assert with_polygons > 0
+
+
+def test_osqp_row_equilibration():
+    """Every row of A divided by its largest |coefficient| (a zero row kept), the
+    bounds with it, infinite bounds staying infinite."""
+    import scipy.sparse as sp
+
+    from formation_opt.control.mpc.backends import row_scales, scaled_rows
+
+    dense = np.array([[2.0, -8.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.5, -0.25]])
+    a = sp.csc_matrix(dense)
+    a.eliminate_zeros()
+    e = row_scales(a.data, a.indices, 3)
+    np.testing.assert_array_equal(e, [1 / 8, 1.0, 2.0])
+    lo, up = np.array([-np.inf, -1.0, 1.0]), np.array([4.0, np.inf, 3.0])
+    vals, lo_s, up_s = scaled_rows(a.data, a.indices, lo, up, e)
+    scaled = sp.csc_matrix((vals, a.indices, a.indptr), shape=(3, 3)).toarray()
+    np.testing.assert_array_equal(np.abs(scaled).max(axis=1), [1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(scaled, dense * e[:, None])
+    np.testing.assert_array_equal(lo_s, [-np.inf, -1.0, 2.0])
+    np.testing.assert_array_equal(up_s, [0.5, np.inf, 6.0])

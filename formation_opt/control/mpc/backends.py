@@ -5,6 +5,12 @@
   values, l and u (fixed sparsity) and warm-starts from Δz = 0 (the linearisation point
   is the previous solution) with the previous duals. ``adaptive_rho_interval`` is fixed
   so results do not depend on timing (studies need identical results on any worker).
+  The rows are equilibrated here, not by OSQP (``scaling = 0``): every row of A and its
+  bounds are divided by the row's largest |coefficient| (:func:`row_scales`). A's
+  values change every step, and OSQP's own Ruiz equilibration is then recomputed on
+  every ``update`` (about two thirds of its cost); one division per row keeps the
+  iterations as few (median 5 on the paper run) and only the KKT refactorisation is
+  left. Duals are returned and warm-started in the rows' own units.
   **Rescue** (``affine.qp_rescue = "daqp"``, the default): ADMM needs 400–2600
   iterations (2–10 ms at N = 7: the p99 spikes) on the steps where the
   rate-limit chain of the rotation is active over the horizon (the initial turn) and hits
@@ -25,7 +31,9 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+import scipy.sparse as sp
 
 from formation_opt.control.mpc.qp import QpData, QpLayout
 from formation_opt.core.errors import ScenarioError
@@ -68,6 +76,33 @@ class QpResult:
     """The primary solver failed and the rescue solver produced ``dz``."""
 
 
+@numba.njit(cache=True)
+def row_scales(a_csc: np.ndarray, indices: np.ndarray, n_rows: int) -> np.ndarray:
+    """``(n_rows,)`` equilibration factors of A in CSC form ``(a_csc, indices)``:
+    1 / the row's largest |coefficient| (1 for a row of zeros: an empty obstacle
+    slot)."""
+    big = np.zeros(n_rows)
+    for p in range(a_csc.shape[0]):
+        v = abs(a_csc[p])
+        if v > big[indices[p]]:
+            big[indices[p]] = v
+    out = np.empty(n_rows)
+    for r in range(n_rows):
+        out[r] = 1.0 / big[r] if big[r] > 0.0 else 1.0
+    return out
+
+
+@numba.njit(cache=True)
+def scaled_rows(a_csc: np.ndarray, indices: np.ndarray, lo: np.ndarray, up: np.ndarray,
+                e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """A's CSC values and the bounds with row r multiplied by ``e[r]`` (infinite bounds
+    stay infinite)."""
+    a = np.empty_like(a_csc)
+    for p in range(a_csc.shape[0]):
+        a[p] = a_csc[p] * e[indices[p]]
+    return a, lo * e, up * e
+
+
 class OsqpBackend:
     """Persistent OSQP (see module docstring).
 
@@ -104,6 +139,7 @@ class OsqpBackend:
             # verbose off, and library code must not print; the offsets formulation keeps
             # eps-level accuracy enough (rows are backed off by QP_BACKOFF)
             "polishing": False,
+            "scaling": 0,  # rows equilibrated by row_scales (see module docstring)
             "warm_starting": True,
             "adaptive_rho": True,
             "adaptive_rho_interval": 25,  # fixed: deterministic iterates
@@ -119,23 +155,26 @@ class OsqpBackend:
         self._zero_y = np.zeros(layout.n_rows)
 
     def solve(self, data: QpData) -> QpResult:
-        """Update the persistent solver with ``data``, warm start and solve."""
+        """Update the persistent solver with ``data`` (rows equilibrated), warm start
+        and solve."""
         t0 = time.perf_counter()
+        lay = self.layout
+        e = row_scales(data.a_csc, lay.csc_indices, lay.n_rows)
+        a, lo, up = scaled_rows(data.a_csc, lay.csc_indices, data.l, data.u, e)
         if self._solver is None:
             self._solver = self._osqp.OSQP()
-            self._solver.setup(
-                self.layout.p_upper, data.q, self.layout.matrix(data), data.l, data.u,
-                **self.settings,
-            )  # fmt: skip
+            a_mat = sp.csc_matrix((a, lay.csc_indices, lay.csc_indptr),
+                                  shape=(lay.n_rows, lay.n_var))  # fmt: skip
+            self._solver.setup(lay.p_upper, data.q, a_mat, lo, up, **self.settings)
         else:
-            self._solver.update(q=data.q, l=data.l, u=data.u, Ax=data.a_csc)
-            y = self._y if self._y is not None else self._zero_y
+            self._solver.update(q=data.q, l=lo, u=up, Ax=a)
+            y = self._y / e if self._y is not None else self._zero_y
             self._solver.warm_start(x=self._zero_x, y=y)
         res = self._solver.solve(raise_error=False)
         ok = res.info.status_val == self._osqp.SolverStatus.OSQP_SOLVED
         iters = int(res.info.iter)
         if ok:
-            self._y = np.array(res.y)
+            self._y = np.array(res.y) * e
             dz = np.array(res.x)
             return QpResult(dz, True, "solved", iters, time.perf_counter() - t0, self._y)
         status = str(res.info.status)
@@ -217,8 +256,6 @@ class QpsolversBackend:
         a = lay.matrix(data).tocsr()[n:]
         lo, up = data.l[n:], data.u[n:]
         fu, fl = np.isfinite(up), np.isfinite(lo)
-        import scipy.sparse as sp
-
         g = sp.vstack([a[fu], -a[fl]], format="csc")
         hv = np.r_[up[fu], -lo[fl]]
         kwargs = {}

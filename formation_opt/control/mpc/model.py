@@ -223,6 +223,62 @@ def candidate_contacts(points: np.ndarray, circles: np.ndarray, radii: np.ndarra
 
 
 @numba.njit(cache=True)
+def clearance_coefficients(a: np.ndarray, grad: np.ndarray, slack: np.ndarray,
+                           valid: np.ndarray, moving: np.ndarray, nvk: int, need: float,
+                           err0: np.ndarray, short: bool, hard_moving: bool, clear_off: int,
+                           mirror_off: int, soft_off: int) -> np.ndarray:  # fmt: skip
+    """Write the clearance rows of one QP step into A's COO values ``a`` (in place) and
+    return their lower bounds ``(H·N·slots,)`` (m).
+
+    ``grad, slack, valid, moving`` are the rows of :func:`clearance_rows` (``(H, N,
+    slots, ·)``); ``nvk`` = 4 sums the a and b columns (uniform scaling). A row is
+    active if its slot is valid (and, with ``short``, only at step 0): coefficients
+    ν·J, lower bound ``need − value``; an inactive row has zero coefficients and bound
+    −inf. Step 0's rows are written twice (at ``clear_off`` and ``mirror_off``), with
+    ``∓ err0[i]`` (m/rad) added to the θ coefficient of robot i's rows. The slack
+    coefficients from ``soft_off`` on are 1 (0 with ``short``; 0 in the rows against
+    moving circles with ``hard_moving``).
+    """
+    h, n, sl = slack.shape
+    m = n * sl
+    low = np.empty(h * m)
+    fill = 0.0 if short else 1.0
+    for p in range(soft_off, a.shape[0]):
+        a[p] = fill
+    for k in range(h):
+        for i in range(n):
+            for q in range(sl):
+                r = (k * n + i) * sl + q
+                ok = valid[k, i, q] and not (short and k > 0)
+                g = grad[k, i, q]
+                base = clear_off + r * nvk
+                if ok:
+                    low[r] = need - slack[k, i, q]
+                    a[base] = g[0]
+                    if nvk == 4:
+                        a[base + 1] = g[1] + g[2]
+                    else:
+                        a[base + 1] = g[1]
+                        a[base + 2] = g[2]
+                    a[base + nvk - 2] = g[3]
+                    a[base + nvk - 1] = g[4]
+                else:
+                    low[r] = -np.inf
+                    for v in range(nvk):
+                        a[base + v] = 0.0
+                if k == 0:
+                    c0 = err0[i] if ok else 0.0
+                    mirror = mirror_off + r * nvk
+                    for v in range(nvk):
+                        a[mirror + v] = a[base + v]
+                    a[mirror] += c0
+                    a[base] -= c0
+                elif hard_moving and not short and moving[k, i, q]:
+                    a[soft_off + r - m] = 0.0
+    return low
+
+
+@numba.njit(cache=True)
 def row_violation(a_csc: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
                   dz: np.ndarray, lo: np.ndarray, up: np.ndarray) -> float:  # fmt: skip
     """Largest violation of ``lo ≤ A dz ≤ up`` (units of the rows; 0 if none), A in CSC

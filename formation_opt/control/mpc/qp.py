@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from formation_opt.control.mpc.model import RowModel, clearance_rows
+from formation_opt.control.mpc.model import RowModel, clearance_coefficients, clearance_rows
 from formation_opt.core.settings import MpcSettings
 
 #: Quadratic weight of the slack relative to its linear penalty (1/m).
@@ -429,33 +429,13 @@ class QpLayout:
         # clearance
         lin5 = self.to_lin5(zl)
         grad, slack, valid, moving = self._rows(st, lin5, self.offsets)
-        g = grad.reshape(-1, 5)
-        if self.n_scale == 1:
-            g1 = np.empty((g.shape[0], 4))
-            g1[:, 0] = g[:, 0]
-            g1[:, 1] = g[:, 1] + g[:, 2]
-            g1[:, 2:] = g[:, 3:]
-            g = g1
         a = self._a_coo.copy()
-        a[self._clear_off : self._env_off] = g.ravel()
-        a[self._soft_off :] = 0.0 if st.short else 1.0
-        if st.hard_moving and not st.short:  # no slack in the moving circles' rows
-            n_soft_clear = self.n_clear - self.n_mirror
-            a[self._soft_off : self._soft_off + n_soft_clear][moving[1:].ravel()] = 0.0
-        lc = cfg.need + QP_BACKOFF - slack
-        ok = valid.copy()
-        if st.short:
-            ok[1:] = False
-        lc = np.where(ok, lc, -np.inf).ravel()
-        okr = np.repeat(ok.ravel(), self.nvk)
-        a[self._clear_off : self._env_off] *= okr
-        # step 0: g·Δ ∓ c_i Δθ_0 ≥ l, i.e. g·Δ − c_i |Δθ_0| ≥ l (linearisation error)
+        lc = clearance_coefficients(
+            a, grad, slack, valid, moving, self.nvk, cfg.need + QP_BACKOFF,
+            self.lin_err0 * st.throttle, st.short, st.hard_moving, self._clear_off,
+            self._mirror_off, self._soft_off,
+        )  # fmt: skip
         m = self.n_mirror
-        c0 = np.repeat(self.lin_err0 * st.throttle, cfg.slots) * ok[0].ravel()
-        g0 = a[self._clear_off : self._clear_off + m * self.nvk].reshape(m, self.nvk).copy()
-        g0[:, 0] += c0
-        a[self._mirror_off : self._soft_off] = g0.ravel()
-        a[self._clear_off : self._clear_off + m * self.nvk : self.nvk] -= c0
         l_parts.append(lc)
         u_parts.append(np.full(self.n_clear, np.inf))
         if self.n_env:
