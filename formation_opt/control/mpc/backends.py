@@ -153,6 +153,9 @@ class OsqpBackend:
             self.name = "osqp+daqp"
         self._zero_x = np.zeros(layout.n_var)
         self._zero_y = np.zeros(layout.n_rows)
+        # compile (or load from numba's cache) the equilibration kernels now, not in a step
+        e = row_scales(np.ones(1), np.zeros(1, dtype=np.int32), 1)
+        scaled_rows(np.ones(1), np.zeros(1, dtype=np.int32), e, e, e)
 
     def solve(self, data: QpData) -> QpResult:
         """Update the persistent solver with ``data`` (rows equilibrated), warm start

@@ -131,6 +131,7 @@ from formation_opt.control.mpc.give_way import (
 )
 from formation_opt.control.mpc.model import (
     affine_points,
+    clearance_coefficients,
     clearance_rows,
     gather_candidates,
     near_obstacles,
@@ -171,6 +172,9 @@ def _compile_kernels() -> None:
     start = np.array([0, 3], dtype=np.int64)
     ids = np.zeros(1, dtype=np.int64)
     clearance_rows(np.zeros((1, 5)), z2, o2, z2, o2, one, z2, one, square, start, ids, 1)
+    clearance_coefficients(np.zeros(8), np.zeros((1, 1, 1, 5)), one.reshape(1, 1, 1),
+                           np.ones((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.bool_),
+                           4, 1.0, one, False, False, 0, 4, 8)  # fmt: skip
     row_violation(one, np.zeros(1, dtype=np.int32), np.array([0, 1], dtype=np.int32), one,
                   one, one)  # fmt: skip
     clearance_kernel(z2, o2, one, square, start, 0.0)
