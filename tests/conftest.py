@@ -1,11 +1,19 @@
-"""Shared fixtures: small known problems and the real console script."""
+"""Shared fixtures: small known problems, the command line in this process, the real
+console script, and runs that several test files read."""
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 import os
+import signal
 import subprocess
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 import pytest
@@ -15,11 +23,63 @@ matplotlib.use("Agg")
 from formation_opt.core.catalogue import paper_formation
 from formation_opt.scenario.schema import Scenario, scenario_from_dict
 
+if TYPE_CHECKING:
+    from formation_opt.runs.runner import RunOutcome
+
 BIN = Path(sys.executable).parent
 
 
-def cli(*args: str, cwd: Path | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
-    """Run the installed ``formation-opt`` console script."""
+@dataclass(frozen=True)
+class CliResult:
+    """What a command-line call left: its exit status and its printed text."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def cli(*args: str, cwd: Path | None = None, timeout: float | None = None) -> CliResult:
+    """Run ``formation-opt ARGS`` in this process through
+    :func:`formation_opt.cli.main.main`, as the console script does.
+
+    The exit status is the code of the ``SystemExit`` that ``main`` raises; stdout,
+    stderr and the warning records of the package's loggers (formatted as ``main``
+    formats them) are captured as text. ``cwd`` is the working folder for the call; the
+    previous folder and SIGTERM handler are restored afterwards. ``timeout`` is accepted
+    for the signature of :func:`console_script` and not used.
+    """
+    from formation_opt.cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    records = logging.StreamHandler(err)
+    records.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    records.setLevel(os.environ.get("FORMATION_OPT_LOG", "WARNING"))
+    root = logging.getLogger()
+    here, sigterm = Path.cwd(), signal.getsignal(signal.SIGTERM)
+    root.addHandler(records)
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                main(list(args))
+            except SystemExit as exc:
+                code = exc.code
+            else:
+                code = 0
+    finally:
+        root.removeHandler(records)
+        os.chdir(here)
+        signal.signal(signal.SIGTERM, sigterm)
+    if not isinstance(code, int):
+        code = 0 if code is None else 1
+    return CliResult(code, out.getvalue(), err.getvalue())
+
+
+def console_script(
+    *args: str, cwd: Path | None = None, timeout: float = 300
+) -> subprocess.CompletedProcess:
+    """Run the installed ``formation-opt`` console script in a new process."""
     exe = BIN / "formation-opt"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "formation_opt"]
     env = dict(os.environ, PYTHONWARNINGS="ignore")
@@ -56,3 +116,49 @@ def _close_figures():
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+@pytest.fixture(scope="session")
+def paper_run(tmp_path_factory) -> Callable[[str], Path]:
+    """``paper_run(controller)``: the folder of ``formation-opt run paper --controller
+    CONTROLLER`` (figures included), run once per controller for the whole session and
+    shared by the tests that read it; tests must not write into it."""
+    folders: dict[str, Path] = {}
+
+    def get(controller: str = "heuristic") -> Path:
+        if controller not in folders:
+            out = tmp_path_factory.mktemp(f"paper-{controller}") / "run"
+            proc = cli("run", "paper", "--controller", controller, "--out", str(out))
+            assert proc.returncode == 0, proc.stdout + proc.stderr
+            assert "goal reached" in proc.stdout
+            folders[controller] = out
+        return folders[controller]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def unstable_dt_stability(tmp_path_factory) -> tuple[CliResult, Path]:
+    """``formation-opt stability paper --set control.dt=0.5`` (a step beyond the leader
+    loop's stable limit), run once for the session: its result and its folder; tests
+    must not write into the folder."""
+    out = tmp_path_factory.mktemp("stability-dt") / "st"
+    return cli("stability", "paper", "--set", "control.dt=0.5", "--out", str(out)), out
+
+
+@pytest.fixture(scope="session")
+def builtin_outcome() -> Callable[[str, str], RunOutcome]:
+    """``builtin_outcome(name, controller)``: the built-in scenario ``name`` simulated
+    once per controller for the whole session (``run_scenario`` without outputs), shared
+    by the tests that read it; tests must not modify it."""
+    from formation_opt.runs.runner import run_scenario
+    from formation_opt.scenario.schema import load_scenario
+
+    outcomes: dict[tuple[str, str], RunOutcome] = {}
+
+    def get(name: str, controller: str) -> RunOutcome:
+        if (name, controller) not in outcomes:
+            outcomes[name, controller] = run_scenario(load_scenario(name), controller, plots=False)
+        return outcomes[name, controller]
+
+    return get

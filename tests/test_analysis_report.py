@@ -25,10 +25,10 @@ def _strict_load(path):
 
 
 @pytest.fixture(scope="module")
-def paper_runs():
+def paper_runs(builtin_outcome):
     sc = load_scenario("paper")
     bounded = sc.with_overrides(["affine.heuristic_bounds=true", "affine.s_min=0.8"])
-    return sc, {"heuristic": simulate(sc, make_controller(sc, "heuristic")),
+    return sc, {"heuristic": builtin_outcome("paper", "heuristic").result,
                 "bounded": simulate(bounded, make_controller(bounded, "heuristic"))}  # fmt: skip
 
 
@@ -57,15 +57,14 @@ def test_report_files_and_contract_shape(tmp_path, paper_runs):
     assert not list(tmp_path.glob(".*tmp*"))
 
 
-def test_unstable_dt_gives_top_level_false(tmp_path):
-    sc = load_scenario("paper", ["control.dt=0.5"])
-    data = write_stability_report(sc, tmp_path)
+def test_unstable_dt_gives_top_level_false(unstable_dt_stability):
+    _, out = unstable_dt_stability  # the report of the paper scenario at control.dt = 0.5 s
+    data = _strict_load(out / "stability.json")
     assert data["stable"] is False
     leader = [lp for lp in data["loops"] if lp["name"] == "leader" and lp["time"] == "discrete"]
     assert leader[0]["stable"] is False
     assert "leader" in data["verdict"]
-    _strict_load(tmp_path / "stability.json")
-    assert "Not included" in (tmp_path / "stability.md").read_text()
+    assert "Not included" in (out / "stability.md").read_text()
 
 
 def test_model_replay_explains_the_runs(paper_runs):

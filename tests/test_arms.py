@@ -99,11 +99,11 @@ def test_cli_refuses_a_bad_arm_naming_arm_and_key_before_writing(tmp_path):
     assert not out.exists()
 
 
-def test_heuristic_fair_uses_the_same_path_as_mpc():
+def test_heuristic_fair_uses_the_same_path_as_mpc(builtin_outcome):
     sc = load_scenario("corridor")
     fair = run_scenario(BUILTIN_ARMS["heuristic-fair"].apply(sc), "heuristic", plots=False)
-    mpc = run_scenario(sc, "mpc", plots=False)
-    plain = run_scenario(sc, "heuristic", plots=False)
+    mpc = builtin_outcome("corridor", "mpc")
+    plain = builtin_outcome("corridor", "heuristic")
     np.testing.assert_array_equal(fair.result.path.points, mpc.result.path.points)
     assert not np.array_equal(plain.result.path.points, mpc.result.path.points)
     # its k_dmax counts robot radius and margin

@@ -1,4 +1,4 @@
-"""`formation-opt stability` through the console script: stability.json shape, exit codes."""
+"""`formation-opt stability` through the command line: stability.json shape, exit codes."""
 
 from __future__ import annotations
 
@@ -34,8 +34,8 @@ def test_stability_paper_contract_shape(tmp_path):
         assert png in md and (out / png).stat().st_size > 0
 
 
-def test_stability_beyond_leader_dt_limit_exits_1(tmp_path):
-    proc = cli("stability", "paper", "--set", "control.dt=0.5", "--out", str(tmp_path / "st"))
+def test_stability_beyond_leader_dt_limit_exits_1(unstable_dt_stability):
+    proc, _ = unstable_dt_stability
     assert proc.returncode == 1, proc.stderr
     assert "UNSTABLE  leader (discrete, dt = 0.5 s)" in proc.stdout
 

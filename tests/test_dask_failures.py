@@ -15,9 +15,11 @@ from pathlib import Path
 import pytest
 
 from formation_opt.scenario.schema import load_scenario
-from tests.conftest import BIN, cli
+from tests.conftest import BIN, console_script
 
 distributed = pytest.importorskip("distributed")
+
+pytestmark = pytest.mark.e2e
 
 
 def _cluster(n_workers: int):
@@ -62,7 +64,7 @@ def test_no_worker_exits_2_before_writing_anything(tmp_path):
     out = tmp_path / "study"
     with _cluster(0) as cluster:
         t0 = time.monotonic()
-        res = cli("study", "--scenarios", "paper", "--controllers", "heuristic",
+        res = console_script("study", "--scenarios", "paper", "--controllers", "heuristic",
                   "--scheduler", cluster.scheduler_address, "--worker-timeout", "2",
                   "--out", str(out), "--no-progress", timeout=60)  # fmt: skip
         elapsed = time.monotonic() - t0
@@ -78,7 +80,7 @@ def test_unreachable_scheduler_fails_fast_and_writes_nothing(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = tmp_path / "study"
-    res = cli("study", "--scenarios", "paper", "--controllers", "heuristic", "--scheduler",
+    res = console_script("study", "--scenarios", "paper", "--controllers", "heuristic", "--scheduler",
               f"tcp://127.0.0.1:{port}", "--out", str(out), "--no-progress")  # fmt: skip
     assert res.returncode == 2
     assert "cannot reach a Dask scheduler" in res.stderr
@@ -122,7 +124,9 @@ def test_workers_lost_mid_study_end_it_and_resume_finishes(tmp_path):
         _assert_incomplete(proc, out / "runs.csv", 4)
         assert time.monotonic() - t0 < 60
         cluster.scale(1)
-        done = cli("study", "--controllers", "heuristic", "--no-progress", "--resume", *args)
+        done = console_script(
+            "study", "--controllers", "heuristic", "--no-progress", "--resume", *args
+        )
     assert done.returncode == 0, done.stderr
     rows = _rows(out / "runs.csv")
     assert sorted(r["scenario"] for r in rows) == [f"slow{k}" for k in range(4)]
@@ -155,7 +159,9 @@ def test_workers_lost_while_a_row_is_fetched_end_it_and_resume_finishes(tmp_path
         assert raced, "the study fetched no row through the scheduler"
         assert time.monotonic() - raced[0] < 60
         cluster.scale(1)
-        done = cli("study", "--controllers", "heuristic", "--no-progress", "--resume", *args)
+        done = console_script(
+            "study", "--controllers", "heuristic", "--no-progress", "--resume", *args
+        )
     assert done.returncode == 0, done.stderr
     rows = _rows(out / "runs.csv")
     assert sorted(r["scenario"] for r in rows) == [f"slow{k}" for k in range(4)]
@@ -174,7 +180,7 @@ def test_scheduler_killed_mid_study_ends_with_resumable_folder(tmp_path):
     t0 = time.monotonic()
     n = _assert_incomplete(proc, out / "runs.csv", 4)
     assert time.monotonic() - t0 < 60
-    done = cli("study", "--controllers", "heuristic", "--no-progress", "--resume", *files,
+    done = console_script("study", "--controllers", "heuristic", "--no-progress", "--resume", *files,
                "--out", str(out), "--workers", "1")  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert f"kept {n} from runs.csv" in done.stdout

@@ -5,12 +5,18 @@ from __future__ import annotations
 import json
 import re
 
-from tests.conftest import cli
+import pytest
+
+from tests.conftest import console_script
+
+pytestmark = pytest.mark.e2e
 
 
 def test_demo_writes_every_part_and_the_index_links_resolve(tmp_path):
     out = tmp_path / "reports"
-    proc = cli("demo", "--out", str(out), "--study-size", "2", "--workers", "1", timeout=900)
+    proc = console_script(
+        "demo", "--out", str(out), "--study-size", "2", "--workers", "1", timeout=900
+    )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     for run in ("paper-heuristic", "paper-mpc", "corridor-heuristic", "corridor-mpc"):
         m = json.loads((out / run / "metrics.json").read_text())

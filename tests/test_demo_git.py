@@ -36,14 +36,28 @@ def test_demo_twice_leaves_git_status_clean(tmp_path):
     assert _git("status", "--porcelain", cwd=tmp_path) == ""
 
 
+def _collect(*args: str) -> str:
+    """The test ids ``pytest --collect-only ARGS`` lists."""
+    proc = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
+                           "-p", "no:cacheprovider", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    return proc.stdout
+
+
+@pytest.mark.e2e
 def test_pytest_m_slow_collects_the_slow_tests():
-    """README: `pytest -m slow` runs the slow tests (the default run leaves them out)."""
-    slow = subprocess.run([sys.executable, "-m", "pytest", "-m", "slow", "--collect-only", "-q",
-                           "-p", "no:cacheprovider"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=300)  # fmt: skip
-    assert "test_demo_twice_leaves_git_status_clean" in slow.stdout, slow.stdout[-2000:]
-    default = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
-                              "-p", "no:cacheprovider", "tests/test_demo_git.py"], cwd=ROOT,
-                             capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert "test_demo_twice_leaves_git_status_clean" not in default.stdout
-    assert "test_pytest_m_slow_collects_the_slow_tests" in default.stdout
+    """README: `pytest` leaves the slow and the e2e tests out, `pytest -m slow` runs the
+    slow ones and `pytest -m e2e` the end-to-end ones."""
+    slow = _collect("-m", "slow")
+    assert "test_demo_twice_leaves_git_status_clean" in slow, slow[-2000:]
+    files = ("tests/test_demo_git.py", "tests/test_outputs.py")
+    default = _collect(*files)
+    assert "test_demo_twice_leaves_git_status_clean" not in default
+    assert "test_pytest_m_slow_collects_the_slow_tests" not in default
+    assert "test_animate_writes_a_gif" not in default
+    assert "test_interrupted_write_leaves_no_file_and_keeps_the_old_one" in default, default
+    e2e = _collect("-m", "e2e", *files)
+    assert "test_pytest_m_slow_collects_the_slow_tests" in e2e, e2e[-2000:]
+    assert "test_animate_writes_a_gif" in e2e
+    assert "test_demo_twice_leaves_git_status_clean" not in e2e
+    assert "test_interrupted_write_leaves_no_file_and_keeps_the_old_one" not in e2e

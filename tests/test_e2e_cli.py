@@ -1,4 +1,5 @@
-"""End to end through the real console script: the paper scenario with the heuristic."""
+"""End to end through the command line (in this process): the paper scenario with the
+heuristic, failed missions and their exit statuses."""
 
 from __future__ import annotations
 
@@ -57,31 +58,27 @@ def _recompute(run: Path) -> dict:
     }
 
 
-@pytest.fixture(scope="module")
-def paper_run(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("paper") / "run"
-    proc = cli("run", "paper", "--controller", "heuristic", "--out", str(out))
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "goal reached" in proc.stdout
-    return out
+@pytest.fixture
+def paper_heuristic(paper_run) -> Path:
+    return paper_run("heuristic")
 
 
-def test_paper_run_reaches_goal_with_small_formation_error(paper_run):
-    m = json.loads((paper_run / "metrics.json").read_text())
+def test_paper_run_reaches_goal_with_small_formation_error(paper_heuristic):
+    m = json.loads((paper_heuristic / "metrics.json").read_text())
     assert m["reached_goal"] is True and m["collision"] is False and m["blocked"] is False
     assert m["mean_formation_error"] < 0.05
     assert 0.6 <= m["scale_min"] <= m["scale_max"] <= 1.0
     assert 60.0 < m["time_to_goal"] < 200.0
 
 
-def test_paper_run_outputs_present_and_consistent(paper_run):
+def test_paper_run_outputs_present_and_consistent(paper_heuristic):
     for name in ("scenario.toml", "trajectory.csv", "params.csv", "path.csv", "metrics.json",
                  "fig7_path.png", "fig8a_trajectories.png", "fig8b_formation_error.png",
                  "fig8c_obstacle_distance.png", "fig9a_rotation.png", "fig9b_scale.png"):  # fmt: skip
-        assert (paper_run / name).stat().st_size > 0, name
-    assert not list(paper_run.glob(".*part")), "temporary files left behind"
-    m = json.loads((paper_run / "metrics.json").read_text())
-    mine = _recompute(paper_run)
+        assert (paper_heuristic / name).stat().st_size > 0, name
+    assert not list(paper_heuristic.glob(".*part")), "temporary files left behind"
+    m = json.loads((paper_heuristic / "metrics.json").read_text())
+    mine = _recompute(paper_heuristic)
     assert m["min_clearance"] == pytest.approx(mine["min_clearance"], abs=1e-6)
     assert m["min_inter_robot_distance"] == pytest.approx(
         mine["min_inter_robot_distance"], abs=1e-6
@@ -90,24 +87,24 @@ def test_paper_run_outputs_present_and_consistent(paper_run):
     assert m["collision"] == bool(mine["min_clearance"] < 0)
     assert mine["goal_distance"] <= 0.5
     assert m["time_to_goal"] == pytest.approx(mine["t"][-1])
-    header, params = _read_csv(paper_run / "params.csv")
+    header, params = _read_csv(paper_heuristic / "params.csv")
     assert header == ["t", "cx", "cy", "theta", "s_par", "s_perp", "path_index",
                       "min_clearance", "formation_error", "leaders_limited",
                       "filter_active"]  # fmt: skip
     s = np.array([float(r["s_par"]) for r in params])
     assert m["scale_min"] == pytest.approx(s.min()) and m["scale_max"] == pytest.approx(s.max())
     assert len(params) == len(mine["t"])
-    header, path = _read_csv(paper_run / "path.csv")
+    header, path = _read_csv(paper_heuristic / "path.csv")
     assert header == ["x", "y"] and len(path) == m["apf_path_points"]
 
 
-def test_resolved_scenario_reproduces_the_run_exactly(paper_run, tmp_path):
+def test_resolved_scenario_reproduces_the_run_exactly(paper_heuristic, tmp_path):
     again = tmp_path / "again"
-    proc = cli("run", str(paper_run / "scenario.toml"), "--out", str(again), "--no-plots")
+    proc = cli("run", str(paper_heuristic / "scenario.toml"), "--out", str(again), "--no-plots")
     assert proc.returncode == 0, proc.stderr
     for name in ("trajectory.csv", "params.csv", "path.csv", "scenario.toml"):
-        assert (again / name).read_bytes() == (paper_run / name).read_bytes(), name
-    a = json.loads((paper_run / "metrics.json").read_text())
+        assert (again / name).read_bytes() == (paper_heuristic / name).read_bytes(), name
+    a = json.loads((paper_heuristic / "metrics.json").read_text())
     b = json.loads((again / "metrics.json").read_text())
     for key in ("wall_time_s", "loop_steps_per_s"):
         a.pop(key), b.pop(key)

@@ -69,6 +69,7 @@ def _cases():
             yield pytest.param(script, args, pattern, check, id=label)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize(("script", "args", "pattern", "check"), list(_cases()))
 def test_example_runs(script, args, pattern, check):
     missing = _missing_modules(script)

@@ -4,6 +4,7 @@ taken over, --resume only into a study folder, --force leaves no .part file."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -11,7 +12,7 @@ import time
 import pytest
 
 from formation_opt.core.errors import ScenarioError
-from tests.conftest import BIN, cli
+from tests.conftest import BIN, cli, console_script
 
 LOCK_NAME = ".formation-opt.lock"
 
@@ -31,12 +32,13 @@ def _wait_for(path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.e2e
 def test_two_runs_into_one_folder_exactly_one_succeeds(tmp_path):
     out = tmp_path / "run"
     slow = ("--set", "control.dt=0.002")  # ~10 s of simulation: the second starts meanwhile
     first = _start("run", "paper", "--no-plots", "--out", str(out), *slow)
     _wait_for(out / LOCK_NAME, first)
-    second = cli("run", "corridor", "--no-plots", "--out", str(out), *slow)
+    second = console_script("run", "corridor", "--no-plots", "--out", str(out), *slow)
     assert second.returncode == 2
     lines = second.stderr.strip().splitlines()
     assert len(lines) == 1 and "in use by process" in lines[0] and str(first.pid) in lines[0]
@@ -65,9 +67,9 @@ def test_a_held_lock_refuses_and_a_stale_one_is_taken_over(tmp_path, caplog):
     assert f"stale lock of process {dead.pid}" in caplog.text
 
 
-def test_resume_into_a_run_folder_deletes_nothing(tmp_path):
+def test_resume_into_a_run_folder_deletes_nothing(tmp_path, paper_run):
     run = tmp_path / "run"
-    assert cli("run", "paper", "--no-plots", "--out", str(run)).returncode == 0
+    shutil.copytree(paper_run("heuristic"), run)  # a finished run's folder
     before = sorted(p.name for p in run.iterdir())
     res = cli("study", "--scenarios", "paper", "--controllers", "heuristic", "--resume",
               "--out", str(run), "--no-progress")  # fmt: skip

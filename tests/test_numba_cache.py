@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import formation_opt
 
 SNIPPET = (
@@ -38,6 +40,7 @@ def _read_only_copy(tmp_path: Path) -> tuple[Path, dict]:
     return root, env
 
 
+@pytest.mark.e2e
 def test_read_only_install_falls_back_to_a_temporary_cache(tmp_path):
     _, env = _read_only_copy(tmp_path)
     env["TMPDIR"] = str(tmp_path / "tmp")
@@ -50,6 +53,7 @@ def test_read_only_install_falls_back_to_a_temporary_cache(tmp_path):
     assert cache and any(cache[0].rglob("*.nbi"))  # the kernel was cached there
 
 
+@pytest.mark.e2e
 def test_nothing_writable_compiles_without_a_cache(tmp_path):
     _, env = _read_only_copy(tmp_path)
     blocked = tmp_path / "tmpfile"

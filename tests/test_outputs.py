@@ -7,7 +7,7 @@ from PIL import Image
 
 from formation_opt.core.errors import ScenarioError
 from formation_opt.runs.outputs import atomic_open, prepare_out_dir
-from tests.conftest import cli
+from tests.conftest import console_script
 
 
 def test_interrupted_write_leaves_no_file_and_keeps_the_old_one(tmp_path):
@@ -29,9 +29,10 @@ def test_prepare_out_dir_refuses_a_file_and_a_non_empty_dir(tmp_path):
     assert prepare_out_dir(tmp_path, "s", force=True) == tmp_path
 
 
+@pytest.mark.e2e
 def test_animate_writes_a_gif(tmp_path):
     out = tmp_path / "run"
-    proc = cli("run", "paper", "--set", "control.t_max=6", "--set", "control.log_every=5",
+    proc = console_script("run", "paper", "--set", "control.t_max=6", "--set", "control.log_every=5",
                "--animate", "--no-plots", "--out", str(out))  # fmt: skip
     assert proc.returncode == 1  # the goal is not reached in 6 s: a failed mission, honestly
     gif = Image.open(out / "animation.gif")

@@ -14,13 +14,11 @@ from formation_opt.runs.run_figures import (
     write_run_figures,
 )
 from formation_opt.runs.runner import run_scenario
-from formation_opt.scenario.schema import load_scenario
 
 
-@pytest.fixture(scope="module")
-def corridor():
-    sc = load_scenario("corridor")
-    return {c: run_scenario(sc, c, plots=False) for c in ("heuristic", "mpc")}
+@pytest.fixture
+def corridor(builtin_outcome):
+    return {c: builtin_outcome("corridor", c) for c in ("heuristic", "mpc")}
 
 
 def test_collisions_are_found_where_the_metrics_say(corridor):

@@ -98,6 +98,7 @@ print(*(run_scenario(sc, "heuristic", plots=False).metrics["wall_time_s"] for _ 
 """
 
 
+@pytest.mark.e2e
 def test_first_run_wall_time_excludes_numba_compilation(tmp_path):
     """In a fresh process with an empty numba cache the kernels compile on first use;
     that must not land in the first run's wall_time_s (without the warm-up it is ≈ 15×

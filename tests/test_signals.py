@@ -13,6 +13,8 @@ from tests.conftest import BIN
 
 psutil = pytest.importorskip("psutil")
 
+pytestmark = pytest.mark.e2e
+
 
 def _start_study(out) -> subprocess.Popen:
     exe = BIN / "formation-opt"
