@@ -1,6 +1,7 @@
 """Every script under ``examples/`` and every Python code block of the README runs.
 
-Examples run as subprocesses, the way a user runs them. An example whose imports need an
+Both are end-to-end (marker ``e2e``): examples run as subprocesses, the way a user runs
+them, and the README's blocks run whole missions. An example whose imports need an
 optional extra that is not installed is skipped, with the reason. Examples listed in
 ``EXPECTED`` also have their printed result checked. Any other example must exit 0 and
 print something.
@@ -105,6 +106,7 @@ def test_readme_has_python_blocks():
     assert _readme_blocks(), "README.md has no ```python block"
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("index", range(len(_readme_blocks())))
 def test_readme_python_block_runs(index, tmp_path, monkeypatch, capsys):
     """Each ```python block of the README runs without error, in a fresh namespace (in a

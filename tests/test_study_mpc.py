@@ -1,5 +1,6 @@
-"""Studies with both controllers: mpc rows identical whatever the worker count (about
-10 s). Skipped when the mpc controller cannot be built here."""
+"""Studies with both controllers: mpc rows identical whatever the worker count, on
+missions cut short (the rows, not the arrivals, are compared). Skipped when the mpc
+controller cannot be built here."""
 
 from __future__ import annotations
 
@@ -8,6 +9,9 @@ import pytest
 from formation_opt.scenario.random_field import random_scenarios
 from formation_opt.study import read_runs, run_study
 from formation_opt.study.store import identity_view
+
+#: Simulated seconds of each mission (s): long enough for obstacles and solves.
+SHORT_T_MAX = 25.0
 
 
 def _mpc_available() -> bool:
@@ -24,7 +28,7 @@ pytestmark = [
 
 
 def test_both_controllers_identical_with_1_and_2_workers_and_paired(tmp_path):
-    scs = random_scenarios(4, seed=11)
+    scs = random_scenarios(4, seed=11, base={"control": {"t_max": SHORT_T_MAX}})
     ctrls = ["heuristic", "mpc"]
     s1 = run_study(scs, ctrls, tmp_path / "w1", workers=1, progress=False, figures=False)
     s2 = run_study(scs, ctrls, tmp_path / "w2", workers=2, progress=False)
