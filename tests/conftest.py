@@ -43,8 +43,8 @@ def cli(*args: str, cwd: Path | None = None, timeout: float | None = None) -> Cl
     :func:`formation_opt.cli.main.main`, as the console script does.
 
     The exit status is the code of the ``SystemExit`` that ``main`` raises; stdout,
-    stderr and the warning records of the package's loggers (formatted as ``main``
-    formats them) are captured as text. ``cwd`` is the working folder for the call; the
+    stderr and the log records at ``FORMATION_OPT_LOG`` level (default WARNING) and
+    above, formatted as ``main`` formats them, are captured as text. ``cwd`` is the working folder for the call; the
     previous folder and SIGTERM handler are restored afterwards. ``timeout`` is accepted
     for the signature of :func:`console_script` and not used.
     """
