@@ -46,14 +46,15 @@ def mpc_step_times(
     f = formation_of(sc)
     ctl = make_controller(sc, "mpc")
     solver_s = []
-    backend_solve = ctl.backend.solve
+    backend = ctl._runner.backend  # the persistent solver of the run
+    backend_solve = backend.solve
 
     def timed_solve(data):
         res = backend_solve(data)
         solver_s.append(res.solve_s)
         return res
 
-    ctl.backend.solve = timed_solve
+    backend.solve = timed_solve
     law = fo.FollowerLaw(f, kind="delayed")
     nl, n = f.n_leaders, f.n_robots
     p = np.asarray(sc.mission.start) + f.nominal - f.nominal[:nl].mean(axis=0)

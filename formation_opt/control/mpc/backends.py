@@ -92,15 +92,26 @@ def row_scales(a_csc: np.ndarray, indices: np.ndarray, n_rows: int) -> np.ndarra
     return out
 
 
+#: OSQP's infinity: bounds beyond it are clipped to it, as OSQP's own interface does.
+OSQP_INFTY = 1e30
+
+
 @numba.njit(cache=True)
 def scaled_rows(a_csc: np.ndarray, indices: np.ndarray, lo: np.ndarray, up: np.ndarray,
-                e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """A's CSC values and the bounds with row r multiplied by ``e[r]`` (infinite bounds
-    stay infinite)."""
+                e: np.ndarray, infinity: float = np.inf
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """A's CSC values and the bounds with row r multiplied by ``e[r]``, the bounds then
+    clipped to ``±infinity`` (infinite bounds stay infinite by default; OSQP takes
+    ``OSQP_INFTY`` for infinite)."""
     a = np.empty_like(a_csc)
     for p in range(a_csc.shape[0]):
         a[p] = a_csc[p] * e[indices[p]]
-    return a, lo * e, up * e
+    lo_s = np.empty_like(lo)
+    up_s = np.empty_like(up)
+    for r in range(lo.shape[0]):
+        lo_s[r] = max(lo[r] * e[r], -infinity)
+        up_s[r] = min(up[r] * e[r], infinity)
+    return a, lo_s, up_s
 
 
 class OsqpBackend:
@@ -147,15 +158,17 @@ class OsqpBackend:
             "verbose": False,
         }
         self._solver = None
+        self._wrapper = None
         self._y: np.ndarray | None = None
         self.rescue = rescue
         if rescue is not None:
             self.name = "osqp+daqp"
+        self._solved = osqp.SolverStatus.OSQP_SOLVED
         self._zero_x = np.zeros(layout.n_var)
         self._zero_y = np.zeros(layout.n_rows)
         # compile (or load from numba's cache) the equilibration kernels now, not in a step
         e = row_scales(np.ones(1), np.zeros(1, dtype=np.int32), 1)
-        scaled_rows(np.ones(1), np.zeros(1, dtype=np.int32), e, e, e)
+        scaled_rows(np.ones(1), np.zeros(1, dtype=np.int32), e, e, e, OSQP_INFTY)
 
     def solve(self, data: QpData) -> QpResult:
         """Update the persistent solver with ``data`` (rows equilibrated), warm start
@@ -163,24 +176,29 @@ class OsqpBackend:
         t0 = time.perf_counter()
         lay = self.layout
         e = row_scales(data.a_csc, lay.csc_indices, lay.n_rows)
-        a, lo, up = scaled_rows(data.a_csc, lay.csc_indices, data.l, data.u, e)
+        a, lo, up = scaled_rows(data.a_csc, lay.csc_indices, data.l, data.u, e, OSQP_INFTY)
         if self._solver is None:
-            self._solver = self._osqp.OSQP()
+            wrapper = self._osqp.OSQP()
             a_mat = sp.csc_matrix((a, lay.csc_indices, lay.csc_indptr),
                                   shape=(lay.n_rows, lay.n_var))  # fmt: skip
-            self._solver.setup(lay.p_upper, data.q, a_mat, lo, up, **self.settings)
+            wrapper.setup(lay.p_upper, data.q, a_mat, lo, up, **self.settings)
+            # the compiled solver itself: its update, warm start and solve calls skip
+            # the interface's per-call checks and copies (the bounds are clipped above)
+            self._wrapper, self._solver = wrapper, wrapper._solver
         else:
-            self._solver.update(q=data.q, l=lo, u=up, Ax=a)
+            self._solver.update_data_vec(q=data.q, l=lo, u=up)
+            self._solver.update_data_mat(P_x=None, P_i=None, A_x=a, A_i=None)
             y = self._y / e if self._y is not None else self._zero_y
-            self._solver.warm_start(x=self._zero_x, y=y)
-        res = self._solver.solve(raise_error=False)
-        ok = res.info.status_val == self._osqp.SolverStatus.OSQP_SOLVED
-        iters = int(res.info.iter)
+            self._solver.warm_start(self._zero_x, y)
+        self._solver.solve()
+        info = self._solver.info
+        ok = info.status_val == self._solved
+        iters = int(info.iter)
         if ok:
-            self._y = np.array(res.y) * e
-            dz = np.array(res.x)
+            self._y = np.array(self._solver.solution.y) * e
+            dz = np.array(self._solver.solution.x)
             return QpResult(dz, True, "solved", iters, time.perf_counter() - t0, self._y)
-        status = str(res.info.status)
+        status = str(info.status)
         if self.rescue is not None:
             alt = self.rescue.solve(data)
             if alt.ok:
@@ -189,7 +207,8 @@ class OsqpBackend:
                                 time.perf_counter() - t0, alt.y, rescued=True)  # fmt: skip
             status = f"osqp {status}; daqp {alt.status}"
         self._y = None  # no duals worth reusing: cold start next time
-        dz = np.array(res.x) if res.x is not None else None
+        x = self._solver.solution.x
+        dz = np.array(x) if x is not None else None
         return QpResult(dz, False, status, iters, time.perf_counter() - t0)
 
 

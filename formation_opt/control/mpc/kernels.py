@@ -21,6 +21,7 @@ from formation_opt.control.mpc.model import (
     row_violation,
     shifted_plan,
 )
+from formation_opt.control.mpc.qp_bounds import box_and_rate_bounds
 from formation_opt.geometry.obstacles import (
     clearance_kernel,
     swept_clearance_kernel,
@@ -39,6 +40,9 @@ def compile_kernels() -> None:
     clearance_coefficients(np.zeros(8), np.zeros((1, 1, 1, 5)), one.reshape(1, 1, 1),
                            np.ones((1, 1, 1), dtype=np.bool_), np.zeros((1, 1, 1), dtype=np.bool_),
                            4, 1.0, one, False, False, 0, 4, 8)  # fmt: skip
+    two = np.zeros(2)
+    box_and_rate_bounds(np.zeros(4), np.zeros(4), np.zeros((1, 2)), 0, 1.0, 0.5, 1.0, two,
+                        two, two, True, True, two, 2)  # fmt: skip
     row_violation(one, np.zeros(1, dtype=np.int32), np.array([0, 1], dtype=np.int32), one,
                   one, one)  # fmt: skip
     clearance_kernel(z2, o2, one, square, start, 0.0)

@@ -62,6 +62,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from formation_opt.control.mpc.model import RowModel, clearance_coefficients, clearance_rows
+from formation_opt.control.mpc.qp_bounds import box_and_rate_bounds
 from formation_opt.core.settings import MpcSettings
 
 #: Quadratic weight of the slack relative to its linear penalty (1/m).
@@ -241,6 +242,7 @@ class QpLayout:
                 np.full(2, cfg.shift_rate_max),
             ]
         )
+        self._tube2 = np.full(2, cfg.tube)
         self._build_pattern()
         self._build_cost()
 
@@ -376,7 +378,7 @@ class QpLayout:
 
     def build(self, st: StepState) -> QpData:
         """The QP data of one step (see module docstring)."""
-        cfg, h = self.settings, self.settings.horizon
+        cfg = self.settings
         zl = np.ascontiguousarray(st.lin, dtype=float)
         zf = np.zeros(self.n_var)
         zf[: self.n_z] = zl.ravel()
@@ -388,33 +390,16 @@ class QpLayout:
         y[self._y_shift] = st.applied[-2:] if st.shift_prev is None else st.shift_prev
         q = self.p_dense @ zf - self.m_lin @ y
         q[self.i_soft] += self.q_soft
-        # bounds (absolute), then offsets
-        lo = np.empty((h, self.nvk))
-        hi = np.empty((h, self.nvk))
-        lo[:, 0] = zl[:, 0] - cfg.theta_trust
-        hi[:, 0] = zl[:, 0] + cfg.theta_trust
-        lo[:, 1 : 1 + self.n_scale] = cfg.s_min
-        hi[:, 1 : 1 + self.n_scale] = cfg.s_max
-        bound = cfg.tube if st.shift_bound is None else st.shift_bound
-        lo[:, -2:] = -bound
-        hi[:, -2:] = bound
-        if st.first_rate:
-            w = st.throttle * self.window
-            a0 = st.applied
-            lo[0] = np.maximum(lo[0], a0 - w)
-            hi[0] = np.minimum(hi[0], a0 + w)
         # l and u in row order: bounds, slack bounds, rates, clearance, envelope, mirror
-        nz, nv, rc, re = self.n_z, self.n_var, self.r_clear, self.r_env
-        zz = zf[:nz]
+        rc, re = self.r_clear, self.r_env
         lv = np.empty(self.n_rows)
-        uv = np.full(self.n_rows, np.inf)
-        lv[:nz] = lo.ravel() - zz
-        uv[:nz] = hi.ravel() - zz
-        lv[nz:nv] = 0.0
-        uv[nz:nv] = np.inf if st.soft else 0.0
-        dzs = np.diff(zl, axis=0)
-        lv[nv:rc] = (-self.rate_lim - dzs).T.ravel()
-        uv[nv:rc] = (self.rate_lim - dzs).T.ravel()
+        uv = np.empty(self.n_rows)
+        bound = self._tube2 if st.shift_bound is None else st.shift_bound
+        box_and_rate_bounds(
+            lv, uv, zl, self.n_scale, cfg.theta_trust, cfg.s_min, cfg.s_max, bound,
+            st.throttle * self.window, st.applied, st.first_rate, st.soft, self.rate_lim,
+            self.n_var,
+        )  # fmt: skip
         # clearance
         lin5 = self.to_lin5(zl)
         grad, slack, valid, moving = self._rows(st, lin5, self.offsets)

@@ -74,6 +74,8 @@ class StepStates:
             (sc.static_centres, sc.static_radii, sc.poly_vertices, sc.poly_start),
             self._layout.derived.need, a.s_min, a.s_max, a.scaling == "nonuniform",
         )  # fmt: skip
+        # each column contiguous, interpolated as it is (np.interp would copy a strided one)
+        self._scale_cols = tuple(np.ascontiguousarray(col) for col in self.scale_ref.T)
 
     def state(
         self,
@@ -130,20 +132,20 @@ class StepStates:
         last = prev if prev is not None and h > 1 else self._no_plan
         if last is self._no_plan and h > 1:
             last = np.tile(now, (h, 1))
-        bound = np.maximum(np.abs(now[-2:]), a.tube)
-        if plan is not None:  # close to the plan
-            bound = np.maximum(np.abs(now[-2:]), plan.cell)
-        lin = shifted_plan(last, now, min(span / a.horizon_dt, 1.0), a.s_min, a.s_max,
-                           float(bound.max()))  # fmt: skip
+        floor = a.tube if plan is None else plan.cell  # plan: close to the plan
+        bound = np.array([max(abs(now[-2]), floor), max(abs(now[-1]), floor)])
+        big = max(bound[0], bound[1])
+        lin = shifted_plan(last, now, min(span / a.horizon_dt, 1.0), a.s_min, a.s_max, big)
         if plan is not None:  # along the plan: linearised on it
             lin[1:, -2:] = 0.0
         np.clip(lin[:, -2:], -bound, bound, out=lin[:, -2:])
         sc = self._scene
         t_end = t_cmd + (h - 1) * a.horizon_dt
-        far = self.reach + math.sqrt(2.0) * (float(bound.max()) - a.tube)
+        far = self.reach + math.sqrt(2.0) * (big - a.tube)
         cand = sc.candidates(preview, far, t_cmd, t_end, hold, with_moving)
         arc = self._path.arc
-        sref = np.column_stack([np.interp(sig, arc, col) for col in self.scale_ref.T])
+        cols = [np.interp(sig, arc, col) for col in self._scale_cols]
+        sref = cols[0][:, None] if len(cols) == 1 else np.column_stack(cols)
         return StepState(
             lin=lin, preview=preview, tangents=tang, theta_ref=ref, applied=now,
             centres=cand.centres, radii=cand.radii, throttle=windows, scale_ref=sref,

@@ -129,7 +129,7 @@ class Verifier:
         (:meth:`targets`) passes; else None. Step 0 is first projected exactly into
         its rate windows about the ``applied`` command over ``span`` (s), which moves
         it by at most the solver's tolerance."""
-        if not res.ok or res.dz is None or not np.all(np.isfinite(res.dz)):
+        if not res.ok or res.dz is None or not np.isfinite(res.dz).all():
             self.last_failure = res.status
             return None
         lay = self._layout
@@ -141,13 +141,17 @@ class Verifier:
         a, ns = lay.settings, lay.n_scale
         w_th, w_s = a.theta_rate_max * span, a.s_rate_max * span
         theta = min(max(float(z[0, 0]), applied.theta - w_th), applied.theta + w_th)
-        scales = np.clip(z[0, 1 : 1 + ns], applied.scales - w_s, applied.scales + w_s)
-        scales = np.clip(scales, a.s_min, a.s_max)
-        bound = st.shift_bound if st.shift_bound is not None else np.full(2, a.tube)
-        al = min(max(float(z[0, -2]), -bound[0]), bound[0])
-        be = min(max(float(z[0, -1]), -bound[1]), bound[1])
+        scales = np.empty(ns)
+        for j in range(ns):  # within the window about the applied scale, then the bounds
+            s_app = float(applied.scales[j])
+            s_j = min(max(float(z[0, 1 + j]), s_app - w_s), s_app + w_s)
+            scales[j] = min(max(s_j, a.s_min), a.s_max)
+        b_al, b_be = (a.tube, a.tube) if st.shift_bound is None else st.shift_bound
+        al = min(max(float(z[0, -2]), -b_al), b_al)
+        be = min(max(float(z[0, -1]), -b_be), b_be)
         tx, ty = float(st.tangents[0, 0]), float(st.tangents[0, 1])
-        centre = st.preview[0] + np.array([al * tx - be * ty, al * ty + be * tx])
+        p0 = st.preview[0]
+        centre = np.array([p0[0] + (al * tx - be * ty), p0[1] + (al * ty + be * tx)])
         shift = centre - (st.preview[0] if st.home is None else st.home)
         checked = self.targets(centre, theta, scales, t_cmd, hold, static_only)
         if checked is None:
