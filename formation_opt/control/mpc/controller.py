@@ -25,7 +25,7 @@ from formation_opt.control.mpc.attempts import static_ladder
 from formation_opt.control.mpc.backends import make_backend
 from formation_opt.control.mpc.block_timer import BlockTimer
 from formation_opt.control.mpc.kernels import compile_kernels
-from formation_opt.control.mpc.lag import throttle
+from formation_opt.control.mpc.lag import lag_measures, throttle
 from formation_opt.control.mpc.moving import MovingGuard
 from formation_opt.control.mpc.obstacle_state import ObstacleState
 from formation_opt.control.mpc.path_progress import PathProgress
@@ -106,20 +106,20 @@ class MpcController(Controller):
         a, app, sc, n = self.settings, self._track.applied, self._scene, self._counters
         first = self._t_last is None
         elapsed = (a.dt or a.control_period) if first else t - self._t_last
-        dev = np.linalg.norm(positions - app.targets, axis=1)
         clear, hold = app.clearances, a.control_period  # hold: how long a command stays (s)
         if sc.has_moving:
             hold = max(a.control_period, elapsed)
             # the targets' clearance with the moving circles where they are now
             clear = np.minimum(app.static_clearances, sc.moving_clearance(app.targets, t, 0.0))
-        radius = self.formation.robot_radius
-        n.track(dev, clear - dev - radius, t >= a.settle_time, self.formation.n_leaders)
+        f = self.formation
+        lag = lag_measures(positions, app, clear, f.robot_radius, a.margin, f.n_leaders)
+        n.track(lag, t >= a.settle_time)
         solved = False
         if not self._status.blocked:
             if not self.path.reached:
                 self._block(f"no passage for the formation at s_min: {self.path.reason}")
             elif elapsed > TIME_EPS or first:
-                phi = throttle(app.static_clearances, dev, radius + a.margin, a.lag_allowance)
+                phi = throttle(lag.slack, a.lag_allowance)
                 n.throttled_steps += phi < 1.0
                 solved = self._step(t, elapsed, hold, phi)
         n.time_call((time.perf_counter() - t0) * 1e3, solved)
@@ -154,8 +154,7 @@ class MpcController(Controller):
             self._solve(t, *solve, hold, phi, near)
         path, timer = self._path, self._timer
         if timer.blocked(t, path.done, functools.partial(self._runner.passes_static, hold=hold)):
-            n = self._counters.qp_failures
-            why = self._verifier.last_failure
+            n, why = self._counters.qp_failures, self._verifier.last_failure
             self._block(timer.reason(t, path.sigma, path.length, path.index, n, why))
         return solve is not None
 

@@ -364,6 +364,8 @@ class QpLayout:
         self._y_applied = np.array([first["theta"], *(first[f"s{j}"] for j in range(self.n_scale))])
         self._y_shift = np.array([first["alpha"], first["beta"]])
         self.m_lin = 2.0 * lmat.T * wvec[None, :]
+        self._i_heading = np.array(self.y_heading)  # the index lists as arrays (for build)
+        self._i_scale_one = np.array(self.y_scale_one)
         self.n_terms = len(terms)
 
     # -- per step --------------------------------------------------------------------
@@ -384,8 +386,8 @@ class QpLayout:
         zf[: self.n_z] = zl.ravel()
         # cost: q = P z̄ − 2 Lᵀ W y
         y = np.zeros(self.n_terms)
-        y[self.y_heading] = st.theta_ref
-        y[self.y_scale_one] = 1.0 if st.scale_ref is None else st.scale_ref.ravel()
+        y[self._i_heading] = st.theta_ref
+        y[self._i_scale_one] = 1.0 if st.scale_ref is None else st.scale_ref.ravel()
         y[self._y_applied] = st.applied[: 1 + self.n_scale]
         y[self._y_shift] = st.applied[-2:] if st.shift_prev is None else st.shift_prev
         q = self.p_dense @ zf - self.m_lin @ y
@@ -419,7 +421,7 @@ class QpLayout:
                 a[first:][env_moving[1:].ravel()] = 0.0
             lv[re : re + self.n_env] = le
         lv[re + self.n_env :] = lc[:m]
-        return QpData(q, a, a[self.csc_perm], lv, uv, zf)
+        return QpData(q, a, a.take(self.csc_perm), lv, uv, zf)
 
     def _rows(
         self, st: StepState, lin5: np.ndarray, offsets: np.ndarray

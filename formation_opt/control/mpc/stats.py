@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from formation_opt.control.mpc.lag import LagMeasures
 from formation_opt.control.mpc.qp import QpLayout
 
 
@@ -57,15 +58,13 @@ class MpcCounters:
         if solved:
             self.solve_ms.append(ms)
 
-    def track(self, deviation: np.ndarray, bound: np.ndarray, settled: bool, n_leaders: int):
-        """Record one call's robot distances from their targets ``(N,)`` (m; the
-        deviations counted once ``settled``) and lower bounds of their clearance
-        ``(N,)`` (m)."""
-        self.min_lag_bound = min(self.min_lag_bound, float(bound.min(initial=math.inf)))
+    def track(self, lag: LagMeasures, settled: bool) -> None:
+        """Record one call's measures of the robots' ``lag`` behind their targets (the
+        deviations counted once ``settled``)."""
+        self.min_lag_bound = min(self.min_lag_bound, lag.min_bound)
         if settled:
-            followers = float(deviation[n_leaders:].max(initial=0.0))
-            self.max_deviation = max(self.max_deviation, followers)
-            self.max_robot_deviation = max(self.max_robot_deviation, float(deviation.max()))
+            self.max_deviation = max(self.max_deviation, lag.follower_deviation)
+            self.max_robot_deviation = max(self.max_robot_deviation, lag.robot_deviation)
 
     def summary(
         self, period: float, solver: str, layout: QpLayout, planner: str, reason: str,
