@@ -17,10 +17,12 @@ from formation_opt.control.mpc.model import (
     clearance_coefficients,
     clearance_rows,
     gather_candidates,
+    interp_scalar,
     near_obstacles,
     path_preview,
     row_violation,
     shifted_plan,
+    targets_clearance,
 )
 from formation_opt.control.mpc.qp_bounds import box_and_rate_bounds
 from formation_opt.geometry.obstacles import (
@@ -48,15 +50,17 @@ def compile_kernels() -> None:
     row_violation(one, np.zeros(1, dtype=np.int32), np.array([0, 1], dtype=np.int32), one,
                   one, one)  # fmt: skip
     clearance_kernel(z2, o2, one, square, start, 0.0)
+    interp_scalar(0.5, np.array([0.0, 1.0]), np.array([0.0, 2.0]))
     path_preview(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0]]), one, 0.1, 0.0)
     near_obstacles(z2, o2, one, square, start, 1.0)
     gather_candidates(z2, o2, one, square, start, o2, one, one, o2, 1.0)
     swept_clearance_kernel(z2, o2, one, o2, 1.0)
     timed_clearance_kernel(z2, np.zeros(1), o2, one, o2)
     for nvk in (4, 5):
-        shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
-        shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, 1.0)
+        shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, np.ones(2))
+        shifted_plan(np.zeros((0, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, np.ones(2))
     affine_points(0.0, 0.0, z2, 0.0, 1.0, 1.0)
+    targets_clearance(0.0, 0.0, z2, 0.0, 1.0, 1.0, o2, one, square, start)
     free = free_cells(np.zeros(2), 1.0, 1, z2, np.zeros(2), o2, one, o2, 1.0, np.zeros(2))
     least_cost_way(cost_to_go(free, np.zeros((3, 3))), 1, 1)
     near_points(np.zeros(2), 1.0, 1, z2, 1.0)

@@ -47,6 +47,7 @@ import numpy as np
 
 from formation_opt.core.affine import affine_image_kernel
 from formation_opt.geometry.obstacles import (
+    clearance_kernel,
     point_circle_signed_distance,
     point_polygon_nearest,
     point_polygon_signed_distance,
@@ -277,6 +278,29 @@ def row_violation(a_csc: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
 
 
 @numba.njit(cache=True)
+def interp_scalar(x: float, xp: np.ndarray, fp: np.ndarray) -> float:
+    """``np.interp(x, xp, fp)`` for one value ``x`` (increasing ``xp``): the same
+    arithmetic (NumPy's branches and slope formula), without its array allocations."""
+    n = xp.shape[0]
+    if np.isnan(x):
+        return x
+    if n == 1 or x < xp[0]:
+        return fp[0]
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    j = np.searchsorted(xp, x, side="right") - 1  # xp[j] <= x < xp[j + 1]
+    if j == n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if np.isnan(out):  # NaN in one direction: try the other
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(out) and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
+
+
+@numba.njit(cache=True)
 def path_preview(arc: np.ndarray, path: np.ndarray, sig: np.ndarray, tan_d: float,
                  theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """Points ``(H, 2)`` (m), unit tangents ``(H, 2)`` and unwrapped headings ``(H,)``
@@ -289,18 +313,19 @@ def path_preview(arc: np.ndarray, path: np.ndarray, sig: np.ndarray, tan_d: floa
     """
     h = sig.shape[0]
     length = arc[-1]
+    px, py = path[:, 0], path[:, 1]
     pts = np.empty((h, 2))
     tan = np.empty((h, 2))
     ref = np.empty(h)
     prev = theta
     for j in range(h):
         s = min(max(sig[j], 0.0), length)
-        pts[j, 0] = np.interp(s, arc, path[:, 0])
-        pts[j, 1] = np.interp(s, arc, path[:, 1])
+        pts[j, 0] = interp_scalar(s, arc, px)
+        pts[j, 1] = interp_scalar(s, arc, py)
         lo = min(max(sig[j] - tan_d, 0.0), max(length - 2.0 * tan_d, 0.0))
         hi = min(max(lo + 2.0 * tan_d, 0.0), length)
-        dx = np.interp(hi, arc, path[:, 0]) - np.interp(lo, arc, path[:, 0])
-        dy = np.interp(hi, arc, path[:, 1]) - np.interp(lo, arc, path[:, 1])
+        dx = interp_scalar(hi, arc, px) - interp_scalar(lo, arc, px)
+        dy = interp_scalar(hi, arc, py) - interp_scalar(lo, arc, py)
         nrm = math.sqrt(dx * dx + dy * dy)
         if nrm > 1e-9:
             tan[j, 0], tan[j, 1] = dx / nrm, dy / nrm
@@ -391,11 +416,12 @@ def gather_candidates(preview: np.ndarray, centres: np.ndarray, radii: np.ndarra
 
 @numba.njit(cache=True)
 def shifted_plan(prev: np.ndarray, applied: np.ndarray, f: float, s_min: float,
-                 s_max: float, tube: float) -> np.ndarray:  # fmt: skip
+                 s_max: float, bound: np.ndarray) -> np.ndarray:  # fmt: skip
     """Linearisation point ``(H, nvk)``: row 0 the applied command ``(nvk,)``, rows
     k ≥ 1 the previous solution ``prev (H, nvk)`` one control step later (linear
     interpolation ``(1 − f) prev_k + f prev_{k+1}``, the last row repeated; θ unwrapped
-    along the horizon); scales clipped to ``[s_min, s_max]``, shifts to ``±tube`` (m).
+    along the horizon); scales clipped to ``[s_min, s_max]``, the shifts α, β to
+    ``±bound[0]``, ``±bound[1]`` (m).
     An empty ``prev`` (0 rows) gives the applied command at every step."""
     nvk = applied.shape[0]
     h = prev.shape[0] if prev.shape[0] > 0 else 1
@@ -411,8 +437,26 @@ def shifted_plan(prev: np.ndarray, applied: np.ndarray, f: float, s_min: float,
         for v in range(1, nvk - 2):
             out[k, v] = min(max(out[k, v], s_min), s_max)
         for v in range(nvk - 2, nvk):
-            out[k, v] = min(max(out[k, v], -tube), tube)
+            b = bound[v - nvk + 2]
+            out[k, v] = min(max(out[k, v], -b), b)
     return out
 
 
 affine_points = affine_image_kernel
+
+
+@numba.njit(cache=True)
+def targets_clearance(cx: float, cy: float, offsets: np.ndarray, theta: float, s_par: float,
+                      s_perp: float, centres: np.ndarray, radii: np.ndarray,
+                      poly_vertices: np.ndarray,
+                      poly_start: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:  # fmt: skip
+    """The targets ``(N, 2)`` (m) of the command (centre ``(cx, cy)`` (m), θ (rad),
+    scales; :func:`affine_points`), their signed distances ``(N,)`` (m) to the nearest
+    of the obstacles (circles ``(M, 2)``, ``(M,)``, m, and the packed polygons) and the
+    smallest of these (inf without targets or obstacles)."""
+    targets = affine_image_kernel(cx, cy, offsets, theta, s_par, s_perp)
+    clear = clearance_kernel(targets, centres, radii, poly_vertices, poly_start, 0.0)
+    worst = math.inf
+    for i in range(clear.shape[0]):
+        worst = min(worst, clear[i])
+    return targets, clear, worst

@@ -135,10 +135,9 @@ class StepStates:
         floor = a.tube if plan is None else plan.cell  # plan: close to the plan
         bound = np.array([max(abs(now[-2]), floor), max(abs(now[-1]), floor)])
         big = max(bound[0], bound[1])
-        lin = shifted_plan(last, now, min(span / a.horizon_dt, 1.0), a.s_min, a.s_max, big)
+        lin = shifted_plan(last, now, min(span / a.horizon_dt, 1.0), a.s_min, a.s_max, bound)
         if plan is not None:  # along the plan: linearised on it
             lin[1:, -2:] = 0.0
-        np.clip(lin[:, -2:], -bound, bound, out=lin[:, -2:])
         sc = self._scene
         t_end = t_cmd + (h - 1) * a.horizon_dt
         far = self.reach + math.sqrt(2.0) * (big - a.tube)

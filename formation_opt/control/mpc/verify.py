@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_opt.control.mpc.backends import QpResult
-from formation_opt.control.mpc.model import affine_points, row_violation
+from formation_opt.control.mpc.model import row_violation, targets_clearance
 from formation_opt.control.mpc.obstacle_state import ObstacleState
 from formation_opt.control.mpc.qp import QpData, QpLayout, StepState
 from formation_opt.core.affine import affine_image
@@ -61,6 +61,11 @@ class VerifiedCommand:
     time: float
 
 
+def _finite(x: np.ndarray) -> bool:
+    """Whether every value of ``x`` is finite (a finite sum proves it at once)."""
+    return math.isfinite(float(x.sum())) or bool(np.isfinite(x).all())
+
+
 class Verifier:
     """The exact checks of commands and QP points.
 
@@ -96,13 +101,16 @@ class Verifier:
         envelope rule, if on, fails). ``static_only`` leaves the moving circles out."""
         a, sc, need = self._layout.settings, self._scene, self._layout.derived.need
         s_par, s_perp = (float(scales[0]), float(scales[-1]))
-        targets = affine_points(centre[0], centre[1], self._offsets, theta, s_par, s_perp)
-        static = sc.static_clearance(targets)
+        targets, static, worst = targets_clearance(
+            centre[0], centre[1], self._offsets, theta, s_par, s_perp, sc.static_centres,
+            sc.static_radii, sc.poly_vertices, sc.poly_start,
+        )  # fmt: skip
         clear = static
         moving = sc.has_moving and not static_only
         if moving:
             clear = np.minimum(static, sc.moving_clearance(targets, t, hold))
-        if clear.min(initial=math.inf) < need - CLEARANCE_TOLERANCE:
+            worst = clear.min(initial=math.inf)
+        if worst < need - CLEARANCE_TOLERANCE:
             self.last_failure = "exact clearance violated"
             return None
         if a.envelope:
@@ -129,7 +137,7 @@ class Verifier:
         (:meth:`targets`) passes; else None. Step 0 is first projected exactly into
         its rate windows about the ``applied`` command over ``span`` (s), which moves
         it by at most the solver's tolerance."""
-        if not res.ok or res.dz is None or not np.isfinite(res.dz).all():
+        if not res.ok or res.dz is None or not _finite(res.dz):
             self.last_failure = res.status
             return None
         lay = self._layout
