@@ -5,7 +5,8 @@ Prints:
 - ``MpcController.step`` on the paper scenario (N = 7) called from a plant loop of our
   own, every call timed with all its Python overhead: at 10 Hz (every call solves the
   QP) and at 50 Hz (one call in five solves), beside the QP solver alone (the
-  backend's ``solve``) in the same calls;
+  backend's ``solve``) in the same calls and the rest of each call (the controller's
+  own code);
 - ``FollowerLaw.acceleration_of`` (one follower, delayed law);
 - the per-step cost of each clearance-row model (``affine.model``): ``MpcController.step``
   at 10 Hz with each, and the rows of one QP build (N = 7, horizon 10, 3 slots: 210
@@ -134,6 +135,8 @@ def main() -> None:
         print(f"MpcController.step at {rate:g} Hz, N = 7: every call {_percentiles(every)}")
         print(f"    calls that solve the QP: {_percentiles(solving)}")
         print(f"    the QP solver alone in them: {_percentiles(solver)}")
+        own = [call - qp for call, qp in zip(solving, solver, strict=True)]
+        print(f"    the controller's own code in them (call - solver): {_percentiles(own)}")
     print(f"FollowerLaw.acceleration_of: median {follower_law_times():.1f} µs")
     steps = {}
     for model in ("compiled", "casadi"):
