@@ -26,7 +26,7 @@ from formation_opt.control.mpc.backends import make_backend
 from formation_opt.control.mpc.block_timer import BlockTimer
 from formation_opt.control.mpc.kernels import compile_kernels
 from formation_opt.control.mpc.lag import lag_measures, throttle
-from formation_opt.control.mpc.moving import MovingGuard
+from formation_opt.control.mpc.moving import MovingGuard, NearOnce
 from formation_opt.control.mpc.obstacle_state import ObstacleState
 from formation_opt.control.mpc.path_progress import PathProgress
 from formation_opt.control.mpc.qp import QpDerived, QpLayout, StepState
@@ -128,7 +128,7 @@ class MpcController(Controller):
     def _step(self, t: float, elapsed: float, hold: float, phi: float) -> bool:
         """One call's move of the command (module docstring); whether it solved."""
         first, tr, t_prev = self._t_last is None, self._track, t - elapsed
-        near = functools.cache(lambda: self._moving.near(tr.applied.centre, t))
+        near = NearOnce(self._moving, tr, t)
         solve: tuple[float, bool] | None = (elapsed, first)  # (elapsed, first) of a solve
         if phi <= 0.0 and not first and not near():
             # the governor stops the targets: hold them (no QP; the plan stays valid,

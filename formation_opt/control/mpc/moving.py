@@ -85,6 +85,33 @@ def grid_size(reach: float, stop_time: float, horizon_dt: float, shift_rate: flo
         m += 1
 
 
+class NearOnce:
+    """``near()``: whether a moving circle is near the applied command's centre at time
+    ``t`` (s) (:meth:`MovingGuard.near`), asked when first called (with the command
+    applied then) and remembered for the rest of one controller call.
+
+    Parameters
+    ----------
+    guard
+        The moving circles' gates.
+    track
+        The applied command (anything with an ``applied.centre``).
+    t
+        The call's time (s).
+    """
+
+    __slots__ = ("_guard", "_t", "_track", "_value")
+
+    def __init__(self, guard: MovingGuard, track, t: float) -> None:
+        self._guard, self._track, self._t = guard, track, t
+        self._value: bool | None = None if guard.has_moving else False
+
+    def __call__(self) -> bool:
+        if self._value is None:
+            self._value = self._guard.near(self._track.applied.centre, self._t)
+        return self._value
+
+
 class MovingGuard:
     """The checks against moving circles and the attempts they lead to (module
     docstring).
@@ -127,6 +154,11 @@ class MovingGuard:
         self.stop_time = 2.0 * reach / a.speed
         self._run_times = RUN_STEP * np.arange(1, math.ceil(self.stop_time / RUN_STEP) + 1)
         self.size = grid_size(reach, self.stop_time, a.horizon_dt, a.shift_rate_max)
+
+    @property
+    def has_moving(self) -> bool:
+        """Whether any circle moves now."""
+        return self._scene.has_moving
 
     def near(self, centre: np.ndarray, t: float) -> bool:
         """Whether a moving circle can come within ``reach`` plus the horizon's length

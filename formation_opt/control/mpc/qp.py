@@ -391,7 +391,7 @@ class QpLayout:
         y[self._y_applied] = st.applied[: 1 + self.n_scale]
         y[self._y_shift] = st.applied[-2:] if st.shift_prev is None else st.shift_prev
         q = self.p_dense @ zf - self.m_lin @ y
-        q[self.i_soft] += self.q_soft
+        q[self.n_z :] += self.q_soft  # the slack columns (i_soft) come last
         # l and u in row order: bounds, slack bounds, rates, clearance, envelope, mirror
         rc, re = self.r_clear, self.r_env
         lv = np.empty(self.n_rows)
