@@ -25,7 +25,7 @@ from formation_opt.control.mpc.attempts import static_ladder
 from formation_opt.control.mpc.backends import make_backend
 from formation_opt.control.mpc.block_timer import BlockTimer
 from formation_opt.control.mpc.kernels import compile_kernels
-from formation_opt.control.mpc.lag import lag_measures, throttle
+from formation_opt.control.mpc.lag import lag_measures, leader_centroid, throttle
 from formation_opt.control.mpc.moving import MovingGuard, NearOnce
 from formation_opt.control.mpc.obstacle_state import ObstacleState
 from formation_opt.control.mpc.path_progress import PathProgress
@@ -90,8 +90,7 @@ class MpcController(Controller):
         self._timer = BlockTimer(a.block_time)
         self._runner = AttemptRunner(lay, backend, self._states, self._track, self._verifier,
                                      self._moving, self._counters)  # fmt: skip
-        unsafe = unsafe_start(start, f.robot_radius, a.margin)
-        if unsafe:
+        if unsafe := unsafe_start(start, f.robot_radius, a.margin):
             self._block(unsafe)
 
     def _obstacles_changed(self) -> None:
@@ -199,7 +198,8 @@ class MpcController(Controller):
 
     def _result(self, positions: np.ndarray) -> Command:
         app, st, nl = self._track.applied, self._status, self.formation.n_leaders
-        s_par, s_perp, done = float(app.scales[0]), float(app.scales[-1]), self._done(positions)
+        done = self._done_at(*leader_centroid(positions, nl))  # Controller._done, compiled
+        s_par, s_perp = float(app.scales[0]), float(app.scales[-1])
         return Command(app.targets[:nl].copy(), app.centre.copy(), float(app.theta), s_par,
                        s_perp, done, st.blocked, st.reason, int(self._path.index))  # fmt: skip
 
