@@ -1,9 +1,11 @@
 """QP backends of the optimised controller, one small class each, same interface:
 ``solve(data) -> QpResult``.
 
-- :class:`OsqpBackend`: ONE ``osqp.OSQP`` object per run; each step ``update()``s q, A's
-  values, l and u (fixed sparsity) and warm-starts from Δz = 0 (the linearisation point
-  is the previous solution) with the previous duals. ``adaptive_rho_interval`` is fixed
+- :class:`OsqpBackend`: ONE ``osqp.OSQP`` object per run, set up once; each step
+  updates q, A's values, l and u (fixed sparsity; the bounds clipped to OSQP's
+  infinity, as its Python interface does) on the compiled solver directly, and
+  warm-starts from Δz = 0 (the linearisation point is the previous solution) with the
+  previous duals. ``adaptive_rho_interval`` is fixed
   so results do not depend on timing (studies need identical results on any worker).
   The rows are equilibrated here, not by OSQP (``scaling = 0``): every row of A and its
   bounds are divided by the row's largest |coefficient| (:func:`row_scales`). A's
