@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_opt.control.mpc.backends import QpResult
-from formation_opt.control.mpc.model import affine_points, row_violation
+from formation_opt.control.mpc.model import row_violation, targets_clearance
 from formation_opt.control.mpc.obstacle_state import ObstacleState
 from formation_opt.control.mpc.qp import QpData, QpLayout, StepState
 from formation_opt.core.affine import affine_image
@@ -61,6 +61,11 @@ class VerifiedCommand:
     time: float
 
 
+def _finite(x: np.ndarray) -> bool:
+    """Whether every value of ``x`` is finite (a finite sum proves it at once)."""
+    return math.isfinite(float(x.sum())) or bool(np.isfinite(x).all())
+
+
 class Verifier:
     """The exact checks of commands and QP points.
 
@@ -96,13 +101,16 @@ class Verifier:
         envelope rule, if on, fails). ``static_only`` leaves the moving circles out."""
         a, sc, need = self._layout.settings, self._scene, self._layout.derived.need
         s_par, s_perp = (float(scales[0]), float(scales[-1]))
-        targets = affine_points(centre[0], centre[1], self._offsets, theta, s_par, s_perp)
-        static = sc.static_clearance(targets)
+        targets, static, worst = targets_clearance(
+            centre[0], centre[1], self._offsets, theta, s_par, s_perp, sc.static_centres,
+            sc.static_radii, sc.poly_vertices, sc.poly_start,
+        )  # fmt: skip
         clear = static
         moving = sc.has_moving and not static_only
         if moving:
             clear = np.minimum(static, sc.moving_clearance(targets, t, hold))
-        if clear.min(initial=math.inf) < need - CLEARANCE_TOLERANCE:
+            worst = clear.min(initial=math.inf)
+        if worst < need - CLEARANCE_TOLERANCE:
             self.last_failure = "exact clearance violated"
             return None
         if a.envelope:
@@ -129,7 +137,7 @@ class Verifier:
         (:meth:`targets`) passes; else None. Step 0 is first projected exactly into
         its rate windows about the ``applied`` command over ``span`` (s), which moves
         it by at most the solver's tolerance."""
-        if not res.ok or res.dz is None or not np.all(np.isfinite(res.dz)):
+        if not res.ok or res.dz is None or not _finite(res.dz):
             self.last_failure = res.status
             return None
         lay = self._layout
@@ -141,13 +149,17 @@ class Verifier:
         a, ns = lay.settings, lay.n_scale
         w_th, w_s = a.theta_rate_max * span, a.s_rate_max * span
         theta = min(max(float(z[0, 0]), applied.theta - w_th), applied.theta + w_th)
-        scales = np.clip(z[0, 1 : 1 + ns], applied.scales - w_s, applied.scales + w_s)
-        scales = np.clip(scales, a.s_min, a.s_max)
-        bound = st.shift_bound if st.shift_bound is not None else np.full(2, a.tube)
-        al = min(max(float(z[0, -2]), -bound[0]), bound[0])
-        be = min(max(float(z[0, -1]), -bound[1]), bound[1])
+        scales = np.empty(ns)
+        for j in range(ns):  # within the window about the applied scale, then the bounds
+            s_app = float(applied.scales[j])
+            s_j = min(max(float(z[0, 1 + j]), s_app - w_s), s_app + w_s)
+            scales[j] = min(max(s_j, a.s_min), a.s_max)
+        b_al, b_be = (a.tube, a.tube) if st.shift_bound is None else st.shift_bound
+        al = min(max(float(z[0, -2]), -b_al), b_al)
+        be = min(max(float(z[0, -1]), -b_be), b_be)
         tx, ty = float(st.tangents[0, 0]), float(st.tangents[0, 1])
-        centre = st.preview[0] + np.array([al * tx - be * ty, al * ty + be * tx])
+        p0 = st.preview[0]
+        centre = np.array([p0[0] + (al * tx - be * ty), p0[1] + (al * ty + be * tx)])
         shift = centre - (st.preview[0] if st.home is None else st.home)
         checked = self.targets(centre, theta, scales, t_cmd, hold, static_only)
         if checked is None:
