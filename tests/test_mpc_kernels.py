@@ -96,3 +96,19 @@ def test_box_and_rate_bounds_are_the_numpy_bounds():
             np.testing.assert_array_equal(uv[n_var:rc], (rate - d).T.ravel())
             np.testing.assert_array_equal(uv[rc:], np.inf)
             np.testing.assert_array_equal(lv[rc:], 7.0)  # left for the clearance rows
+
+
+def test_the_installed_osqp_has_the_compiled_solver_interface_the_backend_calls():
+    """The OSQP backend updates, warm-starts and solves through ``OSQP._solver``: an
+    OSQP release without it must fail here, not deep inside a run."""
+    import osqp
+    import scipy.sparse as sp
+
+    wrapper = osqp.OSQP()
+    wrapper.setup(
+        sp.csc_matrix(np.eye(1)), np.zeros(1), sp.csc_matrix(np.eye(1)), -np.ones(1),
+        np.ones(1), verbose=False,
+    )  # fmt: skip
+    solver = wrapper._solver
+    for name in ("update_data_vec", "update_data_mat", "warm_start", "solve", "info", "solution"):
+        assert hasattr(solver, name), name
