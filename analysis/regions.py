@@ -15,8 +15,9 @@ import numpy as np
 
 from analysis.models import check_dt, error_loop_matrices, leader_loop_matrices
 from analysis.modes import loop_modes
-from analysis.stability import STABILITY_TOL, follower_spec
+from analysis.stability import follower_spec
 from formation_opt.control.dynamics import FollowerLaw
+from formation_opt.control.stabilize import STABILITY_TOL
 from formation_opt.core.formation import Formation
 
 

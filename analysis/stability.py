@@ -66,7 +66,6 @@ from formation_opt.scenario.schema import Scenario
 
 log = logging.getLogger(__name__)
 
-__all__ = ["STABILITY_TOL"]  # re-exported: continuous loops need Re < −tol, discrete |z| < 1 − tol
 
 #: The dt scan for the largest stable step (s).
 DT_SCAN = (1e-4, 10.0, 241)

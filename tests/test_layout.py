@@ -141,3 +141,14 @@ def test_the_check_sees_imports_inside_functions_and_for_type_checking(tmp_path)
     )
     found = imports_of(probe)
     assert {"formation_opt.runs.runner", "formation_opt.scenario.build"} <= found
+
+
+def test_imports_are_absolute():
+    """The layering and cycle checks read absolute imports: a relative one would escape."""
+    relative = [
+        f"{module}:{node.lineno}"
+        for module, path in MODULES.items()
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.ImportFrom) and node.level
+    ]
+    assert not relative, relative

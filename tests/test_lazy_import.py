@@ -45,14 +45,12 @@ def test_subpackages_import_nothing_heavy():
     assert _loaded_after("import formation_opt.control, formation_opt.control.mpc") == []
 
 
-def test_a_function_named_like_its_module_stays_the_function():
-    """``formation_opt.study`` exports ``run_study`` from its module ``run_study``: it is
-    imported eagerly, since importing the module later would replace a lazily exported
-    function by the module."""
+def test_settings_load_no_compiled_code():
+    """Settings are plain dataclasses: building them loads neither numba nor scipy."""
     code = (
-        "import formation_opt.study.run_study\n"
-        "from formation_opt.study import run_study\n"
-        "assert callable(run_study) and run_study.__name__ == 'run_study'"
+        "from formation_opt import HeuristicSettings, MpcSettings, PlannerSettings\n"
+        "MpcSettings(s_min=0.5); HeuristicSettings(); PlannerSettings()\n"
+        "import sys; assert 'numba' not in sys.modules and 'scipy' not in sys.modules"
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     subprocess.run([sys.executable, "-P", "-c", code], env=env, check=True)

@@ -8,8 +8,8 @@ import tomllib
 import pytest
 
 from formation_opt.core.errors import ScenarioError
+from formation_opt.scenario.overrides import apply_overrides
 from formation_opt.scenario.schema import (
-    apply_overrides,
     builtin_dir,
     builtin_names,
     load_scenario,

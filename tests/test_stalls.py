@@ -17,7 +17,7 @@ from formation_opt.scenario.schema import load_scenario
 from formation_opt.sim.metrics import THETA_REVERSAL_DEG, compute_metrics, theta_reversals
 from formation_opt.study import stalls
 from formation_opt.study.arms import BUILTIN_ARMS
-from formation_opt.study.run_study import finish_study
+from formation_opt.study.orchestration import finish_study
 from formation_opt.study.tasks import Task, run_task_obj
 
 H = math.radians(THETA_REVERSAL_DEG)

@@ -20,7 +20,7 @@ from formation_opt.runs.locking import FolderLock
 from formation_opt.runs.runner import RunOutcome, run_scenario
 from formation_opt.scenario.schema import load_scenario
 from formation_opt.sim.metrics import exit_status, summary_line
-from formation_opt.study.run_study import StudySummary
+from formation_opt.study.orchestration import StudySummary
 
 log = logging.getLogger(__name__)
 

@@ -341,6 +341,8 @@ def main(argv: list[str] | None = None) -> None:
         level=os.environ.get("FORMATION_OPT_LOG", "WARNING"),
         format="%(levelname)s %(name)s: %(message)s",
     )
+    global _TERMINATED
+    _TERMINATED = False  # a fresh call (the command line may be called in-process again)
     args = spread_values(sys.argv[1:] if argv is None else list(argv))
     with contextlib.suppress(ValueError):  # only possible in the main thread
         signal.signal(signal.SIGTERM, _on_sigterm)

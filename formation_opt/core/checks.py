@@ -13,9 +13,16 @@ import types
 import typing
 from typing import Any
 
-import numba
 import numpy as np
 from annotated_types import Ge, Gt, Le, Lt
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """Whether no entry of ``a`` is NaN or infinite (a compiled pass; numba is imported
+    on the first array check, not with the settings)."""
+    from formation_opt.core.finite import all_finite_kernel
+
+    return all_finite_kernel(a)
 
 
 def scalar(name: str, value, *, positive: bool = False, allow_inf: bool = True) -> float:
@@ -57,7 +64,7 @@ def array(name: str, value, columns: int, rows: int | None = None) -> np.ndarray
     if a.ndim != 2 or a.shape[1] != columns or (rows is not None and a.shape[0] != rows):
         want = f"({'N' if rows is None else rows}, {columns})"
         raise ValueError(f"{name}: must have shape {want}, got {a.shape}")
-    if not _all_finite(a):
+    if not all_finite(a):
         raise ValueError(f"{name}: must be finite (no NaN or inf)")
     return a
 
@@ -78,7 +85,7 @@ def vector(name: str, value, rows: int) -> np.ndarray:
         a = np.full(rows, float(a))
     if a.shape != (rows,):
         raise ValueError(f"{name}: must have shape ({rows},), got {a.shape}")
-    if not _all_finite(a):
+    if not all_finite(a):
         raise ValueError(f"{name}: must be finite (no NaN or inf)")
     return a
 
@@ -161,13 +168,3 @@ def typed(name: str, value: Any, hint: Any) -> None:
             raise ValueError(f"{name}: must be finite, got {value!r}")
     elif not isinstance(value, hint):
         raise ValueError(f"{name}: must be a {hint.__name__}, got {value!r}")
-
-
-@numba.njit(cache=True)
-def _all_finite(a: np.ndarray) -> bool:
-    """Whether no entry of ``a`` is NaN or infinite (compiled: the per-call check of the
-    robot loop's arrays)."""
-    for x in a.flat:
-        if not math.isfinite(x):
-            return False
-    return True

@@ -61,7 +61,7 @@ def mpc_cost(scenario: Scenario) -> QpCost:
     derived = QpDerived.of(settings, scenario.n_robots, scenario.formation.robot_radius, k_dmax)
     layout = QpLayout(settings, derived, offsets)
     work = float(layout.n_var) ** 2 * layout.n_rows
-    period = scenario.affine.control_period or scenario.control.dt
+    period = scenario.affine.control_period
     return QpCost(layout.n_var, layout.n_rows, work * SECONDS_PER_WORK, 1.0 / period)
 
 

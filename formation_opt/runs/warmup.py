@@ -45,7 +45,7 @@ def warm_up(scenario: Scenario, controller: str) -> float:
     if key in _WARM:
         return 0.0
     dt = scenario.control.dt
-    period = scenario.affine.control_period or dt
+    period = scenario.affine.control_period
     t_max = (WARMUP_STEPS + 1) * dt + 2 * period
     t0 = time.perf_counter()
     short = scenario.with_overrides([f"control.t_max={t_max!r}"])

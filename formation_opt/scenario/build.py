@@ -52,8 +52,6 @@ def obstacles_of(scenario: Scenario) -> Obstacles:
 
 def _lookup(scenario: Scenario, name: str) -> Any:
     """The scenario value of setting ``name``: the first table that has the key."""
-    if name == "control_period":
-        return scenario.affine.control_period or scenario.control.dt
     for table in (
         scenario.affine, scenario.control, scenario.apf, scenario.mission, scenario.metrics,
     ):  # fmt: skip
@@ -91,7 +89,7 @@ def _controller(
     if name == "heuristic":
         from formation_opt.control.heuristic import HeuristicController as cls
     else:
-        from formation_opt.control.mpc import MpcController as cls  # casadi/osqp cost
+        from formation_opt.control.mpc import MpcController as cls  # loads the QP solvers
     return cls(
         formation, obstacles, scenario.mission.start, scenario.mission.goal,
         **controller_settings(scenario, name),

@@ -44,7 +44,6 @@ from formation_opt.scenario.overrides import (
     drop_none,
     tomlable,
 )
-from formation_opt.scenario.overrides import parse_override as parse_override  # re-exported
 
 #: A finite float: an int is accepted, a bool, a string, NaN or inf is not (no coercion).
 FiniteFloat = Annotated[float, Strict(), AllowInfNan(False)]

@@ -11,7 +11,7 @@ from formation_opt.study.claims import (
     paper_claims_markdown,
     write_paper_claims,
 )
-from formation_opt.study.run_study import StudySummary, finish_study, run_study
+from formation_opt.study.orchestration import StudySummary, finish_study, run_study
 from formation_opt.study.scenarios import collect_scenarios, obstacle_density
 from formation_opt.study.store import read_runs
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from formation_opt.core.errors import ScenarioError
-from formation_opt.scenario.schema import Scenario, parse_override
+from formation_opt.scenario.overrides import parse_override
+from formation_opt.scenario.schema import Scenario
 from formation_opt.study.arms import Arm, format_override
 from formation_opt.study.tasks import Task, point_label
 

@@ -232,7 +232,7 @@ def summary_markdown(
     ``tables`` holds ``per_arm``, ``comparisons``, ``ablation``, ``sweep``,
     ``by_density`` and ``arms``, and optionally ``stall_rates``, ``stall_causes`` and
     ``stalled_runs`` (:mod:`formation_opt.study.stalls`; see
-    :func:`~formation_opt.study.run_study.finish_study`).
+    :func:`~formation_opt.study.orchestration.finish_study`).
     """
     per_arm = tables["per_arm"]
     comps = tables["comparisons"]
