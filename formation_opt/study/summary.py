@@ -28,7 +28,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 RATE_FLAGS = ("success", "reached_goal", "collision", "blocked", "diverged", "robot_overlap")
 """Boolean columns summarised as rates (over completed runs; ``robot_overlap``: robots
@@ -226,6 +225,8 @@ def paired_values(
 
 
 def _bootstrap_ci(d: np.ndarray) -> tuple[float | None, float | None]:
+    from scipy import stats  # scipy.stats only when a summary is computed: light workers
+
     if d.size < 2:
         return (None, None)
     if np.all(d == d[0]):
@@ -259,6 +260,8 @@ def compare(
         cannot differ (:func:`cannot_differ`) no test is run: ``test`` is
         ``"not run"`` and ``note`` says why.
     """
+    from scipy import stats  # scipy.stats only when a summary is computed: light workers
+
     kind, _ = PAIRED_METRICS[metric]
     _, a, b = paired_values(rows, baseline, other, metric)
     d = b - a
