@@ -5,9 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 from unittest import mock
 
 import numpy as np
@@ -35,7 +32,6 @@ from formation_opt.scenario.build import (
 from formation_opt.scenario.schema import load_scenario, scenario_from_dict
 from tests.conftest import cli
 
-CLI = Path(sys.executable).with_name("formation-opt")
 NO_POLYGONS = (np.zeros((0, 2)), np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))
 
 
@@ -215,13 +211,24 @@ def _read_csv(path):
         return list(csv.DictReader(fh))
 
 
-def _run(tmp_path, scenario, *extra):
-    out = tmp_path / scenario
-    proc = subprocess.run(
-        [str(CLI), "run", scenario, "--controller", "mpc", "--out", str(out), "--no-plots",
-         *extra], capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
-    return proc, out
+@pytest.fixture(scope="module")
+def mpc_run(tmp_path_factory):
+    """``mpc_run(scenario, scaling)``: ``formation-opt run SCENARIO --controller mpc
+    --no-plots`` (with ``--set affine.scaling=SCALING`` when given), called in this
+    process once per module and shared by the tests that read it: the command's result
+    and its output folder; tests must not write into the folder."""
+    runs = {}
+
+    def get(scenario: str, scaling: str | None = None):
+        if (scenario, scaling) not in runs:
+            out = tmp_path_factory.mktemp(f"{scenario}-{scaling}") / scenario
+            extra = [] if scaling is None else ["--set", f'affine.scaling="{scaling}"']
+            proc = cli("run", scenario, "--controller", "mpc", "--out", str(out), "--no-plots",
+                       *extra)  # fmt: skip
+            runs[scenario, scaling] = (proc, out)
+        return runs[scenario, scaling]
+
+    return get
 
 
 def _check_run(out):
@@ -249,12 +256,12 @@ def _check_run(out):
     return sc, m, centroid, float(d.min())
 
 
-def test_corridor_end_to_end(tmp_path):
-    """The console script on the corridor (9 m gap, 11 m wide formation): reaches the
+def test_corridor_end_to_end(mpc_run):
+    """`run corridor` (9 m gap, 11 m wide formation, uniform scaling): reaches the
     goal *through* the corridor, no collision recomputed from trajectory.csv, scale in
     [0.6, 1] and θ rate within its limit from params.csv, and the recorded robots keep
     the margin (the lag governor's claim)."""
-    proc, out = _run(tmp_path, "corridor")
+    proc, out = mpc_run("corridor", "uniform")  # the default, and shared with the next test
     assert proc.returncode == 0, proc.stdout + proc.stderr
     sc, m, centroid, min_clear = _check_run(out)
     inside = (centroid[:, 0] >= 40.0) & (centroid[:, 0] <= 64.0)
@@ -265,19 +272,19 @@ def test_corridor_end_to_end(tmp_path):
     assert m["qp_held_steps"] == 0
 
 
-def test_nonuniform_deforms_less_than_uniform(tmp_path):
+def test_nonuniform_deforms_less_than_uniform(mpc_run):
     """Corridor: both scalings pass, keeping the margin; non-uniform with clearly less
     mean deformation (1 − s_par s_perp) than uniform."""
-    res = _deformation_by_scaling(tmp_path, "corridor")
+    res = _deformation_by_scaling(mpc_run, "corridor")
     assert res["nonuniform"] < 0.8 * res["uniform"], res
 
 
-def _deformation_by_scaling(tmp_path: Path, scenario: str) -> dict[str, float]:
+def _deformation_by_scaling(mpc_run, scenario: str) -> dict[str, float]:
     """mean_deformation of uniform and non-uniform mpc runs of ``scenario``, each
     checked to finish with the margin kept on the recorded trajectory."""
     res = {}
     for scaling in ("uniform", "nonuniform"):
-        proc, out = _run(tmp_path / scaling, scenario, "--set", f'affine.scaling="{scaling}"')
+        proc, out = mpc_run(scenario, scaling)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         sc, m, _, min_clear = _check_run(out)
         assert min_clear >= sc.affine.margin
@@ -285,9 +292,9 @@ def _deformation_by_scaling(tmp_path: Path, scenario: str) -> dict[str, float]:
     return res
 
 
-def test_blocked_layout_exit_status(tmp_path):
+def test_blocked_layout_exit_status(mpc_run):
     """No formation within the bounds can enter the ring: blocked, exit status 1."""
-    proc, out = _run(tmp_path, "blocked")
+    proc, out = mpc_run("blocked")
     assert proc.returncode == 1
     m = json.loads((out / "metrics.json").read_text())
     assert m["blocked"] and not m["collision"] and not m["reached_goal"]
@@ -348,11 +355,11 @@ def test_osqp_rescue_by_daqp():
     assert not bare.ok and not bare.rescued
 
 
-def test_channel_nonuniform_deforms_less(tmp_path):
+def test_channel_nonuniform_deforms_less(mpc_run):
     """The asymmetric channel (9.2 m across, 40 m long; ≈ 10 s for both runs): both
     scalings pass collision-free keeping the margin, and non-uniform scaling (shrinking
     only across) deforms clearly less than uniform (measured: 0.24 vs 0.39)."""
-    res = _deformation_by_scaling(tmp_path, "channel")
+    res = _deformation_by_scaling(mpc_run, "channel")
     assert res["nonuniform"] < 0.75 * res["uniform"], res
 
 

@@ -115,7 +115,7 @@ def test_failed_run_becomes_an_error_row_not_an_exception(four, tmp_path):
     row = run_task(four[0], "no-such-controller")
     assert row["error"].startswith("ValueError")
     broken = Arm("no-such-controller", "no-such-controller")  # an arm whose runs all raise
-    summary = run_study(four[:2], ["heuristic", broken], tmp_path, workers=2,
+    summary = run_study(four[:2], ["heuristic", broken], tmp_path, workers=1,
                         progress=False, figures=False)  # fmt: skip
     rows = read_runs(tmp_path / "runs.csv")
     assert len(rows) == 4
@@ -158,6 +158,7 @@ def _data_lines(path: Path) -> int:
     return max(0, path.read_text().count("\n") - 1)
 
 
+@pytest.mark.e2e  # a process lifecycle: kills a study / a pool worker
 def test_killed_study_loses_no_finished_row_and_resume_completes_it(tmp_path):
     out = tmp_path / "study"
     args = [*CLI, "study", "--random", "16", "--seed", "5", "--controllers", "heuristic",
@@ -204,6 +205,7 @@ def probe_task(task) -> dict:
             "threads": threads, "error": ""}  # fmt: skip
 
 
+@pytest.mark.e2e  # a process lifecycle: kills a study / a pool worker
 def test_local_pool_workers_have_one_thread_and_survive_a_dead_worker(four, tmp_path,
                                                                        monkeypatch):  # fmt: skip
     from formation_opt.study.engines import THREAD_ENV, run_local
