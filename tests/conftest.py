@@ -4,13 +4,14 @@ console script, and runs that several test files read."""
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
 import logging
 import os
 import signal
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -162,3 +163,30 @@ def builtin_outcome() -> Callable[[str, str], RunOutcome]:
         return outcomes[name, controller]
 
     return get
+
+
+@contextlib.contextmanager
+def studies_in_process() -> Iterator[None]:
+    """Within the block, studies run their tasks one after the other in this process
+    instead of on a pool of spawned workers (each costs seconds of start-up): for tests
+    whose point is a study's rows and files, not the pool. The task function and the row
+    callback are the pool's."""
+    from formation_opt.study.tasks import run_task_obj
+
+    # the module, not the package's function of the same name
+    run_study_module = importlib.import_module("formation_opt.study.run_study")
+
+    def serial(tasks, on_row, workers=None, max_restarts=2, fn=run_task_obj):
+        for task in tasks:
+            on_row(fn(task))
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(run_study_module, "run_local", serial)
+        yield
+
+
+@pytest.fixture
+def study_in_process() -> Iterator[None]:
+    """The test's studies run in this process (:func:`studies_in_process`)."""
+    with studies_in_process():
+        yield

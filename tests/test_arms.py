@@ -184,7 +184,7 @@ def test_sweep_parsing_and_errors():
                      parse_sweeps(["control.dt=0.02,-1"]))  # fmt: skip
 
 
-def test_sweep_rows_carry_their_override_values(tmp_path):
+def test_sweep_rows_carry_their_override_values(tmp_path, study_in_process):
     scs = [_tiny("a"), _tiny("b")]
     sweep = parse_sweeps(["control.kp=0.5,0.8", "control.follower_law=exact,delayed"])
     run_study(scs, ["heuristic", "heuristic-bounded"], tmp_path, workers=1,
@@ -219,7 +219,7 @@ def summary_sweep(out: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
-def test_arms_and_space_separated_scenarios_through_the_cli(tmp_path):
+def test_arms_and_space_separated_scenarios_through_the_cli(tmp_path, study_in_process):
     files = []
     for name in ("one", "two"):
         path = tmp_path / f"{name}.toml"

@@ -12,7 +12,7 @@ import pytest
 from formation_opt.cli import main as cli_module
 from formation_opt.scenario.schema import load_scenario
 from formation_opt.study.store import COLUMNS, RunLog, read_runs
-from tests.conftest import cli
+from tests.conftest import cli, studies_in_process
 
 PAPER = np.array(load_scenario("paper").formation.nominal)
 
@@ -85,8 +85,9 @@ SHORT = ("--set", "control.t_max=5")  # short runs: these tests are about runs.c
 @pytest.fixture(scope="module")
 def base_study(tmp_path_factory):
     out = tmp_path_factory.mktemp("base") / "study"
-    assert cli("study", "--scenarios", "paper", "--controllers", "heuristic", "--out",
-               str(out), "--no-progress", "--workers", "1", *SHORT).returncode == 0  # fmt: skip
+    with studies_in_process():  # these tests are about runs.csv, not the worker pool
+        assert cli("study", "--scenarios", "paper", "--controllers", "heuristic", "--out",
+                   str(out), "--no-progress", "--workers", "1", *SHORT).returncode == 0  # fmt: skip
     return out
 
 
@@ -101,7 +102,7 @@ def _resume(out):
                str(out), "--resume", "--no-progress", "--workers", "1", *SHORT)  # fmt: skip
 
 
-def test_resume_drops_bad_rows_and_reruns_them(tmp_path, base_study):
+def test_resume_drops_bad_rows_and_reruns_them(tmp_path, base_study, study_in_process):
     out = _study_folder(tmp_path, base_study)
     runs = out / "runs.csv"
     good = read_runs(runs)
@@ -118,7 +119,9 @@ def test_resume_drops_bad_rows_and_reruns_them(tmp_path, base_study):
 
 
 @pytest.mark.parametrize("damage", ["no header", "missing column", "folder", "bad extras"])
-def test_resume_with_a_damaged_runs_csv_is_exit_2_or_a_rerun(tmp_path, base_study, damage):
+def test_resume_with_a_damaged_runs_csv_is_exit_2_or_a_rerun(
+    tmp_path, base_study, damage, study_in_process
+):
     out = _study_folder(tmp_path, base_study)
     runs = out / "runs.csv"
     RunLog(runs, read_runs(runs)).close()  # the append-log form: it has an extras column

@@ -109,13 +109,13 @@ def test_every_row_can_be_rerun_alone_from_its_saved_scenario(four, one_worker):
         assert repr(metrics[key]) == row[key] or str(metrics[key]) == row[key], key
 
 
-def test_failed_run_becomes_an_error_row_not_an_exception(four, tmp_path):
+def test_failed_run_becomes_an_error_row_not_an_exception(four, tmp_path, study_in_process):
     from formation_opt.study.arms import Arm
 
     row = run_task(four[0], "no-such-controller")
     assert row["error"].startswith("ValueError")
     broken = Arm("no-such-controller", "no-such-controller")  # an arm whose runs all raise
-    summary = run_study(four[:2], ["heuristic", broken], tmp_path, workers=1,
+    summary = run_study(four[:2], ["heuristic", broken], tmp_path, workers=2,
                         progress=False, figures=False)  # fmt: skip
     rows = read_runs(tmp_path / "runs.csv")
     assert len(rows) == 4

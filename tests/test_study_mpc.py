@@ -1,4 +1,4 @@
-"""Studies with both controllers: mpc rows identical whatever the worker count, on
+"""Studies with both controllers: mpc rows identical in this process and on a worker pool, on
 missions cut short (the rows, not the arrivals, are compared). Skipped when the mpc
 controller cannot be built here."""
 
@@ -9,6 +9,7 @@ import pytest
 from formation_opt.scenario.random_field import random_scenarios
 from formation_opt.study import read_runs, run_study
 from formation_opt.study.store import identity_view
+from tests.conftest import studies_in_process
 
 #: Simulated seconds of each mission (s): long enough for obstacles and solves.
 SHORT_T_MAX = 25.0
@@ -27,10 +28,11 @@ pytestmark = [
 ]
 
 
-def test_both_controllers_identical_with_1_and_2_workers_and_paired(tmp_path):
+def test_both_controllers_identical_in_this_process_and_on_2_workers_and_paired(tmp_path):
     scs = random_scenarios(4, seed=11, base={"control": {"t_max": SHORT_T_MAX}})
     ctrls = ["heuristic", "mpc"]
-    s1 = run_study(scs, ctrls, tmp_path / "w1", workers=1, progress=False, figures=False)
+    with studies_in_process():  # the rows of tasks run here, to compare with the pool's
+        s1 = run_study(scs, ctrls, tmp_path / "w1", progress=False, figures=False)
     s2 = run_study(scs, ctrls, tmp_path / "w2", workers=2, progress=False)
     a, b = read_runs(tmp_path / "w1" / "runs.csv"), read_runs(tmp_path / "w2" / "runs.csv")
     assert len(a) == 8
