@@ -295,6 +295,7 @@ def test_give_way_grid_is_coarsened_to_its_cell_cap():
     assert fine.half == math.ceil(reach / fine.cell)
 
 
+@pytest.mark.e2e  # a whole random mission; the pincer test above covers its give-way
 def test_random_moving_field_gives_way_within_the_shift_rate():
     """random-8-0009 of the moving field (the pincer's source) in the simulator, called
     every simulator step: the formation gives way, reaches the goal without collision,
