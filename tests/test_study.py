@@ -109,7 +109,7 @@ def test_every_row_can_be_rerun_alone_from_its_saved_scenario(four, one_worker):
         assert repr(metrics[key]) == row[key] or str(metrics[key]) == row[key], key
 
 
-def test_failed_run_becomes_an_error_row_not_an_exception(four, tmp_path):
+def test_failed_run_becomes_an_error_row_not_an_exception(four, tmp_path, study_in_process):
     from formation_opt.study.arms import Arm
 
     row = run_task(four[0], "no-such-controller")
@@ -158,6 +158,7 @@ def _data_lines(path: Path) -> int:
     return max(0, path.read_text().count("\n") - 1)
 
 
+@pytest.mark.e2e  # a process lifecycle: kills a study / a pool worker
 def test_killed_study_loses_no_finished_row_and_resume_completes_it(tmp_path):
     out = tmp_path / "study"
     args = [*CLI, "study", "--random", "16", "--seed", "5", "--controllers", "heuristic",
@@ -204,6 +205,7 @@ def probe_task(task) -> dict:
             "threads": threads, "error": ""}  # fmt: skip
 
 
+@pytest.mark.e2e  # a process lifecycle: kills a study / a pool worker
 def test_local_pool_workers_have_one_thread_and_survive_a_dead_worker(four, tmp_path,
                                                                        monkeypatch):  # fmt: skip
     from formation_opt.study.engines import THREAD_ENV, run_local
