@@ -4,7 +4,6 @@ console script, and runs that several test files read."""
 from __future__ import annotations
 
 import contextlib
-import importlib
 import io
 import logging
 import os
@@ -171,17 +170,15 @@ def studies_in_process() -> Iterator[None]:
     instead of on a pool of spawned workers (each costs seconds of start-up): for tests
     whose point is a study's rows and files, not the pool. The task function and the row
     callback are the pool's."""
+    from formation_opt.study import orchestration
     from formation_opt.study.tasks import run_task_obj
-
-    # the module, not the package's function of the same name
-    run_study_module = importlib.import_module("formation_opt.study.run_study")
 
     def serial(tasks, on_row, workers=None, max_restarts=2, fn=run_task_obj):
         for task in tasks:
             on_row(fn(task))
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(run_study_module, "run_local", serial)
+        patch.setattr(orchestration, "run_local", serial)
         yield
 
 
