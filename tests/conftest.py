@@ -38,21 +38,20 @@ class CliResult:
     stderr: str
 
 
-def cli(*args: str, cwd: Path | None = None, timeout: float | None = None) -> CliResult:
+def cli(*args: str, cwd: Path | None = None) -> CliResult:
     """Run ``formation-opt ARGS`` in this process through
     :func:`formation_opt.cli.main.main`, as the console script does.
 
     The exit status is the code of the ``SystemExit`` that ``main`` raises; stdout,
     stderr and the log records at ``FORMATION_OPT_LOG`` level (default WARNING) and
     above, formatted as ``main`` formats them, are captured as text. ``cwd`` is the working folder for the call; the
-    previous folder and SIGTERM handler are restored afterwards. ``timeout`` is accepted
-    for the signature of :func:`console_script` and not used.
+    previous folder and SIGTERM handler are restored afterwards.
     """
-    from formation_opt.cli.main import main
+    from formation_opt.cli.main import LOG_FORMAT, main
 
     out, err = io.StringIO(), io.StringIO()
     records = logging.StreamHandler(err)
-    records.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    records.setFormatter(logging.Formatter(LOG_FORMAT))
     records.setLevel(os.environ.get("FORMATION_OPT_LOG", "WARNING"))
     root = logging.getLogger()
     here, sigterm = Path.cwd(), signal.getsignal(signal.SIGTERM)

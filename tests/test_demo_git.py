@@ -23,7 +23,7 @@ def _git(*args: str, cwd: Path) -> str:
 def test_demo_twice_leaves_git_status_clean(tmp_path):
     out = tmp_path / "reports"
     args = ("demo", "--out", str(out), "--study-size", "2", "--workers", "1")
-    first = cli(*args, timeout=1200)
+    first = cli(*args)
     assert first.returncode == 0, first.stderr[-2000:]
     _git("init", "-q", cwd=tmp_path)
     _git("-c", "user.email=t@t", "-c", "user.name=t", "add", "-A", cwd=tmp_path)
@@ -31,7 +31,7 @@ def test_demo_twice_leaves_git_status_clean(tmp_path):
     tracked = _git("ls-files", cwd=tmp_path).split()
     assert "reports/paper_claims.md" in tracked and "reports/study/summary.md" in tracked
     assert not any(p.endswith(("metrics.json", "runs.csv", "timings.md")) for p in tracked)
-    second = cli(*args, timeout=1200)
+    second = cli(*args)
     assert second.returncode == 0, second.stderr[-2000:]
     assert _git("status", "--porcelain", cwd=tmp_path) == ""
 

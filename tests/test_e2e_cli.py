@@ -146,7 +146,7 @@ def test_unreachable_goal_ends_blocked_with_exit_1(tmp_path):
             "radius = 1.0",
         ]
     ring.write_text("\n".join(lines) + "\n")
-    proc = cli("run", str(ring), "--out", str(tmp_path / "o"), "--no-plots", timeout=120)
+    proc = cli("run", str(ring), "--out", str(tmp_path / "o"), "--no-plots")
     assert proc.returncode == 1, proc.stderr
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert m["blocked"] is True and m["reached_goal"] is False

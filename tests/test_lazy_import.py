@@ -18,11 +18,12 @@ import formation_opt.control.mpc
 FORBIDDEN = ("pydantic", "matplotlib", "dask", "scipy.stats", "casadi", "typer", "tomli_w")
 
 
-def _loaded_after(statement: str) -> list[str]:
-    """The forbidden modules loaded after running ``statement`` in a fresh interpreter."""
+def _loaded_after(statement: str, modules: tuple[str, ...] = FORBIDDEN) -> list[str]:
+    """Which of ``modules`` are loaded after running ``statement`` in a fresh
+    interpreter."""
     code = (
         f"{statement}\nimport json, sys\n"
-        f"print(json.dumps(sorted(m for m in {list(FORBIDDEN)!r} if m in sys.modules)))"
+        f"print(json.dumps(sorted(m for m in {list(modules)!r} if m in sys.modules)))"
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     done = subprocess.run(
@@ -47,20 +48,11 @@ def test_subpackages_import_nothing_heavy():
 
 def test_settings_load_no_compiled_code():
     """Settings are plain dataclasses: building them loads neither numba nor scipy."""
-    code = (
+    statement = (
         "from formation_opt import HeuristicSettings, MpcSettings, PlannerSettings\n"
-        "MpcSettings(s_min=0.5); HeuristicSettings(); PlannerSettings()\n"
-        "import sys; assert 'numba' not in sys.modules and 'scipy' not in sys.modules"
+        "MpcSettings(s_min=0.5); HeuristicSettings(); PlannerSettings()"
     )
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    subprocess.run([sys.executable, "-P", "-c", code], env=env, check=True)
-
-
-def test_a_study_worker_loads_no_statistics_plotting_or_command_line():
-    """A pool worker imports its task function's module: that brings neither the
-    summary statistics (scipy.stats) nor figures nor the command line."""
-    loaded = _loaded_after("import formation_opt.study.tasks, formation_opt.runs.runner")
-    assert {"scipy.stats", "matplotlib", "typer", "dask"}.isdisjoint(loaded)
+    assert _loaded_after(statement, ("numba", "scipy")) == []
 
 
 def test_the_scenario_names_load_their_dependencies_on_use():

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_opt.control.mpc.lag import centroid_kernel, lag_measures, throttle
+from formation_opt.control.mpc.lag import lag_measures, throttle
 from formation_opt.control.mpc.model import interp_scalar, targets_clearance
 from formation_opt.control.mpc.qp_bounds import box_and_rate_bounds
 from formation_opt.control.mpc.verify import VerifiedCommand
-from formation_opt.core.affine import affine_image
+from formation_opt.core.affine import affine_image, leader_centroid
 from formation_opt.geometry.obstacles import clearance_kernel
 
 RNG = np.random.default_rng(7)
@@ -47,7 +47,7 @@ def test_lag_measures_are_the_numpy_formulas():
 def test_centroid_is_numpy_mean():
     points = RNG.normal(size=(9, 2)) * 100.0
     for n in (1, 2, 5, 9):
-        assert centroid_kernel(points, n) == tuple(points[:n].mean(axis=0))
+        assert leader_centroid(points, n) == tuple(points[:n].mean(axis=0))
 
 
 def test_targets_clearance_is_affine_image_and_clearance():

@@ -335,11 +335,15 @@ def _environment_error(exc: BaseException) -> str | None:
     return None
 
 
+#: How log records are printed on stderr.
+LOG_FORMAT = "%(levelname)s %(name)s: %(message)s"
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: maps errors to the exit statuses above."""
     logging.basicConfig(
         level=os.environ.get("FORMATION_OPT_LOG", "WARNING"),
-        format="%(levelname)s %(name)s: %(message)s",
+        format=LOG_FORMAT,
     )
     global _TERMINATED
     _TERMINATED = False  # a fresh call (the command line may be called in-process again)

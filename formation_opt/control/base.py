@@ -15,9 +15,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-import numba
 import numpy as np
 
+from formation_opt.core import checks
 from formation_opt.core.formation import Formation
 from formation_opt.core.settings import settings_from_keywords
 from formation_opt.planning.apf import ApfPath
@@ -85,16 +85,6 @@ def check_obstacles(obstacles: Any) -> Any:
             f"obstacles: expected a formation_opt.Obstacles, got {type(obstacles).__name__}"
         )
     return obstacles
-
-
-@numba.njit(cache=True)
-def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether every entry of the ``(N, 2)`` arrays ``a`` and ``b`` is finite."""
-    for i in range(a.shape[0]):
-        for d in range(2):
-            if not (math.isfinite(a[i, d]) and math.isfinite(b[i, d])):
-                return False
-    return True
 
 
 class Controller(abc.ABC):
@@ -186,7 +176,7 @@ class Controller(abc.ABC):
             raise ValueError(f"positions: expected shape ({n}, 2), got {p.shape}")
         if v.shape != (n, 2):
             raise ValueError(f"velocities: expected shape ({n}, 2), got {v.shape}")
-        if not all_finite(p, v):
+        if not (checks.all_finite(p) and checks.all_finite(v)):
             raise ValueError("positions/velocities: must be finite (no NaN or inf)")
         cmd = self._command(t, p, v)
         self._t_last = t

@@ -25,22 +25,16 @@ import numba
 import numpy as np
 
 from formation_opt.control.base import Command, Controller
-from formation_opt.core.affine import affine_image_kernel, formation_offsets, max_reach
+from formation_opt.core.affine import (
+    affine_image_kernel,
+    formation_offsets,
+    leader_centroid,
+    max_reach,
+)
 from formation_opt.core.settings import HeuristicSettings
 from formation_opt.geometry.obstacles import min_clearance_kernel
 from formation_opt.planning.apf import ApfPath
 from formation_opt.planning.formation_path import plan_apf, plan_for_formation
-
-
-@numba.njit(cache=True)
-def leader_centroid(positions: np.ndarray, n_leaders: int) -> tuple[float, float]:
-    """The leaders' centroid p_cm (m) of positions ``(N, 2)``."""
-    cx = 0.0
-    cy = 0.0
-    for j in range(n_leaders):
-        cx += positions[j, 0]
-        cy += positions[j, 1]
-    return cx / n_leaders, cy / n_leaders
 
 
 @numba.njit(cache=True)

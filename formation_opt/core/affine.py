@@ -75,3 +75,17 @@ def affine_image_kernel(
         out[i, 0] = cx + c * x - s * y
         out[i, 1] = cy + s * x + c * y
     return out
+
+
+@numba.njit(cache=True)
+def leader_centroid(positions: np.ndarray, n_leaders: int) -> tuple[float, float]:
+    """The leaders' centroid p_cm ``(cx, cy)`` (m): the mean of the first ``n_leaders``
+    points of ``positions (N, 2)`` (m), summed in order as NumPy's ``mean(axis=0)`` does
+    (NaN for ``n_leaders = 0``)."""
+    if n_leaders == 0:
+        return math.nan, math.nan
+    cx, cy = positions[0, 0], positions[0, 1]
+    for i in range(1, n_leaders):
+        cx += positions[i, 0]
+        cy += positions[i, 1]
+    return cx / n_leaders, cy / n_leaders

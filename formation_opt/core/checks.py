@@ -16,13 +16,18 @@ from typing import Any
 import numpy as np
 from annotated_types import Ge, Gt, Le, Lt
 
+_FINITE_KERNEL = None
+
 
 def all_finite(a: np.ndarray) -> bool:
     """Whether no entry of ``a`` is NaN or infinite (a compiled pass; numba is imported
     on the first array check, not with the settings)."""
-    from formation_opt.core.finite import all_finite_kernel
+    global _FINITE_KERNEL
+    if _FINITE_KERNEL is None:
+        from formation_opt.core.finite import all_finite_kernel
 
-    return all_finite_kernel(a)
+        _FINITE_KERNEL = all_finite_kernel
+    return _FINITE_KERNEL(a)
 
 
 def scalar(name: str, value, *, positive: bool = False, allow_inf: bool = True) -> float:

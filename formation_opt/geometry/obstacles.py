@@ -452,9 +452,9 @@ def near_kernel(
     for k in range(n_k):
         for i in range(points.shape[0]):
             if k < m:
-                dx = points[i, 0] - centres[k, 0]
-                dy = points[i, 1] - centres[k, 1]
-                d = np.sqrt(dx * dx + dy * dy) - radii[k]
+                d = point_circle_signed_distance(
+                    points[i, 0], points[i, 1], centres[k, 0], centres[k, 1], radii[k]
+                )
             else:
                 d = point_polygon_signed_distance(
                     points[i, 0], points[i, 1], poly_vertices, poly_start[k - m],
@@ -463,7 +463,7 @@ def near_kernel(
             if d <= radius:
                 hit[k] = True
                 break
-    return np.flatnonzero(hit).astype(np.int64)
+    return np.flatnonzero(hit)
 
 
 @numba.njit(cache=True)

@@ -69,7 +69,8 @@ def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
     for centre, radius, velocity in zip(obs.centres, obs.radii, obs.velocities, strict=True):
         if not np.any(velocity != 0.0):
             ax.add_patch(Circle(centre, radius, color=OBSTACLE_COLOUR, alpha=0.55, lw=0))
-    for start, radius, velocity in _moving(result):
+    movers = _moving(result)
+    for start, radius, velocity in movers:
         end = start + t_end * velocity
         ax.plot(*np.vstack([start, end]).T, color=OBSTACLE_COLOUR, lw=0.7, ls=":")
         ax.annotate("", end, xytext=start + 0.97 * (end - start),
@@ -80,7 +81,7 @@ def _obstacles(ax: plt.Axes, result: SimResult, moving: str = "ends") -> None:
             ax.add_patch(Circle(end, radius, color=OBSTACLE_COLOUR, alpha=0.18, lw=0))
             ax.annotate(f"{t_end:.0f} s", end, fontsize=6.5, color=OBSTACLE_COLOUR,
                         ha="center", va="center")  # fmt: skip
-    if moving == "ends" and _moving(result):
+    if moving == "ends" and movers:
         ax.add_patch(Circle((np.nan, np.nan), 1.0, fc=OBSTACLE_COLOUR, alpha=0.55, ec="darkred",
                             ls="--", label=f"moving obstacle at 0 s (faint: {t_end:.0f} s)"))  # fmt: skip
     ax.set_aspect("equal", adjustable="datalim")

@@ -214,8 +214,9 @@ def run_settings_of(
     ``controller`` and follower law ``follower_law`` (default ``control.follower_law``)."""
     cs, s = scenario.control, scenario.sensing
     return RunSettings(
-        name=scenario.name, seed=scenario.seed, dt=cs.dt, t_max=cs.t_max,
-        log_every=cs.log_every, follower_law=follower_law or cs.follower_law,
+        name=scenario.name, seed=scenario.seed, dt=cs.dt,
+        log_every=cs.log_every,
+        follower_law=cs.follower_law if follower_law is None else follower_law,
         d_gains=None if cs.d_gains is None else tuple(cs.d_gains),
         kp=cs.kp, kv=cs.kv, kj=cs.kj,
         start=tuple(scenario.mission.start), goal=tuple(scenario.mission.goal),
@@ -262,7 +263,7 @@ def build_run(
     law = follower_law_of(scenario, formation, follower_law)
     sensing = sensing_of(scenario)
     return RunObjects(
-        settings=run_settings_of(scenario, controller.name, follower_law),
+        settings=run_settings_of(scenario, controller.name, law.name),
         formation=formation,
         law=law,
         obstacles=obstacles,

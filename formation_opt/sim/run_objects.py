@@ -33,8 +33,6 @@ class RunSettings:
         Its random seed.
     dt
         Simulator step h (s).
-    t_max
-        Longest simulated time (s).
     log_every
         A sample is logged every this many steps.
     follower_law
@@ -61,7 +59,6 @@ class RunSettings:
     name: str
     seed: int
     dt: float
-    t_max: float
     log_every: int
     follower_law: str
     d_gains: tuple[float, ...] | None

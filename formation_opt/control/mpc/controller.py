@@ -25,7 +25,7 @@ from formation_opt.control.mpc.attempts import static_ladder
 from formation_opt.control.mpc.backends import make_backend
 from formation_opt.control.mpc.block_timer import BlockTimer
 from formation_opt.control.mpc.kernels import compile_kernels
-from formation_opt.control.mpc.lag import lag_measures, leader_centroid, throttle
+from formation_opt.control.mpc.lag import lag_measures, throttle
 from formation_opt.control.mpc.moving import MovingGuard, NearOnce
 from formation_opt.control.mpc.obstacle_state import ObstacleState
 from formation_opt.control.mpc.path_progress import PathProgress
@@ -36,7 +36,7 @@ from formation_opt.control.mpc.stats import MpcCounters
 from formation_opt.control.mpc.step_state import StepStates
 from formation_opt.control.mpc.track import TIME_EPS, CommandTrack, fraction
 from formation_opt.control.mpc.verify import VerifiedCommand, Verifier, start_command, unsafe_start
-from formation_opt.core.affine import formation_offsets, max_reach
+from formation_opt.core.affine import formation_offsets, leader_centroid, max_reach
 from formation_opt.core.settings import MpcSettings
 from formation_opt.planning.apf import ApfPath
 from formation_opt.planning.formation_path import plan_for_formation

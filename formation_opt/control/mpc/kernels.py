@@ -11,7 +11,7 @@ from formation_opt.control.mpc.give_way import (
     near_points,
     viable_cells,
 )
-from formation_opt.control.mpc.lag import centroid_kernel, lag_kernel
+from formation_opt.control.mpc.lag import lag_kernel
 from formation_opt.control.mpc.model import (
     affine_points,
     clearance_coefficients,
@@ -25,6 +25,7 @@ from formation_opt.control.mpc.model import (
     targets_clearance,
 )
 from formation_opt.control.mpc.qp_bounds import box_and_rate_bounds
+from formation_opt.core.affine import leader_centroid
 from formation_opt.geometry.obstacles import (
     clearance_kernel,
     swept_clearance_kernel,
@@ -47,7 +48,7 @@ def compile_kernels() -> None:
     box_and_rate_bounds(np.zeros(4), np.zeros(4), np.zeros((1, 2)), 0, 1.0, 0.5, 1.0, two,
                         two, two, True, True, two, 2)  # fmt: skip
     lag_kernel(z2, o2, one, one, 0.1, 0.2, 1)
-    centroid_kernel(z2, 1)
+    leader_centroid(z2, 1)
     row_violation(one, np.zeros(1, dtype=np.int32), np.array([0, 1], dtype=np.int32), one,
                   one, one)  # fmt: skip
     clearance_kernel(z2, o2, one, square, start, 0.0)

@@ -70,25 +70,6 @@ def lag_measures(
                                     float(radius), radius + margin, int(n_leaders)))  # fmt: skip
 
 
-@numba.njit(cache=True)
-def centroid_kernel(points: np.ndarray, n: int) -> tuple[float, float]:
-    """The mean (m) of the first ``n`` points ``(≥ n, 2)`` (m), summed in order as
-    NumPy's ``mean(axis=0)`` does (NaN for ``n = 0``)."""
-    if n == 0:
-        return math.nan, math.nan
-    sx, sy = points[0, 0], points[0, 1]
-    for i in range(1, n):
-        sx += points[i, 0]
-        sy += points[i, 1]
-    return sx / n, sy / n
-
-
-def leader_centroid(positions: np.ndarray, n_leaders: int) -> tuple[float, float]:
-    """The measured leader centroid ``(cx, cy)`` (m) of ``positions (N, 2)`` (m), the
-    first ``n_leaders`` robots the leaders."""
-    return centroid_kernel(np.ascontiguousarray(positions, dtype=float), int(n_leaders))
-
-
 def throttle(slack: float, allowance: float) -> float:
     """The governor's φ from the smallest slack ``C_i − keep − ‖p_i − x_i‖`` over the
     robots (m; :attr:`LagMeasures.slack`) and ``lag_allowance`` (m; 0: φ = 1)."""

@@ -414,7 +414,7 @@ class QpLayout:
         m = self.n_mirror
         lv[rc:re] = lc
         if self.n_env:
-            le, ae, env_moving = self._envelope(st, zl)
+            le, ae, env_moving = self._envelope(st, zl, lin5)
             a[self._env_off : self._mirror_off] = ae
             if st.hard_moving and not st.short:
                 first = self._soft_off + self.n_clear - self.n_mirror
@@ -440,9 +440,10 @@ class QpLayout:
             *polygons, self.settings.obstacle_slots,
         )  # fmt: skip
 
-    def _envelope(self, st: StepState, zl: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _envelope(
+        self, st: StepState, zl: np.ndarray, lin5: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         slots, k_dmax = self.settings.obstacle_slots, self.derived.k_dmax
-        lin5 = self.to_lin5(zl)
         # centroid only: (H, 1, slots, ·)
         grad, slack, valid, moving = self._rows(st, lin5, np.zeros((1, 2)))
         ns = self.n_scale

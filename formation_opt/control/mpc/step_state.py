@@ -62,7 +62,6 @@ class StepStates:
         self._step_ahead = np.arange(h) * a.horizon_dt * a.speed  # arc length ahead (m)
         self.ahead = np.arange(h) * a.horizon_dt  # time of step k after step 0 (s)
         self._no_plan = np.zeros((0, layout.nvk))
-        self.scale_ref = np.zeros((0, layout.n_scale))
         self.refresh_scale_reference(0.0)
 
     def refresh_scale_reference(self, theta: float) -> None:
