@@ -55,6 +55,13 @@ def test_settings_load_no_compiled_code():
     assert _loaded_after(statement, ("numba", "scipy")) == []
 
 
+def test_a_study_worker_loads_no_statistics_plotting_or_command_line():
+    """A pool worker imports its task function's module: that brings neither the
+    summary statistics (scipy.stats) nor figures nor the command line."""
+    loaded = _loaded_after("import formation_opt.study.tasks, formation_opt.runs.runner")
+    assert {"scipy.stats", "matplotlib", "typer", "dask"}.isdisjoint(loaded)
+
+
 def test_the_scenario_names_load_their_dependencies_on_use():
     assert "pydantic" in _loaded_after("from formation_opt import load_scenario")
 
