@@ -11,7 +11,14 @@ limit_acceleration`). The controller is called every ``1 / rate`` s.
 - ``hold``: the leaders track the last ``cmd.targets``; the followers are given the
   leaders' accelerations as finite differences of their measured velocities;
 - ``reference``: the leaders track ``ctl.reference(t)`` sampled at every plant step; the
-  followers are given the reference's accelerations.
+  followers are given the leaders' applied accelerations (each leader's
+  :class:`~formation_opt.LeaderLaw` output: the plan's acceleration plus its correction,
+  within the limits), as in the simulator.
+
+The heuristic is given the robots' limits through its index-advance distance
+(``ptar_min =`` :func:`formation_opt.limited_ptar_min`, the simulator's default for a
+scenario with finite limits); the paper's 0.05 m stalls limited leaders at every path
+point.
 
 Arrival is the first call whose command says ``done``. The formation error is
 ``Formation.formation_error`` at every plant step from ``SETTLE`` s on (mean and max).
@@ -88,8 +95,12 @@ def fly(scene: Scene, controller: str, rate_hz: float, mode: str) -> Flight:
     """One mission of the loop (module docstring) at ``rate_hz`` in ``mode``
     (``"hold"`` or ``"reference"``)."""
     f, obs = scene.formation, scene.obstacles
-    cls = fo.MpcController if controller == "mpc" else fo.HeuristicController
-    ctl = cls(f, obs, start=scene.start, goal=scene.goal)
+    if controller == "mpc":
+        ctl = fo.MpcController(f, obs, start=scene.start, goal=scene.goal)
+    else:
+        ptar_min = fo.limited_ptar_min(V_MAX, A_MAX, KJ, fo.PlannerSettings().step)
+        ctl = fo.HeuristicController(f, obs, start=scene.start, goal=scene.goal,
+                                     ptar_min=ptar_min)  # fmt: skip
     law = fo.FollowerLaw(f, kp=0.5, kv=3.0, kind="delayed")
     lead = fo.LeaderLaw(kj=KJ, v_max=V_MAX, a_max=A_MAX, dt=PLANT_DT)
     n, nl = f.n_robots, f.n_leaders
@@ -98,7 +109,7 @@ def fly(scene: Scene, controller: str, rate_hz: float, mode: str) -> Flight:
     v_prev = v.copy()
     zero = np.zeros((nl, 2))
     period, errors, worst = 1.0 / rate_hz, [], math.inf
-    k_call, ref, cmd = 0, None, None
+    k_call, cmd = 0, None
     steps = round(scene.t_max / PLANT_DT)
     for k in range(steps):
         t = k * PLANT_DT
@@ -110,14 +121,13 @@ def fly(scene: Scene, controller: str, rate_hz: float, mode: str) -> Flight:
             if cmd.done:
                 e = np.asarray(errors)
                 return Flight(t, float(e.mean()), float(e.max()), worst, "done")
-        if mode == "reference":
-            ref = ctl.reference(t)
-            known_a = ref.accelerations
-        else:
-            ref = fo.Reference(t, cmd.targets, zero, zero)
-            known_a = (v[:nl] - v_prev[:nl]) / PLANT_DT  # finite differences
         command = np.empty((n, 2))
-        command[:nl] = lead.accelerations(p, v, ref)
+        if mode == "reference":
+            command[:nl] = lead.accelerations(p, v, ctl.reference(t))
+            known_a = command[:nl]  # the leaders' applied accelerations
+        else:
+            command[:nl] = lead.accelerations(p, v, fo.Reference(t, cmd.targets, zero, zero))
+            known_a = (v[:nl] - v_prev[:nl]) / PLANT_DT  # finite differences
         acc = a.copy()
         acc[:nl] = known_a
         for i in range(nl, n):

@@ -1,7 +1,7 @@
 """Your own robot loop: a 10 Hz formation controller over a 100 Hz plant. The leaders
 track the controller's reference (``ctl.reference(t)``, sampled at every plant step)
-with ``LeaderLaw``, each follower runs the distributed law on board with the leaders'
-planned accelerations, and (optionally) the safety filter sits between the commands and
+with ``LeaderLaw``, each follower runs the distributed law on board with the
+accelerations the leaders apply, and (optionally) the safety filter sits between the commands and
 the robots.
 
 The "robots" here are double integrators integrated at 100 Hz with 2 m/s and 3 m/s²
@@ -60,8 +60,12 @@ def fly(rate_hz: float = 10.0, heuristic: bool = False, use_filter: bool = False
     formation = fo.Formation.paper(robot_radius=0.5)
     obstacles = fo.Obstacles(circles=[((40.0, 32.0), 2.0), ((55.0, 40.0), 2.5)])
     start, goal = (17.0, 10.0), (80.0, 70.0)
-    leaders = fo.HeuristicController if heuristic else fo.MpcController
-    ctl = leaders(formation, obstacles, start=start, goal=goal, s_min=0.6)
+    if heuristic:  # the paper's rule, told the robots' limits (its index-advance distance)
+        ptar_min = fo.limited_ptar_min(V_MAX, A_MAX, 5.0, fo.PlannerSettings().step)
+        ctl = fo.HeuristicController(formation, obstacles, start=start, goal=goal,
+                                     s_min=0.6, ptar_min=ptar_min)  # fmt: skip
+    else:
+        ctl = fo.MpcController(formation, obstacles, start=start, goal=goal, s_min=0.6)
     follow = fo.FollowerLaw(formation, kp=0.5, kv=3.0, kind="delayed")
     lead = fo.LeaderLaw(kj=5.0, v_max=V_MAX, a_max=A_MAX, dt=PLANT_DT)
     safety = None
@@ -86,10 +90,10 @@ def fly(rate_hz: float = 10.0, heuristic: bool = False, use_filter: bool = False
             if cmd.done:
                 return Mission(t, filtered, k)
         ref = ctl.reference(t)  # the plan between calls: targets, velocities, accelerations
-        known = a.copy()  # what the followers know: the leaders' planned accelerations,
-        known[:nl] = ref.accelerations  # the followers' last commands
         a_cmd = np.empty((n, 2))
         a_cmd[:nl] = lead.accelerations(p, v, ref)
+        known = a.copy()  # what the followers know: the accelerations the leaders apply
+        known[:nl] = a_cmd[:nl]  # and the followers' last ones
         for i in range(nl, n):  # each follower's own law, from its neighbours' rows
             a_cmd[i] = follow.acceleration_of(i, p, v, known)
         if safety is not None:

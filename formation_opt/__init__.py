@@ -32,7 +32,12 @@ if TYPE_CHECKING:
     from formation_opt.control.mpc.controller import MpcController
     from formation_opt.control.reference import Reference
     from formation_opt.core.formation import Formation
-    from formation_opt.core.settings import HeuristicSettings, MpcSettings, PlannerSettings
+    from formation_opt.core.settings import (
+        HeuristicSettings,
+        MpcSettings,
+        PlannerSettings,
+        limited_ptar_min,
+    )
     from formation_opt.geometry.obstacles import Obstacles
     from formation_opt.safety.filter import SafetyFilter
     from formation_opt.safety.robots import unicycle_command
@@ -59,6 +64,7 @@ _EXPORTS = {
     "SafetyFilter": "formation_opt.safety.filter",
     "Scenario": "formation_opt.scenario.schema",
     "load_scenario": "formation_opt.scenario.schema",
+    "limited_ptar_min": "formation_opt.core.settings",
     "make_controller": "formation_opt.scenario.build",
     "unicycle_command": "formation_opt.safety.robots",
 }
@@ -80,6 +86,7 @@ __all__ = [
     "SafetyFilter",
     "Scenario",
     "__version__",
+    "limited_ptar_min",
     "load_scenario",
     "make_controller",
     "unicycle_command",

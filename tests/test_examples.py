@@ -97,9 +97,12 @@ def test_every_example_is_found():
     assert {"robot_loop.py", "own_formation.py"} <= {p.name for p in EXAMPLES}
 
 
-def _readme_blocks() -> list[str]:
+def _readme_blocks() -> list[tuple[str, str]]:
+    """Each ```python block of the README and the line the README says it prints
+    ("It prints `…`" right after the block; "" when it says none)."""
     text = (ROOT / "README.md").read_text()
-    return re.findall(r"^```python\n(.*?)^```", text, flags=re.S | re.M)
+    pattern = r"^```python\n(.*?)^```\n(?:\nIt prints `([^`]*)`)?"
+    return re.findall(pattern, text, flags=re.S | re.M)
 
 
 def test_readme_has_python_blocks():
@@ -110,8 +113,10 @@ def test_readme_has_python_blocks():
 @pytest.mark.parametrize("index", range(len(_readme_blocks())))
 def test_readme_python_block_runs(index, tmp_path, monkeypatch, capsys):
     """Each ```python block of the README runs without error, in a fresh namespace (in a
-    scratch folder, in case it writes files)."""
-    code = _readme_blocks()[index]
+    scratch folder, in case it writes files), and prints what the README says it prints."""
+    code, printed = _readme_blocks()[index]
     monkeypatch.chdir(tmp_path)
     exec(compile(code, f"README.md python block {index}", "exec"), {"__name__": "__main__"})
-    capsys.readouterr()
+    out = capsys.readouterr().out
+    if printed:
+        assert out.strip().splitlines()[-1] == printed
