@@ -9,7 +9,9 @@ line per run; ``--random N --seed S --field static|moving|polygons|mixed`` adds 
 study's random fields (the same scenarios as ``formation-opt study --random N --seed S
 --field F``); ``--jobs J`` runs J at once; ``--dirs DIR ...`` checks finished runs
 instead. A last line counts goal / blocked / other ends and failed checks. Exit status 1
-if any check fails or a run ends neither at the goal nor blocked.
+if any check fails or a run ends neither at the goal nor blocked. ``--summary DIR`` also
+writes those counts and extremes to ``DIR/summary.json`` (with the command line), the
+file ``formation-opt report`` reads the acceptance page's numbers from.
 
 Unicycles: their inputs ``(v, ω)`` are recovered exactly from consecutive logged poses
 (the heading change and the arc's chord), so the checks are the robot's own speed,
@@ -201,6 +203,7 @@ def main() -> int:
     ap.add_argument("--field", default="static", help="kind of random field")
     ap.add_argument("--jobs", type=int, default=1, help="runs at once")
     ap.add_argument("--sweep", default=None, help="KEY=V1,V2,...: every run at each value")
+    ap.add_argument("--summary", type=Path, default=None, help="write DIR/summary.json")
     args = ap.parse_args()
     key, values = None, [None]
     if args.sweep:
@@ -232,30 +235,73 @@ def main() -> int:
             results.append({**fut.result(), "sweep_value": futures[fut]})
             label = "" if key is None else f"[{key}={futures[fut]}] "
             print(label + _line(results[-1])[0], flush=True)
-    failed = goal = blocked = 0
-    for r in results:
-        failed += bool(_line(r)[1])
-        goal += bool(r.get("reached_goal"))
-        blocked += bool(r.get("blocked")) and not r.get("reached_goal")
-    gaps = [r["min_robot_gap_m"] for r in results if "error" not in r]
-    clears = [r["min_clearance_m"] for r in results if "error" not in r]
-    print(f"{len(results)} runs: goal {goal}, blocked {blocked}, other {len(results) - goal - blocked}; "
-          f"failed checks {failed} (obstacle contact in {sum(c < 0 for c in clears)} runs, "
-          f"robot contact in {sum(g < 0 for g in gaps)}); min robot gap "
-          f"{min(gaps, default=np.inf):.3f} m, min clearance {min(clears, default=np.inf):.3f} m")  # fmt: skip
+    t = totals(results)
+    print(f"{t['runs']} runs: goal {t['goal']}, blocked {t['blocked']}, other {t['other']}; "
+          f"failed checks {t['failed_checks']} (obstacle contact in "
+          f"{t['obstacle_contact_runs']} runs, robot contact in {t['robot_contact_runs']}); "
+          f"min robot gap {t['min_robot_gap_m']:.3f} m, min clearance "
+          f"{t['min_clearance_m']:.3f} m")  # fmt: skip
     if key is not None:
         print(sweep_table(key, values, results))
-    return 1 if failed else 0
+    if args.summary is not None:
+        args.summary.mkdir(parents=True, exist_ok=True)
+        argv = sys.argv[1:]
+        k = argv.index("--summary")
+        t["command"] = "python benchmarks/acceptance.py " + " ".join(argv[:k] + argv[k + 2 :])
+        if key is not None:
+            t["sweep"] = sweep_rows(key, values, results)
+        (args.summary / "summary.json").write_text(json.dumps(t, indent=1) + "\n")
+    return 1 if t["failed_checks"] else 0
+
+
+def totals(results: list[dict]) -> dict:
+    """The counts and extremes over the recomputed runs: ends (goal, blocked, other),
+    runs with a failed check, with an obstacle or a robot contact, the smallest robot
+    gap and clearance (m), the largest speed and acceleration (m/s, m/s²; a unicycle's
+    look-ahead point), the largest turn rate (rad/s, unicycles) and the limits."""
+    ok = [r for r in results if "error" not in r]
+    goal = sum(bool(r.get("reached_goal")) for r in results)
+    blocked = sum(bool(r.get("blocked")) and not r.get("reached_goal") for r in results)
+    gaps = [r["min_robot_gap_m"] for r in ok]
+    clears = [r["min_clearance_m"] for r in ok]
+
+    def largest(key: str) -> float | None:
+        values = [r[key] for r in ok if r.get(key) is not None]
+        return max(values) if values else None
+
+    return {
+        "runs": len(results), "goal": goal, "blocked": blocked,
+        "other": len(results) - goal - blocked,
+        "failed_checks": sum(bool(_line(r)[1]) for r in results),
+        "obstacle_contact_runs": sum(c < 0 for c in clears),
+        "robot_contact_runs": sum(g < 0 for g in gaps),
+        "min_robot_gap_m": min(gaps, default=float("inf")),
+        "min_clearance_m": min(clears, default=float("inf")),
+        "max_speed": largest("max_speed"), "max_acceleration": largest("max_acceleration"),
+        "max_omega": largest("max_omega") if any(r.get("unicycle") for r in ok) else None,
+        "v_max": largest("v_max"), "a_max": largest("a_max"),
+    }  # fmt: skip
+
+
+def sweep_rows(key: str, values: list[str], results: list[dict]) -> list[dict]:
+    """Per swept value of ``key``: ``value``, ``runs``, ``goal`` (goals reached) and
+    ``median_time_to_goal`` (s; None without a goal)."""
+    rows = []
+    for value in values:
+        rs = [r for r in results if r.get("sweep_value") == value]
+        times = [r["time_to_goal"] for r in rs if r.get("reached_goal")]
+        rows.append({"key": key, "value": value, "runs": len(rs), "goal": len(times),
+                     "median_time_to_goal": float(np.median(times)) if times else None})  # fmt: skip
+    return rows
 
 
 def sweep_table(key: str, values: list[str], results: list[dict]) -> str:
     """One line per swept value: runs, goals reached and the median time to goal (s)."""
     lines = [f"{key:>20s}  runs  goal  median time to goal"]
-    for value in values:
-        rs = [r for r in results if r.get("sweep_value") == value]
-        times = [r["time_to_goal"] for r in rs if r.get("reached_goal")]
-        median = f"{np.median(times):.1f} s" if times else "–"
-        lines.append(f"{value:>20s}  {len(rs):4d}  {len(times):4d}  {median}")
+    for row in sweep_rows(key, values, results):
+        t = row["median_time_to_goal"]
+        median = "–" if t is None else f"{t:.1f} s"
+        lines.append(f"{row['value']:>20s}  {row['runs']:4d}  {row['goal']:4d}  {median}")
     return "\n".join(lines)
 
 
