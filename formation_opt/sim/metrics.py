@@ -20,6 +20,14 @@ import numpy as np
 
 from formation_opt.geometry.obstacles import min_robot_gap_kernel
 from formation_opt.sim.simulator import SimResult
+from formation_opt.sim.stall import (
+    FINAL_WINDOW_S,
+    NOT_MEASURED,
+    THETA_REVERSAL_DEG,
+    is_stall,
+    stall_cause,
+    stall_detail,
+)
 
 
 def sample_robot_gaps(result: SimResult) -> np.ndarray:
@@ -33,13 +41,6 @@ def theta_rate(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
     dt = np.diff(t)
     ok = dt > 0
     return np.abs(np.diff(np.unwrap(theta))[ok] / dt[ok])
-
-
-#: Length of the final window of a run over which :func:`progress_metrics` measures
-#: what the formation was doing when the run ended (s).
-FINAL_WINDOW_S = 60.0
-#: θ reverses when it turns back by more than this from its last extreme (deg).
-THETA_REVERSAL_DEG = 10.0
 
 
 @numba.njit(cache=True)
@@ -300,6 +301,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     metrics.update(robot_metrics(result))
     metrics.update(progress_metrics(result))
     metrics.update(run_end_flags(metrics))
+    metrics.update(ran_out_cause(metrics))
     metrics["failure"] = ",".join(failure_classes(metrics))
     metrics["formation_error_leader_independent"] = leader_independent_error(
         st.follower_law, st.measured_exactly, result.robots.model,
@@ -363,10 +365,37 @@ def run_end_flags(metrics: dict[str, Any]) -> dict[str, bool]:
         Has ``reached_goal``, ``blocked``, ``diverged``, ``path_progress`` and
         ``final_path_advance_m`` (m; None for a run too short to have a window).
     """
-    ran_out = not (metrics["reached_goal"] or metrics["blocked"] or metrics["diverged"])
+    ran_out = is_stall(metrics)
     advance = metrics.get("final_path_advance_m")
     held = advance is not None and advance <= 0.0 and metrics.get("path_progress", 1.0) < 1.0
     return {"stalled": bool(ran_out and held), "timeout": bool(ran_out and not held)}
+
+
+def ran_out_cause(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """``stall_cause``: for a run that ran out of time, the name of its cause
+    (:func:`~formation_opt.sim.stall.stall_cause`), else None; and its ``reason``, which
+    then begins with the failure class and the cause and says the quantities behind it
+    (:func:`~formation_opt.sim.stall.stall_detail`), e.g. ``stalled: held by the safety
+    filter (over the last 60 s the path index advanced 0.0 m, …); goal not reached
+    within control.t_max = 400 s``.
+
+    Parameters
+    ----------
+    metrics
+        Has the keys of :func:`run_end_flags` and its result, the progress metrics
+        (:func:`progress_metrics`) and ``reason``.
+    """
+    if not is_stall(metrics):
+        return {"stall_cause": None}
+    cause = stall_cause(metrics)
+    if cause == NOT_MEASURED:
+        return {"stall_cause": None}
+    label = "stalled" if metrics["stalled"] else "timeout"
+    detail = stall_detail(metrics)
+    reason = f"{label}: {cause}" + (f" ({detail})" if detail else "")
+    if metrics.get("reason"):
+        reason += f"; {metrics['reason']}"
+    return {"stall_cause": cause, "reason": reason}
 
 
 def failure_classes(metrics: Mapping[str, Any]) -> list[str]:

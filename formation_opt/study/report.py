@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from formation_opt.core.atomic_files import atomic_write_text, write_json
-from formation_opt.study.stalls import CAUSES, QUANTITIES, STALLED_RUN_COLUMNS, rules_markdown
+from formation_opt.sim.stall import CAUSES
+from formation_opt.study.stalls import QUANTITIES, STALLED_RUN_COLUMNS, rules_markdown
 from formation_opt.study.store import _line, encode
 from formation_opt.study.summary import (
     ABLATION_COLUMNS,

@@ -1,12 +1,8 @@
-"""Runs that stall, and why, from the rows of ``runs.csv`` only.
-
-A run *stalls* when it ends at ``control.t_max`` without having failed otherwise: it
-completed (no error), did not reach the goal, was not blocked and did not diverge. Its
-cause is the first rule of :data:`CAUSES` that holds, on the quantities the run measured
-(:func:`formation_opt.sim.metrics.progress_metrics`: how far the path index got, and over
-the run's final window the path index's advance, θ's reversals, how often a limit
-changed a leader's acceleration and how often the safety filter changed a command).
-The rules and their thresholds are written into the study summary with the counts.
+"""A study's runs that ran out of time, and why, from the rows of ``runs.csv`` only: per
+arm the counts of each cause and the medians of the quantities behind them, and one line
+per such run. The causes and their rules are :mod:`formation_opt.sim.stall`'s (the same
+a single run's ``metrics.json`` names); they are written into the study summary with
+the counts.
 """
 
 from __future__ import annotations
@@ -14,57 +10,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from formation_opt.sim.metrics import FINAL_WINDOW_S, THETA_REVERSAL_DEG
+from formation_opt.sim.stall import CAUSES, FINAL_WINDOW_S, is_stall, stall_cause
 from formation_opt.study.summary import arm_of, describe, wilson_interval
 
-#: Held by the filter: it changed some robot's command in at least this fraction of the
-#: final window's steps.
-FILTER_ACTIVE_FRACTION = 0.5
-#: θ oscillates: it reverses at least this many times a minute in the final window.
-REVERSALS_PER_MIN = 6.0
-#: Leaders at their limits: a limit changed some leader's acceleration in at least this
-#: fraction of the final window's steps.
-LEADERS_LIMITED_FRACTION = 0.5
-
-FINISHED = "path finished, not settled"
-HELD_FILTER = "held by the safety filter"
-HELD = "held, filter mostly inactive"
-OSCILLATION_LIMITED = "θ oscillation, leaders at their limits"
-OSCILLATION_LIMITED_FILTER = "θ oscillation, leaders at their limits, filter active"
-OSCILLATION = "θ oscillation, leaders within their limits"
-SLOW_FILTER = "slow progress, filter active"
-SLOW = "slow progress, no θ oscillation, filter mostly inactive"
-NOT_MEASURED = "not measured"
 ALL = "all stalled runs"
-
-_F = f"{100 * FILTER_ACTIVE_FRACTION:.0f} %"
-_L = f"{100 * LEADERS_LIMITED_FRACTION:.0f} %"
-_R = f"{REVERSALS_PER_MIN:g}"
-CAUSES: tuple[tuple[str, str], ...] = (
-    (FINISHED, "the path index is at the path's last point (`path_progress` = 1): the "
-     "formation did not settle at the goal in time"),
-    (HELD_FILTER, "the path index did not advance in the final window "
-     "(`final_path_advance_m` = 0) and the safety filter changed some robot's command in "
-     f"≥ {_F} of its steps (`final_filter_active_fraction`)"),
-    (HELD, "the path index did not advance in the final window; the filter changed "
-     f"commands in < {_F} of its steps (or there is no filter)"),
-    (OSCILLATION_LIMITED, "the path index advances, but θ reverses (turns back by more "
-     f"than {THETA_REVERSAL_DEG:g}° from its last extreme) ≥ {_R} times a minute "
-     "(`final_theta_reversals_per_min`) while a limit changed some leader's acceleration "
-     f"in ≥ {_L} of the steps (`final_leaders_limited_fraction`); the filter changed "
-     f"commands in < {_F} of the steps (or there is no filter)"),
-    (OSCILLATION_LIMITED_FILTER, f"as rule 4, but the filter changed commands in ≥ {_F} "
-     "of the steps"),
-    (OSCILLATION, f"the path index advances, θ reverses ≥ {_R} times a minute, the leaders "
-     f"were limited in < {_L} of the steps"),
-    (SLOW_FILTER, f"the path index advances, θ reverses < {_R} times a minute, and the "
-     f"filter changed commands in ≥ {_F} of the steps"),
-    (SLOW, f"the path index advances, θ reverses < {_R} times a minute, the filter changed "
-     f"commands in < {_F} of the steps (or there is no filter): the formation moves along "
-     "its path, too slowly to finish in time"),
-    (NOT_MEASURED, "the row lacks one of these metrics (written before they existed)"),
-)  # fmt: skip
-"""Causes in the order they are tried, each with its rule (markdown)."""
+"""The group of :func:`stall_causes` over all of an arm's stalled runs."""
 
 QUANTITIES: tuple[tuple[str, str, float], ...] = (
     ("final_goal_distance", "distance left to the goal (m)", 1.0),
@@ -84,42 +34,6 @@ QUANTITIES: tuple[tuple[str, str, float], ...] = (
 STALLED_RUN_COLUMNS = ("scenario", "arm", "sweep_point", "cause", "t_end",
                        *(q for q, _, _ in QUANTITIES))  # fmt: skip
 """Columns of ``stalls.csv`` (one line per stalled run)."""
-
-
-def is_stall(row: Mapping[str, Any]) -> bool:
-    """Whether a row is a run that stalled: completed, goal not reached, not blocked, not
-    diverged (it ran out of time)."""
-    if row.get("error"):
-        return False
-    return not (row.get("reached_goal") or row.get("blocked") or row.get("diverged"))
-
-
-def _value(row: Mapping[str, Any], key: str) -> float | None:
-    v = row.get(key)
-    return None if v is None or isinstance(v, str) else float(v)
-
-
-def stall_cause(row: Mapping[str, Any]) -> str:
-    """The cause of a stalled row: the first rule of :data:`CAUSES` that holds."""
-    progress = _value(row, "path_progress")
-    advance = _value(row, "final_path_advance_m")
-    reversals = _value(row, "final_theta_reversals_per_min")
-    if progress is None or advance is None or reversals is None:
-        return NOT_MEASURED
-    if progress >= 1.0:
-        return FINISHED
-    active = _value(row, "final_filter_active_fraction")
-    filtered = active is not None and active >= FILTER_ACTIVE_FRACTION
-    if advance <= 0.0:
-        return HELD_FILTER if filtered else HELD
-    if reversals >= REVERSALS_PER_MIN:
-        limited = _value(row, "final_leaders_limited_fraction")
-        if limited is None:
-            return NOT_MEASURED
-        if limited < LEADERS_LIMITED_FRACTION:
-            return OSCILLATION
-        return OSCILLATION_LIMITED_FILTER if filtered else OSCILLATION_LIMITED
-    return SLOW_FILTER if filtered else SLOW
 
 
 def stalled_runs(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
