@@ -178,11 +178,16 @@ def _run_and_check(name: str, out: Path, controller: str, sets: list[str]) -> di
     return r
 
 
+def _end(r: dict) -> str:
+    """How a recomputed run ended: ``goal``, ``blocked`` or ``NO GOAL``."""
+    return "goal" if r["reached_goal"] else ("blocked" if r["blocked"] else "NO GOAL")
+
+
 def _line(r: dict) -> tuple[str, list[str]]:
     if "error" in r:
         return f"FAIL {r['scenario']:16s} no run: {r['error']}", ["no run"]
     bad = verdict(r)
-    end = "goal" if r["reached_goal"] else ("blocked" if r["blocked"] else "NO GOAL")
+    end = _end(r)
     if end == "NO GOAL":
         bad = [*bad, "ended neither at the goal nor blocked"]
     text = (f"{'FAIL' if bad else 'ok  '} {r['scenario']:16s} {end:8s} gap "
@@ -258,7 +263,8 @@ def totals(results: list[dict]) -> dict:
     """The counts and extremes over the recomputed runs: ends (goal, blocked, other),
     runs with a failed check, with an obstacle or a robot contact, the smallest robot
     gap and clearance (m), the largest speed and acceleration (m/s, m/s²; a unicycle's
-    look-ahead point), the largest turn rate (rad/s, unicycles) and the limits."""
+    look-ahead point), the largest turn rate (rad/s, unicycles) and the limits; for at
+    most :data:`PER_RUN_MAX` runs, ``per_run``: each run's end and :data:`PER_RUN`."""
     ok = [r for r in results if "error" not in r]
     goal = sum(bool(r.get("reached_goal")) for r in results)
     blocked = sum(bool(r.get("blocked")) and not r.get("reached_goal") for r in results)
@@ -280,7 +286,17 @@ def totals(results: list[dict]) -> dict:
         "max_speed": largest("max_speed"), "max_acceleration": largest("max_acceleration"),
         "max_omega": largest("max_omega") if any(r.get("unicycle") for r in ok) else None,
         "v_max": largest("v_max"), "a_max": largest("a_max"),
+        "per_run": [
+            {"scenario": r["scenario"], "sweep_value": r.get("sweep_value"),
+             "end": _end(r), **{k: r.get(k) for k in PER_RUN}}
+            for r in ok
+        ] if len(results) <= PER_RUN_MAX else [],
     }  # fmt: skip
+
+
+#: Figures kept per run in the summary (of at most :data:`PER_RUN_MAX` runs).
+PER_RUN = ("min_robot_gap_m", "min_clearance_m", "max_speed", "max_acceleration", "time_to_goal")
+PER_RUN_MAX = 20
 
 
 def sweep_rows(key: str, values: list[str], results: list[dict]) -> list[dict]:

@@ -86,3 +86,17 @@ def test_the_committed_pages_show_what_their_result_files_give():
     reports = ROOT / "reports"
     assert sum(1 for p in rn.pages(ROOT, reports) for _ in rn.marks(p)) > 0
     assert rn.check(ROOT, reports) == []
+
+
+def test_a_row_is_selected_by_several_fields():
+    numbers = {"study": {"comparisons": [
+        {"other": "mpc", "metric": "time_to_goal", "mean_diff": 13.4},
+        {"other": "mpc", "metric": "path_length", "mean_diff": 2.7},
+        {"other": "heuristic-fair", "metric": "time_to_goal", "mean_diff": 1.0},
+    ]}}  # fmt: skip
+    key = "comparisons[other=mpc,metric=path_length].mean_diff"
+    assert rn.lookup(numbers, "study", key) == 2.7
+    with pytest.raises(KeyError, match="2 rows with other=mpc"):
+        rn.lookup(numbers, "study", "comparisons[other=mpc].mean_diff")
+    with pytest.raises(KeyError, match="'metric' is not FIELD=VALUE"):
+        rn.lookup(numbers, "study", "comparisons[other=mpc,metric].mean_diff")

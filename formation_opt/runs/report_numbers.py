@@ -8,7 +8,8 @@ A page marks each generated number as
 
 ``SOURCE:KEY FORMAT``: ``SOURCE`` is a result folder's path relative to the reports
 folder (``paper-heuristic``, ``acceptance/study200``), ``KEY`` a dotted path into that
-folder's numbers (``time_to_goal``; in lists of tables ``arms[arm=mpc].success_rate``),
+folder's numbers (``time_to_goal``; in lists of tables ``arms[arm=mpc].success_rate``,
+the one row whose fields have those values, ``comparisons[other=mpc,metric=time_to_goal]``),
 ``FORMAT`` a Python format specification (``.1f``, ``.3g``, ``d``) or ``pct.N`` (the
 value × 100 with N decimals). Markdown shows only the number between the two comments.
 
@@ -49,7 +50,7 @@ MARK = re.compile(
 )
 """One marked number in a page (on one line)."""
 
-_SELECT = re.compile(r"^(?P<name>[^\[\]]+)(\[(?P<field>[^=\]]+)=(?P<value>[^\]]*)\])?$")
+_SELECT = re.compile(r"^(?P<name>[^\[\]]+)(\[(?P<conditions>[^\]]+)\])?$")
 
 
 @dataclass(frozen=True)
@@ -139,16 +140,29 @@ def lookup(numbers: dict[str, Any], source: str, key: str) -> Any:
         if m is None or not isinstance(value, dict) or m["name"] not in value:
             raise KeyError(f"{source}:{key}: no {part!r}")
         value = value[m["name"]]
-        if m["field"] is not None:
+        if m["conditions"] is not None:
+            wanted = _conditions(source, key, m["conditions"])
             hits = [
                 row
                 for row in value
-                if isinstance(row, dict) and str(row.get(m["field"])) == m["value"]
+                if isinstance(row, dict)
+                and all(str(row.get(field)) == text for field, text in wanted)
             ]
             if len(hits) != 1:
-                raise KeyError(f"{source}:{key}: {len(hits)} rows with {m['field']}={m['value']}")
+                raise KeyError(f"{source}:{key}: {len(hits)} rows with {m['conditions']}")
             value = hits[0]
     return value
+
+
+def _conditions(source: str, key: str, text: str) -> list[tuple[str, str]]:
+    """``field=value,field=value`` of a row selection, as pairs."""
+    pairs = []
+    for condition in text.split(","):
+        field, eq, value = condition.partition("=")
+        if not eq or not field:
+            raise KeyError(f"{source}:{key}: {condition!r} is not FIELD=VALUE")
+        pairs.append((field, value))
+    return pairs
 
 
 def render(value: Any, fmt: str) -> str:
