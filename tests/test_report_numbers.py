@@ -98,5 +98,8 @@ def test_a_row_is_selected_by_several_fields():
     assert rn.lookup(numbers, "study", key) == 2.7
     with pytest.raises(KeyError, match="2 rows with other=mpc"):
         rn.lookup(numbers, "study", "comparisons[other=mpc].mean_diff")
+    sweep = {"s": {"sweep": [{"sensing.delay": 0.1, "arm": "mpc", "success_rate": 1.0},
+                             {"sensing.delay": 0.2, "arm": "mpc", "success_rate": 0.5}]}}  # fmt: skip
+    assert rn.lookup(sweep, "s", "sweep[arm=mpc,sensing.delay=0.2].success_rate") == 0.5
     with pytest.raises(KeyError, match="'metric' is not FIELD=VALUE"):
         rn.lookup(numbers, "study", "comparisons[other=mpc,metric].mean_diff")

@@ -50,6 +50,8 @@ MARK = re.compile(
 )
 """One marked number in a page (on one line)."""
 
+_PART = re.compile(r"(?:[^.\[]|\[[^\]]*\])+")
+"""One step of a dotted key (a dot inside a row selection does not split it)."""
 _SELECT = re.compile(r"^(?P<name>[^\[\]]+)(\[(?P<conditions>[^\]]+)\])?$")
 
 
@@ -135,7 +137,7 @@ def lookup(numbers: dict[str, Any], source: str, key: str) -> Any:
     if source not in numbers:
         raise KeyError(f"no result folder {source!r} in {NUMBERS_FILE}")
     value: Any = numbers[source]
-    for part in key.split("."):
+    for part in _PART.findall(key):
         m = _SELECT.match(part)
         if m is None or not isinstance(value, dict) or m["name"] not in value:
             raise KeyError(f"{source}:{key}: no {part!r}")
