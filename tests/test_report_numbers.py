@@ -103,3 +103,10 @@ def test_a_row_is_selected_by_several_fields():
     assert rn.lookup(sweep, "s", "sweep[arm=mpc,sensing.delay=0.2].success_rate") == 0.5
     with pytest.raises(KeyError, match="'metric' is not FIELD=VALUE"):
         rn.lookup(numbers, "study", "comparisons[other=mpc,metric].mean_diff")
+
+
+def test_a_list_item_is_selected_by_its_position():
+    numbers = {"stability": {"loops": [{"name": "leader", "poles": [[-5.0, 0.0], [-4.0, 1.0]]}]}}
+    assert rn.lookup(numbers, "stability", "loops[name=leader].poles.1.0") == -4.0
+    with pytest.raises(KeyError, match="no item 2"):
+        rn.lookup(numbers, "stability", "loops[name=leader].poles.2.0")

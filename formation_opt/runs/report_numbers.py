@@ -9,12 +9,13 @@ A page marks each generated number as
 ``SOURCE:KEY FORMAT``: ``SOURCE`` is a result folder's path relative to the reports
 folder (``paper-heuristic``, ``acceptance/study200``), ``KEY`` a dotted path into that
 folder's numbers (``time_to_goal``; in lists of tables ``arms[arm=mpc].success_rate``,
-the one row whose fields have those values, ``comparisons[other=mpc,metric=time_to_goal]``),
+the one row whose fields have those values, ``comparisons[other=mpc,metric=time_to_goal]``;
+a list's item by its position, ``poles.0.0``),
 ``FORMAT`` a Python format specification (``.1f``, ``.3g``, ``d``) or ``pct.N`` (the
 value × 100 with N decimals). Markdown shows only the number between the two comments.
 
-:func:`collect` gathers, from every ``metrics.json`` (a run) and ``summary.json`` (a
-study) under the reports folder, the numbers that do not depend on the machine (wall-clock
+:func:`collect` gathers, from every ``metrics.json`` (a run), ``summary.json`` (a
+study) and ``stability.json`` (a stability report) under the reports folder, the numbers that do not depend on the machine (wall-clock
 and per-call timings are left out) into one file, ``numbers.json``, at
 :data:`SIGNIFICANT_DIGITS` significant digits; folders absent (large outputs are not
 committed) keep their entries. :func:`fill` writes every marked number from that file;
@@ -39,7 +40,7 @@ NUMBERS_FILE = "numbers.json"
 SIGNIFICANT_DIGITS = 6
 """Precision of the numbers in :data:`NUMBERS_FILE`."""
 
-RESULT_FILES = ("metrics.json", "summary.json")
+RESULT_FILES = ("metrics.json", "summary.json", "stability.json")
 """The result files :func:`collect` reads, in each folder under the reports folder."""
 
 MACHINE_DEPENDENT = re.compile(r"wall_time|_per_s$|(^|_)ms($|_)|solve_time|timing")
@@ -138,6 +139,11 @@ def lookup(numbers: dict[str, Any], source: str, key: str) -> Any:
         raise KeyError(f"no result folder {source!r} in {NUMBERS_FILE}")
     value: Any = numbers[source]
     for part in _PART.findall(key):
+        if isinstance(value, list) and part.isdigit():  # a list's item by position
+            if int(part) >= len(value):
+                raise KeyError(f"{source}:{key}: no item {part} (of {len(value)})")
+            value = value[int(part)]
+            continue
         m = _SELECT.match(part)
         if m is None or not isinstance(value, dict) or m["name"] not in value:
             raise KeyError(f"{source}:{key}: no {part!r}")
