@@ -120,3 +120,42 @@ def test_readme_python_block_runs(index, tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     if printed:
         assert out.strip().splitlines()[-1] == printed
+
+
+def _readme_example_outputs() -> list[tuple[list[str], list[str]]]:
+    """Each ``python examples/…`` command of the README's shell blocks that is followed
+    by what it prints (lines ``#   …``): the command's words and those lines."""
+    found, lines = [], (ROOT / "README.md").read_text().splitlines()
+    for k, line in enumerate(lines):
+        if not line.startswith("python examples/"):
+            continue
+        printed = []
+        for nxt in lines[k + 1 :]:
+            if not nxt.startswith("#   "):
+                break
+            printed.append(nxt[4:])
+        if printed:
+            found.append((line.split("#")[0].split()[1:], printed))
+    return found
+
+
+def test_the_readme_shows_example_outputs():
+    assert _readme_example_outputs(), "README.md shows no example's output"
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize(
+    ("words", "printed"), _readme_example_outputs(), ids=lambda x: " ".join(x) if x else ""
+)
+def test_the_readme_shows_what_an_example_prints(words, printed):
+    script = ROOT / words[0]
+    missing = _missing_modules(script)
+    if missing:
+        pytest.skip(f"{script.name} needs {', '.join(missing)} (an optional extra)")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    proc = subprocess.run(
+        [sys.executable, str(script), *words[1:]],
+        capture_output=True, text=True, cwd=ROOT, env=env, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.rstrip().splitlines() == printed
