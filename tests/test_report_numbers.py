@@ -110,3 +110,8 @@ def test_a_list_item_is_selected_by_its_position():
     assert rn.lookup(numbers, "stability", "loops[name=leader].poles.1.0") == -4.0
     with pytest.raises(KeyError, match="no item 2"):
         rn.lookup(numbers, "stability", "loops[name=leader].poles.2.0")
+
+
+def test_percentages_and_percentage_points():
+    assert rn.render(0.34, "pct.1") == "34.0"
+    assert rn.render(0.34, "pp.1") == "+34.0" and rn.render(-0.01, "pp.1") == "-1.0"

@@ -11,8 +11,9 @@ folder (``paper-heuristic``, ``acceptance/study200``), ``KEY`` a dotted path int
 folder's numbers (``time_to_goal``; in lists of tables ``arms[arm=mpc].success_rate``,
 the one row whose fields have those values, ``comparisons[other=mpc,metric=time_to_goal]``;
 a list's item by its position, ``poles.0.0``),
-``FORMAT`` a Python format specification (``.1f``, ``.3g``, ``d``) or ``pct.N`` (the
-value × 100 with N decimals). Markdown shows only the number between the two comments.
+``FORMAT`` a Python format specification (``.1f``, ``.3g``, ``d``), ``pct.N`` (the
+value × 100 with N decimals) or ``pp.N`` (the same with its sign: a difference in
+percentage points). Markdown shows only the number between the two comments.
 
 :func:`collect` gathers, from every ``metrics.json`` (a run), ``summary.json`` (a
 study) and ``stability.json`` (a stability report) under the reports folder, the numbers that do not depend on the machine (wall-clock
@@ -174,11 +175,13 @@ def _conditions(source: str, key: str, text: str) -> list[tuple[str, str]]:
 
 
 def render(value: Any, fmt: str) -> str:
-    """``value`` written with ``fmt`` (a format specification, or ``pct.N``)."""
+    """``value`` written with ``fmt`` (a format specification, ``pct.N`` or ``pp.N``)."""
     if isinstance(value, bool):
         return str(value).lower()
     if fmt.startswith("pct."):
         return f"{100.0 * value:.{int(fmt[4:])}f}"
+    if fmt.startswith("pp."):
+        return f"{100.0 * value:+.{int(fmt[3:])}f}"
     return format(value, fmt)
 
 

@@ -23,6 +23,7 @@ from formation_opt.study.summary import (
     BOOTSTRAP_RESAMPLES,
     BOOTSTRAP_SEED,
     COMPARISON_COLUMNS,
+    SWEEP_FAILURES,
     summary_columns,
 )
 
@@ -200,13 +201,15 @@ def _sweep_section(sweep: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> s
     if not sweep:
         return ""
     return (
-        "\n## Sweep\n\nPer sweep point and arm (completed runs): success and collision "
-        "rates and the mean formation error (mean, median over runs). Heat maps: "
-        "`sweep_*.png`.\n\n"
+        "\n## Sweep\n\nPer sweep point and arm (completed runs): success, the rate of each "
+        "failure class (a run may be in several) and the mean formation error (mean, median "
+        "over runs). Heat maps: `sweep_*.png`.\n\n"
         + _md_table(
-            [*keys, "arm", "runs", "success", "collision", "mean formation error (m)"],
+            [*keys, "arm", "runs", "success", *(c.replace("_", " ") for c in SWEEP_FAILURES),
+             "mean formation error (m)"],
             [[_fmt(e[k]) if not isinstance(e[k], str) else e[k] for k in keys]
-             + [e["arm"], str(e["completed"]), _pct(e["success_rate"]), _pct(e["collision_rate"]),
+             + [e["arm"], str(e["completed"]), _pct(e["success_rate"]),
+                *(_pct(e.get(f"{c}_rate")) for c in SWEEP_FAILURES),
                 f"{_fmt(e['mean_formation_error_mean'], 4)} ({_fmt(e['mean_formation_error_median'], 4)})"]
              for e in sweep],
         )

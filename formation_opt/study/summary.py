@@ -471,14 +471,19 @@ def sweep_keys(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     return sorted({k for r in rows for k in r if "." in k})
 
 
+SWEEP_FAILURES = ("collision", "robot_contact", "blocked", "stalled", "diverged", "timeout")
+"""The failure classes whose rates the sweep table gives per point (``<class>_rate``)."""
+
+
 def sweep_summary(
     rows: Sequence[Mapping[str, Any]],
     arms: Sequence[str],
     keys: Sequence[str],
     values: Mapping[str, Sequence[Any]] | None = None,
 ) -> list[dict[str, Any]]:
-    """Per sweep point and arm: runs completed, success and collision rates, and the
-    mean and median of ``mean_formation_error`` (completed runs); ordered by the swept
+    """Per sweep point and arm: runs completed, success rate, the rate of each failure
+    class of :data:`SWEEP_FAILURES`, and the mean and median of ``mean_formation_error``
+    (completed runs); ordered by the swept
     values (in the order of ``values`` where given, else sorted), then by arm order."""
     if not keys:
         return []
@@ -502,7 +507,8 @@ def sweep_summary(
             out.append({
                 **dict(zip(keys, point, strict=True)), "arm": arm, "completed": n,
                 "success_rate": sum(bool(r.get("success")) for r in done) / n if n else None,
-                "collision_rate": sum(bool(r.get("collision")) for r in done) / n if n else None,
+                **{f"{c}_rate": sum(flag(r, c) for r in done) / n if n else None
+                   for c in SWEEP_FAILURES},
                 "mean_formation_error_mean": err["mean"],
                 "mean_formation_error_median": err["median"],
             })  # fmt: skip
