@@ -6,7 +6,7 @@ study redraws the same figures."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ from formation_opt.study.summary import (
     PAIRED_METRICS,
     arm_of,
     comparisons,
+    flag,
     paired_values,
     success_by_density,
     sweep_summary,
@@ -118,18 +119,29 @@ def distributions(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str],
     return _save(fig, path)
 
 
+OUTCOMES: tuple[tuple[str, Callable[[Mapping[str, Any]], bool]], ...] = (
+    ("success", lambda r: flag(r, "success")),
+    ("goal reached", lambda r: flag(r, "reached_goal")),
+    ("obstacle\ncollision", lambda r: flag(r, "collision")),
+    ("robot\ncontact", lambda r: flag(r, "robot_contact")),
+    ("blocked", lambda r: flag(r, "blocked")),
+    ("out of time\n(stalled, timeout)", lambda r: flag(r, "stalled") or flag(r, "timeout")),
+)
+"""The bars of :func:`rates`: a label and the test of a row."""
+
+
 def rates(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str], path: Path) -> Path:
-    """Success / collision / blocked / goal-reached rates per arm, with Wilson 95 %
-    intervals."""
-    flags = ("success", "reached_goal", "collision", "blocked")
+    """The rates of success, goal reached and each way to fail (:data:`OUTCOMES`) per
+    arm, with Wilson 95 % intervals."""
+    flags = [test for _, test in OUTCOMES]
     fig, ax = plt.subplots(figsize=(7.5 + 0.6 * max(0, len(controllers) - 2), 3.8))
     width = 0.8 / max(len(controllers), 1)
     for k, c in enumerate(controllers):
         done = [r for r in rows if arm_of(r) == c and not r.get("error")]
         n = len(done)
         vals, lo, hi = [], [], []
-        for f in flags:
-            hits = sum(bool(r.get(f)) for r in done)
+        for test in flags:
+            hits = sum(test(r) for r in done)
             p = hits / n if n else np.nan
             ci = wilson_interval(hits, n) or (np.nan, np.nan)
             vals.append(p)
@@ -138,7 +150,7 @@ def rates(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str], path: P
         x = np.arange(len(flags)) + (k - (len(controllers) - 1) / 2) * width
         ax.bar(x, vals, width, yerr=[lo, hi], capsize=3, label=f"{c} (n={n})",
                color=COLOURS[k % len(COLOURS)])  # fmt: skip
-    ax.set_xticks(range(len(flags)), ["success", "goal reached", "collision", "blocked"])
+    ax.set_xticks(range(len(flags)), [label for label, _ in OUTCOMES])
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("rate")
     ax.grid(alpha=0.3, axis="y")
