@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from collections.abc import Callable
 from pathlib import Path
 
@@ -19,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from analysis import stability_figures as plots
+from analysis import stability_figures as figs
 from analysis.compare import LAWS, RunComparison, compare_runs
 from analysis.regions import (
     default_dt_axis,
@@ -425,6 +426,9 @@ def _comparison_reading(comps: list[RunComparison]) -> list[str]:
     return out
 
 
+#: A figure's line in ``stability.md`` (left out when no figures are drawn).
+_FIGURE_LINE = re.compile(r"^!\[[^\]]*\]\([^)]*\.png\)$")
+
 #: Stages :func:`write_stability_report` reports without ``runs`` (one more with them).
 REPORT_STAGES = 8
 
@@ -435,6 +439,7 @@ def write_stability_report(
     out_dir: Path,
     runs: dict[str, SimResult] | None = None,
     progress: Callable[[str], None] | None = None,
+    plots: bool = True,
 ) -> dict:
     """Analyse ``scenario`` and write ``stability.json``, ``stability.md`` and the PNG
     figures into ``out_dir`` (created if needed), on one BLAS thread
@@ -452,6 +457,9 @@ def write_stability_report(
     progress
         Called with the name of each stage as it starts
         (:data:`REPORT_STAGES` of them, one more with ``runs``).
+    plots
+        Draw the figures (False: the same analysis and ``stability.json``, no PNG files,
+        and ``stability.md`` without its figures).
 
     Returns
     -------
@@ -468,14 +476,19 @@ def write_stability_report(
     follower_laws = analysis.laws
     figures: list[str] = []
 
-    def fig(name: str) -> str:
+    def fig(name: str) -> Path | None:
+        """The path to draw figure ``name`` to, or None without plots."""
+        if not plots:
+            return None
         figures.append(name)
-        return name
+        return out_dir / name
 
     stage("poles.png")
-    plots.plot_pole_maps(analysis, out_dir / fig("poles.png"))
+    if path := fig("poles.png"):
+        figs.plot_pole_maps(analysis, path)
     stage("step_responses.png")
-    plots.plot_step_responses(analysis, out_dir / fig("step_responses.png"))
+    if path := fig("step_responses.png"):
+        figs.plot_step_responses(analysis, path)
     kp_axis, kv_axis = default_gain_axes(cs.kp, cs.kv)
     regions = {}
     fractions: dict[str, dict[str, float]] = {}
@@ -488,22 +501,25 @@ def write_stability_report(
         fractions[time] = {n: r.stable_fraction for n, r in regions[time].items()}
         title = ("Follower loops over (k_p, k_v), continuous time" if step is None
                  else f"Follower loops over (k_p, k_v), discrete at dt = {cs.dt:g} s")  # fmt: skip
-        plots.plot_gain_regions(regions[time], (cs.kp, cs.kv),
-                                out_dir / fig(f"gain_region_{time}.png"), title)  # fmt: skip
+        if path := fig(f"gain_region_{time}.png"):
+            figs.plot_gain_regions(regions[time], (cs.kp, cs.kv), path, title)
     stage("time-step sweep")
     dt_axis = default_dt_axis(cs.dt)
     sweep = dt_sweep(graph, follower_laws, cs.kp, cs.kv, cs.kj, dt_axis)
     limits = {lp.name: lp.max_stable_dt for lp in analysis.loops if lp.time == "discrete"}
-    plots.plot_dt_sweep(sweep, dt_axis, cs.dt, limits, out_dir / fig("dt_sweep.png"))
+    if path := fig("dt_sweep.png"):
+        figs.plot_dt_sweep(sweep, dt_axis, cs.dt, limits, path)
     stage("leader_gain.png")
-    plots.plot_leader_gain(analysis, out_dir / fig("leader_gain.png"))
+    if path := fig("leader_gain.png"):
+        figs.plot_leader_gain(analysis, path)
 
     comparison = None
     comp_lines: list[str] = []
     if runs:
         stage("update-rule comparison")
         comps, notes = compare_runs(runs)
-        plot_comparison(comps, out_dir / fig("comparison.png"))
+        if path := fig("comparison.png"):
+            plot_comparison(comps, path)
         comparison = {"runs": {c.label: c.stats for c in comps}, "notes": notes}
         comp_lines = _comparison_section(comps, notes)
 
@@ -519,7 +535,10 @@ def write_stability_report(
     stage("stability.json, stability.md")
     data = stability_json(analysis, extra)
     write_json(out_dir / "stability.json", data)
-    atomic_write_text(out_dir / "stability.md", _markdown(analysis, data, comp_lines))
+    page = _markdown(analysis, data, comp_lines)
+    if not plots:  # no figure lines
+        page = "\n".join(x for x in page.splitlines() if not _FIGURE_LINE.match(x)) + "\n"
+    atomic_write_text(out_dir / "stability.md", page)
     log.info("stability report for %s written to %s", scenario.name, out_dir)
     return data
 
@@ -558,7 +577,7 @@ def plot_comparison(comps: list[RunComparison], path: Path) -> Path:
         ax.legend(fontsize=8, loc="upper right")
     fig.suptitle("Update rules compared")
     fig.tight_layout()
-    return plots.save(fig, path)
+    return figs.save(fig, path)
 
 
 def _markdown(analysis: StabilityAnalysis, data: dict, comp_lines: list[str]) -> str:

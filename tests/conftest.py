@@ -140,11 +140,12 @@ def paper_run(tmp_path_factory) -> Callable[[str], Path]:
 
 @pytest.fixture(scope="session")
 def unstable_dt_stability(tmp_path_factory) -> tuple[CliResult, Path]:
-    """``formation-opt stability paper --set control.dt=0.5`` (a step beyond the leader
-    loop's stable limit), run once for the session: its result and its folder; tests
-    must not write into the folder."""
+    """``formation-opt stability paper --set control.dt=0.5 --no-plots`` (a step beyond
+    the leader loop's stable limit), run once for the session: its result and its
+    folder; tests must not write into the folder."""
     out = tmp_path_factory.mktemp("stability-dt") / "st"
-    return cli("stability", "paper", "--set", "control.dt=0.5", "--out", str(out)), out
+    args = ("stability", "paper", "--set", "control.dt=0.5", "--no-plots", "--out", str(out))
+    return cli(*args), out
 
 
 @pytest.fixture(scope="session")

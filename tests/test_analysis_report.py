@@ -64,7 +64,10 @@ def test_unstable_dt_gives_top_level_false(unstable_dt_stability):
     leader = [lp for lp in data["loops"] if lp["name"] == "leader" and lp["time"] == "discrete"]
     assert leader[0]["stable"] is False
     assert "leader" in data["verdict"]
-    assert "Not included" in (out / "stability.md").read_text()
+    md = (out / "stability.md").read_text()
+    assert "Not included" in md
+    # --no-plots: the same analysis, no figure files and no figure lines
+    assert data["figures"] == [] and not list(out.glob("*.png")) and "](" not in md
 
 
 def test_model_replay_explains_the_runs(paper_runs):

@@ -59,7 +59,7 @@ def test_stability_with_a_delay_beyond_the_margin_exits_1(tmp_path):
             "delay = 0.1",
         ]) + "\n"
     )  # fmt: skip
-    proc = cli("stability", str(path), "--out", str(tmp_path / "st"))
+    proc = cli("stability", str(path), "--no-plots", "--out", str(tmp_path / "st"))
     assert proc.returncode == 1, proc.stderr
     assert "UNSTABLE  follower_exact (discrete, dt = 0.02 s)" in proc.stdout
     data = json.loads((tmp_path / "st" / "stability.json").read_text())

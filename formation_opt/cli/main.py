@@ -140,6 +140,7 @@ def stability(
     out: OutOption = None,
     sets: SetOption = None,
     force: ForceOption = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG figures.")] = False,
     no_progress: NoProgressOption = False,
 ) -> None:
     """Eigenvalue / stability report of the closed loops (stability.json, stability.md).
@@ -154,7 +155,7 @@ def stability(
         output_folder(out, f"{sc.name}-stability", force, stale=stale) as out_dir,
         StageProgress(f"{sc.name} stability", REPORT_STAGES, enabled=not no_progress) as bar,
     ):
-        report = write_stability_report(sc, out_dir, progress=bar.stage)
+        report = write_stability_report(sc, out_dir, progress=bar.stage, plots=not no_plots)
     for loop in report["loops"]:
         where = "continuous" if loop["time"] == "continuous" else f"discrete, dt = {loop['dt']:g} s"
         typer.echo(f"{'stable  ' if loop['stable'] else 'UNSTABLE'}  {loop['name']} ({where})")
