@@ -2,6 +2,11 @@
 timed test).
 
     python benchmarks/falsify.py [--episodes 2000] [--seed 0] [--seconds 6]
+        [--mode centralized|decentralized] [--robots omni|unicycle] [--seeds 3,17,...]
+
+``--mode`` and ``--robots`` keep only the episodes of that filter mode or robot model
+(the others are drawn and skipped, so episode numbers stay those of the full campaign);
+``--seeds`` runs those episode seeds only.
 
 Each episode (:func:`episode_spec`, seeded by its number) is a short closed loop of the
 filter and the sampled plant, not a mission: a cluster of 1–16 robots (radius 0.5 m,
@@ -12,17 +17,21 @@ in one of four attacks: *random* crossings, *pursuers* aimed at a robot, *pincer
 circles closing on the cluster from opposite sides) and *rams* (a circle at the
 cluster's centre, with a wall behind it). Both filter modes; in a third of the episodes
 sensing noise on what the filter is given (positions σ ≤ 3 cm, velocities σ ≤ 5 cm/s);
-in a fifth unicycles (the filter on the look-ahead point, radius grown by the look-ahead,
-the plant of :mod:`formation_opt.safety.robots`).
+in a fifth unicycles (``omega_max = 4 rad/s``; the filter on the look-ahead point, radius
+grown by the look-ahead, told the headings; the plant of
+:mod:`formation_opt.safety.robots`: the limited point command turned into ``(v, ω)`` by
+``unicycle_command`` within ``v_max`` and ``omega_max``, flown along the exact arcs).
 
 Contact is a robot–robot or robot–obstacle gap below 0 at a step's end or midpoint
 (circles at that time). The *escape oracle* (:func:`oracle`) searches the robots'
 reachable manoeuvres by sampling: 64 rigid manoeuvres of the whole cluster and 64 with
 an independent manoeuvre per robot, each a target velocity held from the start and a
 second one from a random switch time, reached at ``a_max cos(π/16)`` within the speed
-limit; an episode is *escapable* when one sampled manoeuvre keeps every gap at least the
-separation plus 0.1 m (the motion between its 0.05 s samples) for the whole episode
-against the obstacles' true motion. The report gives the contacts in escapable episodes
+limit (unicycles: the target velocity of the look-ahead point, flown by the unicycle
+plant of the episode, within ``v_max`` and ``omega_max``, sampled every 0.04 s; their
+gaps with the look-ahead point's grown radius); an episode is *escapable* when one
+sampled manoeuvre keeps every gap at least the separation plus 0.1 m (the motion between
+its 0.05 s samples) for the whole episode against the obstacles' true motion. The report gives the contacts in escapable episodes
 (the goal is 0), the share of the unescapable episodes with a contact whose first
 no-escape flag came at least 1 s before it, and the filter's time per call.
 """
@@ -51,6 +60,8 @@ R, V_MAX, A_MAX, DT, SEP = 0.5, 2.0, 3.0, 0.02, 0.1
 LOOKAHEAD, OMEGA_MAX = 0.2, 4.0
 #: Oracle: samples per kind (rigid, independent), its step (s) and the extra gap (m).
 ORACLE_SAMPLES, ORACLE_DT, ORACLE_PAD = 64, 0.05, 0.1
+#: Oracle step for unicycles (s): every other plant step, at which they are flown.
+UNICYCLE_ORACLE_DT = 2 * DT
 ATTACKS = ("random", "pursuers", "pincer", "ram")
 
 
@@ -161,18 +172,24 @@ def _gaps(p, obs, t, radius):
     return min(g, min_robot_gap_kernel(p, radius))
 
 
+def _poses(spec: Spec) -> np.ndarray:
+    """Unicycles' start poses ``(N, 3)``: axles at the start positions, heading along the
+    cruise velocity (0 at rest)."""
+    heading = math.atan2(spec.cruise[0, 1], spec.cruise[0, 0]) if spec.cruise.any() else 0.0
+    return np.column_stack([spec.p, np.full(len(spec.p), heading)])
+
+
 def run_filter(spec: Spec, seconds: float) -> tuple[float | None, float | None, list[float]]:
     """The closed loop of the filter and the plant: first contact time (s) or None, first
     no-escape flag time (s) or None, filter times per call (ms)."""
     rng = np.random.default_rng(spec.seed + 7)
     grow = LOOKAHEAD if spec.unicycle else 0.0
     radius = R + grow
-    flt = SafetyFilter(radius, A_MAX, V_MAX, SEP, mode=spec.mode, dt=DT)
-    n = len(spec.p)
+    model = {"lookahead": LOOKAHEAD, "omega_max": OMEGA_MAX} if spec.unicycle else {}
+    flt = SafetyFilter(radius, A_MAX, V_MAX, SEP, mode=spec.mode, dt=DT, **model)
     want = spec.cruise
     if spec.unicycle:
-        heading = math.atan2(want[0, 1], want[0, 0]) if want.any() else 0.0
-        poses = np.column_stack([spec.p, np.full(n, heading)])
+        poses = _poses(spec)
         p = lookahead_points(poses, LOOKAHEAD)
         centres = poses[:, :2]
     else:
@@ -186,7 +203,8 @@ def run_filter(spec: Spec, seconds: float) -> tuple[float | None, float | None, 
         pm = p + rng.normal(0.0, spec.noise[0], p.shape) if spec.noise[0] else p
         vm = v + rng.normal(0.0, spec.noise[1], v.shape) if spec.noise[1] else v
         t0 = time.perf_counter()
-        a = flt.filter(pm, vm, 4.0 * (want - v), spec.obstacles, t)
+        heading = {"headings": poses[:, 2]} if spec.unicycle else {}
+        a = flt.filter(pm, vm, 4.0 * (want - v), spec.obstacles, t, **heading)
         times.append((time.perf_counter() - t0) * 1e3)
         a = limit_acceleration(v, a, A_MAX, V_MAX, DT)
         old = centres.copy()
@@ -226,13 +244,41 @@ def _rollout(p0, v0, u1, u2, switch, steps, acc):
     return out
 
 
+def _rollout_unicycle(poses0, v0, u1, u2, switch, steps, acc):
+    """Look-ahead points ``(S, steps, N, 2)`` of sampled manoeuvres of unicycles (poses
+    ``poses0 (N, 3)``, point velocities ``v0``), every :data:`UNICYCLE_ORACLE_DT`: the plant of
+    :func:`run_filter` at ``Δt`` asked for the point's target velocity ``u1 (S, N, 2)``
+    until ``switch (S, N)`` s, then ``u2``, approached at ``acc`` (m/s²)."""
+    s_count, n = u1.shape[0], u1.shape[1]
+    q = np.broadcast_to(poses0, (s_count, n, 3)).reshape(-1, 3).copy()
+    v = np.broadcast_to(v0, u1.shape).reshape(-1, 2).copy()
+    p = lookahead_points(q, LOOKAHEAD)
+    u1, u2, switch = u1.reshape(-1, 2), u2.reshape(-1, 2), switch.reshape(-1)
+    every = round(UNICYCLE_ORACLE_DT / DT)
+    out = np.empty((s_count, steps, n, 2))
+    for k in range(steps * every):
+        u = np.where((k * DT < switch)[:, None], u1, u2)
+        dv = u - v
+        norm = np.linalg.norm(dv, axis=-1, keepdims=True)
+        a = dv / np.maximum(norm, 1e-12) * np.minimum(norm / DT, acc)
+        a = limit_acceleration(v, a, A_MAX, V_MAX, DT)
+        lin, omega = unicycle_command(q, v + DT * a, LOOKAHEAD, V_MAX, OMEGA_MAX)
+        q = unicycle_step(q, lin, omega, DT)
+        p_new = lookahead_points(q, LOOKAHEAD)
+        v, p = (p_new - p) / DT, p_new
+        if (k + 1) % every == 0:
+            out[:, (k + 1) // every - 1] = p.reshape(s_count, n, 2)
+    return out
+
+
 def oracle(spec: Spec, seconds: float) -> bool:
     """Whether a sampled manoeuvre keeps every gap >= SEP + ORACLE_PAD for ``seconds``
     (module docstring)."""
     rng = np.random.default_rng(spec.seed + 11)
     n = len(spec.p)
     radius = R + (LOOKAHEAD if spec.unicycle else 0.0)
-    steps = round(seconds / ORACLE_DT)
+    step_dt = UNICYCLE_ORACLE_DT if spec.unicycle else ORACLE_DT
+    steps = round(seconds / step_dt)
     speed = outrun_speed(V_MAX, A_MAX, DT)
     acc = A_MAX * math.cos(math.pi / 16)
     need = SEP + ORACLE_PAD
@@ -248,7 +294,10 @@ def oracle(spec: Spec, seconds: float) -> bool:
         switch = rng.uniform(0, seconds, shape)
         u1, u2 = (np.broadcast_to(u, (ORACLE_SAMPLES, n, 2)) for u in (u1, u2))
         switch = np.broadcast_to(switch, (ORACLE_SAMPLES, n))
-        traj = _rollout(spec.p, spec.cruise, u1, u2, switch, steps, acc)
+        if spec.unicycle:
+            traj = _rollout_unicycle(_poses(spec), spec.cruise, u1, u2, switch, steps, acc)
+        else:
+            traj = _rollout(spec.p, spec.cruise, u1, u2, switch, steps, acc)
         ok = np.ones(ORACLE_SAMPLES, dtype=bool)
         if not rigid and n > 1:
             iu = np.triu_indices(n, 1)
@@ -263,7 +312,7 @@ def oracle(spec: Spec, seconds: float) -> bool:
             if obs.is_empty:
                 break
             pts = traj[ok, k].reshape(-1, 2)
-            clear = obs.at((k + 1) * ORACLE_DT).clearance(pts, radius).reshape(-1, n)
+            clear = obs.at((k + 1) * step_dt).clearance(pts, radius).reshape(-1, n)
             idx = np.flatnonzero(ok)
             ok[idx[clear.min(axis=1) < need]] = False
         if ok.any():
@@ -276,14 +325,22 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--mode", choices=("centralized", "decentralized"))
+    ap.add_argument("--robots", choices=("omni", "unicycle"))
+    ap.add_argument("--seeds", type=lambda text: [int(x) for x in text.split(",")])
     args = ap.parse_args()
     logging.getLogger("formation_opt.safety.filter").setLevel(logging.ERROR)  # one per episode
     episode_spec(0)  # warm-up of the geometry
     run_filter(episode_spec(1), 0.2)  # compile
     t_start = time.perf_counter()
     outcomes = []
-    for e in range(args.episodes):
-        spec = episode_spec(args.seed * 1_000_000 + e)
+    seeds = args.seeds or [args.seed * 1_000_000 + e for e in range(args.episodes)]
+    for seed in seeds:
+        spec = episode_spec(seed)
+        if args.mode and spec.mode != args.mode:
+            continue
+        if args.robots and spec.unicycle != (args.robots == "unicycle"):
+            continue
         escapable = oracle(spec, args.seconds)
         contact, flag, times = run_filter(spec, args.seconds)
         outcomes.append(Outcome(spec, escapable, contact, flag, times))
@@ -335,7 +392,7 @@ def report(outcomes: list[Outcome], wall: float, args) -> None:
         if t.size:
             print(f"filter time per call, N {lo}-{hi}: median {np.median(t):.3f} ms, "
                   f"p99 {np.percentile(t, 99):.3f} ms ({t.size} calls, wall time)")  # fmt: skip
-    for o in [o for o in outcomes if o.escapable and o.contact_time is not None][:10]:
+    for o in [o for o in outcomes if o.escapable and o.contact_time is not None]:
         s = o.spec
         print(f"  escapable with contact: seed {s.seed} N={len(s.p)} {s.mode} {s.attack} "
               f"unicycle={s.unicycle} noise={s.noise} contact {o.contact_time:.2f} s "

@@ -193,3 +193,52 @@ def test_run_metrics_carry_the_no_escape_keys(tmp_path):
     assert metrics["no_escape_steps"] == 0
     for key in ("first_no_escape_time", "first_no_escape_robot", "first_no_escape_threat"):
         assert key in metrics and metrics[key] is None
+
+
+def _falsify():
+    """``benchmarks/falsify.py`` as a module (its episodes and escape oracle)."""
+    import sys
+    from pathlib import Path
+
+    path = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    if path not in sys.path:
+        sys.path.insert(0, path)
+    import falsify
+
+    return falsify
+
+
+@pytest.mark.parametrize(
+    "seed",
+    [
+        # 9 robots cruising (decentralised): the first call verified against the others'
+        # unchecked brakes; a later robot found no escape at t = 0 and touched at 4.58 s
+        pytest.param(10, marks=pytest.mark.e2e),
+        # 2 robots fleeing a pursuer (decentralised) on an endless backup whose ray was
+        # checked only against the obstacles within reach: a post came within reach on
+        # it at 3.86 s, no option was left, contact at 4.34 s
+        1383,
+    ],
+)
+def test_falsification_counterexamples_are_escaped(seed):
+    falsify = _falsify()
+    spec = falsify.episode_spec(seed)
+    assert spec.mode == "decentralized" and not spec.unicycle
+    assert falsify.oracle(spec, 6.0)  # an escape exists
+    contact, _flag, _times = falsify.run_filter(spec, 6.0)
+    assert contact is None
+
+
+def test_an_endless_backup_is_checked_against_posts_beyond_the_reach():
+    """A robot fleeing down a corridor (2.4 m wide) from a circle that closes from
+    behind; a post 30 m ahead, far beyond the filter's reach, leaves no way past it.
+    Fleeing for ever is the only backup that outlasts the horizon, and its ray meets the
+    post: no escape, flagged at once."""
+    walls = [[[-20.0, y], [100.0, y], [100.0, y + s], [-20.0, y + s]]
+             for y, s in ((1.2, 0.2), (-1.2, -0.2))]  # fmt: skip
+    obs = Obstacles(circles=[((30.0, 0.0), 0.4), ((-4.0, 0.0), 1.0)],
+                    circle_velocities=[(0.0, 0.0), (1.8, 0.0)], polygons=walls)  # fmt: skip
+    flt = make("centralized")
+    flt.filter(np.zeros((1, 2)), np.array([[1.9, 0.0]]), np.zeros((1, 2)), obs)
+    assert flt.reach(1.9, 1.8) < 29.0
+    assert flt.last_no_escape[0]

@@ -66,6 +66,7 @@ import numba
 import numpy as np
 
 from formation_opt.geometry.obstacles import point_polygon_nearest
+from formation_opt.safety.robots import limit_one, unicycle_point_step
 
 #: Evenly spread backup directions in every robot's library.
 COMPASS = 16
@@ -137,6 +138,68 @@ def trajectory(px, py, vx, vy, ax, ay, ux, uy, hold, acc, dt, times, out):
         _hx, _hy, hvx, hvy = _toward(qx, qy, wx, wy, ux, uy, acc, hold)
         change = math.hypot(hvx - wx, hvy - wy) + math.hypot(hvx, hvy)
     return change * dt, radius, ex, ey
+
+
+@numba.njit(cache=True)
+def unicycle_trajectory(px, py, vx, vy, heading, ax, ay, ux, uy, hold, acc, dt, times, robot,
+                        path, out):  # fmt: skip
+    """:func:`trajectory` of a unicycle's look-ahead point as the plant moves it: every
+    step the command (``a`` first, then :func:`backup_command` towards ``u`` while the
+    hold lasts, else towards rest, from the point's velocity over the last step) is
+    limited (:func:`~formation_opt.safety.robots.limit_one`) and flown by
+    :func:`~formation_opt.safety.robots.unicycle_point_step` from the axle pose behind
+    ``p`` at ``heading`` (rad). ``robot = (lookahead, a_max, v_max, omega_max)``; the
+    ``times`` are whole steps ``Δt``; ``path (S+1, 2)`` holds every step's point
+    (``S = times[-1] / Δt``).
+
+    The pad is the largest distance of a step's point from the chord of the samples
+    around it, plus the sagitta ``a_ℓ Δt²/8`` of a point arc (``a_ℓ = ω_max ‖(v_max,
+    ℓ ω_max)‖`` bounds its centripetal acceleration); the velocity returned is the last
+    step's."""
+    ell, a_max, v_max, omega_max = robot[0], robot[1], robot[2], robot[3]
+    c, s = math.cos(heading), math.sin(heading)
+    x, y, th = px - ell * c, py - ell * s, heading
+    qx, qy, wx, wy = px, py, vx, vy
+    path[0, 0], path[0, 1] = px, py
+    steps = path.shape[0] - 1
+    for j in range(steps):
+        if j > 0:
+            tx, ty = (ux, uy) if (j - 1) * dt < hold else (0.0, 0.0)
+            ax, ay = backup_command(wx, wy, tx, ty, acc, dt)
+        bx, by = limit_one(wx, wy, ax, ay, a_max, v_max, dt)
+        x, y, th = unicycle_point_step(x, y, th, wx + dt * bx, wy + dt * by, ell, v_max,
+                                       omega_max, dt)  # fmt: skip
+        nx, ny = x + ell * math.cos(th), y + ell * math.sin(th)
+        wx, wy = (nx - qx) / dt, (ny - qy) / dt
+        qx, qy = nx, ny
+        path[j + 1, 0], path[j + 1, 1] = nx, ny
+    radius = 0.0
+    dev = 0.0
+    prev = 0
+    out[0, 0], out[0, 1] = px, py
+    for k in range(1, times.shape[0]):
+        idx = min(round(times[k] / dt), steps)
+        out[k, 0], out[k, 1] = path[idx, 0], path[idx, 1]
+        radius = max(radius, math.hypot(path[idx, 0] - px, path[idx, 1] - py))
+        for q in range(prev + 1, idx):
+            d = segment_origin_distance(path[prev, 0] - path[q, 0], path[prev, 1] - path[q, 1],
+                                        path[idx, 0] - path[q, 0],
+                                        path[idx, 1] - path[q, 1])  # fmt: skip
+            dev = max(dev, d)
+        prev = idx
+    arc = omega_max * math.hypot(v_max, ell * omega_max) * dt * dt / 8.0
+    return dev + arc, radius, wx, wy
+
+
+@numba.njit(cache=True)
+def option_trajectory(px, py, vx, vy, heading, ax, ay, ux, uy, hold, acc, dt, times, robot,
+                      path, out):  # fmt: skip
+    """:func:`unicycle_trajectory` for a unicycle (``robot[0]``, its look-ahead, > 0),
+    else :func:`trajectory`."""
+    if robot[0] > 0.0:
+        return unicycle_trajectory(px, py, vx, vy, heading, ax, ay, ux, uy, hold, acc, dt,
+                                   times, robot, path, out)  # fmt: skip
+    return trajectory(px, py, vx, vy, ax, ay, ux, uy, hold, acc, dt, times, out)
 
 
 @numba.njit(cache=True)
@@ -278,6 +341,40 @@ def option_margin(
 
 
 @numba.njit(cache=True)
+def far_ray_margin(px, py, traj, ux, uy, pad, curve, times, far_index, sensing_range, centres,
+                   radii, cvel, poly_vertices, poly_start, d_obs):  # fmt: skip
+    """Margin (m) and obstacle of an endless option (samples ``traj``, velocity ``u`` at
+    the last sample, ``pad``) against the obstacles ``far_index`` beyond the reach: they
+    cannot come within the allowed distance of its samples, but its ray after the last
+    one runs on for ever, so its closest approach to each of them (sensed within
+    ``sensing_range`` of ``p``) is checked as in :func:`option_margin`. Returns
+    ``(inf, -1)`` when none is counted."""
+    h_last = times.shape[0] - 1
+    t_end = times[h_last]
+    ex, ey = traj[h_last, 0], traj[h_last, 1]
+    m = centres.shape[0]
+    best, which = math.inf, -1
+    for s in range(far_index.shape[0]):
+        k = far_index[s]
+        if k < m:
+            cx, cy, wx, wy = centres[k, 0], centres[k, 1], cvel[k, 0], cvel[k, 1]
+            if math.hypot(px - cx, py - cy) - radii[k] > sensing_range:
+                continue
+            low = ray_origin_distance(ex - (cx + wx * t_end), ey - (cy + wy * t_end),
+                                      ux - wx, uy - wy)  # fmt: skip
+            margin = low - (radii[k] + d_obs + pad + curve)
+        else:
+            j0, j1 = poly_start[k - m], poly_start[k - m + 1]
+            if point_polygon_nearest(px, py, poly_vertices, j0, j1)[4] > sensing_range:
+                continue
+            low = ray_polygon_distance(ex, ey, ux, uy, poly_vertices, j0, j1)
+            margin = low - (d_obs + pad + curve)
+        if margin < best:
+            best, which = margin, k
+    return best, which
+
+
+@numba.njit(cache=True)
 def library(ux, uy, px, py, vx, vy, kind, which, pos, vel, centres, cvel, poly_vertices,
             poly_start, speed, out):  # fmt: skip
     """Robot's library of backup targets into ``out (LIBRARY_SIZE, 2)`` (m/s): its
@@ -329,112 +426,176 @@ def follow(vx, vy, ux, uy, hold, acc, dt):
 
 
 @numba.njit(cache=True)
-def committed_trajectories(pos, vel, u, hold, acc, dt, times, others, o_pad, o_radius, o_end):
+def committed_trajectories(pos, vel, headings, u, hold, acc, dt, times, robot, path, others,
+                           o_pad, o_radius, o_end):  # fmt: skip
     """Every robot's committed backup ``(u (N, 2), hold (N,))`` followed from its current
-    state (:func:`follow`), sampled at ``times`` into ``others (N, H+1, 2)`` with its pad,
-    bounding radius and end velocity ``o_end (N, 2)``."""
+    state (:func:`follow`, :func:`option_trajectory`), sampled at ``times`` into
+    ``others (N, H+1, 2)`` with its pad, bounding radius and end velocity
+    ``o_end (N, 2)``."""
     for j in range(pos.shape[0]):
         ax, ay, left = follow(vel[j, 0], vel[j, 1], u[j, 0], u[j, 1], hold[j], acc, dt)
-        o_pad[j], o_radius[j], o_end[j, 0], o_end[j, 1] = trajectory(
-            pos[j, 0], pos[j, 1], vel[j, 0], vel[j, 1], ax, ay, u[j, 0], u[j, 1], left, acc,
-            dt, times, others[j],
+        o_pad[j], o_radius[j], o_end[j, 0], o_end[j, 1] = option_trajectory(
+            pos[j, 0], pos[j, 1], vel[j, 0], vel[j, 1], headings[j], ax, ay, u[j, 0],
+            u[j, 1], left, acc, dt, times, robot, path, others[j],
         )  # fmt: skip
 
 
 @numba.njit(cache=True)
+def _choose(
+    i, first_phase, seen, pos, vel, headings, robot, path, cand, u, hold, horizon, acc, dt,
+    times, speed,
+    sensing_range, centres, radii, cvel, poly_vertices, poly_start, obs_index, far_index,
+    d_pair, d_obs, others, o_pad, o_radius, o_end, traj, best_traj, targets, sees_robot,
+    sees_obstacle,
+):  # fmt: skip
+    """Robot ``i``'s option (:func:`gatekeeper`), searched from phase ``first_phase``
+    (0: the candidate with a backup, 1: the committed backup followed, 2: a fresh backup
+    from now) against the robots ``j < seen`` and the obstacles it senses.
+
+    Writes the chosen trajectory into ``best_traj``; returns ``(ax, ay, ux, uy, hold,
+    pad, radius, ex, ey, verified, margin, kind, which)``: its command, backup, pad,
+    bounding radius, end velocity, whether it verified, its margin and the threat (the
+    body that sets the margin of the first option tried, the committed target, from
+    which the library is built; of the chosen option when it was the only one)."""
+    n = pos.shape[0]
+    m = centres.shape[0]
+    r2 = sensing_range * sensing_range
+    curve_acc = 0.0 if robot[0] > 0.0 else acc  # a unicycle's pad holds its chords
+    px, py, vx, vy = pos[i, 0], pos[i, 1], vel[i, 0], vel[i, 1]
+    for j in range(n):
+        dx, dy = px - pos[j, 0], py - pos[j, 1]
+        sees_robot[j] = j != i and j < seen and dx * dx + dy * dy <= r2
+    for s in range(obs_index.shape[0]):
+        k = obs_index[s]
+        if math.isinf(sensing_range):
+            sees_obstacle[s] = True
+        elif k < m:
+            sees_obstacle[s] = (math.hypot(px - centres[k, 0], py - centres[k, 1])
+                                - radii[k] <= sensing_range)  # fmt: skip
+        else:
+            sees_obstacle[s] = point_polygon_nearest(
+                px, py, poly_vertices, poly_start[k - m], poly_start[k - m + 1]
+            )[4] <= sensing_range  # fmt: skip
+    best, b_kind, b_which = -math.inf, NO_THREAT, -1
+    l_kind, l_which = NO_THREAT, -1
+    b_ax = b_ay = b_ux = b_uy = b_hold = b_pad = b_rad = b_ex = b_ey = 0.0
+    done = False
+    built = False
+    for phase in range(first_phase, 3):
+        for option in range(2 * LIBRARY_SIZE if phase != 1 else 1):
+            r = option % LIBRARY_SIZE
+            if option == 1 and (phase == 0 or first_phase == 2):
+                l_kind, l_which = b_kind, b_which
+                library(u[i, 0], u[i, 1], px, py, vx, vy, b_kind, b_which, pos, vel,
+                        centres, cvel, poly_vertices, poly_start, speed,
+                        targets)  # fmt: skip
+                built = True
+            if phase == 1:
+                tx, ty = u[i, 0], u[i, 1]
+                ax, ay, left = follow(vx, vy, tx, ty, hold[i], acc, dt)
+            else:
+                tx, ty = (u[i, 0], u[i, 1]) if r == 0 else (targets[r, 0], targets[r, 1])
+                left = horizon if option < LIBRARY_SIZE else math.inf
+                if phase == 0:
+                    ax, ay = cand[i, 0], cand[i, 1]
+                else:
+                    ax, ay = backup_command(vx, vy, tx, ty, acc, dt)
+            pad, rad, ex, ey = option_trajectory(px, py, vx, vy, headings[i], ax, ay, tx, ty,
+                                                 left, acc, dt, times, robot, path,
+                                                 traj)  # fmt: skip
+            margin, kind, which = option_margin(
+                i, traj, ex, ey, pad, rad, others, o_end, o_pad, o_radius, sees_robot,
+                centres, radii, cvel, poly_vertices, poly_start, obs_index,
+                sees_obstacle, times, d_pair, d_obs, curve_acc,
+            )  # fmt: skip
+            if math.isinf(left) and far_index.shape[0]:
+                curve = curve_acc * (times[2] - times[1]) ** 2 / 8.0
+                far, k_far = far_ray_margin(px, py, traj, ex, ey, pad, curve, times, far_index,
+                                            sensing_range, centres, radii, cvel,
+                                            poly_vertices, poly_start, d_obs)  # fmt: skip
+                if far < margin:
+                    margin, kind, which = far, OBSTACLE, k_far
+            if margin > best:
+                best, b_kind, b_which = margin, kind, which
+                b_ax, b_ay, b_ux, b_uy, b_hold = ax, ay, tx, ty, left
+                b_pad, b_rad, b_ex, b_ey = pad, rad, ex, ey
+                best_traj[:, :] = traj
+            if margin >= (0.0 if phase == 1 else COMMIT_SLACK):
+                done = True
+                break
+        if done:
+            break
+    kind, which = (l_kind, l_which) if built else (b_kind, b_which)
+    return (b_ax, b_ay, b_ux, b_uy, b_hold, b_pad, b_rad, b_ex, b_ey, done or best >= 0.0,
+            best, kind, which)  # fmt: skip
+
+
+@numba.njit(cache=True)
 def gatekeeper(
-    pos, vel, cand, u, hold, horizon, acc, dt, times, speed, sensing_range, centres, radii,
-    cvel, poly_vertices, poly_start, obs_index, d_pair, d_obs, out, no_escape, threat_kind,
-    threat_index, margins,
+    pos, vel, headings, robot, cand, u, hold, fresh, horizon, acc, dt, times, speed, sensing_range, centres,
+    radii, cvel, poly_vertices, poly_start, obs_index, far_index, d_pair, d_obs, out, no_escape,
+    threat_kind, threat_index, margins,
 ):  # fmt: skip
     """The backup-verified step of every robot, in index order (maths in
     :mod:`formation_opt.safety.filter`, "Backups"): robot ``i`` applies its candidate
     ``cand[i]`` when some backup of its library (held for ``horizon`` and then braked to
-    rest, or else held for ever) verifies from the state it leads to, else follows its committed backup ``(u[i], hold[i])`` when that
-    still verifies, else a library backup that verifies from its current state, else (no
-    escape) the option of largest margin. Writes the commands into ``out``, the chosen
-    backups into ``u`` and ``hold`` (updated in place: the committed backups), the
-    flags, each robot's threat (the body that sets the margin of its committed backup
-    after its candidate, the option tried first) and the margin of the chosen option (m).
+    rest, or else held for ever) verifies from the state it leads to, else follows its
+    committed backup ``(u[i], hold[i])`` when that still verifies, else a library backup
+    that verifies from its current state, else (no escape) the option of largest margin.
+    Writes the commands into ``out``, the chosen backups into ``u`` and ``hold`` (updated
+    in place: the committed backups), the flags, each robot's threat (the body that sets
+    the margin of its committed backup after its candidate, the option tried first) and
+    the margin of the chosen option (m).
+
+    ``fresh`` (the first call: no backup verified yet; ``u`` holds the robots' current
+    velocities): first every robot, in index order, commits the first library backup
+    that verifies from its current state against the obstacles and the backups the
+    robots before it committed (else the one of largest margin), so that the step above
+    starts from backups checked against each other, pair by pair, by the later robot;
+    a robot is flagged by that step alone (when none of its options verifies there).
 
     ``sensing_range`` (m, ``inf`` for all): the robots (centre to centre) and obstacles
-    (centre to surface) robot ``i`` counts.
+    (centre to surface) robot ``i`` counts. ``robot = (lookahead, a_max, v_max,
+    omega_max)``: unicycles' look-ahead points at ``headings (N,)`` (rad) when
+    ``lookahead > 0`` (:func:`unicycle_trajectory`), else double integrators (headings
+    unused).
     """
     n = pos.shape[0]
     rows = times.shape[0]
+    path = np.empty((round(times[-1] / dt) + 1 if robot[0] > 0.0 else 1, 2))
     others = np.empty((n, rows, 2))
     o_pad, o_radius, o_end = np.empty(n), np.empty(n), np.empty((n, 2))
-    committed_trajectories(pos, vel, u, hold, acc, dt, times, others, o_pad, o_radius, o_end)
     traj = np.empty((rows, 2))
     best_traj = np.empty((rows, 2))
     targets = np.empty((LIBRARY_SIZE, 2))
     sees_robot = np.empty(n, dtype=np.bool_)
     sees_obstacle = np.empty(obs_index.shape[0], dtype=np.bool_)
-    m = centres.shape[0]
-    r2 = sensing_range * sensing_range
+    if fresh:
+        for i in range(n):
+            res = _choose(
+                i, 2, i, pos, vel, headings, robot, path, cand, u, hold, horizon, acc, dt, times, speed,
+                sensing_range, centres, radii, cvel, poly_vertices, poly_start, obs_index,
+                far_index, d_pair, d_obs, others, o_pad, o_radius, o_end, traj, best_traj, targets,
+                sees_robot, sees_obstacle,
+            )  # fmt: skip
+            # committed so that following it (one step, hold shortened by dt) is the
+            # option just verified
+            u[i, 0], u[i, 1], hold[i] = res[2], res[3], res[4] + dt
+            others[i, :, :] = best_traj
+            o_pad[i], o_radius[i], o_end[i, 0], o_end[i, 1] = res[5], res[6], res[7], res[8]
+    else:
+        committed_trajectories(pos, vel, headings, u, hold, acc, dt, times, robot, path,
+                               others, o_pad, o_radius, o_end)  # fmt: skip
     for i in range(n):
-        px, py, vx, vy = pos[i, 0], pos[i, 1], vel[i, 0], vel[i, 1]
-        for j in range(n):
-            dx, dy = px - pos[j, 0], py - pos[j, 1]
-            sees_robot[j] = j != i and dx * dx + dy * dy <= r2
-        for s in range(obs_index.shape[0]):
-            k = obs_index[s]
-            if math.isinf(sensing_range):
-                sees_obstacle[s] = True
-            elif k < m:
-                sees_obstacle[s] = (math.hypot(px - centres[k, 0], py - centres[k, 1])
-                                    - radii[k] <= sensing_range)  # fmt: skip
-            else:
-                sees_obstacle[s] = point_polygon_nearest(
-                    px, py, poly_vertices, poly_start[k - m], poly_start[k - m + 1]
-                )[4] <= sensing_range  # fmt: skip
-        best, b_kind, b_which = -math.inf, NO_THREAT, -1
-        l_kind, l_which = NO_THREAT, -1
-        b_ax = b_ay = b_ux = b_uy = b_hold = b_pad = b_rad = b_ex = b_ey = 0.0
-        done = False
-        built = False
-        # phase 0: the candidate, then a fresh backup; phase 1: the committed backup
-        # followed; phase 2: a fresh backup from now
-        for phase in range(3):
-            for option in range(2 * LIBRARY_SIZE if phase != 1 else 1):
-                r = option % LIBRARY_SIZE
-                if phase == 0 and option == 1:
-                    l_kind, l_which = b_kind, b_which
-                    library(u[i, 0], u[i, 1], px, py, vx, vy, b_kind, b_which, pos, vel,
-                            centres, cvel, poly_vertices, poly_start, speed,
-                            targets)  # fmt: skip
-                    built = True
-                if phase == 1:
-                    tx, ty = u[i, 0], u[i, 1]
-                    ax, ay, left = follow(vx, vy, tx, ty, hold[i], acc, dt)
-                else:
-                    tx, ty = (u[i, 0], u[i, 1]) if r == 0 else (targets[r, 0], targets[r, 1])
-                    left = horizon if option < LIBRARY_SIZE else math.inf
-                    if phase == 0:
-                        ax, ay = cand[i, 0], cand[i, 1]
-                    else:
-                        ax, ay = backup_command(vx, vy, tx, ty, acc, dt)
-                pad, rad, ex, ey = trajectory(px, py, vx, vy, ax, ay, tx, ty, left, acc, dt,
-                                              times, traj)  # fmt: skip
-                margin, kind, which = option_margin(
-                    i, traj, ex, ey, pad, rad, others, o_end, o_pad, o_radius, sees_robot,
-                    centres, radii, cvel, poly_vertices, poly_start, obs_index,
-                    sees_obstacle, times, d_pair, d_obs, acc,
-                )  # fmt: skip
-                if margin > best:
-                    best, b_kind, b_which = margin, kind, which
-                    b_ax, b_ay, b_ux, b_uy, b_hold = ax, ay, tx, ty, left
-                    b_pad, b_rad, b_ex, b_ey = pad, rad, ex, ey
-                    best_traj[:, :] = traj
-                if margin >= (0.0 if phase == 1 else COMMIT_SLACK):
-                    done = True
-                    break
-            if done:
-                break
-        out[i, 0], out[i, 1] = b_ax, b_ay
-        u[i, 0], u[i, 1], hold[i] = b_ux, b_uy, b_hold
+        res = _choose(
+            i, 0, n, pos, vel, headings, robot, path, cand, u, hold, horizon, acc, dt, times, speed, sensing_range,
+            centres, radii, cvel, poly_vertices, poly_start, obs_index, far_index, d_pair, d_obs,
+            others, o_pad, o_radius, o_end, traj, best_traj, targets, sees_robot, sees_obstacle,
+        )  # fmt: skip
+        out[i, 0], out[i, 1] = res[0], res[1]
+        u[i, 0], u[i, 1], hold[i] = res[2], res[3], res[4]
         others[i, :, :] = best_traj
-        o_pad[i], o_radius[i], o_end[i, 0], o_end[i, 1] = b_pad, b_rad, b_ex, b_ey
-        no_escape[i] = not done and best < 0.0
-        threat_kind[i], threat_index[i] = (l_kind, l_which) if built else (b_kind, b_which)
-        margins[i] = best
+        o_pad[i], o_radius[i], o_end[i, 0], o_end[i, 1] = res[5], res[6], res[7], res[8]
+        threat_kind[i], threat_index[i] = res[11], res[12]
+        no_escape[i] = not res[9]
+        margins[i] = res[10]

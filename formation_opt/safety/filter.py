@@ -279,7 +279,19 @@ class SafetyFilter:
         ``2 s_b / a_bound`` a robot takes to reverse at the backup speed ``s_b``, so that
         every backup holds its target velocity at the end of the horizon.
     backup_step
-        Sampling step h (s) of the backups, > 0 and at most the horizon.
+        Sampling step h (s) of the backups, > 0 and at most the horizon (for unicycles
+        rounded to a whole number of steps ``dt``).
+    lookahead
+        0 (default): double-integrator robots. > 0 (m): unicycles driven through the
+        point ``lookahead`` ahead of the axle (the positions and velocities given to
+        :meth:`filter` are that point's, ``robot_radius`` already grown by
+        ``lookahead``; :meth:`filter` then needs the headings): their backups are flown
+        as the plant flies them, the limited command turned into ``(v, ω)`` within
+        ``v_max`` and ``omega_max`` (:func:`~formation_opt.safety.robots.
+        unicycle_command`, without its acceleration limiter) along the exact arcs
+        (:func:`~formation_opt.safety.backup.unicycle_trajectory`).
+    omega_max
+        Turn-rate limit of the unicycles (rad/s), > 0; ``inf`` for none.
 
     Attributes
     ----------
@@ -319,6 +331,8 @@ class SafetyFilter:
         backups: bool = True,
         backup_horizon: float = BACKUP_HORIZON,
         backup_step: float = BACKUP_STEP,
+        lookahead: float = 0.0,
+        omega_max: float = math.inf,
     ) -> None:
         self.robot_radius = checks.scalar(
             "robot_radius", robot_radius, positive=True, allow_inf=False
@@ -371,6 +385,14 @@ class SafetyFilter:
         horizon = checks.scalar("backup_horizon", backup_horizon, positive=True, allow_inf=False)
         if step > horizon:
             raise ValueError(f"backup_step: must be at most backup_horizon ({horizon}), got {step}")
+        self.lookahead = checks.scalar("lookahead", lookahead, allow_inf=False)
+        if self.lookahead < 0.0:
+            raise ValueError(f"lookahead: must be >= 0 (0: double integrators), got {lookahead}")
+        self.omega_max = checks.scalar("omega_max", omega_max, positive=True)
+        if self.lookahead > 0.0:  # a unicycle's backups are flown step by step
+            step = max(1, round(step / self.dt)) * self.dt
+        #: ``(lookahead, a_max, v_max, omega_max)`` of the backups' robot model.
+        self._robot = np.array([self.lookahead, self.a_max, self.v_max, self.omega_max])
         horizon = max(horizon, 2.0 * self.backup_speed / self.a_bound)
         samples = math.ceil(horizon / step - 1e-9)
         self.backup_step = step
@@ -466,6 +488,8 @@ class SafetyFilter:
         a_nominal: np.ndarray,
         obs=None,
         t: float = 0.0,
+        *,
+        headings: np.ndarray | None = None,
     ) -> np.ndarray:
         """Safe accelerations closest to ``a_nominal``.
 
@@ -482,6 +506,9 @@ class SafetyFilter:
             used), or ``None``.
         t
             Time (s).
+        headings
+            ``(N,)`` headings (rad) of unicycles (``lookahead > 0``; required then,
+            ignored otherwise).
 
         Returns
         -------
@@ -506,6 +533,12 @@ class SafetyFilter:
         if obs is not None:
             check_obstacles(obs, "obs")
         t = checks.time("t", t)
+        if self.lookahead > 0.0:
+            if headings is None:
+                raise ValueError("headings: required for unicycles (lookahead > 0)")
+            theta = checks.vector("headings", headings, n)
+        else:
+            theta = np.zeros(n)
         limit_acceleration_into(v, a_nom, self.a_max, self.v_max, self.dt, a_ref)
         now = None if obs is None or len(obs) == 0 else (obs if obs.is_static else obs.at(t))
         index = self._reachable(p, v, now)
@@ -519,7 +552,7 @@ class SafetyFilter:
             self._centralised(p, v, a_nom, a_ref, contacts, out, infeasible, active)
         saturate_norm_into(out, self.a_max)  # rounding guard
         if self.backups:
-            self._verify(p, v, out, now, index, float(t), active)
+            self._verify(p, v, theta, out, now, index, float(t), active)
         else:
             self.last_no_escape, self.last_margin = np.zeros(n, dtype=bool), np.full(n, np.nan)
         self.last_active, self.last_infeasible = active, infeasible
@@ -659,19 +692,24 @@ class SafetyFilter:
             )  # fmt: skip
         return on, og, ov, use
 
-    def _verify(self, p, v, out, now, index, t, active) -> None:
+    def _verify(self, p, v, theta, out, now, index, t, active) -> None:
         """Backup-verify the commands ``out`` in place (:func:`~formation_opt.safety.
         backup.gatekeeper`), flag in ``active`` the robots whose command it replaced,
         and record the robots without escape."""
         n = p.shape[0]
-        if self._committed.shape[0] != n:
-            self._committed, self._hold = np.zeros((n, 2)), np.zeros(n)
+        fresh = self._committed.shape[0] != n
+        if fresh:  # the first backup tried: keep the current velocity (at most s_b)
+            self._committed = saturate_norm(v, self.backup_speed)
+            self._hold = np.zeros(n)
         if now is None:
             centres, radii, cvel = np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
             verts, start = np.zeros((0, 2)), np.zeros(1, dtype=np.int64)
         else:
             centres, radii, cvel = now.centres, now.radii, now.velocities
             verts, start = now.poly_vertices, now.poly_start
+        far = np.zeros(0, dtype=np.int64)
+        if now is not None and len(index) < len(now):  # for the endless backups' rays
+            far = np.setdiff1d(np.arange(len(now)), index, assume_unique=True)
         cand = out.copy()
         no_escape = np.zeros(n, dtype=bool)
         kind = np.zeros(n, dtype=np.int64)
@@ -679,9 +717,9 @@ class SafetyFilter:
         margin = np.empty(n)
         sensing = self.range if self.mode == "decentralized" else math.inf
         backup.gatekeeper(
-            p, v, cand, self._committed, self._hold, self.backup_horizon, self.a_bound,
+            p, v, theta, self._robot, cand, self._committed, self._hold, fresh, self.backup_horizon, self.a_bound,
             self.dt, self.backup_times,
-            self.backup_speed, sensing, centres, radii, cvel, verts, start, index,
+            self.backup_speed, sensing, centres, radii, cvel, verts, start, index, far,
             self.d_pair, self.d_obstacle, out, no_escape, kind, which, margin,
         )  # fmt: skip
         active |= np.abs(out - cand).max(axis=1, initial=0.0) > ACTIVE_TOLERANCE

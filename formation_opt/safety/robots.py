@@ -567,15 +567,42 @@ def clamp_speed_into(v, v_max):
 def limit_acceleration_into(v, a, a_max, v_max, dt, out):
     """:func:`limit_acceleration` on validated arrays, written into ``out`` (compiled;
     the one implementation of the limits)."""
-    rho = a_max * dt
     for i in range(v.shape[0]):
-        ax, ay = _saturate(a[i, 0], a[i, 1], a_max)
-        wx, wy = v[i, 0] + dt * ax, v[i, 1] + dt * ay
-        speed = math.hypot(wx, wy)
-        if speed > v_max:
-            wx, wy = _reachable_velocity(v[i, 0], v[i, 1], wx, wy, speed, v_max, rho)
-            ax, ay = (wx - v[i, 0]) / dt, (wy - v[i, 1]) / dt
-        out[i, 0], out[i, 1] = ax, ay
+        out[i, 0], out[i, 1] = limit_one(v[i, 0], v[i, 1], a[i, 0], a[i, 1], a_max, v_max, dt)
+
+
+@numba.njit(cache=True)
+def limit_one(vx, vy, ax, ay, a_max, v_max, dt):
+    """:func:`limit_acceleration` of one robot (velocity ``v``, command ``a``): the
+    applied acceleration ``(ax, ay)`` (m/s², compiled)."""
+    ax, ay = _saturate(ax, ay, a_max)
+    wx, wy = vx + dt * ax, vy + dt * ay
+    speed = math.hypot(wx, wy)
+    if speed > v_max:
+        wx, wy = _reachable_velocity(vx, vy, wx, wy, speed, v_max, a_max * dt)
+        ax, ay = (wx - vx) / dt, (wy - vy) / dt
+    return ax, ay
+
+
+@numba.njit(cache=True)
+def unicycle_point_step(x, y, heading, wx, wy, lookahead, v_max, omega_max, dt):
+    """One step of a unicycle asked to move its look-ahead point at ``w`` (m/s):
+    :func:`unicycle_command` (without ``a_max``) then the exact arc of
+    :func:`unicycle_step` from the axle pose ``(x, y, heading)`` (m, m, rad); returns
+    the new axle pose (heading not wrapped; compiled)."""
+    c, s = math.cos(heading), math.sin(heading)
+    lin = c * wx + s * wy
+    omega = (-s * wx + c * wy) / lookahead
+    sigma = 1.0
+    if lin != 0.0:
+        sigma = min(sigma, v_max / abs(lin))
+    if omega != 0.0:
+        sigma = min(sigma, omega_max / abs(omega))
+    lin, omega = lin * sigma, omega * sigma
+    half = 0.5 * omega * dt
+    mid = heading + half
+    dist = lin * dt * _sinc(half)
+    return x + dist * math.cos(mid), y + dist * math.sin(mid), heading + omega * dt
 
 
 @numba.njit(cache=True)
