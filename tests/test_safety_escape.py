@@ -242,3 +242,43 @@ def test_an_endless_backup_is_checked_against_posts_beyond_the_reach():
     flt.filter(np.zeros((1, 2)), np.array([[1.9, 0.0]]), np.zeros((1, 2)), obs)
     assert flt.reach(1.9, 1.8) < 29.0
     assert flt.last_no_escape[0]
+
+
+def test_filter_robot_with_broadcast_backups_is_the_decentralised_filter():
+    """Each robot on board (its own filter, in index order, the backups broadcast as
+    they are chosen) commands what the decentralised filter commands, step by step."""
+    obs = closing_pair()
+    p = np.array([[0.0, 0.0], [0.0, 1.4]])
+    v = np.zeros((2, 2))
+    whole = make("decentralized")
+    boards = [make("decentralized") for _ in p]
+    rng = np.random.default_rng(3)
+    for k in range(120):
+        a_nom = rng.normal(0.0, 1.0, (2, 2))
+        a = whole.filter(p, v, a_nom, obs, t=k * DT)
+        if k == 0:  # the whole filter's first call commits checked backups
+            sent = (whole._committed.copy(), whole._hold.copy(), np.full((2, 2), np.nan))
+        else:
+            sent[2][:] = np.nan
+            for i, board in enumerate(boards):
+                ai, _ = board.filter_robot(i, p, v, a_nom[i], obs, t=k * DT, backups=sent)
+                np.testing.assert_allclose(ai, a[i], atol=1e-12)
+                assert board.last_robot_no_escape == whole.last_no_escape[i]
+                sent[0][i], sent[1][i] = board.last_robot_backup
+                sent[2][i] = ai
+        a = limit_acceleration(v, a, A_MAX, V_MAX, DT)
+        v = v + DT * a
+        p = p + DT * v
+    assert obs.at(120 * DT).clearance(p, R).min() >= SEP
+
+
+def test_filter_robot_checks_its_backups_arguments():
+    flt = make("decentralized")
+    p, v = np.zeros((2, 2)), np.zeros((2, 2))
+    p[1, 0] = 5.0
+    with pytest.raises(ValueError, match="backups holds"):
+        flt.filter_robot(0, p, v, np.zeros(2), backups=(np.zeros((2, 2)), [0.0, -1.0], v))
+    with pytest.raises(ValueError, match="backups targets"):
+        flt.filter_robot(0, p, v, np.zeros(2), backups=(np.zeros((3, 2)), [0.0, 0.0], v))
+    with pytest.raises(ValueError, match="backups commands"):
+        flt.filter_robot(0, p, v, np.zeros(2), backups=(v, [0.0, 0.0], np.zeros(2)))

@@ -257,6 +257,7 @@ def ray_polygon_distance(x0, y0, wx, wy, vertices, start, stop):
 def option_margin(
     i, traj, ux, uy, pad, radius, others, o_u, o_pad, o_radius, sees_robot, centres, radii,
     cvel, poly_vertices, poly_start, obs_index, sees_obstacle, times, d_pair, d_obs, acc,
+    floor=-math.inf, limit=-math.inf,
 ):  # fmt: skip
     """Margin (m) of robot ``i``'s option (samples ``traj (H+1, 2)`` at ``times``,
     velocity ``u`` at the last sample, ``pad`` and bounding ``radius`` from
@@ -268,7 +269,10 @@ def option_margin(
 
     Returns ``(margin, kind, index)``: the margin and the body that sets it
     (``kind`` :data:`OBSTACLE` with its obstacle index, :data:`ROBOT` with its robot
-    index, or :data:`NO_THREAT` when nothing is counted; margin ``inf`` then).
+    index, or :data:`NO_THREAT` when nothing is counted; margin ``inf`` then). The
+    search stops early, with a margin that is an upper bound, once the margin is at most
+    ``floor`` and below ``limit`` (the option can then be neither the best so far nor
+    accepted).
     """
     h_last = times.shape[0] - 1
     t_end = times[h_last]
@@ -318,6 +322,8 @@ def option_margin(
             margin = low - need
         if margin < best:
             best, kind, which = margin, OBSTACLE, k
+            if best <= floor and best < limit:
+                return best, kind, which
     for j in range(others.shape[0]):
         if j == i or not sees_robot[j]:
             continue
@@ -337,6 +343,8 @@ def option_margin(
         margin = low - need
         if margin < best:
             best, kind, which = margin, ROBOT, j
+            if best <= floor and best < limit:
+                return best, kind, which
     return best, kind, which
 
 
@@ -484,6 +492,7 @@ def _choose(
     for phase in range(first_phase, 3):
         for option in range(2 * LIBRARY_SIZE if phase != 1 else 1):
             r = option % LIBRARY_SIZE
+            limit = 0.0 if phase == 1 else COMMIT_SLACK
             if option == 1 and (phase == 0 or first_phase == 2):
                 l_kind, l_which = b_kind, b_which
                 library(u[i, 0], u[i, 1], px, py, vx, vy, b_kind, b_which, pos, vel,
@@ -506,7 +515,7 @@ def _choose(
             margin, kind, which = option_margin(
                 i, traj, ex, ey, pad, rad, others, o_end, o_pad, o_radius, sees_robot,
                 centres, radii, cvel, poly_vertices, poly_start, obs_index,
-                sees_obstacle, times, d_pair, d_obs, curve_acc,
+                sees_obstacle, times, d_pair, d_obs, curve_acc, best, limit,
             )  # fmt: skip
             if math.isinf(left) and far_index.shape[0]:
                 curve = curve_acc * (times[2] - times[1]) ** 2 / 8.0
@@ -520,7 +529,7 @@ def _choose(
                 b_ax, b_ay, b_ux, b_uy, b_hold = ax, ay, tx, ty, left
                 b_pad, b_rad, b_ex, b_ey = pad, rad, ex, ey
                 best_traj[:, :] = traj
-            if margin >= (0.0 if phase == 1 else COMMIT_SLACK):
+            if margin >= limit:
                 done = True
                 break
         if done:
@@ -599,3 +608,42 @@ def gatekeeper(
         threat_kind[i], threat_index[i] = res[11], res[12]
         no_escape[i] = not res[9]
         margins[i] = res[10]
+
+
+@numba.njit(cache=True)
+def gatekeeper_robot(
+    i, pos, vel, headings, robot, cand, u, hold, cmds, horizon, acc, dt, times, speed,
+    sensing_range, centres, radii, cvel, poly_vertices, poly_start, obs_index, far_index,
+    d_pair, d_obs,
+):  # fmt: skip
+    """:func:`gatekeeper`'s step of robot ``i`` alone, on board: its candidate
+    ``cand (2,)``, checked against the obstacles it senses and the committed backups
+    ``(u, hold)`` its neighbours (within ``sensing_range``) broadcast, row ``i`` its
+    own: a neighbour with a finite command ``cmds[j]`` chose it this step, and then the
+    backup from the state it leads to (as :func:`gatekeeper` counts an earlier robot's
+    choice), the others follow theirs (:func:`follow`). Returns ``(ax, ay, ux, uy, hold, verified, margin, kind, which)``: the command,
+    the backup to commit and broadcast, whether it verified, its margin (m) and the
+    threat."""
+    n = pos.shape[0]
+    rows = times.shape[0]
+    path = np.empty((round(times[-1] / dt) + 1 if robot[0] > 0.0 else 1, 2))
+    others = np.empty((n, rows, 2))
+    o_pad, o_radius, o_end = np.empty(n), np.empty(n), np.empty((n, 2))
+    committed_trajectories(pos, vel, headings, u, hold, acc, dt, times, robot, path, others,
+                           o_pad, o_radius, o_end)  # fmt: skip
+    for j in range(n):
+        if j != i and math.isfinite(cmds[j, 0]) and math.isfinite(cmds[j, 1]):
+            o_pad[j], o_radius[j], o_end[j, 0], o_end[j, 1] = option_trajectory(
+                pos[j, 0], pos[j, 1], vel[j, 0], vel[j, 1], headings[j], cmds[j, 0],
+                cmds[j, 1], u[j, 0], u[j, 1], hold[j], acc, dt, times, robot, path, others[j],
+            )  # fmt: skip
+    full = np.zeros((n, 2))
+    full[i, 0], full[i, 1] = cand[0], cand[1]
+    res = _choose(
+        i, 0, n, pos, vel, headings, robot, path, full, u, hold, horizon, acc, dt, times,
+        speed, sensing_range, centres, radii, cvel, poly_vertices, poly_start, obs_index,
+        far_index, d_pair, d_obs, others, o_pad, o_radius, o_end, np.empty((rows, 2)),
+        np.empty((rows, 2)), np.empty((LIBRARY_SIZE, 2)), np.empty(n, dtype=np.bool_),
+        np.empty(obs_index.shape[0], dtype=np.bool_),
+    )  # fmt: skip
+    return res[0], res[1], res[2], res[3], res[4], res[9], res[10], res[11], res[12]

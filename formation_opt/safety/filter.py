@@ -309,6 +309,10 @@ class SafetyFilter:
     last_margin
         ``(N,)`` margin (m) of each robot's chosen option on the last call (``inf`` with
         nothing within reach, negative for no escape; NaN without backups).
+    last_robot_backup, last_robot_no_escape, last_robot_threat
+        Of the last backup-verified :meth:`filter_robot` call: the backup ``(target
+        (2,) m/s, hold s)`` to commit and broadcast (None before any), whether no backup
+        verified, and the threat (``"robot j"``, ``"obstacle k"`` or None).
 
     Raises
     ------
@@ -422,6 +426,9 @@ class SafetyFilter:
         self.last_threats: list[tuple[int, str]] = []
         self.last_margin = np.zeros(0)
         self._committed, self._hold = np.zeros((0, 2)), np.zeros(0)
+        self.last_robot_backup: tuple[np.ndarray, float] | None = None
+        self.last_robot_no_escape = False
+        self.last_robot_threat: str | None = None
         self._no_escape_steps = 0
         self._no_escape_robot_steps = 0
         self._first_no_escape: tuple[float, int, str] | None = None
@@ -533,12 +540,7 @@ class SafetyFilter:
         if obs is not None:
             check_obstacles(obs, "obs")
         t = checks.time("t", t)
-        if self.lookahead > 0.0:
-            if headings is None:
-                raise ValueError("headings: required for unicycles (lookahead > 0)")
-            theta = checks.vector("headings", headings, n)
-        else:
-            theta = np.zeros(n)
+        theta = self._headings(headings, n)
         limit_acceleration_into(v, a_nom, self.a_max, self.v_max, self.dt, a_ref)
         now = None if obs is None or len(obs) == 0 else (obs if obs.is_static else obs.at(t))
         index = self._reachable(p, v, now)
@@ -573,11 +575,13 @@ class SafetyFilter:
         a_nominal_i,
         obs=None,
         t: float = 0.0,
+        *,
+        backups: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        headings: np.ndarray | None = None,
     ) -> tuple[np.ndarray, bool]:
         """Robot ``i``'s own decentralised QP (what robot ``i`` computes on board),
-        whatever ``mode`` is, without the backup check (which needs the neighbours'
-        broadcast backups: :meth:`filter` with ``mode="decentralized"`` keeps them); the
-        statistics are not updated.
+        whatever ``mode`` is, backup-verified when ``backups`` are given; the statistics
+        are not updated.
 
         Parameters
         ----------
@@ -589,6 +593,19 @@ class SafetyFilter:
             ``(2,)`` its commanded acceleration (m/s²).
         obs, t
             As for :meth:`filter`.
+        backups
+            ``(targets (N, 2) m/s, holds (N,) s, commands (N, 2) m/s²)``: the committed
+            backups the robots broadcast (row ``i`` robot ``i``'s own, as
+            :attr:`last_robot_backup` gave it): the robots numbered below ``i`` send the
+            command they apply this step and the backup they chose (as
+            :attr:`last_robot_backup`), the others their last backup and a NaN command
+            (they follow it). Given, the QP's command is applied only when a backup verifies from
+            the state it leads to against the obstacles and the neighbours within
+            ``range`` ("Backups" above), else robot ``i`` follows its own committed
+            backup or a fresh one; None: the QP alone.
+        headings
+            ``(N,)`` headings (rad) for unicycles (``lookahead > 0``; required with
+            ``backups`` then).
 
         Returns
         -------
@@ -596,6 +613,13 @@ class SafetyFilter:
             ``(2,)`` its safe acceleration.
         infeasible : bool
             Whether it brakes because no safe command exists.
+
+        Notes
+        -----
+        With ``backups``, :attr:`last_robot_backup` is the ``(target (2,), hold)`` to
+        commit and broadcast, :attr:`last_robot_no_escape` whether no backup verified
+        and :attr:`last_robot_threat` the body that sets the margin (``"robot j"``,
+        ``"obstacle k"`` or None).
         """
         p = checks.array("positions", positions, 2)
         n = p.shape[0]
@@ -603,10 +627,12 @@ class SafetyFilter:
             raise ValueError(f"i: must be a robot index in [0, {n}), got {i!r}")
         v = checks.array("velocities", velocities, 2, rows=n)
         a_i = checks.array("a_nominal_i", np.reshape(a_nominal_i, (1, -1)), 2, rows=1)
+        t = checks.time("t", t)
         a_ref = np.empty((1, 2))
         limit_acceleration_into(v[i : i + 1], a_i, self.a_max, self.v_max, self.dt, a_ref)
         now = None if obs is None or len(obs) == 0 else (obs if obs.is_static else obs.at(t))
-        on, og, ov, use = self._robot_contacts(p, v, now)
+        index = self._reachable(p, v, now, decentralised=True)
+        on, og, ov, use = self._obstacle_contacts(p, now, index, decentralised=True)
         size = 2 * n + og.shape[1] + POLYGON_SIDES + 1
         gx, gy, hb = np.empty(size), np.empty(size), np.empty(size)
         ax, ay, infeasible, _active = cbf.robot_qp(
@@ -615,6 +641,29 @@ class SafetyFilter:
             self._cap,
             self.a_max, self.a_bound, self._poly_x, self._poly_y, self.v_bound, self.dt,
             self.range, gx, gy, hb,
+        )  # fmt: skip
+        a = saturate_norm(np.array([[ax, ay]]), self.a_max)[0]
+        if backups is None:
+            return a, bool(infeasible)
+        u = checks.array("backups targets", backups[0], 2, rows=n).copy()
+        hold = np.array(backups[1], dtype=float).reshape(-1)
+        if hold.shape != (n,) or np.isnan(hold).any() or (hold < 0.0).any():
+            raise ValueError(f"backups holds: must be ({n},) values >= 0 (inf: for ever)")
+        cmds = np.array(backups[2], dtype=float)
+        if cmds.shape != (n, 2) or np.isinf(cmds).any():
+            raise ValueError(f"backups commands: must be ({n}, 2), finite or NaN (none)")
+        theta = self._headings(headings, n)
+        centres, radii, cvel, verts, start, far = self._obstacle_arrays(now, index)
+        ax, ay, ux, uy, left, verified, _margin, kind, which = backup.gatekeeper_robot(
+            int(i), p, v, theta, self._robot, a, u, hold, cmds, self.backup_horizon,
+            self.a_bound,
+            self.dt, self.backup_times, self.backup_speed, self.range, centres, radii, cvel,
+            verts, start, index, far, self.d_pair, self.d_obstacle,
+        )  # fmt: skip
+        self.last_robot_backup = (np.array([ux, uy]), float(left))
+        self.last_robot_no_escape = not verified
+        self.last_robot_threat = None if kind == backup.NO_THREAT else (
+            f"{'robot' if kind == backup.ROBOT else 'obstacle'} {int(which)}"
         )  # fmt: skip
         return saturate_norm(np.array([[ax, ay]]), self.a_max)[0], bool(infeasible)
 
@@ -665,11 +714,6 @@ class SafetyFilter:
             radius = min(radius, self.range + self.robot_radius)
         return now.near(p, radius)
 
-    def _robot_contacts(self, p: np.ndarray, v: np.ndarray, now):
-        """:meth:`_obstacle_contacts` of the decentralised QP, whatever ``mode`` is."""
-        index = self._reachable(p, v, now, decentralised=True)
-        return self._obstacle_contacts(p, now, index, decentralised=True)
-
     def _obstacle_contacts(self, p: np.ndarray, now, index: np.ndarray, decentralised=None):
         """Per-robot obstacle contacts ``(normals (N,K,2), gaps (N,K), velocities (N,K,2),
         use (N,K))`` (:func:`~formation_opt.safety.barriers.obstacle_contacts`) with the
@@ -692,6 +736,28 @@ class SafetyFilter:
             )  # fmt: skip
         return on, og, ov, use
 
+    def _headings(self, headings, n: int) -> np.ndarray:
+        """The unicycles' headings ``(N,)`` (rad), checked; zeros for double
+        integrators."""
+        if self.lookahead <= 0.0:
+            return np.zeros(n)
+        if headings is None:
+            raise ValueError("headings: required for unicycles (lookahead > 0)")
+        return checks.vector("headings", headings, n)
+
+    @staticmethod
+    def _obstacle_arrays(now, index: np.ndarray):
+        """The kernels' obstacle arrays of ``now`` (circles' centres, radii and
+        velocities, polygon vertices and starts) and the indices of those beyond the
+        reach (not in ``index``)."""
+        if now is None:
+            return (np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)),
+                    np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64))  # fmt: skip
+        far = np.zeros(0, dtype=np.int64)
+        if len(index) < len(now):  # for the endless backups' rays
+            far = np.setdiff1d(np.arange(len(now)), index, assume_unique=True)
+        return now.centres, now.radii, now.velocities, now.poly_vertices, now.poly_start, far
+
     def _verify(self, p, v, theta, out, now, index, t, active) -> None:
         """Backup-verify the commands ``out`` in place (:func:`~formation_opt.safety.
         backup.gatekeeper`), flag in ``active`` the robots whose command it replaced,
@@ -701,15 +767,7 @@ class SafetyFilter:
         if fresh:  # the first backup tried: keep the current velocity (at most s_b)
             self._committed = saturate_norm(v, self.backup_speed)
             self._hold = np.zeros(n)
-        if now is None:
-            centres, radii, cvel = np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
-            verts, start = np.zeros((0, 2)), np.zeros(1, dtype=np.int64)
-        else:
-            centres, radii, cvel = now.centres, now.radii, now.velocities
-            verts, start = now.poly_vertices, now.poly_start
-        far = np.zeros(0, dtype=np.int64)
-        if now is not None and len(index) < len(now):  # for the endless backups' rays
-            far = np.setdiff1d(np.arange(len(now)), index, assume_unique=True)
+        centres, radii, cvel, verts, start, far = self._obstacle_arrays(now, index)
         cand = out.copy()
         no_escape = np.zeros(n, dtype=bool)
         kind = np.zeros(n, dtype=np.int64)
