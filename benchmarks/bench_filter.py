@@ -25,7 +25,8 @@ Rows:
   and the ratio of the medians;
 - ``decentralized``: a whole ``filter`` call divided by ``N`` (the compiled per-robot
   QPs in one call), and ``filter_robot`` (one robot's QP through the Python API, what a
-  robot calls on board) on states recorded from the run;
+  robot calls on board) on states recorded from the run, alone and backup-verified
+  against the committed backups recorded with them;
 - ``paper field``: :func:`paper_field`, the paper's formation (``N = 7``; else
   :meth:`Formation.grid <formation_opt.core.formation.Formation.grid>`) among the paper
   scenario's 8 circles, centralised (DAQP) and decentralised: a whole ``filter`` call
@@ -151,7 +152,8 @@ def closed_loop(flt: SafetyFilter, n: int, steps: int, record=None, case=crossin
     for _ in range(steps):
         a_nom = nominal(p, v, goals)
         if record is not None:
-            record.append((p.copy(), v.copy(), a_nom.copy()))
+            record.append((p.copy(), v.copy(), a_nom.copy(), flt._committed.copy(),
+                           flt._hold.copy()))  # fmt: skip
         before = flt._qp_solves
         c0 = time.process_time()
         a_safe = flt.filter(p, v, a_nom, obs)
@@ -311,15 +313,23 @@ def main() -> None:
         st = flt.stats()
         print(f"{f'N={n} decentralized, call / N':40s} {ms(cpu / n)}{'':12s}min gap "
               f"{gap:.3f} m, {st['filter_infeasible_robot_steps']} braking robot-steps")  # fmt: skip
-        one = []
-        for k, (p, v, a_nom) in enumerate(record):
+        one, checked = [], []
+        for k, (p, v, a_nom, u, hold) in enumerate(record[1:]):
             i = k % n
             c0 = time.process_time()
             flt.filter_robot(i, p, v, a_nom[i])
             one.append(time.process_time() - c0)
+            sent = (u, hold, np.full((n, 2), np.nan))
+            c0 = time.process_time()
+            flt.filter_robot(i, p, v, a_nom[i], backups=sent)
+            checked.append(time.process_time() - c0)
         print(
             f"{f'N={n} decentralized, filter_robot':40s} {ms(one)}{'':12s}"
             "one robot, through the Python API"
+        )
+        print(
+            f"{f'N={n} decentralized, filter_robot, backups':40s} {ms(checked)}{'':12s}"
+            "the same, backup-verified against the committed backups of the run"
         )
         for mode in ("centralized", "decentralized"):
             flt = make(mode, "daqp")

@@ -370,6 +370,8 @@ def report(outcomes: list[Outcome], wall: float, args) -> None:
         line("omnidirectional" if omni else "unicycle", group)
     omni = [o for o in outcomes if not o.spec.unicycle]
     for mode in ("centralized", "decentralized"):
+        line(f"  unicycle {mode}", [o for o in outcomes if o.spec.unicycle and o.spec.mode == mode])
+    for mode in ("centralized", "decentralized"):
         line(f"  omni {mode}", [o for o in omni if o.spec.mode == mode])
     for noisy in (False, True):
         line(f"  omni {'with' if noisy else 'without'} sensing noise",
