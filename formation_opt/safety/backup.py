@@ -45,8 +45,16 @@ trajectory is sampled at the times ``T_0 = 0`` (now), ``T_1 = Δt`` (after the s
   order): the relative motion at least ``D_pair + pad_i + pad_j + A h²/4`` apart;
 - after ``T_H``, where every body moves at constant velocity (a backup at rest, or holding
   its target for ever): the closest approach of the remaining relative ray (robots,
-  circles) and the distance of the robot's ray to each polygon within reach stay above
-  the same bounds.
+  circles) and the distance of the robot's ray to each polygon stay above the same
+  bounds — for a backup held for ever against the obstacles beyond the reach too
+  (:func:`far_ray_margin`), since its ray runs on beyond it.
+
+Unicycles (look-ahead ``ℓ > 0``): :func:`unicycle_trajectory` flies the option step by
+step as the plant does (the limited point command turned into ``(v, ω)`` within
+``v_max`` and ``omega_max``, the exact arcs), samples it at the same times (whole
+steps), and pads it by the largest distance of a step's point from its samples' chord
+at the same time plus the sagitta of a point arc, in place of the double integrator's pads and chord
+bound.
 
 The *margin* of an option is the smallest of those distances less its bound (m); it is
 verified when the margin is >= 0. A new backup is taken at once when its margin is at
@@ -152,8 +160,9 @@ def unicycle_trajectory(px, py, vx, vy, heading, ax, ay, ux, uy, hold, acc, dt, 
     ``times`` are whole steps ``Δt``; ``path (S+1, 2)`` holds every step's point
     (``S = times[-1] / Δt``).
 
-    The pad is the largest distance of a step's point from the chord of the samples
-    around it, plus the sagitta ``a_ℓ Δt²/8`` of a point arc (``a_ℓ = ω_max ‖(v_max,
+    The pad is the largest distance of a step's point from the point of its samples'
+    chord at the same time (so that it bounds the relative motion against a circle
+    moving at constant velocity too), plus the sagitta ``a_ℓ Δt²/8`` of a point arc (``a_ℓ = ω_max ‖(v_max,
     ℓ ω_max)‖`` bounds its centripetal acceleration); the velocity returned is the last
     step's."""
     ell, a_max, v_max, omega_max = robot[0], robot[1], robot[2], robot[3]
@@ -181,11 +190,11 @@ def unicycle_trajectory(px, py, vx, vy, heading, ax, ay, ux, uy, hold, acc, dt, 
         idx = min(round(times[k] / dt), steps)
         out[k, 0], out[k, 1] = path[idx, 0], path[idx, 1]
         radius = max(radius, math.hypot(path[idx, 0] - px, path[idx, 1] - py))
-        for q in range(prev + 1, idx):
-            d = segment_origin_distance(path[prev, 0] - path[q, 0], path[prev, 1] - path[q, 1],
-                                        path[idx, 0] - path[q, 0],
-                                        path[idx, 1] - path[q, 1])  # fmt: skip
-            dev = max(dev, d)
+        for q in range(prev + 1, idx):  # from the chord's point at the same time
+            f = (q - prev) / (idx - prev)
+            cx = path[prev, 0] + f * (path[idx, 0] - path[prev, 0])
+            cy = path[prev, 1] + f * (path[idx, 1] - path[prev, 1])
+            dev = max(dev, math.hypot(cx - path[q, 0], cy - path[q, 1]))
         prev = idx
     arc = omega_max * math.hypot(v_max, ell * omega_max) * dt * dt / 8.0
     return dev + arc, radius, wx, wy

@@ -155,7 +155,9 @@ Reach
 No row is dropped by count. The filter counts every obstacle within :meth:`SafetyFilter.
 reach` of some robot: the distance beyond which a barrier row cannot bind (its bound
 exceeds ``a_max``) and no backup can come within the allowed distance of it within the
-horizon, from the largest robot and obstacle speeds of the call.
+horizon, from the largest robot and obstacle speeds of the call. The rays of the backups
+that hold a velocity for ever run on beyond any reach: they are checked against the
+other obstacles too (those sensed within ``range``, decentralised).
 
 Backups
 -------
@@ -183,9 +185,18 @@ robot in index order,
 
 A robot verifies against the options the robots before it chose in this call and the
 committed backups of the robots after it, which then verify against its choice: every
-pair of chosen options is checked by the later robot of the pair. The decentralised form
-runs the same steps with what a robot senses within ``range`` and the committed backups
-its neighbours broadcast (the lower-numbered ones first, one message round per step).
+pair of chosen options is checked by the later robot of the pair. On the first call
+(no backup committed yet) the robots first commit, in the same order, the first library
+backup (the first tried: their current velocity) that verifies from their current state
+against the obstacles and the earlier robots' committed ones, so that the step starts
+from backups checked against each other. The decentralised form runs the same steps
+with what a robot senses within ``range`` and the committed backups its neighbours
+broadcast (the lower-numbered ones first, one message round per step);
+:meth:`SafetyFilter.filter_robot` with ``backups`` is one robot's part of it.
+
+Unicycles (``lookahead > 0``, the headings given): every option is flown as the plant
+flies it (:func:`~formation_opt.safety.backup.unicycle_trajectory`), so a verified
+backup is one the unicycle can follow within ``omega_max``.
 By induction, while step 3 never happens and the obstacles keep the predicted velocities,
 every robot always has a verified backup from its state: the trajectories of the sampled
 plant stay ``separation`` apart over every step, within the discretisation bounds of
