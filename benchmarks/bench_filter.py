@@ -288,7 +288,7 @@ def main() -> None:
             qp_class = cbf.CentralQp if solver == "osqp" else cbf.GeneratedQp
             with _Capture(qp_class) as cap:
                 gap, solved, cpu = closed_loop(flt, n, args.steps)
-            wall = np.asarray(flt._times)
+            wall = flt._times.sample()  # every call, in order (they fit the reservoir)
             st = flt.stats()
             note = (f"min gap {gap:.3f} m, QP in {solved.mean():.0%} of calls, "
                     f"{st['qp_failures']} failures, "
