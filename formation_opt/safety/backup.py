@@ -263,10 +263,32 @@ def ray_polygon_distance(x0, y0, wx, wy, vertices, start, stop):
 
 
 @numba.njit(cache=True)
+def pair_margin(traj, ux, uy, pad, radius, other, wx, wy, o_pad, o_radius, d_pair, curve):
+    """Margin (m) of an option (samples ``traj``, end velocity ``u``, ``pad``, bounding
+    ``radius``) against another robot's trajectory ``other (H+1, 2)`` (end velocity
+    ``w``, its pad and bounding radius): the relative motion between samples and its
+    ray after the last one, less ``d_pair`` and the pads (module docstring)."""
+    h_last = traj.shape[0] - 1
+    need = d_pair + pad + o_pad + 2.0 * curve
+    rx, ry = traj[h_last, 0] - other[h_last, 0], traj[h_last, 1] - other[h_last, 1]
+    low = ray_origin_distance(rx, ry, ux - wx, uy - wy)
+    gap = math.hypot(traj[0, 0] - other[0, 0], traj[0, 1] - other[0, 1]) - radius - o_radius
+    if gap >= need:
+        return min(low, gap) - need
+    for q in range(h_last):
+        d = segment_origin_distance(
+            traj[q, 0] - other[q, 0], traj[q, 1] - other[q, 1],
+            traj[q + 1, 0] - other[q + 1, 0], traj[q + 1, 1] - other[q + 1, 1],
+        )  # fmt: skip
+        low = min(low, d)
+    return low - need
+
+
+@numba.njit(cache=True)
 def option_margin(
     i, traj, ux, uy, pad, radius, others, o_u, o_pad, o_radius, sees_robot, centres, radii,
     cvel, poly_vertices, poly_start, obs_index, sees_obstacle, times, d_pair, d_obs, acc,
-    floor=-math.inf, limit=-math.inf,
+    floor=-math.inf, limit=-math.inf, first=-1,
 ):  # fmt: skip
     """Margin (m) of robot ``i``'s option (samples ``traj (H+1, 2)`` at ``times``,
     velocity ``u`` at the last sample, ``pad`` and bounding ``radius`` from
@@ -281,7 +303,8 @@ def option_margin(
     index, or :data:`NO_THREAT` when nothing is counted; margin ``inf`` then). The
     search stops early, with a margin that is an upper bound, once the margin is at most
     ``floor`` and below ``limit`` (the option can then be neither the best so far nor
-    accepted).
+    accepted); robot ``first`` (>= 0: the threat of the option tried before) is
+    checked first, so that such an option is dropped early.
     """
     h_last = times.shape[0] - 1
     t_end = times[h_last]
@@ -289,6 +312,12 @@ def option_margin(
     px, py = traj[0, 0], traj[0, 1]
     ex, ey = traj[h_last, 0], traj[h_last, 1]
     best, kind, which = math.inf, NO_THREAT, -1
+    if first >= 0 and first != i and sees_robot[first]:
+        best = pair_margin(traj, ux, uy, pad, radius, others[first], o_u[first, 0],
+                           o_u[first, 1], o_pad[first], o_radius[first], d_pair, curve)  # fmt: skip
+        kind, which = ROBOT, first
+        if best <= floor and best < limit:
+            return best, kind, which
     m = centres.shape[0]
     for s in range(obs_index.shape[0]):
         if not sees_obstacle[s]:
@@ -334,26 +363,15 @@ def option_margin(
             if best <= floor and best < limit:
                 return best, kind, which
     for j in range(others.shape[0]):
-        if j == i or not sees_robot[j]:
+        if j == i or j == first or not sees_robot[j]:
             continue
-        need = d_pair + pad + o_pad[j] + 2.0 * curve
-        rx, ry = ex - others[j, h_last, 0], ey - others[j, h_last, 1]
-        low = ray_origin_distance(rx, ry, ux - o_u[j, 0], uy - o_u[j, 1])
-        gap = math.hypot(px - others[j, 0, 0], py - others[j, 0, 1]) - radius - o_radius[j]
-        if gap >= need:
-            low = min(low, gap)
-        else:
-            for q in range(h_last):
-                d = segment_origin_distance(
-                    traj[q, 0] - others[j, q, 0], traj[q, 1] - others[j, q, 1],
-                    traj[q + 1, 0] - others[j, q + 1, 0], traj[q + 1, 1] - others[j, q + 1, 1],
-                )  # fmt: skip
-                low = min(low, d)
-        margin = low - need
+        margin = pair_margin(traj, ux, uy, pad, radius, others[j], o_u[j, 0], o_u[j, 1],
+                             o_pad[j], o_radius[j], d_pair, curve)  # fmt: skip
         if margin < best:
             best, kind, which = margin, ROBOT, j
             if best <= floor and best < limit:
                 return best, kind, which
+    return best, kind, which
     return best, kind, which
 
 
@@ -495,6 +513,7 @@ def _choose(
             )[4] <= sensing_range  # fmt: skip
     best, b_kind, b_which = -math.inf, NO_THREAT, -1
     l_kind, l_which = NO_THREAT, -1
+    p_kind, p_which = NO_THREAT, -1  # the threat of the option tried last
     b_ax = b_ay = b_ux = b_uy = b_hold = b_pad = b_rad = b_ex = b_ey = 0.0
     done = False
     built = False
@@ -525,7 +544,9 @@ def _choose(
                 i, traj, ex, ey, pad, rad, others, o_end, o_pad, o_radius, sees_robot,
                 centres, radii, cvel, poly_vertices, poly_start, obs_index,
                 sees_obstacle, times, d_pair, d_obs, curve_acc, best, limit,
+                p_which if p_kind == ROBOT else -1,
             )  # fmt: skip
+            p_kind, p_which = kind, which
             if math.isinf(left) and far_index.shape[0]:
                 curve = curve_acc * (times[2] - times[1]) ** 2 / 8.0
                 far, k_far = far_ray_margin(px, py, traj, ex, ey, pad, curve, times, far_index,
