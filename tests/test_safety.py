@@ -393,6 +393,7 @@ def platoons(n, seed=1):
         np.column_stack([-x, y])  # fmt: skip
 
 
+@pytest.mark.e2e  # 50 robots for hundreds of filtered steps: 10-20 s each
 @pytest.mark.parametrize(
     ("case", "mode"),
     [("ring", "decentralized"), ("platoons", "decentralized"), ("ring", "centralized")],

@@ -601,7 +601,7 @@ def _loop(
         for i in range(nl, n):
             a_cmd[i] = law.acceleration_of(i, p, known_v, known_a)
         if sfilter is not None:
-            a_cmd = sfilter.filter(p, v, a_cmd, obstacles, t=t)
+            a_cmd = sfilter.filter(p, v, a_cmd, obstacles, t=t, headings=headings)
         applied = limit_acceleration(v, a_cmd, r.a_max, r.v_max, dt)
         wanted = v + dt * applied
         if robots.unicycle:

@@ -132,17 +132,20 @@ def sensing_of(scenario: Scenario) -> SensingModel:
 def safety_filter_of(scenario: Scenario) -> SafetyFilter | None:
     """The CBF filter of ``safety.filter = "cbf"`` (None otherwise): the ``[safety]``
     settings, the robot radius grown by ``robots.lookahead`` for unicycles (the filter
-    acts on the look-ahead point, and the disc lies within ``lookahead`` of it), the
+    acts on the look-ahead point, and the disc lies within ``lookahead`` of it; their
+    backups are flown as unicycles within ``omega_max``), the
     braking capacity ``robots.a_max`` (:data:`DEFAULT_FILTER_A_MAX` when it is inf) and
     :data:`FILTER_SOLVER`."""
     r, sf = scenario.robots, scenario.safety
     if sf.filter != "cbf":
         return None
-    grow = r.lookahead if r.model == "unicycle" else 0.0
+    unicycle = r.model == "unicycle"
+    grow = r.lookahead if unicycle else 0.0
     a_max = r.a_max if math.isfinite(r.a_max) else DEFAULT_FILTER_A_MAX
     return SafetyFilter(
         scenario.formation.robot_radius + grow, a_max, r.v_max, sf.separation, sf.mode,
         sf.range, scenario.control.dt, solver=FILTER_SOLVER,
+        lookahead=grow, omega_max=r.omega_max if unicycle else math.inf,
     )  # fmt: skip
 
 

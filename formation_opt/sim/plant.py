@@ -160,6 +160,10 @@ class Plant:
         self.ideal = robots.ideal and safety is None
         self.inputs = (np.zeros(n), np.zeros(n))
         """A unicycle's ``(v, ω)`` of the last step, ``(N,)`` each (m/s, rad/s)."""
+        self.filter_headings: np.ndarray | None = None
+        """``(N,)`` headings (rad) given to a unicycle safety filter when this plant has
+        no poses of its own (a double-integrator plant of unicycles' look-ahead points,
+        as the ROS 2 node's command plant); the caller sets them every step."""
         if self.unicycle:
             self.poses = np.column_stack([positions, np.zeros(n)])
             self.p = lookahead_points(self.poses, robots.lookahead)
@@ -227,7 +231,9 @@ class Plant:
             self._sensed_followers(al, self.v[:nl] + h * al, self._a_nom[nl:])
         command = self._a_nom
         if self.safety is not None:
-            command = self.safety.filter(self.p, self.v, command, self.obstacles, t=t)
+            headings = self.headings if self.poses is not None else self.filter_headings
+            command = self.safety.filter(self.p, self.v, command, self.obstacles, t=t,
+                                         headings=headings)  # fmt: skip
             self.last_filter_active = int(np.count_nonzero(self.safety.last_active))
         v_next, applied = limited_velocity(self.v, command, r.a_max, r.v_max, h)
         limited = np.abs(applied - command).max(axis=1) > SATURATION_TOLERANCE

@@ -318,6 +318,7 @@ class FormationNode:
         limits advanced once from the measured ``p``, ``v`` (m, m/s) towards the leader
         ``targets``."""
         plant = self._plant_at(p, v)
+        plant.filter_headings = poses[:, 2] if self.unicycle else None
         plant.step(t, targets)
         velocity = plant.v
         robots = self.run_objects.robots
