@@ -289,7 +289,7 @@ def totals(results: list[dict]) -> dict:
         "per_run": [
             {"scenario": r["scenario"], "sweep_value": r.get("sweep_value"),
              "end": _end(r), **{k: r.get(k) for k in PER_RUN}}
-            for r in ok
+            for r in sorted(ok, key=lambda r: (r["scenario"], str(r.get("sweep_value"))))
         ] if len(results) <= PER_RUN_MAX else [],
     }  # fmt: skip
 

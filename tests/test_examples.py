@@ -145,7 +145,9 @@ def test_the_readme_shows_example_outputs():
 
 @pytest.mark.e2e
 @pytest.mark.parametrize(
-    ("words", "printed"), _readme_example_outputs(), ids=lambda x: " ".join(x) if x else ""
+    ("words", "printed"),
+    _readme_example_outputs(),
+    ids=[" ".join(words) for words, _ in _readme_example_outputs()],
 )
 def test_the_readme_shows_what_an_example_prints(words, printed):
     script = ROOT / words[0]
