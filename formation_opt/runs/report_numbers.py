@@ -9,15 +9,17 @@ A page marks each generated number as
 ``SOURCE:KEY FORMAT``: ``SOURCE`` is a result folder's path relative to the reports
 folder (``paper-heuristic``, ``acceptance/study200``), ``KEY`` a dotted path into that
 folder's numbers (``time_to_goal``; in lists of tables ``arms[arm=mpc].success_rate``,
-the one row whose fields have those values, ``comparisons[other=mpc,metric=time_to_goal]``;
-a list's item by its position, ``poles.0.0``),
+the one row whose fields have those values,
+``comparisons[other=mpc,metric=time_to_goal]``; a list's item by its position,
+``poles.0.0``),
 ``FORMAT`` a Python format specification (``.1f``, ``.3g``, ``d``), ``pct.N`` (the
 value × 100 with N decimals) or ``pp.N`` (the same with its sign: a difference in
 percentage points). Markdown shows only the number between the two comments.
 
 :func:`collect` gathers, from every ``metrics.json`` (a run), ``summary.json`` (a
-study) and ``stability.json`` (a stability report) under the reports folder, the numbers that do not depend on the machine (wall-clock
-and per-call timings are left out) into one file, ``numbers.json``, at
+study) and ``stability.json`` (a stability report) under the reports folder, the
+numbers that do not depend on the machine (wall-clock and per-call timings are left
+out) into one file, ``numbers.json``, at
 :data:`SIGNIFICANT_DIGITS` significant digits; folders absent (large outputs are not
 committed) keep their entries. :func:`fill` writes every marked number from that file;
 :func:`check` lists the marks whose text differs from it.
