@@ -39,8 +39,9 @@ def test_arrival_does_not_depend_on_the_call_rate(scene, controller, mode, sprea
 
 
 _MOVING_MISSES = pytest.mark.xfail(
-    strict=True, reason="on the moving field the MPC gives way differently at each rate: "
-    "mean formation errors 0.303 / 0.448 / 0.382 m, not within the API contract's 5 %",
+    strict=True, reason="on the moving field the followers saturate at a_max while the MPC "
+    "waits for crossing circles, more at some rates than others: mean formation errors "
+    "0.303 / 0.448 / 0.382 m, not within the API contract's 5 %",
 )  # fmt: skip
 
 
