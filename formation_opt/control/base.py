@@ -230,11 +230,10 @@ class Controller(abc.ABC):
         """
         if self._leader_plan is None or self._t_last is None:
             raise ValueError("t: reference() needs a plan: call step() first")
-        if not isinstance(t, int | float | np.floating | np.integer) or not math.isfinite(t):
-            raise ValueError(f"t: must be a finite time in seconds, got {t!r}")
+        t = checks.time("t", t)
         if t < self._t_last:
             raise ValueError(f"t: {t:g} s is before the last step ({self._t_last:g} s)")
-        return self._leader_plan.sample(float(t))
+        return self._leader_plan.sample(t)
 
     def update_obstacles(self, obstacles: Any) -> None:
         """Replace the obstacles the controller avoids from the next :meth:`step` on (the

@@ -112,9 +112,8 @@ class LeaderLaw:
             For ``j`` not a leader's index.
         """
         nl = len(ref.targets)
-        if not isinstance(j, int | np.integer) or not 0 <= j < nl:
-            raise ValueError(f"j: must be a leader's index in 0..{nl - 1}, got {j!r}")
-        row = _Row(ref, int(j))
+        j = checks.index("j", j, 0, nl - 1, "a leader's index")
+        row = _Row(ref, j)
         return self.accelerations(positions[j : j + 1], velocities[j : j + 1], row)[0]
 
 

@@ -113,12 +113,6 @@ class NodeResult:
     odom_age_ms: list[float] = field(default_factory=list)
 
 
-def leader_targets(cmd: Command, t: float) -> np.ndarray:
-    """``(N_l, 2)`` the leader targets (m) the follower law tracks at time ``t`` (s),
-    from the controller's latest command: its step targets, held until the next call."""
-    return cmd.targets
-
-
 class RobotLink:
     """The robots' topics: one odometry reader and one ``cmd_vel`` writer per robot, and
     the latest odometry of each with the time it was taken.
@@ -286,7 +280,7 @@ class FormationNode:
         end = self._end_test(k, t, p, v)
         if end is not None:
             return end
-        sent = link.send(self._commands(t, p, v, poses, leader_targets(self._last, t)))
+        sent = link.send(self._commands(t, p, v, poses, self._last.targets))  # held between calls
         result.latency_ms.append((time.perf_counter() - t_taken) * 1e3)
         oldest = min(stamp_ns(o.header.stamp) for o in link.latest)
         result.odom_age_ms.append((time.time_ns() - oldest) * 1e-6)
