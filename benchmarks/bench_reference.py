@@ -3,7 +3,9 @@ formation error per rate, with the leaders holding the last ``cmd.targets`` (zer
 hold) or tracking ``ctl.reference(t)``.
 
 The plant: double integrators at 100 Hz with ``v_max = 2 m/s``, ``a_max = 3 m/s²``
-(semi-implicit Euler); the leaders run :class:`formation_opt.LeaderLaw`, each follower
+(semi-implicit Euler); the leaders run :class:`formation_opt.LeaderLaw` given the
+formation (their commands scaled together so that no robot is asked more than
+``a_max``), each follower
 :meth:`formation_opt.FollowerLaw.acceleration_of` (``kind="delayed"``); every robot's
 command is limited as the robot would (:func:`~formation_opt.safety.robots.
 limit_acceleration`). The controller is called every ``1 / rate`` s.
@@ -102,7 +104,7 @@ def fly(scene: Scene, controller: str, rate_hz: float, mode: str) -> Flight:
         ctl = fo.HeuristicController(f, obs, start=scene.start, goal=scene.goal,
                                      ptar_min=ptar_min)  # fmt: skip
     law = fo.FollowerLaw(f, kp=0.5, kv=3.0, kind="delayed")
-    lead = fo.LeaderLaw(kj=KJ, v_max=V_MAX, a_max=A_MAX, dt=PLANT_DT)
+    lead = fo.LeaderLaw(kj=KJ, v_max=V_MAX, a_max=A_MAX, dt=PLANT_DT, formation=f)
     n, nl = f.n_robots, f.n_leaders
     p = np.asarray(scene.start) + f.nominal - f.nominal[:nl].mean(axis=0)
     v, a = np.zeros((n, 2)), np.zeros((n, 2))

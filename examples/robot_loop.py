@@ -1,8 +1,9 @@
 """Your own robot loop: a 10 Hz formation controller over a 100 Hz plant. The leaders
 track the controller's reference (``ctl.reference(t)``, sampled at every plant step)
-with ``LeaderLaw``, each follower runs the distributed law on board with the
-accelerations the leaders apply, and (optionally) the safety filter sits between the commands and
-the robots.
+with ``LeaderLaw``, limited together (``formation=``: no robot is asked for more than
+``a_max``, since the followers have the leaders' limits); each follower runs the
+distributed law on board with the accelerations the leaders apply, and (optionally) the
+safety filter sits between the commands and the robots.
 
 The "robots" here are double integrators integrated at 100 Hz with 2 m/s and 3 m/s²
 limits; replace the three marked lines with your robots' interface (read the state,
@@ -67,7 +68,7 @@ def fly(rate_hz: float = 10.0, heuristic: bool = False, use_filter: bool = False
     else:
         ctl = fo.MpcController(formation, obstacles, start=start, goal=goal, s_min=0.6)
     follow = fo.FollowerLaw(formation, kp=0.5, kv=3.0, kind="delayed")
-    lead = fo.LeaderLaw(kj=5.0, v_max=V_MAX, a_max=A_MAX, dt=PLANT_DT)
+    lead = fo.LeaderLaw(kj=5.0, v_max=V_MAX, a_max=A_MAX, dt=PLANT_DT, formation=formation)
     safety = None
     if use_filter:  # the filter's barriers are discretised with the plant's step
         safety = fo.SafetyFilter(robot_radius=0.5, a_max=A_MAX, v_max=V_MAX,

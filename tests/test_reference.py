@@ -146,6 +146,63 @@ def test_leader_law_is_the_documented_formula_per_leader_and_for_all(v_max, a_ma
             np.testing.assert_array_equal(law.acceleration_of(j, p, v, ref), all_[j])
 
 
+def _documented_law_together(p, v, ref, f, kj, v_max, a_max, dt, tau):
+    """The module docstring's law with a formation, written out: the wanted velocities
+    scaled together within v_max, the commands together so that every robot's implied
+    acceleration (the leaders' own and G times them for the followers) is within a_max,
+    then each leader's own limits."""
+    c = np.empty_like(p)
+    for j in range(len(p)):
+        e = p[j] - ref.targets[j]
+        c[j] = -kj * e
+        if np.linalg.norm(c[j]) > 0:
+            c[j] *= min(1.0, math.sqrt(2 * a_max * np.linalg.norm(e)) / np.linalg.norm(c[j]))
+    wanted = ref.velocities + c
+    wanted *= min(1.0, v_max / np.linalg.norm(wanted, axis=1).max())
+    cmd = (wanted - v) / tau + ref.accelerations
+    implied = np.vstack([cmd, f.target_map @ cmd])
+    cmd *= min(1.0, a_max / np.linalg.norm(implied, axis=1).max())
+    return limit_acceleration(v, cmd, a_max, v_max, dt)
+
+
+def test_leader_law_with_a_formation_asks_no_robot_more_than_a_max():
+    """Given the formation, the leaders' commands are limited together: the documented
+    formula, the same shape of accelerations scaled down, every follower's target
+    acceleration (G times the leaders') within a_max; with nothing to limit it is the
+    per-leader law; acceleration_of(j) is row j."""
+    f = fo.Formation.paper()
+    rng = np.random.default_rng(4)
+    together = fo.LeaderLaw(kj=5.0, v_max=2.0, a_max=3.0, dt=0.01, formation=f)
+    alone = fo.LeaderLaw(kj=5.0, v_max=2.0, a_max=3.0, dt=0.01)
+    scaled = 0
+    for _ in range(50):
+        p, v = rng.normal(scale=2, size=(7, 2)), rng.normal(scale=0.5, size=(7, 2))
+        ref = fo.Reference(0.0, p[:3] + rng.normal(scale=0.3, size=(3, 2)),
+                           rng.normal(scale=0.8, size=(3, 2)), rng.normal(size=(3, 2)))  # fmt: skip
+        a = together.accelerations(p, v, ref)
+        expected = _documented_law_together(p[:3], v[:3], ref, f, 5.0, 2.0, 3.0, 0.01, 0.1)
+        np.testing.assert_allclose(a, expected, rtol=1e-12, atol=1e-12)
+        assert np.linalg.norm(f.target_map @ a, axis=1).max() <= 3.0 + 1e-9
+        for j in range(3):
+            np.testing.assert_array_equal(together.acceleration_of(j, p, v, ref), a[j])
+        scaled += not np.allclose(a, alone.accelerations(p, v, ref))
+    assert scaled > 10  # the samples do reach the limits
+    calm = fo.Reference(0.0, np.zeros((3, 2)), np.full((3, 2), 0.1), np.zeros((3, 2)))
+    z = np.zeros((7, 2))
+    np.testing.assert_array_equal(
+        together.accelerations(z, z, calm), alone.accelerations(z, z, calm)
+    )
+
+
+def test_leader_law_with_a_formation_refuses_a_wrong_formation_or_reference():
+    with pytest.raises(ValueError, match=r"^formation: must be a formation_opt.Formation"):
+        fo.LeaderLaw(formation="paper")
+    law = fo.LeaderLaw(a_max=3.0, formation=fo.Formation.paper())
+    z = np.zeros((2, 2))
+    with pytest.raises(ValueError, match=r"^ref: 2 leader rows, the formation has 3 leaders"):
+        law.accelerations(np.zeros((7, 2)), np.zeros((7, 2)), fo.Reference(0.0, z, z, z))
+
+
 def test_leader_law_refuses_bad_arguments():
     with pytest.raises(ValueError, match=r"^a_max: must be > 0"):
         fo.LeaderLaw(kj=5.0, v_max=2.0, a_max=0.0)

@@ -2,9 +2,8 @@
 the controller called at 5, 10 and 50 Hz): holding the last ``cmd.targets`` reaches the
 goal at every rate with arrival times within 10 % of each other; tracking
 ``ctl.reference(t)`` arrives within 5 %, and its mean formation errors agree within 5 %.
-The MPC on the paper scenario and on a field with moving circles (where the formation
-errors are not yet within 5 %: a strict expected failure until they are), the heuristic
-on the paper scenario."""
+The MPC on the paper scenario and on a field with moving circles, the heuristic on the
+paper scenario. The leaders are limited together (``LeaderLaw(..., formation=f)``)."""
 
 from __future__ import annotations
 
@@ -38,15 +37,8 @@ def test_arrival_does_not_depend_on_the_call_rate(scene, controller, mode, sprea
     assert all(f.min_clearance > 0.0 for f in flights)
 
 
-_MOVING_MISSES = pytest.mark.xfail(
-    strict=True, reason="on the moving field the followers saturate at a_max while the MPC "
-    "waits for crossing circles, more at some rates than others: mean formation errors "
-    "0.303 / 0.448 / 0.382 m, not within the API contract's 5 %",
-)  # fmt: skip
-
-
 @pytest.mark.e2e
-@pytest.mark.parametrize("scene", ["paper", pytest.param("moving", marks=_MOVING_MISSES)])
+@pytest.mark.parametrize("scene", ["paper", "moving"])
 def test_the_formation_error_does_not_depend_on_the_call_rate(scene):
     errors = [f.error_mean for f in _flights(scene, "reference")]
     assert max(errors) <= 1.05 * min(errors), errors

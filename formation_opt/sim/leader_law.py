@@ -22,6 +22,27 @@ reached within one step (with a held target and no limits, the paper's
 a target held between a controller's calls jumps at every call, and a one-step law turns
 each jump into an acceleration spike that the followers' feed-forward carries; with
 ``tau`` a few steps long the leaders' accelerations stay smooth.
+
+Given the ``formation``, the leaders are limited together, each limit by one common
+factor for all leaders: their wanted velocities ``v_j`` by ``min(1, v_max / max_j
+‖v_j‖)`` (a leader never asks for a speed it cannot have), then their commands ``u_L``
+``(N_l, 2)`` so that the accelerations they imply for every robot stay within ``a_max``:
+
+.. math::
+
+    u_L \\leftarrow \\lambda u_L, \\qquad \\lambda = \\min\\left(1, \\frac{a_{max}}
+        {\\max_i \\|(M u_L)_i\\|}\\right), \\qquad M = \\begin{pmatrix} I \\\\ G
+        \\end{pmatrix},
+
+``G = −L_ff⁻¹ L_fl`` the followers' target map (the affine image: a follower tracking
+it exactly accelerates by ``G u_L``). Limiting each leader on its own changes the shape
+of the leaders' accelerations when some saturate and others do not; the followers'
+targets, extrapolated from the leaders' (by up to ``max_i Σ_l |G_il|`` times the
+leaders' accelerations), then ask more than ``a_max`` of the followers, which saturate
+and fall out of formation. One common factor keeps the shape and asks of no robot more
+than it can do. The per-robot limits (:func:`~formation_opt.safety.robots.
+limit_acceleration`) then apply as without a formation. The simulator's leaders limit
+each leader on its own.
 """
 
 from __future__ import annotations
@@ -32,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from formation_opt.core import checks
+from formation_opt.core.formation import Formation
 from formation_opt.safety.robots import limit_acceleration
 
 
@@ -50,6 +72,10 @@ class LeaderLaw:
     tau
         Time constant in which the wanted velocity is approached (s), ``>= dt``; None:
         ``dt`` (the simulator's law).
+    formation
+        The formation whose followers the leaders lead: the leaders' commands are scaled
+        together so that no robot's implied acceleration exceeds ``a_max`` (module
+        docstring). None: each leader limited on its own (the simulator's law).
 
     Raises
     ------
@@ -59,7 +85,7 @@ class LeaderLaw:
 
     def __init__(
         self, kj: float = 5.0, v_max: float = math.inf, a_max: float = math.inf,
-        dt: float = 0.01, tau: float | None = 0.1,
+        dt: float = 0.01, tau: float | None = 0.1, formation: Formation | None = None,
     ) -> None:  # fmt: skip
         self.kj = checks.scalar("kj", kj, allow_inf=False)
         self.v_max = checks.scalar("v_max", v_max, positive=True)
@@ -68,6 +94,15 @@ class LeaderLaw:
         self.tau = self.dt if tau is None else checks.scalar("tau", tau, allow_inf=False)
         if self.tau < self.dt:
             raise ValueError(f"tau: must be >= dt ({self.dt:g} s), got {self.tau:g}")
+        if formation is not None and not isinstance(formation, Formation):
+            raise ValueError(
+                f"formation: must be a formation_opt.Formation or None, got "
+                f"{type(formation).__name__}"
+            )
+        self.formation = formation
+        self._implied = None
+        if formation is not None:
+            self._implied = np.vstack([np.eye(formation.n_leaders), formation.target_map])
 
     def accelerations(
         self, positions: np.ndarray, velocities: np.ndarray, ref: Any, wanted: bool = False
@@ -96,15 +131,35 @@ class LeaderLaw:
             cap = np.sqrt(2.0 * self.a_max * np.sqrt((err**2).sum(axis=1)))
             speed = np.sqrt((corr**2).sum(axis=1))
             corr = corr * np.minimum(1.0, cap / np.maximum(speed, 1e-12))[:, None]
-        command = (ref.velocities + corr - v) / self.tau + ref.accelerations
-        applied = limit_acceleration(v, command, self.a_max, self.v_max, self.dt)
+        velocity = ref.velocities + corr  # the wanted velocities
+        command = (velocity - v) / self.tau + ref.accelerations
+        shaped = command if self._implied is None else self._together(velocity, v, ref)
+        applied = limit_acceleration(v, shaped, self.a_max, self.v_max, self.dt)
         return (applied, command) if wanted else applied
+
+    def _together(self, velocity: np.ndarray, v: np.ndarray, ref: Any) -> np.ndarray:
+        """The leaders' commands limited together (module docstring): the wanted
+        ``velocity`` ``(N_l, 2)`` (m/s) scaled within ``v_max``, then the commands within
+        ``a_max`` for every robot they imply; ``v`` the leaders' velocities (m/s)."""
+        nl = self.formation.n_leaders
+        if len(velocity) != nl:
+            raise ValueError(
+                f"ref: {len(velocity)} leader rows, the formation has {nl} leaders (a law "
+                "with a formation limits all leaders together)"
+            )
+        top = float(np.sqrt((velocity**2).sum(axis=1)).max())
+        if top > self.v_max:
+            velocity = velocity * (self.v_max / top)
+        command = (velocity - v) / self.tau + ref.accelerations
+        asked = float(np.sqrt(((self._implied @ command) ** 2).sum(axis=1)).max())
+        return command * (self.a_max / asked) if asked > self.a_max else command
 
     def acceleration_of(
         self, j: int, positions: np.ndarray, velocities: np.ndarray, ref: Any
     ) -> np.ndarray:
         """Leader ``j``'s applied acceleration ``(2,)`` (m/s²): :meth:`accelerations`
-        on its own rows (what leader ``j`` runs on board).
+        on its own rows (what leader ``j`` runs on board); with a ``formation``, row ``j``
+        of :meth:`accelerations` on every leader's rows (the common factor needs them).
 
         Raises
         ------
@@ -113,6 +168,8 @@ class LeaderLaw:
         """
         nl = len(ref.targets)
         j = checks.index("j", j, 0, nl - 1, "a leader's index")
+        if self._implied is not None:
+            return self.accelerations(positions, velocities, ref)[j]
         row = _Row(ref, j)
         return self.accelerations(positions[j : j + 1], velocities[j : j + 1], row)[0]
 
