@@ -126,6 +126,28 @@ def backup_command(vx, vy, ux, uy, acc, dt):
 
 
 @numba.njit(cache=True)
+def trajectory_pad(vx, vy, ax, ay, ux, uy, hold, acc, dt):
+    """The pad (m) of the option "command ``a`` for one step from velocity ``v``, then the
+    backup ``(u, hold)``": ``Δt`` times the velocity change of the backup."""
+    wx, wy = vx + ax * dt, vy + ay * dt
+    if math.isinf(hold):
+        return math.hypot(ux - wx, uy - wy) * dt
+    _hx, _hy, hvx, hvy = _toward(0.0, 0.0, wx, wy, ux, uy, acc, hold)
+    return (math.hypot(hvx - wx, hvy - wy) + math.hypot(hvx, hvy)) * dt
+
+
+@numba.njit(cache=True)
+def trajectory_point(px, py, vx, vy, ax, ay, ux, uy, hold, acc, dt, times, k):
+    """Sample ``k`` ``(x, y)`` (m) of :func:`trajectory`'s option, alone."""
+    if k == 0:
+        return px, py
+    wx, wy = vx + ax * dt, vy + ay * dt
+    x, y, _ex, _ey = backup_state(px + wx * dt, py + wy * dt, wx, wy, ux, uy, hold, acc,
+                                  times[k] - dt)  # fmt: skip
+    return x, y
+
+
+@numba.njit(cache=True)
 def trajectory(px, py, vx, vy, ax, ay, ux, uy, hold, acc, dt, times, out):
     """Samples ``out (H+1, 2)`` at ``times`` of the option "command ``a`` for one step,
     then the backup ``(u, hold)``" from ``(p, v)``; returns ``(pad, radius, wx, wy)``:
@@ -140,12 +162,7 @@ def trajectory(px, py, vx, vy, ax, ay, ux, uy, hold, acc, dt, times, out):
         x, y, ex, ey = backup_state(qx, qy, wx, wy, ux, uy, hold, acc, times[k] - dt)
         out[k, 0], out[k, 1] = x, y
         radius = max(radius, math.hypot(x - px, y - py))
-    if math.isinf(hold):
-        change = math.hypot(ux - wx, uy - wy)
-    else:
-        _hx, _hy, hvx, hvy = _toward(qx, qy, wx, wy, ux, uy, acc, hold)
-        change = math.hypot(hvx - wx, hvy - wy) + math.hypot(hvx, hvy)
-    return change * dt, radius, ex, ey
+    return trajectory_pad(vx, vy, ax, ay, ux, uy, hold, acc, dt), radius, ex, ey
 
 
 @numba.njit(cache=True)
@@ -282,6 +299,22 @@ def pair_margin(traj, ux, uy, pad, radius, other, wx, wy, o_pad, o_radius, d_pai
         )  # fmt: skip
         low = min(low, d)
     return low - need
+
+
+@numba.njit(cache=True)
+def closest_segment(traj, other):
+    """Index ``q`` of the segment ``q``–``q+1`` of the relative motion of ``traj`` and
+    ``other`` ``(H+1, 2)`` that comes closest to the origin (the pair's closest
+    approach between samples)."""
+    best, at = math.inf, 0
+    for q in range(traj.shape[0] - 1):
+        d = segment_origin_distance(
+            traj[q, 0] - other[q, 0], traj[q, 1] - other[q, 1],
+            traj[q + 1, 0] - other[q + 1, 0], traj[q + 1, 1] - other[q + 1, 1],
+        )  # fmt: skip
+        if d < best:
+            best, at = d, q
+    return at
 
 
 @numba.njit(cache=True)
@@ -517,6 +550,10 @@ def _choose(
     b_ax = b_ay = b_ux = b_uy = b_hold = b_pad = b_rad = b_ex = b_ey = 0.0
     done = False
     built = False
+    # a double integrator's options are sampled in closed form: one segment is cheap
+    quick = robot[0] <= 0.0 and times.shape[0] >= 2
+    curve = curve_acc * (times[2] - times[1]) ** 2 / 8.0 if times.shape[0] >= 3 else 0.0
+    near, near_q = -1, -1  # the last option's threat robot and its closest segment
     for phase in range(first_phase, 3):
         for option in range(2 * LIBRARY_SIZE if phase != 1 else 1):
             r = option % LIBRARY_SIZE
@@ -537,6 +574,25 @@ def _choose(
                     ax, ay = cand[i, 0], cand[i, 1]
                 else:
                     ax, ay = backup_command(vx, vy, tx, ty, acc, dt)
+            if near >= 0 and best > -math.inf:
+                # the last option's threat, robot `near`, at its closest segment first: if
+                # that segment alone leaves no more than `best` and less than `limit`, the
+                # option's margin (at most this) can be neither the best nor accepted
+                if near_q < 0:  # `traj` still holds the option that found `near`
+                    near_q = closest_segment(traj, others[near])
+                x0, y0 = trajectory_point(px, py, vx, vy, ax, ay, tx, ty, left, acc, dt,
+                                          times, near_q)  # fmt: skip
+                x1, y1 = trajectory_point(px, py, vx, vy, ax, ay, tx, ty, left, acc, dt,
+                                          times, near_q + 1)  # fmt: skip
+                other = others[near]
+                d = segment_origin_distance(
+                    x0 - other[near_q, 0], y0 - other[near_q, 1],
+                    x1 - other[near_q + 1, 0], y1 - other[near_q + 1, 1],
+                )  # fmt: skip
+                pad = trajectory_pad(vx, vy, ax, ay, tx, ty, left, acc, dt)
+                bound = d - (d_pair + pad + o_pad[near] + 2.0 * curve)
+                if bound <= best and bound < limit:
+                    continue
             pad, rad, ex, ey = option_trajectory(px, py, vx, vy, headings[i], ax, ay, tx, ty,
                                                  left, acc, dt, times, robot, path,
                                                  traj)  # fmt: skip
@@ -547,8 +603,8 @@ def _choose(
                 p_which if p_kind == ROBOT else -1,
             )  # fmt: skip
             p_kind, p_which = kind, which
+            near, near_q = (which, -1) if quick and kind == ROBOT else (-1, -1)
             if math.isinf(left) and far_index.shape[0]:
-                curve = curve_acc * (times[2] - times[1]) ** 2 / 8.0
                 far, k_far = far_ray_margin(px, py, traj, ex, ey, pad, curve, times, far_index,
                                             sensing_range, centres, radii, cvel,
                                             poly_vertices, poly_start, d_obs)  # fmt: skip
