@@ -35,7 +35,8 @@ Rows:
   ``N`` measured in the same run, and their ratio;
 - ``ring``: :func:`ring`, ``N`` robots on a circle at full speed towards the antipodal
   point (all meet in the middle), decentralised and centralised (DAQP): a whole
-  ``filter`` call, the smallest edge-to-edge gap and the braking robot-steps.
+  ``filter`` call (decentralised: all N robots' filters, and that divided by N), the
+  smallest edge-to-edge gap and the braking robot-steps.
 - ``backups``: the cost of the backup verification (every filter above verifies its
   commands; ``backups=False`` is the barrier QP alone): a whole centralised (DAQP)
   ``filter`` call with and without backups on the crossing case (threats within reach
@@ -358,7 +359,9 @@ def main() -> None:
             flt = make(mode, "daqp")
             gap, _, cpu = closed_loop(flt, n, args.steps, case=ring)
             st = flt.stats()
-            print(f"{f'N={n} ring, {mode}':40s} {ms(cpu)}{'':12s}min gap {gap:.3f} m, "
+            each = (f"whole call (the N robots' filters; {np.median(cpu) / n * 1e3:.3f} ms "
+                    "per robot), " if mode == "decentralized" else "")  # fmt: skip
+            print(f"{f'N={n} ring, {mode}':40s} {ms(cpu)}{'':12s}{each}min gap {gap:.3f} m, "
                   f"{st['filter_infeasible_robot_steps']} braking robot-steps")  # fmt: skip
 
 

@@ -148,9 +148,9 @@ def test_leader_law_is_the_documented_formula_per_leader_and_for_all(v_max, a_ma
 
 def _documented_law_together(p, v, ref, f, kj, v_max, a_max, dt, tau):
     """The module docstring's law with a formation, written out: the wanted velocities
-    scaled together within v_max, the commands together so that every robot's implied
-    acceleration (the leaders' own and G times them for the followers) is within a_max,
-    then each leader's own limits."""
+    scaled together so that every robot's implied velocity (the leaders' own and G times
+    them for the followers) is within v_max, the commands so that every robot's implied
+    acceleration is within a_max, then each leader's own limits."""
     c = np.empty_like(p)
     for j in range(len(p)):
         e = p[j] - ref.targets[j]
@@ -158,7 +158,9 @@ def _documented_law_together(p, v, ref, f, kj, v_max, a_max, dt, tau):
         if np.linalg.norm(c[j]) > 0:
             c[j] *= min(1.0, math.sqrt(2 * a_max * np.linalg.norm(e)) / np.linalg.norm(c[j]))
     wanted = ref.velocities + c
-    wanted *= min(1.0, v_max / np.linalg.norm(wanted, axis=1).max())
+    wanted *= min(
+        1.0, v_max / np.linalg.norm(np.vstack([wanted, f.target_map @ wanted]), axis=1).max()
+    )
     cmd = (wanted - v) / tau + ref.accelerations
     implied = np.vstack([cmd, f.target_map @ cmd])
     cmd *= min(1.0, a_max / np.linalg.norm(implied, axis=1).max())

@@ -23,26 +23,29 @@ a target held between a controller's calls jumps at every call, and a one-step l
 each jump into an acceleration spike that the followers' feed-forward carries; with
 ``tau`` a few steps long the leaders' accelerations stay smooth.
 
-Given the ``formation``, the leaders are limited together, each limit by one common
-factor for all leaders: their wanted velocities ``v_j`` by ``min(1, v_max / max_j
-‖v_j‖)`` (a leader never asks for a speed it cannot have), then their commands ``u_L``
-``(N_l, 2)`` so that the accelerations they imply for every robot stay within ``a_max``:
+Given the ``formation``, the leaders are limited together, for followers with the
+leaders' limits: each limit is one common factor for all leaders, chosen so that what
+the leaders do asks of no robot more than it can do. With ``M = (I; G)`` ``(N, N_l)``,
+``G = −L_ff⁻¹ L_fl`` the followers' target map (a follower's target is ``G p_L``: it
+moves at ``G v_L`` and accelerates at ``G a_L``), the wanted velocities ``V`` ``(N_l, 2)``
+and then the commands ``U = (V − v)/tau + a^ref`` are scaled:
 
 .. math::
 
-    u_L \\leftarrow \\lambda u_L, \\qquad \\lambda = \\min\\left(1, \\frac{a_{max}}
-        {\\max_i \\|(M u_L)_i\\|}\\right), \\qquad M = \\begin{pmatrix} I \\\\ G
-        \\end{pmatrix},
+    V \\leftarrow \\mu V, \\quad \\mu = \\min\\left(1, \\frac{v_{max}}{\\max_i
+        \\|(M V)_i\\|}\\right); \\qquad U \\leftarrow \\lambda U, \\quad \\lambda =
+        \\min\\left(1, \\frac{a_{max}}{\\max_i \\|(M U)_i\\|}\\right).
 
-``G = −L_ff⁻¹ L_fl`` the followers' target map (the affine image: a follower tracking
-it exactly accelerates by ``G u_L``). Limiting each leader on its own changes the shape
-of the leaders' accelerations when some saturate and others do not; the followers'
-targets, extrapolated from the leaders' (by up to ``max_i Σ_l |G_il|`` times the
-leaders' accelerations), then ask more than ``a_max`` of the followers, which saturate
-and fall out of formation. One common factor keeps the shape and asks of no robot more
-than it can do. The per-robot limits (:func:`~formation_opt.safety.robots.
-limit_acceleration`) then apply as without a formation. The simulator's leaders limit
-each leader on its own.
+The followers' targets are extrapolated from the leaders' (in the paper's formation a
+follower's target moves up to ``max_i Σ_l |G_il|`` = 5 times as fast as the leaders when
+the formation changes shape), so leaders limited one by one can ask the followers for
+speeds and accelerations beyond their limits; the followers saturate, and the signed
+weights of their law amplify the error. Limiting each leader on its own also bends the
+shape of the leaders' own accelerations when some saturate and others do not. One
+common factor keeps the shape; the formation changes shape no faster than its
+slowest-placed robot can follow. The per-robot limits (:func:`~formation_opt.safety.
+robots.limit_acceleration`) then apply as without a formation. The simulator's leaders
+limit each leader on its own.
 """
 
 from __future__ import annotations
@@ -139,15 +142,16 @@ class LeaderLaw:
 
     def _together(self, velocity: np.ndarray, v: np.ndarray, ref: Any) -> np.ndarray:
         """The leaders' commands limited together (module docstring): the wanted
-        ``velocity`` ``(N_l, 2)`` (m/s) scaled within ``v_max``, then the commands within
-        ``a_max`` for every robot they imply; ``v`` the leaders' velocities (m/s)."""
+        ``velocity`` ``(N_l, 2)`` (m/s) scaled so that every robot's implied velocity is
+        within ``v_max``, then the commands so that every robot's implied acceleration is
+        within ``a_max``; ``v`` the leaders' velocities (m/s)."""
         nl = self.formation.n_leaders
         if len(velocity) != nl:
             raise ValueError(
                 f"ref: {len(velocity)} leader rows, the formation has {nl} leaders (a law "
                 "with a formation limits all leaders together)"
             )
-        top = float(np.sqrt((velocity**2).sum(axis=1)).max())
+        top = float(np.sqrt(((self._implied @ velocity) ** 2).sum(axis=1)).max())
         if top > self.v_max:
             velocity = velocity * (self.v_max / top)
         command = (velocity - v) / self.tau + ref.accelerations
