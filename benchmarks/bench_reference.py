@@ -4,9 +4,9 @@ hold) or tracking ``ctl.reference(t)``.
 
 The plant: double integrators at 100 Hz with ``v_max = 2 m/s``, ``a_max = 3 m/s²``
 (semi-implicit Euler); the leaders run :class:`formation_opt.LeaderLaw` given the
-formation (their commands scaled together so that no robot is asked more than
-``a_max``), each follower
-:meth:`formation_opt.FollowerLaw.acceleration_of` (``kind="delayed"``); every robot's
+formation (limited together, so that no robot's implied velocity or acceleration exceeds
+``v_max`` or ``a_max``), each follower :meth:`formation_opt.FollowerLaw.acceleration_of`
+(``kind="delayed"``); every robot's
 command is limited as the robot would (:func:`~formation_opt.safety.robots.
 limit_acceleration`). The controller is called every ``1 / rate`` s.
 
