@@ -284,12 +284,15 @@ class FakeParticipant:
         pass
 
 
-def _node(timeout: float, record: Path | None = None, sets: tuple[str, ...] = (), cmd_type="twist"):
+def _node(
+    timeout: float, record: Path | None = None, sets: tuple[str, ...] = (), cmd_type="twist",
+    controller: str = "heuristic",
+):  # fmt: skip
     from formation_opt.integrations.ros2.node import FormationNode, NodeOptions
     from formation_opt.scenario.build import build_run
     from formation_opt.scenario.schema import load_scenario
 
-    run = build_run(load_scenario("paper", list(sets)), "heuristic")
+    run = build_run(load_scenario("paper", list(sets)), controller)
     fake = FakeParticipant()
     names = tuple(f"robot{i}" for i in range(7))
     options = NodeOptions(names, timeout=timeout, cmd_type=cmd_type, record=record)
@@ -344,6 +347,27 @@ def test_node_commands_the_leader_law_then_stops_all_when_odometry_goes_quiet(tm
     assert recorded == {f"/robot{i}/{k}" for i in range(7) for k in ("odom", "cmd_vel")} | {
         "/formation/status"
     }
+
+
+def test_node_sends_the_plan_at_every_step_between_the_controller_calls():
+    """Between two calls the leaders' targets are the controller's plan at the step's
+    time (the MPC's moves), not the last command's targets held."""
+    node, fake, run = _node(timeout=0.4, controller="mpc")
+    _publish_start(fake, run, range(7))
+    calls, plans = [], []
+    step, reference = run.controller.step, run.controller.reference
+    run.controller.step = lambda *a: calls.append(step(*a)) or calls[-1]
+    run.controller.reference = lambda t: plans.append(reference(t)) or plans[-1]
+    assert node.run().status == 1
+    sent = fake.writers["/robot0/cmd_vel"].sent[:-1]  # the last is the stop
+    assert len(sent) == len(plans) > len(calls) >= 2
+    p0 = run.start_positions[0]
+    for msg, plan in zip(sent, plans, strict=True):  # ideal leaders: v = −k_j (p − p^tar)
+        want = -run.settings.kj * (p0 - plan.targets[0])
+        np.testing.assert_allclose([msg.linear.x, msg.linear.y], want, rtol=1e-9, atol=1e-12)
+    held = [c.targets[0] for c in calls]
+    moved = [plan for plan in plans if not any(np.allclose(plan.targets[0], h) for h in held)]
+    assert moved  # some steps between calls: the plan, not a held target
 
 
 def test_node_drives_unicycle_look_ahead_points_by_the_leader_law_with_stamped_commands():

@@ -5,7 +5,10 @@ It waits for the first odometry of every robot, then, every ``control.dt`` secon
 wall-clock time, from the latest odometry:
 
 1. every ``1 / rate`` seconds, the controller's :meth:`~formation_opt.control.base.
-   Controller.step` (leader targets) and a status message;
+   Controller.step` and a status message; at every step the leader targets are its plan
+   sampled at the step's time (:meth:`~formation_opt.control.base.Controller.reference`:
+   the targets move between calls as if the controller were called every step, instead
+   of jumping at each call);
 2. the end test of the simulator: blocked, or :class:`~formation_opt.sim.goal.
    GoalMonitor` (settled at the goal, diverged, ``t_max``);
 3. the simulator's per-step law (:class:`~formation_opt.sim.plant.Plant`): the leaders'
@@ -280,7 +283,9 @@ class FormationNode:
         end = self._end_test(k, t, p, v)
         if end is not None:
             return end
-        sent = link.send(self._commands(t, p, v, poses, self._last.targets))  # held between calls
+        # between calls, the controller's plan at t (as if it were called every step)
+        targets = run.controller.reference(t).targets
+        sent = link.send(self._commands(t, p, v, poses, targets))
         result.latency_ms.append((time.perf_counter() - t_taken) * 1e3)
         oldest = min(stamp_ns(o.header.stamp) for o in link.latest)
         result.odom_age_ms.append((time.time_ns() - oldest) * 1e-6)
