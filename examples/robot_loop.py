@@ -1,9 +1,9 @@
 """Your own robot loop: a 10 Hz formation controller over a 100 Hz plant. The leaders
 track the controller's reference (``ctl.reference(t)``, sampled at every plant step)
 with ``LeaderLaw``, limited together (``formation=``: no robot is asked for more than
-``a_max``, since the followers have the leaders' limits); each follower runs the
-distributed law on board with the accelerations the leaders apply, and (optionally) the
-safety filter sits between the commands and the robots.
+its ``v_max`` and ``a_max``, since the followers have the leaders' limits); each
+follower runs the distributed law on board with the accelerations the leaders apply,
+and (optionally) the safety filter sits between the commands and the robots.
 
 The "robots" here are double integrators integrated at 100 Hz with 2 m/s and 3 m/s²
 limits; replace the three marked lines with your robots' interface (read the state,

@@ -3,9 +3,9 @@ the controller called at 5, 10 and 50 Hz): holding the last ``cmd.targets`` reac
 goal at every rate with arrival times within 10 % of each other; tracking
 ``ctl.reference(t)`` arrives within 5 %, the followers keep formation at every rate, and
 (a strict expected failure: what is left of the errors follows the controllers'
-decisions at the call times) its mean formation errors agree within 5 %. The MPC on the paper scenario and on a field with moving
-circles, the heuristic on the paper scenario. The leaders are limited together
-(``LeaderLaw(..., formation=f)``)."""
+decisions at the call times) its mean formation errors agree within 5 %. The MPC on the
+paper scenario and on a field with moving circles, the heuristic on the paper scenario.
+The leaders are limited together (``LeaderLaw(..., formation=f)``)."""
 
 from __future__ import annotations
 

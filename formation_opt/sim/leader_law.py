@@ -76,9 +76,10 @@ class LeaderLaw:
         Time constant in which the wanted velocity is approached (s), ``>= dt``; None:
         ``dt`` (the simulator's law).
     formation
-        The formation whose followers the leaders lead: the leaders' commands are scaled
-        together so that no robot's implied acceleration exceeds ``a_max`` (module
-        docstring). None: each leader limited on its own (the simulator's law).
+        The formation whose followers the leaders lead: the leaders' wanted velocities
+        and commands are scaled together so that no robot's implied velocity or
+        acceleration exceeds ``v_max`` or ``a_max`` (module docstring). None: each leader
+        limited on its own (the simulator's law).
 
     Raises
     ------
