@@ -28,7 +28,7 @@ from formation_opt.geometry.obstacles import (
     polygon_nearest,
     polygon_signed_distance,
     swept_circle_signed_distance,
-    swept_clearance_kernel,
+    swept_circles_clearance_kernel,
     timed_clearance_kernel,
 )
 
@@ -200,9 +200,11 @@ def test_swept_circle_distance_matches_dense_sampling():
         ref[:, 0], circle_signed_distance(pts, centres[:1], radii[:1]), atol=1e-12
     )
     np.testing.assert_allclose(
-        swept_clearance_kernel(pts, centres, radii, vel, duration), ref.min(axis=1), atol=1e-12
+        swept_circles_clearance_kernel(pts, centres, radii, vel, duration),
+        ref.min(axis=1),
+        atol=1e-12,
     )
-    assert swept_clearance_kernel(pts, centres[:0], radii[:0], vel[:0], 1.0)[0] == np.inf
+    assert swept_circles_clearance_kernel(pts, centres[:0], radii[:0], vel[:0], 1.0)[0] == np.inf
     # each point against the circles where they are at its own time
     times = rng.uniform(0.0, duration, len(pts))
     moved = centres[None] + vel[None] * times[:, None, None]  # (P, M, 2)

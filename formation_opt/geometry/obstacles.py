@@ -21,7 +21,7 @@ Each kind has one numpy reference (vectorised over points and obstacles:
 :func:`clearance_kernel`, :func:`point_circle_signed_distance`,
 :func:`point_polygon_signed_distance`, :func:`point_polygon_nearest`,
 :func:`nearest_points_kernel`, :func:`timed_clearance_kernel`,
-:func:`swept_clearance_kernel`, :func:`min_robot_gap_kernel`); the test suite checks the twins against the references.
+:func:`swept_circles_clearance_kernel`, :func:`min_robot_gap_kernel`); the test suite checks the twins against the references.
 
 :class:`Obstacles` is the immutable obstacle set the planners, controllers, safety filter
 and metrics share. Its obstacles are indexed ``k = 0 … K−1``: circles first (in the
@@ -510,7 +510,7 @@ def timed_clearance_kernel(
 
 
 @numba.njit(cache=True)
-def swept_clearance_kernel(
+def swept_circles_clearance_kernel(
     points: np.ndarray,
     centres: np.ndarray,
     radii: np.ndarray,

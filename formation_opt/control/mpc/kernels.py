@@ -28,7 +28,7 @@ from formation_opt.control.mpc.qp_bounds import box_and_rate_bounds
 from formation_opt.core.affine import leader_centroid
 from formation_opt.geometry.obstacles import (
     clearance_kernel,
-    swept_clearance_kernel,
+    swept_circles_clearance_kernel,
     timed_clearance_kernel,
 )
 
@@ -56,7 +56,7 @@ def compile_kernels() -> None:
     path_preview(np.array([0.0, 1.0]), np.array([[0.0, 0.0], [1.0, 0.0]]), one, 0.1, 0.0)
     near_obstacles(z2, o2, one, square, start, 1.0)
     gather_candidates(z2, o2, one, square, start, o2, one, one, o2, 1.0)
-    swept_clearance_kernel(z2, o2, one, o2, 1.0)
+    swept_circles_clearance_kernel(z2, o2, one, o2, 1.0)
     timed_clearance_kernel(z2, np.zeros(1), o2, one, o2)
     for nvk in (4, 5):
         shifted_plan(np.zeros((2, nvk)), np.zeros(nvk), 0.5, 0.6, 1.0, np.ones(2))

@@ -41,7 +41,7 @@ from formation_opt.control.mpc.model import gather_candidates
 from formation_opt.geometry.obstacles import (
     Obstacles,
     clearance_kernel,
-    swept_clearance_kernel,
+    swept_circles_clearance_kernel,
     timed_clearance_kernel,
 )
 
@@ -249,7 +249,9 @@ class ObstacleState:
         if not self.has_moving:
             return np.full(len(points), np.inf)
         centres, radii = self.moving_at(t, hold)
-        return swept_clearance_kernel(points, centres, radii, self._moving_velocities, duration)
+        return swept_circles_clearance_kernel(
+            points, centres, radii, self._moving_velocities, duration
+        )
 
     def timed_clearance(self, points: np.ndarray, times: np.ndarray, grow: float) -> np.ndarray:
         """``(P,)`` signed distance (m) of point i ``(P, 2)`` to the nearest moving circle
