@@ -167,11 +167,12 @@ def _documented_law_together(p, v, ref, f, kj, v_max, a_max, dt, tau):
     return limit_acceleration(v, cmd, a_max, v_max, dt)
 
 
-def test_leader_law_with_a_formation_asks_no_robot_more_than_a_max():
-    """Given the formation, the leaders' commands are limited together: the documented
-    formula, the same shape of accelerations scaled down, every follower's target
-    acceleration (G times the leaders') within a_max; with nothing to limit it is the
-    per-leader law; acceleration_of(j) is row j."""
+def test_leader_law_with_a_formation_asks_no_robot_more_than_its_limits():
+    """Given the formation, the leaders are limited together: the documented formula
+    (wanted velocities, then commands, scaled so that every robot's implied velocity and
+    acceleration are within v_max and a_max), every follower's target acceleration (G
+    times the leaders') within a_max; with nothing to limit it is the per-leader law;
+    acceleration_of(j) is row j."""
     f = fo.Formation.paper()
     rng = np.random.default_rng(4)
     together = fo.LeaderLaw(kj=5.0, v_max=2.0, a_max=3.0, dt=0.01, formation=f)
