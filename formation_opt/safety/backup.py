@@ -280,24 +280,43 @@ def ray_polygon_distance(x0, y0, wx, wy, vertices, start, stop):
 
 
 @numba.njit(cache=True)
+def chord_curve(acc, times):
+    """The bound (m) on a path's distance from its chord between two samples ``h`` apart
+    at acceleration ``acc``: ``acc h² / 8`` (0 with fewer than three samples)."""
+    return acc * (times[2] - times[1]) ** 2 / 8.0 if times.shape[0] >= 3 else 0.0
+
+
+@numba.njit(cache=True)
+def pair_need(d_pair, pad, o_pad, curve):
+    """The distance (m) two robots' sampled motions keep: ``d_pair``, both pads and both
+    chord bounds."""
+    return d_pair + pad + o_pad + 2.0 * curve
+
+
+@numba.njit(cache=True)
+def pair_segment(ax, ay, bx, by, other, q):
+    """Distance (m) from the origin of the relative segment ``q``–``q+1`` of a motion
+    through ``a`` then ``b`` and ``other (H+1, 2)``."""
+    return segment_origin_distance(ax - other[q, 0], ay - other[q, 1],
+                                   bx - other[q + 1, 0], by - other[q + 1, 1])  # fmt: skip
+
+
+@numba.njit(cache=True)
 def pair_margin(traj, ux, uy, pad, radius, other, wx, wy, o_pad, o_radius, d_pair, curve):
     """Margin (m) of an option (samples ``traj``, end velocity ``u``, ``pad``, bounding
     ``radius``) against another robot's trajectory ``other (H+1, 2)`` (end velocity
     ``w``, its pad and bounding radius): the relative motion between samples and its
     ray after the last one, less ``d_pair`` and the pads (module docstring)."""
     h_last = traj.shape[0] - 1
-    need = d_pair + pad + o_pad + 2.0 * curve
+    need = pair_need(d_pair, pad, o_pad, curve)
     rx, ry = traj[h_last, 0] - other[h_last, 0], traj[h_last, 1] - other[h_last, 1]
     low = ray_origin_distance(rx, ry, ux - wx, uy - wy)
     gap = math.hypot(traj[0, 0] - other[0, 0], traj[0, 1] - other[0, 1]) - radius - o_radius
     if gap >= need:
         return min(low, gap) - need
     for q in range(h_last):
-        d = segment_origin_distance(
-            traj[q, 0] - other[q, 0], traj[q, 1] - other[q, 1],
-            traj[q + 1, 0] - other[q + 1, 0], traj[q + 1, 1] - other[q + 1, 1],
-        )  # fmt: skip
-        low = min(low, d)
+        low = min(low, pair_segment(traj[q, 0], traj[q, 1], traj[q + 1, 0], traj[q + 1, 1],
+                                    other, q))  # fmt: skip
     return low - need
 
 
@@ -308,10 +327,7 @@ def closest_segment(traj, other):
     approach between samples)."""
     best, at = math.inf, 0
     for q in range(traj.shape[0] - 1):
-        d = segment_origin_distance(
-            traj[q, 0] - other[q, 0], traj[q, 1] - other[q, 1],
-            traj[q + 1, 0] - other[q + 1, 0], traj[q + 1, 1] - other[q + 1, 1],
-        )  # fmt: skip
+        d = pair_segment(traj[q, 0], traj[q, 1], traj[q + 1, 0], traj[q + 1, 1], other, q)
         if d < best:
             best, at = d, q
     return at
@@ -341,7 +357,7 @@ def option_margin(
     """
     h_last = times.shape[0] - 1
     t_end = times[h_last]
-    curve = acc * (times[2] - times[1]) ** 2 / 8.0 if h_last >= 2 else 0.0
+    curve = chord_curve(acc, times)
     px, py = traj[0, 0], traj[0, 1]
     ex, ey = traj[h_last, 0], traj[h_last, 1]
     best, kind, which = math.inf, NO_THREAT, -1
@@ -404,7 +420,6 @@ def option_margin(
             best, kind, which = margin, ROBOT, j
             if best <= floor and best < limit:
                 return best, kind, which
-    return best, kind, which
     return best, kind, which
 
 
@@ -552,7 +567,7 @@ def _choose(
     built = False
     # a double integrator's options are sampled in closed form: one segment is cheap
     quick = robot[0] <= 0.0 and times.shape[0] >= 2
-    curve = curve_acc * (times[2] - times[1]) ** 2 / 8.0 if times.shape[0] >= 3 else 0.0
+    curve = chord_curve(curve_acc, times)
     near, near_q = -1, -1  # the last option's threat robot and its closest segment
     for phase in range(first_phase, 3):
         for option in range(2 * LIBRARY_SIZE if phase != 1 else 1):
@@ -584,13 +599,9 @@ def _choose(
                                           times, near_q)  # fmt: skip
                 x1, y1 = trajectory_point(px, py, vx, vy, ax, ay, tx, ty, left, acc, dt,
                                           times, near_q + 1)  # fmt: skip
-                other = others[near]
-                d = segment_origin_distance(
-                    x0 - other[near_q, 0], y0 - other[near_q, 1],
-                    x1 - other[near_q + 1, 0], y1 - other[near_q + 1, 1],
-                )  # fmt: skip
+                d = pair_segment(x0, y0, x1, y1, others[near], near_q)
                 pad = trajectory_pad(vx, vy, ax, ay, tx, ty, left, acc, dt)
-                bound = d - (d_pair + pad + o_pad[near] + 2.0 * curve)
+                bound = d - pair_need(d_pair, pad, o_pad[near], curve)
                 if bound <= best and bound < limit:
                     continue
             pad, rad, ex, ey = option_trajectory(px, py, vx, vy, headings[i], ax, ay, tx, ty,
