@@ -25,7 +25,12 @@ point.
 Arrival is the first call whose command says ``done``. The formation error is
 ``Formation.formation_error`` at every plant step from ``SETTLE`` s on (mean and max).
 
-Run: ``python benchmarks/bench_reference.py [--scenes paper,moving] [--controllers mpc]``
+Each loop is flown with the leaders limited together (``LeaderLaw(..., formation=f)``)
+and one by one (without it), for comparison.
+
+Run: ``python benchmarks/bench_reference.py [--scenes paper,moving] [--controllers mpc]
+[--leaders together,alone] [--out DIR]``; ``--out reports/robot-loop`` writes the
+``summary.json`` whose numbers the README shows (``formation-opt report`` fills them in).
 """
 
 from __future__ import annotations
@@ -35,10 +40,12 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 import formation_opt as fo
+from formation_opt.core.atomic_files import write_json
 from formation_opt.safety.robots import limit_acceleration
 
 RATES = (5.0, 10.0, 50.0)
@@ -93,9 +100,10 @@ def moving_scene() -> Scene:
 SCENES: dict[str, Callable[[], Scene]] = {"paper": paper_scene, "moving": moving_scene}
 
 
-def fly(scene: Scene, controller: str, rate_hz: float, mode: str) -> Flight:
+def fly(scene: Scene, controller: str, rate_hz: float, mode: str, together: bool = True) -> Flight:
     """One mission of the loop (module docstring) at ``rate_hz`` in ``mode``
-    (``"hold"`` or ``"reference"``)."""
+    (``"hold"`` or ``"reference"``); ``together=False``: the leaders limited one by one
+    (``LeaderLaw`` without the formation)."""
     f, obs = scene.formation, scene.obstacles
     if controller == "mpc":
         ctl = fo.MpcController(f, obs, start=scene.start, goal=scene.goal)
@@ -104,7 +112,8 @@ def fly(scene: Scene, controller: str, rate_hz: float, mode: str) -> Flight:
         ctl = fo.HeuristicController(f, obs, start=scene.start, goal=scene.goal,
                                      ptar_min=ptar_min)  # fmt: skip
     law = fo.FollowerLaw(f, kp=0.5, kv=3.0, kind="delayed")
-    lead = fo.LeaderLaw(kj=KJ, v_max=V_MAX, a_max=A_MAX, dt=PLANT_DT, formation=f)
+    lead = fo.LeaderLaw(kj=KJ, v_max=V_MAX, a_max=A_MAX, dt=PLANT_DT,
+                        formation=f if together else None)  # fmt: skip
     n, nl = f.n_robots, f.n_leaders
     p = np.asarray(scene.start) + f.nominal - f.nominal[:nl].mean(axis=0)
     v, a = np.zeros((n, 2)), np.zeros((n, 2))
@@ -145,36 +154,62 @@ def fly(scene: Scene, controller: str, rate_hz: float, mode: str) -> Flight:
     return Flight(None, float(e.mean()), float(e.max()), worst, "t_max")
 
 
-def spread(times: list[float | None]) -> float:
-    """``(max − min) / min`` of the arrival times (inf if one did not arrive)."""
-    if any(x is None for x in times):
+def spread(values: list[float | None]) -> float:
+    """``(max − min) / min`` of arrival times or errors (inf if one is missing)."""
+    if any(x is None for x in values):
         return math.inf
-    return (max(times) - min(times)) / min(times)
+    return (max(values) - min(values)) / min(values)
 
 
-def main(scenes: list[str], controllers: list[str]) -> None:
-    """Print one line per scene, controller, mode and rate, and the spread per mode."""
-    print(f"{'scene':8} {'ctl':9} {'mode':9} {'Hz':>4} {'arrival s':>9} "
+def main(scenes: list[str], controllers: list[str], limits: list[str], out: Path | None) -> None:
+    """Print one line per scene, controller, leader limits, mode and rate, and the
+    spreads per mode; with ``out``, also write them to ``out/summary.json``."""
+    print(f"{'scene':8} {'ctl':9} {'leaders':8} {'mode':9} {'Hz':>4} {'arrival s':>9} "
           f"{'err mean':>8} {'err max':>8} {'clear':>6} {'wall s':>6}")  # fmt: skip
+    flights, spreads = [], []
     for name in scenes:
         scene = SCENES[name]()
         for c in controllers:
-            for mode in ("hold", "reference"):
-                arrivals = []
-                for rate in RATES:
-                    w0 = time.perf_counter()
-                    fl = fly(scene, c, rate, mode)
-                    arrivals.append(fl.arrival)
-                    arr = "-" if fl.arrival is None else f"{fl.arrival:.2f}"
-                    print(f"{name:8} {c:9} {mode:9} {rate:4.0f} {arr:>9} "
-                          f"{fl.error_mean:8.3f} {fl.error_max:8.3f} {fl.min_clearance:6.2f} "
-                          f"{time.perf_counter() - w0:6.1f}  {fl.reason}", flush=True)  # fmt: skip
-                print(f"{name:8} {c:9} {mode:9} spread of arrival {100 * spread(arrivals):.1f} %")
+            for lim in limits:
+                for mode in ("hold", "reference"):
+                    row = {"scene": name, "controller": c, "leaders": lim, "mode": mode}
+                    got = []
+                    for rate in RATES:
+                        w0 = time.perf_counter()
+                        fl = fly(scene, c, rate, mode, together=lim == "together")
+                        got.append(fl)
+                        arr = "-" if fl.arrival is None else f"{fl.arrival:.2f}"
+                        print(f"{name:8} {c:9} {lim:8} {mode:9} {rate:4.0f} {arr:>9} "
+                              f"{fl.error_mean:8.4f} {fl.error_max:8.3f} "
+                              f"{fl.min_clearance:6.2f} {time.perf_counter() - w0:6.1f}  "
+                              f"{fl.reason}", flush=True)  # fmt: skip
+                        flights.append({**row, "rate_hz": rate, "arrival_s": fl.arrival,
+                                        "error_mean_mm": 1e3 * fl.error_mean,
+                                        "error_max_m": fl.error_max,
+                                        "min_clearance_m": fl.min_clearance,
+                                        "reason": fl.reason})  # fmt: skip
+                    arrival = spread([f.arrival for f in got])
+                    error = spread([f.error_mean for f in got])
+                    spreads.append({**row, "arrival_spread": arrival, "error_spread": error})
+                    print(f"{name:8} {c:9} {lim:8} {mode:9} spread of arrival "
+                          f"{100 * arrival:.1f} %, of mean error {100 * error:.1f} %")  # fmt: skip
+    if out is not None:
+        plant = {"dt_s": PLANT_DT, "v_max": V_MAX, "a_max": A_MAX, "kj": KJ,
+                 "rates_hz": list(RATES), "error_from_s": SETTLE}  # fmt: skip
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "summary.json", {"plant": plant, "flights": flights, "spreads": spreads})
+        print(f"written: {out / 'summary.json'}")
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", default="paper,moving")
     ap.add_argument("--controllers", default="mpc,heuristic")
+    ap.add_argument(
+        "--leaders",
+        default="together,alone",
+        help="together (LeaderLaw given the formation), alone (one by one)",
+    )
+    ap.add_argument("--out", type=Path, help="also write DIR/summary.json")
     args = ap.parse_args()
-    main(args.scenes.split(","), args.controllers.split(","))
+    main(args.scenes.split(","), args.controllers.split(","), args.leaders.split(","), args.out)
