@@ -92,6 +92,54 @@ def test_mpc_reference_is_continuous_and_its_derivatives_match(mpc_calls):
                                atol=1e-2)  # fmt: skip
 
 
+def _loop(
+    rate_hz: float, dt: float | None = None, seconds: float = 3.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """An MPC controller (the setting ``dt``) called at ``rate_hz`` on robots sitting on
+    their targets; its reference sampled every 0.01 s (the latest plan), and the applied
+    targets of the calls every 0.2 s."""
+    f, obs, p = _scene()
+    ctl = fo.MpcController(f, obs, start=(17, 10), goal=(80, 70), dt=dt)
+    v = np.zeros_like(p)
+    every = round(100 / rate_hz)
+    refs, targets = [], []
+    for k in range(round(100 * seconds)):
+        t = 0.01 * k
+        if k % every == 0:
+            cmd = ctl.step(t, p, v)
+            p = ctl.applied.targets.copy()
+            if k % 20 == 0:
+                targets.append(cmd.targets)
+        refs.append(ctl.reference(t).targets)
+    return np.array(refs), np.array(targets)
+
+
+def test_mpc_plan_and_commands_do_not_depend_on_the_call_rate():
+    # the solves fall on the control period's grid whatever the call rate, and the plan
+    # changes at the same times: a loop sees the same reference at 5, 10 and 50 Hz
+    r10, x10 = _loop(10.0)
+    assert np.linalg.norm(r10[-1] - r10[0], axis=1).min() > 1.5  # the leaders move
+    for refs, targets in (_loop(50.0), _loop(5.0, dt=0.2)):
+        np.testing.assert_allclose(refs, r10, atol=1e-9)
+        np.testing.assert_allclose(targets, x10, atol=1e-9)
+    # without dt the first call cannot know that the next is two periods away: from the
+    # second call on the plans agree
+    refs, targets = _loop(5.0)
+    np.testing.assert_allclose(refs[20:], r10[20:], atol=1e-9)
+    np.testing.assert_allclose(targets, x10, atol=1e-9)
+
+
+def test_a_plan_hands_over_to_a_later_one():
+    first = LeaderPlan.through(np.array([0.0, 1.0]), np.stack([np.zeros((3, 2)), np.ones((3, 2))]))
+    later = LeaderPlan.held(0.5, np.full((3, 2), 7.0))
+    both = first.then(0.5, later)
+    for t in (0.0, 0.25, 0.4999):
+        np.testing.assert_array_equal(both.sample(t).targets, first.sample(t).targets)
+    for t in (0.5, 0.9, 3.0):
+        np.testing.assert_array_equal(both.sample(t).targets, later.sample(t).targets)
+    np.testing.assert_array_equal(both.times, [0.0, 0.5])
+
+
 def test_heuristic_plan_is_its_held_target():
     f, obs, p = _scene()
     ctl = fo.HeuristicController(f, obs, start=(17, 10), goal=(80, 70))

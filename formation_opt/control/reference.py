@@ -12,6 +12,9 @@ spline through them (C²: targets, velocities and accelerations are continuous i
   planned nothing, and holding what it planned last is the safe extrapolation.
 
 One knot is a held plan (constant targets, zero velocity and acceleration).
+
+A plan may hand over to a later one at a given time (:meth:`LeaderPlan.then`): what a
+controller that has already solved for a later time plans from then on.
 """
 
 from __future__ import annotations
@@ -21,6 +24,9 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+
+#: A sample this close before a hand-over time is the later plan's (s).
+HANDOVER_EPS = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,12 +62,13 @@ class LeaderPlan:
         and ``(m, N_l, 2)`` the leaders' targets at them (m).
     """
 
-    __slots__ = ("_h", "_knots", "_moments", "_n", "_times", "_values")
+    __slots__ = ("_h", "_knots", "_later", "_moments", "_n", "_times", "_values")
 
     def __init__(self, knots: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
         self._knots: Callable[[], tuple[np.ndarray, np.ndarray]] | None = knots
         self._times = self._values = self._h = self._moments = None
         self._n = 0
+        self._later: tuple[float, LeaderPlan] | None = None
 
     @classmethod
     def through(cls, times: np.ndarray, targets: np.ndarray) -> LeaderPlan:
@@ -73,6 +80,19 @@ class LeaderPlan:
     def held(cls, t: float, targets: np.ndarray) -> LeaderPlan:
         """The plan that holds ``targets`` ``(N_l, 2)`` (m) from time ``t`` (s) on."""
         return cls(lambda: (np.array([t]), np.asarray(targets, dtype=float)[None]))
+
+    def then(self, at: float, later: LeaderPlan) -> LeaderPlan:
+        """This plan until time ``at`` (s), ``later`` from then on (a new plan; this one
+        and ``later`` are shared, not copied)."""
+        out = LeaderPlan(self._knot_source)
+        out._later = (float(at), later)
+        return out
+
+    def _knot_source(self) -> tuple[np.ndarray, np.ndarray]:
+        """This plan's knots (fitting it if not yet done)."""
+        if self._knots is not None:
+            self._fit()
+        return self._times, self._values.reshape(len(self._times), self._n, 2)
 
     def _fit(self) -> None:
         """Take the knots and fit the spline (once)."""
@@ -88,14 +108,20 @@ class LeaderPlan:
 
     @property
     def times(self) -> np.ndarray:
-        """``(m,)`` the knot times (s)."""
+        """``(m,)`` the knot times (s) (with a later plan: this plan's before the
+        hand-over, then the later plan's)."""
         if self._knots is not None:
             self._fit()
-        return self._times.copy()
+        if self._later is None:
+            return self._times.copy()
+        at, later = self._later
+        return np.concatenate((self._times[self._times < at], later.times))
 
     def sample(self, t: float) -> Reference:
         """The plan at time ``t`` (s, not before the first knot; before it the first
         segment's polynomial is evaluated)."""
+        if self._later is not None and t >= self._later[0] - HANDOVER_EPS:
+            return self._later[1].sample(t)
         if self._knots is not None:
             self._fit()
         shape = (self._n, 2)

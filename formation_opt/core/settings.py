@@ -410,8 +410,9 @@ class MpcSettings(ControllerSettings):
         "back as a failed solve).",
     )  # fmt: skip
     dt: Annotated[float, Gt(0)] | None = setting(
-        None, "Expected call period, used only for the first call's interval; None: "
-        "control_period.", "s",
+        None, "Expected call period, used only for the first call's interval (how long "
+        "its command is held; above control_period, the first call also solves the "
+        "period ahead); None: control_period.", "s",
     )  # fmt: skip
     settle_time: Annotated[float, Ge(0)] = setting(
         20.0, "Averages over time (the formation error, the controller's lag statistics) "

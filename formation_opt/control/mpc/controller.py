@@ -3,13 +3,14 @@
 The path is planned for the formation at ``s_min``. Every call of
 :meth:`~MpcController.step` (any rate: everything follows the elapsed time) runs the
 parts in turn: the lag governor (:mod:`.lag`); between two solves, one verified step
-towards the accepted solution (:mod:`.track`); every ``control_period``, a solve: the
+towards the accepted solution (:mod:`.track`); every ``control_period`` (the same
+times whatever the call rate, :meth:`~MpcController._solve_on`), a solve: the
 progress along the path (:mod:`.path_progress`), the step's state (:mod:`.step_state`),
 the ladder of QP attempts (:mod:`.attempts`, :mod:`.moving`) tried until a point passes
 every check (:mod:`.solve`, :mod:`.verify`), else the last safe targets held; then the
 block timer (:mod:`.block_timer`). Its plan of the leaders' targets in time (what
 :meth:`~MpcController.reference` samples) is the applied command, the accepted solution
-and its horizon (:mod:`.plan`). It is blocked at once when no path exists for the
+and its horizon (:mod:`.plan`), changed on the same grid. It is blocked at once when no path exists for the
 formation at ``s_min``, or when the start shape is not safe from a static obstacle.
 """
 
@@ -100,6 +101,9 @@ class MpcController(Controller):
         self._track = CommandTrack(start, self._verifier, sc, self._counters)
         self._timer = BlockTimer(a.block_time)
         self._horizon: Horizon | None = None  # the accepted solution's predicted steps
+        # (goal time (s), plan) of the goal last reached on the solve grid
+        self._anchor: tuple[float, LeaderPlan] | None = None
+        self._interval = a.dt or a.control_period  # the last call interval (s)
         self._paused = False  # the last call held the targets (lag governor)
         self._watch = TargetWatch(sc, lay.derived.need)
         self._runner = AttemptRunner(lay, backend, self._states, self._track, self._verifier,
@@ -119,6 +123,7 @@ class MpcController(Controller):
         a, app, sc, n = self.settings, self._track.applied, self._scene, self._counters
         first = self._t_last is None
         elapsed = (a.dt or a.control_period) if first else t - self._t_last
+        self._interval = elapsed  # the next call is expected as far away
         clear, hold = app.clearances, a.control_period  # hold: how long a command stays (s)
         if sc.has_moving:
             hold = max(a.control_period, elapsed)
@@ -165,12 +170,34 @@ class MpcController(Controller):
             elif near():
                 solve = (elapsed, False)
         if solve is not None:
-            self._solve(t, *solve, hold, phi, near)
+            self._solve_on(t, *solve, hold, phi, near)
         path, timer = self._path, self._timer
         if timer.blocked(t, path.done, functools.partial(self._runner.passes_static, hold=hold)):
             n, why = self._counters.qp_failures, self._verifier.last_failure
             self._block(timer.reason(t, path.sigma, path.length, path.index, n, why))
         return solve is not None
+
+    def _solve_on(
+        self, t: float, elapsed: float, first: bool, hold: float, phi: float,
+        near: Callable[[], bool],
+    ) -> None:  # fmt: skip
+        """Solve for the interval of ``elapsed`` s that ends at the call's time ``t``
+        (s): one solve per whole ``control_period`` (each for the end of its period, at
+        once applied), then one for the rest. When that reaches its goal now and the next
+        call is due (by the last interval) more than a period away, one more solve for
+        the period ahead, not yet applied. So the solves fall on the same times, and
+        the plan changes at the same times, whatever the call rate."""
+        period, tr = self.settings.control_period, self._track
+        if first:  # the first solve covers at most one period (``dt`` sets the look-ahead)
+            elapsed = min(elapsed, period)
+        while not first and elapsed > period + TIME_EPS and not self._status.blocked:
+            self._solve(t - elapsed + period, period, False, hold, phi, near)
+            elapsed -= period
+        self._solve(t, elapsed, first, hold, phi, near)
+        reached = tr.goal is not None and abs(t - tr.t_goal) <= TIME_EPS
+        if reached and self._interval > period + TIME_EPS and not self._status.blocked:
+            self._anchor = (tr.t_goal, self._plan_now(t))
+            self._solve(t, 0.0, False, hold, phi, near)
 
     def _solve(
         self, t: float, elapsed: float, first: bool, hold: float, phi: float,
@@ -205,7 +232,8 @@ class MpcController(Controller):
             n.held_unsafe_steps += self._moving.unsafe_hold(tr.applied.targets, t_cmd, hold)
             return
         tr.accept(accepted[1])
-        tr.advance(fraction(elapsed, span), t, hold)
+        if elapsed > TIME_EPS:  # else solved ahead: applied at a later call
+            tr.advance(fraction(elapsed, span), t, hold)
         n.fallback_steps += at.step0_only
         tr.prev = None if at.step0_only else accepted[0]
         self._horizon = None
@@ -233,13 +261,34 @@ class MpcController(Controller):
 
     def _plan_from(self, t: float, cmd: Command) -> LeaderPlan:
         """The plan after the call at ``t`` (s) (:mod:`.plan`): held while the targets
-        are held (the lag governor, a dropped goal) or the controller is blocked."""
+        are held (the lag governor, a dropped goal) or the controller is blocked. On the
+        solve grid, the plan of the goal last reached until the next goal's time, then
+        the next goal's plan; off it (a re-solve, a resumed governor), refitted at
+        ``t``."""
         tr = self._track
         if self._paused or self._status.blocked or tr.goal is None or tr.t_goal == -math.inf:
+            self._anchor = None
             return LeaderPlan.held(t, cmd.targets)
-        horizon = None if tr.prev is None else self._horizon
+        if t >= tr.t_goal - TIME_EPS:  # the goal is reached: its plan from now on
+            self._anchor = (tr.t_goal, self._plan_now(t))
+            return self._anchor[1]
+        period = self.settings.control_period
+        if self._anchor is None or abs(tr.t_goal - self._anchor[0] - period) > 1e-6:
+            self._anchor = None
+            return self._plan_now(t)
         goal = tr.goal.targets[: self.formation.n_leaders]
-        return mpc_plan(t, cmd.targets, goal, tr.t_goal, horizon)
+        later = mpc_plan(tr.t_goal, goal, goal, tr.t_goal, self._kept_horizon())
+        return self._anchor[1].then(tr.t_goal, later)
+
+    def _kept_horizon(self) -> Horizon | None:
+        """The accepted solution's predicted steps, if the plan keeps them."""
+        return None if self._track.prev is None else self._horizon
+
+    def _plan_now(self, t: float) -> LeaderPlan:
+        """The plan from the applied command at ``t`` (s) towards the goal and horizon."""
+        tr, nl = self._track, self.formation.n_leaders
+        return mpc_plan(t, tr.applied.targets[:nl], tr.goal.targets[:nl], tr.t_goal,
+                        self._kept_horizon())  # fmt: skip
 
     def _block(self, reason: str) -> None:
         log.warning("mpc blocked: %s", reason)
