@@ -2,8 +2,9 @@
 the controller called at 5, 10 and 50 Hz): holding the last ``cmd.targets`` reaches the
 goal at every rate with arrival times within 10 % of each other; tracking
 ``ctl.reference(t)`` arrives within 5 %, the followers keep formation at every rate, and
-(a strict expected failure: what is left of the errors follows the controllers'
-decisions at the call times) its mean formation errors agree within 5 %. The MPC on the
+its mean formation errors agree within 5 % (the MPC on the paper scenario; a strict
+expected failure on the moving field and for the heuristic: what is left of their
+spread follows feedback sampled at the call times). The MPC on the
 paper scenario and on a field with moving circles, the heuristic on the paper scenario.
 The leaders are limited together (``LeaderLaw(..., formation=f)``)."""
 
@@ -56,17 +57,20 @@ def test_the_followers_keep_formation_at_every_call_rate(scene, controller):
 
 
 _RELATIVE_MISSES = pytest.mark.xfail(
-    strict=True, reason="the API contract's 5 %: the mean formation errors are small "
-    "(paper, MPC: 0.53 / 0.58 / 0.57 mm; moving, MPC: 24.2 / 24.0 / 21.5 mm; paper, "
-    "heuristic: 121 / 84 / 112 mm at 5 / 10 / 50 Hz), and what is left of them follows "
-    "the controllers' decisions at the call times (stop-and-go among moving circles, the "
-    "heuristic's index advance), which differ between rates by 10–45 %",
+    strict=True, reason="the API contract's 5 %: the errors are small (moving, MPC: "
+    "23.0 / 24.0 / 24.3 mm; paper, heuristic: 121 / 84 / 112 mm at 5 / 10 / 50 Hz) and "
+    "what is left of their spread follows feedback sampled at the call times: the MPC's "
+    "lag governor measures the robots against the previous call's targets (it throttles "
+    "at 10 Hz from 30.5 s, at 50 Hz from 41.3 s), the heuristic advances its index and "
+    "turns when a measurement finds the centroid at the next point",
 )  # fmt: skip
+_MISSES = {("moving", "mpc"), ("paper", "heuristic")}
 
 
 @pytest.mark.e2e
 @pytest.mark.parametrize(
-    ("scene", "controller"), [pytest.param(*c, marks=_RELATIVE_MISSES) for c in _CASES]
+    ("scene", "controller"),
+    [pytest.param(*c, marks=_RELATIVE_MISSES) if c in _MISSES else c for c in _CASES],
 )
 def test_the_formation_error_does_not_depend_on_the_call_rate(scene, controller):
     errors = [f.error_mean for f in _flights(scene, "reference", controller)]
