@@ -62,13 +62,12 @@ class LeaderPlan:
         and ``(m, N_l, 2)`` the leaders' targets at them (m).
     """
 
-    __slots__ = ("_h", "_knots", "_later", "_moments", "_n", "_times", "_values")
+    __slots__ = ("_h", "_knots", "_moments", "_n", "_times", "_values")
 
     def __init__(self, knots: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
         self._knots: Callable[[], tuple[np.ndarray, np.ndarray]] | None = knots
         self._times = self._values = self._h = self._moments = None
         self._n = 0
-        self._later: tuple[float, LeaderPlan] | None = None
 
     @classmethod
     def through(cls, times: np.ndarray, targets: np.ndarray) -> LeaderPlan:
@@ -82,17 +81,9 @@ class LeaderPlan:
         return cls(lambda: (np.array([t]), np.asarray(targets, dtype=float)[None]))
 
     def then(self, at: float, later: LeaderPlan) -> LeaderPlan:
-        """This plan until time ``at`` (s), ``later`` from then on (a new plan; this one
-        and ``later`` are shared, not copied)."""
-        out = LeaderPlan(self._knot_source)
-        out._later = (float(at), later)
-        return out
-
-    def _knot_source(self) -> tuple[np.ndarray, np.ndarray]:
-        """This plan's knots (fitting it if not yet done)."""
-        if self._knots is not None:
-            self._fit()
-        return self._times, self._values.reshape(len(self._times), self._n, 2)
+        """This plan until time ``at`` (s), ``later`` from then on (both shared, not
+        copied)."""
+        return _HandOver(self, float(at), later)
 
     def _fit(self) -> None:
         """Take the knots and fit the spline (once)."""
@@ -108,20 +99,14 @@ class LeaderPlan:
 
     @property
     def times(self) -> np.ndarray:
-        """``(m,)`` the knot times (s) (with a later plan: this plan's before the
-        hand-over, then the later plan's)."""
+        """``(m,)`` the knot times (s)."""
         if self._knots is not None:
             self._fit()
-        if self._later is None:
-            return self._times.copy()
-        at, later = self._later
-        return np.concatenate((self._times[self._times < at], later.times))
+        return self._times.copy()
 
     def sample(self, t: float) -> Reference:
         """The plan at time ``t`` (s, not before the first knot; before it the first
         segment's polynomial is evaluated)."""
-        if self._later is not None and t >= self._later[0] - HANDOVER_EPS:
-            return self._later[1].sample(t)
         if self._knots is not None:
             self._fit()
         shape = (self._n, 2)
@@ -130,6 +115,27 @@ class LeaderPlan:
             return Reference(float(t), self._values.reshape(shape).copy(), zero, zero.copy())
         x, v, a = _spline_at(self._times, self._h, self._values, self._moments, t)
         return Reference(float(t), x.reshape(shape), v.reshape(shape), a.reshape(shape))
+
+
+class _HandOver(LeaderPlan):
+    """One plan until a time, another from then on (:meth:`LeaderPlan.then`)."""
+
+    __slots__ = ("_at", "_first", "_second")
+
+    def __init__(self, first: LeaderPlan, at: float, second: LeaderPlan) -> None:
+        self._first, self._at, self._second = first, at, second
+
+    @property
+    def times(self) -> np.ndarray:
+        """``(m,)`` the knot times (s): the first plan's before the hand-over, then the
+        second's."""
+        first = self._first.times
+        return np.concatenate((first[first < self._at], self._second.times))
+
+    def sample(self, t: float) -> Reference:
+        """The first plan at ``t`` (s) before the hand-over, the second from then on."""
+        plan = self._second if t >= self._at - HANDOVER_EPS else self._first
+        return plan.sample(t)
 
 
 @numba.njit(cache=True)

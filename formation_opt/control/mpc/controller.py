@@ -10,8 +10,9 @@ the ladder of QP attempts (:mod:`.attempts`, :mod:`.moving`) tried until a point
 every check (:mod:`.solve`, :mod:`.verify`), else the last safe targets held; then the
 block timer (:mod:`.block_timer`). Its plan of the leaders' targets in time (what
 :meth:`~MpcController.reference` samples) is the applied command, the accepted solution
-and its horizon (:mod:`.plan`), changed on the same grid. It is blocked at once when no path exists for the
-formation at ``s_min``, or when the start shape is not safe from a static obstacle.
+and its horizon (:mod:`.plan`), changed on the same grid. It is blocked at once when no
+path exists for the formation at ``s_min``, or when the start shape is not safe from a
+static obstacle.
 """
 
 from __future__ import annotations
