@@ -6,6 +6,7 @@ formula as documented, per leader and for all, and the simulator's law)."""
 from __future__ import annotations
 
 import math
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -127,6 +128,27 @@ def test_mpc_plan_and_commands_do_not_depend_on_the_call_rate():
     refs, targets = _loop(5.0)
     np.testing.assert_allclose(refs[20:], r10[20:], atol=1e-9)
     np.testing.assert_allclose(targets, x10, atol=1e-9)
+
+
+def test_mpc_called_about_once_a_period_solves_at_most_once_a_call():
+    # a jittered 10 Hz loop (a robot's timer): no call pays for two solves; a 5 Hz loop
+    # solves twice a period's worth per call, one of them for the period ahead
+    f, obs, p = _scene()
+    rng = np.random.default_rng(3)
+    loops = ((0.1 + rng.uniform(-0.004, 0.004, 40), 1, None), (np.full(20, 0.2), 2, 0.2))
+    for intervals, most, dt_expected in loops:
+        ctl = fo.MpcController(f, obs, start=(17, 10), goal=(80, 70), dt=dt_expected)
+        with mock.patch.object(ctl, "_solve", wraps=ctl._solve) as solve:
+            t, counts = 0.0, []
+            for dt in intervals:
+                before = solve.call_count
+                ctl.step(t, p, np.zeros_like(p))
+                counts.append(solve.call_count - before)
+                p = ctl.applied.targets.copy()
+                t += float(dt)
+        assert max(counts) == most, counts
+        # one solve per period on the whole
+        assert abs(sum(counts) - round(t / 0.1)) <= 2, (sum(counts), t)
 
 
 def test_a_plan_hands_over_to_a_later_one():

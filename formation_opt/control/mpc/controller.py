@@ -183,20 +183,29 @@ class MpcController(Controller):
         near: Callable[[], bool],
     ) -> None:  # fmt: skip
         """Solve for the interval of ``elapsed`` s that ends at the call's time ``t``
-        (s): one solve per whole ``control_period`` (each for the end of its period, at
-        once applied), then one for the rest. When that reaches its goal now and the next
-        call is due (by the last interval) more than a period away, one more solve for
-        the period ahead, not yet applied. So the solves fall on the same times, and
-        the plan changes at the same times, whatever the call rate."""
+        (s), and ahead:
+
+        - an interval of ``n >= 2`` whole control periods or more is ``n`` solves, each
+          for an ``n``-th of it, in turn (each at least a period: their times chain);
+          a shorter interval is one solve;
+        - when the last one reaches its goal now and the next call is due (by this
+          interval) two or more periods away, one more solve for the period ahead,
+          applied at a later call.
+
+        So the solves, and the times the plan changes, fall every period whatever the
+        call rate."""
         period, tr = self.settings.control_period, self._track
         if first:  # the first solve covers at most one period (``dt`` sets the look-ahead)
             elapsed = min(elapsed, period)
-        while not first and elapsed > period + TIME_EPS and not self._status.blocked:
-            self._solve(t - elapsed + period, period, False, hold, phi, near)
-            elapsed -= period
-        self._solve(t, elapsed, first, hold, phi, near)
+        n = 1 if first else max(_whole_periods(elapsed, period), 1)
+        for k in range(n - 1, 0, -1):  # the earlier parts, each solved at its end
+            if self._status.blocked:
+                return
+            self._solve(t - k * elapsed / n, elapsed / n, False, hold, phi, near)
+        self._solve(t, elapsed / n, first, hold, phi, near)
         reached = tr.goal is not None and abs(t - tr.t_goal) <= TIME_EPS
-        if reached and self._interval > period + TIME_EPS and not self._status.blocked:
+        ahead = _whole_periods(self._interval, period) >= 2
+        if reached and ahead and not self._status.blocked:
             self._anchor = (tr.t_goal, self._plan_now(t))
             self._solve(t, 0.0, False, hold, phi, near)
 
@@ -336,3 +345,8 @@ class MpcController(Controller):
         period, solver = self.settings.control_period, self._runner.backend.name
         return self._counters.summary(period, solver, self.layout, self.path_planner,
                                       self._status.reason, self._scene.saw_moving)  # fmt: skip
+
+
+def _whole_periods(seconds: float, period: float) -> int:
+    """How many whole ``period`` s fit in ``seconds`` (a relative 1e-6 short counts)."""
+    return int(seconds / period + 1e-6)
