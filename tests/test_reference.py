@@ -132,7 +132,7 @@ def test_mpc_plan_and_commands_do_not_depend_on_the_call_rate():
 
 def test_mpc_called_about_once_a_period_solves_at_most_once_a_call():
     # a jittered 10 Hz loop (a robot's timer): no call pays for two solves; a 5 Hz loop
-    # solves twice a period's worth per call, one of them for the period ahead
+    # solves twice per call, for the period that ended and for the period ahead
     f, obs, p = _scene()
     rng = np.random.default_rng(3)
     loops = ((0.1 + rng.uniform(-0.004, 0.004, 40), 1, None), (np.full(20, 0.2), 2, 0.2))
