@@ -126,10 +126,18 @@ def backup_command(vx, vy, ux, uy, acc, dt):
 
 
 @numba.njit(cache=True)
+def first_step(px, py, vx, vy, ax, ay, dt):
+    """Position and velocity ``(qx, qy, wx, wy)`` after the option's one step of command
+    ``a`` from ``(p, v)`` (semi-implicit Euler)."""
+    wx, wy = vx + ax * dt, vy + ay * dt
+    return px + wx * dt, py + wy * dt, wx, wy
+
+
+@numba.njit(cache=True)
 def trajectory_pad(vx, vy, ax, ay, ux, uy, hold, acc, dt):
     """The pad (m) of the option "command ``a`` for one step from velocity ``v``, then the
     backup ``(u, hold)``": ``Δt`` times the velocity change of the backup."""
-    wx, wy = vx + ax * dt, vy + ay * dt
+    _qx, _qy, wx, wy = first_step(0.0, 0.0, vx, vy, ax, ay, dt)
     if math.isinf(hold):
         return math.hypot(ux - wx, uy - wy) * dt
     _hx, _hy, hvx, hvy = _toward(0.0, 0.0, wx, wy, ux, uy, acc, hold)
@@ -141,9 +149,8 @@ def trajectory_point(px, py, vx, vy, ax, ay, ux, uy, hold, acc, dt, times, k):
     """Sample ``k`` ``(x, y)`` (m) of :func:`trajectory`'s option, alone."""
     if k == 0:
         return px, py
-    wx, wy = vx + ax * dt, vy + ay * dt
-    x, y, _ex, _ey = backup_state(px + wx * dt, py + wy * dt, wx, wy, ux, uy, hold, acc,
-                                  times[k] - dt)  # fmt: skip
+    qx, qy, wx, wy = first_step(px, py, vx, vy, ax, ay, dt)
+    x, y, _ex, _ey = backup_state(qx, qy, wx, wy, ux, uy, hold, acc, times[k] - dt)
     return x, y
 
 
@@ -153,8 +160,7 @@ def trajectory(px, py, vx, vy, ax, ay, ux, uy, hold, acc, dt, times, out):
     then the backup ``(u, hold)``" from ``(p, v)``; returns ``(pad, radius, wx, wy)``:
     the trajectory's pad (``Δt`` times the velocity change of the backup, m), the radius
     of the disc about ``p`` holding every sample and the velocity at the last sample."""
-    wx, wy = vx + ax * dt, vy + ay * dt
-    qx, qy = px + wx * dt, py + wy * dt
+    qx, qy, wx, wy = first_step(px, py, vx, vy, ax, ay, dt)
     out[0, 0], out[0, 1] = px, py
     radius = 0.0
     ex = ey = 0.0

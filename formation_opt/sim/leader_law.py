@@ -137,27 +137,34 @@ class LeaderLaw:
             corr = corr * np.minimum(1.0, cap / np.maximum(speed, 1e-12))[:, None]
         velocity = ref.velocities + corr  # the wanted velocities
         command = (velocity - v) / self.tau + ref.accelerations
-        shaped = command if self._implied is None else self._together(velocity, v, ref)
+        shaped = command if self._implied is None else self._together(velocity, command, v, ref)
         applied = limit_acceleration(v, shaped, self.a_max, self.v_max, self.dt)
         return (applied, command) if wanted else applied
 
-    def _together(self, velocity: np.ndarray, v: np.ndarray, ref: Any) -> np.ndarray:
-        """The leaders' commands limited together (module docstring): the wanted
-        ``velocity`` ``(N_l, 2)`` (m/s) scaled so that every robot's implied velocity is
-        within ``v_max``, then the commands so that every robot's implied acceleration is
-        within ``a_max``; ``v`` the leaders' velocities (m/s)."""
+    def _together(
+        self, velocity: np.ndarray, command: np.ndarray, v: np.ndarray, ref: Any
+    ) -> np.ndarray:
+        """The leaders' ``command`` ``(N_l, 2)`` (m/s²) for the wanted ``velocity``
+        ``(N_l, 2)`` (m/s), limited together (module docstring): the wanted velocities
+        scaled so that every robot's implied velocity is within ``v_max``, then the
+        commands so that every robot's implied acceleration is within ``a_max``; ``v``
+        the leaders' velocities (m/s)."""
         nl = self.formation.n_leaders
         if len(velocity) != nl:
             raise ValueError(
                 f"ref: {len(velocity)} leader rows, the formation has {nl} leaders (a law "
                 "with a formation limits all leaders together)"
             )
-        top = float(np.sqrt(((self._implied @ velocity) ** 2).sum(axis=1)).max())
+        top = self._largest_implied(velocity)
         if top > self.v_max:
-            velocity = velocity * (self.v_max / top)
-        command = (velocity - v) / self.tau + ref.accelerations
-        asked = float(np.sqrt(((self._implied @ command) ** 2).sum(axis=1)).max())
+            command = (velocity * (self.v_max / top) - v) / self.tau + ref.accelerations
+        asked = self._largest_implied(command)
         return command * (self.a_max / asked) if asked > self.a_max else command
+
+    def _largest_implied(self, leader_rows: np.ndarray) -> float:
+        """The largest norm over all robots of ``M x``, ``x`` the leaders' ``(N_l, 2)``
+        velocities or accelerations (what each robot is asked)."""
+        return float(np.linalg.norm(self._implied @ leader_rows, axis=1).max())
 
     def acceleration_of(
         self, j: int, positions: np.ndarray, velocities: np.ndarray, ref: Any

@@ -104,7 +104,8 @@ class MpcController(Controller):
         self._horizon: Horizon | None = None  # the accepted solution's predicted steps
         # (goal time (s), plan) of the goal last reached on the solve grid
         self._anchor: tuple[float, LeaderPlan] | None = None
-        self._interval = a.dt or a.control_period  # the last call interval (s)
+        # the last call interval (s); before the first call, the one expected
+        self._interval = a.dt or a.control_period
         self._paused = False  # the last call held the targets (lag governor)
         self._watch = TargetWatch(sc, lay.derived.need)
         self._runner = AttemptRunner(lay, backend, self._states, self._track, self._verifier,
@@ -123,7 +124,7 @@ class MpcController(Controller):
         t0 = time.perf_counter()
         a, app, sc, n = self.settings, self._track.applied, self._scene, self._counters
         first = self._t_last is None
-        elapsed = (a.dt or a.control_period) if first else t - self._t_last
+        elapsed = self._interval if first else t - self._t_last
         self._interval = elapsed  # the next call is expected as far away
         clear, hold = app.clearances, a.control_period  # hold: how long a command stays (s)
         if sc.has_moving:
@@ -199,14 +200,11 @@ class MpcController(Controller):
             elapsed = min(elapsed, period)
         n = 1 if first else max(_whole_periods(elapsed, period), 1)
         for k in range(n - 1, 0, -1):  # the earlier parts, each solved at its end
-            if self._status.blocked:
-                return
             self._solve(t - k * elapsed / n, elapsed / n, False, hold, phi, near)
         self._solve(t, elapsed / n, first, hold, phi, near)
         reached = tr.goal is not None and abs(t - tr.t_goal) <= TIME_EPS
-        ahead = _whole_periods(self._interval, period) >= 2
-        if reached and ahead and not self._status.blocked:
-            self._anchor = (tr.t_goal, self._plan_now(t))
+        if reached and _whole_periods(self._interval, period) >= 2:
+            self._anchor_reached(t)  # before the solve ahead replaces goal and horizon
             self._solve(t, 0.0, False, hold, phi, near)
 
     def _solve(
@@ -280,15 +278,20 @@ class MpcController(Controller):
             self._anchor = None
             return LeaderPlan.held(t, cmd.targets)
         if t >= tr.t_goal - TIME_EPS:  # the goal is reached: its plan from now on
-            self._anchor = (tr.t_goal, self._plan_now(t))
-            return self._anchor[1]
+            return self._anchor_reached(t)
         period = self.settings.control_period
         if self._anchor is None or abs(tr.t_goal - self._anchor[0] - period) > 1e-6:
             self._anchor = None
             return self._plan_now(t)
         goal = tr.goal.targets[: self.formation.n_leaders]
-        later = mpc_plan(tr.t_goal, goal, goal, tr.t_goal, self._kept_horizon())
+        later = mpc_plan(tr.t_goal, goal, None, tr.t_goal, self._kept_horizon())
         return self._anchor[1].then(tr.t_goal, later)
+
+    def _anchor_reached(self, t: float) -> LeaderPlan:
+        """Anchor the plan at the goal reached at ``t`` (s) and return it."""
+        plan = self._plan_now(t)
+        self._anchor = (self._track.t_goal, plan)
+        return plan
 
     def _kept_horizon(self) -> Horizon | None:
         """The accepted solution's predicted steps, if the plan keeps them."""
